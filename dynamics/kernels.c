@@ -1,0 +1,784 @@
+/*
+ * Compiled kernels of the modular dynamics library (paper Sec. 2.1, Eq 1-6).
+ *
+ * An assembly is a set of modules (kinematic trees with a floating or fixed base, revolute joints)
+ * coupled by fixture constraints (Eq 69). Each module's generalised velocity is in the paper's
+ * coordinates: floating base [rho_dot (world), omega (base body), delta_dot], fixed base
+ * [delta_dot]. The state is x = [q (nq), q_dot (nq), xi (4 per floating module)].
+ *
+ * Per module the recursive Newton-Euler algorithm (Featherstone, "Rigid Body Dynamics
+ * Algorithms", 2008, Table 5.1) in body coordinates gives
+ *     tau = M(q, xi) a - H(q, q_dot, xi)     (the paper's sign: M q_ddot = H + ...)
+ * from which M (column by column) and H = -tau(q, q_dot, a = 0) follow. Inertial parameters enter
+ * linearly (10 per body: m, m*c, inertia about the body origin), so the same routine with a unit
+ * inertial element in place of the bodies' inertias gives M_k and H_k exactly (Eq 21-22).
+ *
+ * The constrained dynamics solve (Eq 5-6)
+ *     M q_ddot = H + Q + J_lambda^T lambda,
+ *     J_lambda q_ddot = -Jdot_lambda q_dot - 2 alpha J_lambda q_dot - beta^2 r_lambda
+ * (the Baumgarte terms stand for r_lambda_ddot), with M block diagonal (Eq 3).
+ * Integration: classical RK4, then unit quaternions and a coordinate projection onto the
+ * constraint manifold (position and velocity, M-weighted), see docs/dynamics.md.
+ *
+ * Spatial vectors are [angular; linear]; 3x3 matrices row-major.
+ */
+#include <math.h>
+#include <string.h>
+
+#define MB 8   /* bodies per module */
+#define MM 4   /* modules per assembly */
+#define MC 4   /* constraints per assembly (6 rows each) */
+#define MQ 48  /* generalised coordinates per assembly */
+#define ML 24  /* constraint rows */
+
+typedef struct {
+    int floating;               /* 1: floating base (6 dof + joints), 0: fixed base */
+    int nb;                     /* bodies, body 0 = base */
+    int parent[MB];             /* parent body of body i (i >= 1) */
+    double Rp[MB][9];           /* joint frame orientation in the parent frame at zero angle */
+    double pp[MB][3];           /* joint frame origin in the parent frame */
+    double axis[MB][3];         /* revolute axis in the body (joint) frame */
+    double inertia[MB][10];     /* m, hx, hy, hz (= m c), Ixx, Iyy, Izz, Ixy, Ixz, Iyz about the body origin */
+    double base_R[9];           /* fixed base: base orientation in the world */
+    double base_p[3];           /* fixed base: base origin in the world */
+} Module;
+
+typedef struct {
+    int nmod, ncons;
+    Module mod[MM];
+    int ctype[MC];              /* 0: base of module a fixed to base of module b (Eq 69); 1: base of a fixed to the world */
+    int ca[MC], cb[MC];
+    double ct_p[MC][3];         /* world fixture: target position */
+    double ct_q[MC][4];         /* world fixture: target quaternion */
+    double gravity[3];
+    double alpha, beta;         /* Baumgarte gains */
+    int project;                /* coordinate projection after each step */
+    /* layout, filled by am_layout */
+    int nq, nxi, nlam, qoff[MM], nv[MM], xioff[MM];
+} Assembly;
+
+typedef struct {
+    double base_wrench_body[MM][6]; /* torque (3), force (3) on the base, base body frame */
+    double base_force_world[MM][3]; /* force on the base origin, world frame */
+    double gen_force[MQ];           /* generalised forces added directly (joint torques) */
+    double damping[MQ];             /* viscous: Q -= damping .* q_dot */
+} Loads;
+
+/* ------------------------------------------------------------------ small linear algebra */
+static void m3v(const double *R, const double *v, double *o) {
+    o[0] = R[0] * v[0] + R[1] * v[1] + R[2] * v[2];
+    o[1] = R[3] * v[0] + R[4] * v[1] + R[5] * v[2];
+    o[2] = R[6] * v[0] + R[7] * v[1] + R[8] * v[2];
+}
+static void m3tv(const double *R, const double *v, double *o) {
+    o[0] = R[0] * v[0] + R[3] * v[1] + R[6] * v[2];
+    o[1] = R[1] * v[0] + R[4] * v[1] + R[7] * v[2];
+    o[2] = R[2] * v[0] + R[5] * v[1] + R[8] * v[2];
+}
+static void m3m(const double *A, const double *B, double *C) {
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
+}
+static void cross(const double *a, const double *b, double *o) {
+    double t0 = a[1] * b[2] - a[2] * b[1], t1 = a[2] * b[0] - a[0] * b[2], t2 = a[0] * b[1] - a[1] * b[0];
+    o[0] = t0; o[1] = t1; o[2] = t2;
+}
+static void quat_to_R(const double *q, double *R) {
+    double w = q[0], x = q[1], y = q[2], z = q[3];
+    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - w * z);     R[2] = 2 * (x * z + w * y);
+    R[3] = 2 * (x * y + w * z);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - w * x);
+    R[6] = 2 * (x * z - w * y);     R[7] = 2 * (y * z + w * x);     R[8] = 1 - 2 * (x * x + y * y);
+}
+static void qmul(const double *a, const double *b, double *o) {
+    double w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+    double x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+    double y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+    double z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+    o[0] = w; o[1] = x; o[2] = y; o[3] = z;
+}
+static void axis_angle_R(const double *u, double th, double *R) {
+    double c = cos(th), s = sin(th), v = 1 - c, x = u[0], y = u[1], z = u[2];
+    R[0] = c + x * x * v;     R[1] = x * y * v - z * s; R[2] = x * z * v + y * s;
+    R[3] = y * x * v + z * s; R[4] = c + y * y * v;     R[5] = y * z * v - x * s;
+    R[6] = z * x * v - y * s; R[7] = z * y * v + x * s; R[8] = c + z * z * v;
+}
+/* Cholesky of the n x n symmetric matrix A (leading dimension ld) in place; returns 0 if not PD. */
+static int chol(double *A, int n, int ld) {
+    for (int j = 0; j < n; j++) {
+        double d = A[j * ld + j];
+        for (int k = 0; k < j; k++) d -= A[j * ld + k] * A[j * ld + k];
+        if (!(d > 0)) return 0;
+        d = sqrt(d);
+        A[j * ld + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double s = A[i * ld + j];
+            for (int k = 0; k < j; k++) s -= A[i * ld + k] * A[j * ld + k];
+            A[i * ld + j] = s / d;
+        }
+    }
+    return 1;
+}
+static void chol_solve(const double *L, int n, int ld, double *b) {
+    for (int i = 0; i < n; i++) {
+        double s = b[i];
+        for (int k = 0; k < i; k++) s -= L[i * ld + k] * b[k];
+        b[i] = s / L[i * ld + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = b[i];
+        for (int k = i + 1; k < n; k++) s -= L[k * ld + i] * b[k];
+        b[i] = s / L[i * ld + i];
+    }
+}
+
+/* ------------------------------------------------------------------ layout */
+int am_layout(Assembly *A) {
+    int off = 0, xo = 0;
+    for (int m = 0; m < A->nmod; m++) {
+        Module *M = &A->mod[m];
+        int nj = M->nb - 1;
+        A->nv[m] = (M->floating ? 6 : 0) + nj;
+        A->qoff[m] = off;
+        off += A->nv[m];
+        A->xioff[m] = M->floating ? xo : -1;
+        if (M->floating) xo += 4;
+    }
+    A->nq = off;
+    A->nxi = xo;
+    A->nlam = 6 * A->ncons;
+    if (off > MQ || A->nlam > ML) return 0;
+    return 1;
+}
+
+/* ------------------------------------------------------------------ module kinematics + RNEA */
+typedef struct {
+    double R[MB][9];    /* body orientation in the world */
+    double p[MB][3];    /* body origin in the world */
+    double E[MB][9];    /* rotation parent -> body coordinates (R_pb^T) */
+    double r[MB][3];    /* body origin in parent coordinates */
+} Kin;
+
+/* Base pose of module m from the state x. */
+static void base_pose(const Assembly *A, int m, const double *x, double *R, double *p, const double **xi_out) {
+    const Module *M = &A->mod[m];
+    if (M->floating) {
+        const double *q = x + A->qoff[m];
+        const double *xi = x + 2 * A->nq + A->xioff[m];
+        quat_to_R(xi, R);
+        p[0] = q[0]; p[1] = q[1]; p[2] = q[2];
+        if (xi_out) *xi_out = xi;
+    } else {
+        memcpy(R, M->base_R, sizeof(double) * 9);
+        memcpy(p, M->base_p, sizeof(double) * 3);
+        if (xi_out) *xi_out = 0;
+    }
+}
+
+static void kinematics(const Assembly *A, int m, const double *x, Kin *K) {
+    const Module *M = &A->mod[m];
+    base_pose(A, m, x, K->R[0], K->p[0], 0);
+    const double *delta = x + A->qoff[m] + (M->floating ? 6 : 0);
+    for (int i = 1; i < M->nb; i++) {
+        double Rj[9], Rpb[9];
+        axis_angle_R(M->axis[i], delta[i - 1], Rj);
+        m3m(M->Rp[i], Rj, Rpb);
+        for (int a = 0; a < 3; a++)
+            for (int b = 0; b < 3; b++) K->E[i][3 * a + b] = Rpb[3 * b + a];
+        memcpy(K->r[i], M->pp[i], sizeof(double) * 3);
+        int pa = M->parent[i];
+        m3m(K->R[pa], Rpb, K->R[i]);
+        double t[3];
+        m3v(K->R[pa], M->pp[i], t);
+        for (int a = 0; a < 3; a++) K->p[i][a] = K->p[pa][a] + t[a];
+    }
+}
+
+/* Spatial inertia times motion vector, inertia params in[10] about the body origin. */
+static void inertia_mul(const double *in, const double *v, double *f) {
+    double m = in[0];
+    const double *h = in + 1;
+    double w0 = v[0], w1 = v[1], w2 = v[2];
+    double Iw0 = in[4] * w0 + in[7] * w1 + in[8] * w2;
+    double Iw1 = in[7] * w0 + in[5] * w1 + in[9] * w2;
+    double Iw2 = in[8] * w0 + in[9] * w1 + in[6] * w2;
+    double hxv[3], hxw[3];
+    cross(h, v + 3, hxv);
+    cross(h, v, hxw);
+    f[0] = Iw0 + hxv[0]; f[1] = Iw1 + hxv[1]; f[2] = Iw2 + hxv[2];
+    f[3] = m * v[3] - hxw[0]; f[4] = m * v[4] - hxw[1]; f[5] = m * v[5] - hxw[2];
+}
+/* motion cross motion: v x u */
+static void crm(const double *v, const double *u, double *o) {
+    double a[3], b[3], c[3];
+    cross(v, u, a);
+    cross(v, u + 3, b);
+    cross(v + 3, u, c);
+    o[0] = a[0]; o[1] = a[1]; o[2] = a[2];
+    o[3] = b[0] + c[0]; o[4] = b[1] + c[1]; o[5] = b[2] + c[2];
+}
+/* motion cross force: v x* f */
+static void crf(const double *v, const double *f, double *o) {
+    double a[3], b[3], c[3];
+    cross(v, f, a);
+    cross(v + 3, f + 3, b);
+    cross(v, f + 3, c);
+    o[0] = a[0] + b[0]; o[1] = a[1] + b[1]; o[2] = a[2] + b[2];
+    o[3] = c[0]; o[4] = c[1]; o[5] = c[2];
+}
+/* parent -> child motion transform */
+static void xmot(const double *E, const double *r, const double *vp, double *vc) {
+    double t[3];
+    cross(vp, r, t); /* omega x r */
+    double lin[3] = {vp[3] + t[0], vp[4] + t[1], vp[5] + t[2]};
+    m3v(E, vp, vc);
+    m3v(E, lin, vc + 3);
+}
+/* child -> parent force transform (X^T) */
+static void xfrc(const double *E, const double *r, const double *fc, double *fp) {
+    double n[3], f[3], t[3];
+    m3tv(E, fc, n);
+    m3tv(E, fc + 3, f);
+    cross(r, f, t);
+    fp[0] = n[0] + t[0]; fp[1] = n[1] + t[1]; fp[2] = n[2] + t[2];
+    fp[3] = f[0]; fp[4] = f[1]; fp[5] = f[2];
+}
+
+/*
+ * RNEA of module m: tau (nv) = M a + C(v) v - G  for the module's own coordinates.
+ * v, a: the module's generalised velocity and acceleration (paper coordinates).
+ * inertia: nb x 10 parameters (the module's own or a unit element); use_grav: include gravity.
+ */
+static void rnea(const Assembly *A, int m, const Kin *K, const double *v, const double *a,
+                 const double (*inertia)[10], int use_grav, double *tau) {
+    const Module *M = &A->mod[m];
+    double V[MB][6], Acc[MB][6], F[MB][6];
+    const double *R0 = K->R[0];
+    double g[3] = {0, 0, 0};
+    if (use_grav) { g[0] = A->gravity[0]; g[1] = A->gravity[1]; g[2] = A->gravity[2]; }
+    int nb0 = M->floating ? 6 : 0;
+    if (M->floating) {
+        double vl[3], al[3], wxv[3], ag[3] = {a[0] - g[0], a[1] - g[1], a[2] - g[2]};
+        m3tv(R0, v, vl);
+        V[0][0] = v[3]; V[0][1] = v[4]; V[0][2] = v[5];
+        V[0][3] = vl[0]; V[0][4] = vl[1]; V[0][5] = vl[2];
+        m3tv(R0, ag, al);
+        cross(v + 3, vl, wxv);
+        Acc[0][0] = a[3]; Acc[0][1] = a[4]; Acc[0][2] = a[5];
+        Acc[0][3] = al[0] - wxv[0]; Acc[0][4] = al[1] - wxv[1]; Acc[0][5] = al[2] - wxv[2];
+    } else {
+        double gl[3], mg[3] = {-g[0], -g[1], -g[2]};
+        m3tv(R0, mg, gl);
+        memset(V[0], 0, sizeof(V[0]));
+        Acc[0][0] = Acc[0][1] = Acc[0][2] = 0;
+        Acc[0][3] = gl[0]; Acc[0][4] = gl[1]; Acc[0][5] = gl[2];
+    }
+    for (int i = 1; i < M->nb; i++) {
+        int pa = M->parent[i];
+        double qd = v[nb0 + i - 1], qdd = a[nb0 + i - 1];
+        const double *s = M->axis[i];
+        double S[6] = {s[0], s[1], s[2], 0, 0, 0};
+        xmot(K->E[i], K->r[i], V[pa], V[i]);
+        for (int k = 0; k < 6; k++) V[i][k] += S[k] * qd;
+        xmot(K->E[i], K->r[i], Acc[pa], Acc[i]);
+        double vs[6], sq[6] = {S[0] * qd, S[1] * qd, S[2] * qd, 0, 0, 0};
+        crm(V[i], sq, vs);
+        for (int k = 0; k < 6; k++) Acc[i][k] += S[k] * qdd + vs[k];
+    }
+    for (int i = 0; i < M->nb; i++) {
+        double Ia[6], Iv[6], vIv[6];
+        inertia_mul(inertia[i], Acc[i], Ia);
+        inertia_mul(inertia[i], V[i], Iv);
+        crf(V[i], Iv, vIv);
+        for (int k = 0; k < 6; k++) F[i][k] = Ia[k] + vIv[k];
+    }
+    for (int i = M->nb - 1; i >= 1; i--) {
+        const double *s = M->axis[i];
+        tau[nb0 + i - 1] = s[0] * F[i][0] + s[1] * F[i][1] + s[2] * F[i][2];
+        double fp[6];
+        xfrc(K->E[i], K->r[i], F[i], fp);
+        for (int k = 0; k < 6; k++) F[M->parent[i]][k] += fp[k];
+    }
+    if (M->floating) {
+        double fw[3];
+        m3v(R0, F[0] + 3, fw);
+        tau[0] = fw[0]; tau[1] = fw[1]; tau[2] = fw[2];
+        tau[3] = F[0][0]; tau[4] = F[0][1]; tau[5] = F[0][2];
+    }
+}
+
+/* M_m (nv x nv, leading dim ld) and H_m (nv) of module m with the given inertia. */
+/* Inertia parameters (about the child origin, child coords) expressed about the parent origin in
+ * parent coords: h' = R h + m r, I' = R I R^T - [r]x[Rh]x - [Rh]x[r]x - m [r]x[r]x, R = E^T. */
+static void inertia_to_parent(const double *E, const double *r, const double *in, double *out) {
+    double m = in[0], h[3], Rh[3];
+    h[0] = in[1]; h[1] = in[2]; h[2] = in[3];
+    m3tv(E, h, Rh);
+    double I[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]}, T[9], RI[9];
+    /* R I R^T with R = E^T: T = E^T I, then T E */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            T[3 * i + j] = E[i] * I[j] + E[3 + i] * I[3 + j] + E[6 + i] * I[6 + j];
+    m3m(T, E, RI);
+    /* -[a]x[b]x = (a.b) I - b a^T */
+    double rb = r[0] * Rh[0] + r[1] * Rh[1] + r[2] * Rh[2], rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double d = (i == j);
+            RI[3 * i + j] += (rb * d - Rh[i] * r[j]) + (rb * d - r[i] * Rh[j]) + m * (rr * d - r[i] * r[j]);
+        }
+    out[0] = m;
+    out[1] = Rh[0] + m * r[0]; out[2] = Rh[1] + m * r[1]; out[3] = Rh[2] + m * r[2];
+    out[4] = RI[0]; out[5] = RI[4]; out[6] = RI[8]; out[7] = RI[1]; out[8] = RI[2]; out[9] = RI[5];
+}
+
+/* Composite-rigid-body algorithm (Featherstone 2008, Table 6.2) in the paper's base coordinates:
+ * the base motion subspace maps [rho_dot (world), omega (body)] to [omega; R^T rho_dot]. */
+static void crba(const Assembly *A, int m, const Kin *K, const double (*inertia)[10], double *Mo, int ld) {
+    const Module *M = &A->mod[m];
+    int nb0 = M->floating ? 6 : 0;
+    double Ic[MB][10];
+    for (int i = 0; i < M->nb; i++) memcpy(Ic[i], inertia[i], sizeof(double) * 10);
+    for (int i = M->nb - 1; i >= 1; i--) {
+        double t[10];
+        inertia_to_parent(K->E[i], K->r[i], Ic[i], t);
+        for (int k = 0; k < 10; k++) Ic[M->parent[i]][k] += t[k];
+    }
+    const double *R0 = K->R[0];
+    for (int i = 1; i < M->nb; i++) {
+        const double *s = M->axis[i];
+        double S[6] = {s[0], s[1], s[2], 0, 0, 0}, F[6], Fp[6];
+        inertia_mul(Ic[i], S, F);
+        int ci = nb0 + i - 1;
+        Mo[ci * ld + ci] = s[0] * F[0] + s[1] * F[1] + s[2] * F[2];
+        int j = i;
+        while (M->parent[j] >= 0) {
+            xfrc(K->E[j], K->r[j], F, Fp);
+            memcpy(F, Fp, sizeof(F));
+            j = M->parent[j];
+            if (j == 0) break;
+            const double *sj = M->axis[j];
+            int cj = nb0 + j - 1;
+            double v = sj[0] * F[0] + sj[1] * F[1] + sj[2] * F[2];
+            Mo[cj * ld + ci] = Mo[ci * ld + cj] = v;
+        }
+        if (M->floating) {
+            double fw[3];
+            m3v(R0, F + 3, fw);
+            for (int k = 0; k < 3; k++) {
+                Mo[k * ld + ci] = Mo[ci * ld + k] = fw[k];
+                Mo[(3 + k) * ld + ci] = Mo[ci * ld + 3 + k] = F[k];
+            }
+        }
+    }
+    if (M->floating) {
+        for (int j = 0; j < 6; j++) {
+            double col[6] = {0, 0, 0, 0, 0, 0}, F[6], fw[3];
+            if (j < 3) { col[3] = R0[3 * j]; col[4] = R0[3 * j + 1]; col[5] = R0[3 * j + 2]; } /* R^T e_j */
+            else col[j - 3] = 1.0;
+            inertia_mul(Ic[0], col, F);
+            m3v(R0, F + 3, fw);
+            for (int k = 0; k < 3; k++) { Mo[k * ld + j] = fw[k]; Mo[(3 + k) * ld + j] = F[k]; }
+        }
+    }
+}
+
+static int use_crba = 1;
+void am_set_crba(int on) { use_crba = on; }
+
+static void module_MH(const Assembly *A, int m, const Kin *K, const double *qd,
+                      const double (*inertia)[10], int use_grav, double *Mout, int ld, double *H) {
+    int n = A->nv[m];
+    double zero[MQ] = {0}, e[MQ], col[MQ];
+    if (H) {
+        rnea(A, m, K, qd, zero, inertia, use_grav, col);
+        for (int i = 0; i < n; i++) H[i] = -col[i];
+    }
+    if (Mout && use_crba) {
+        crba(A, m, K, inertia, Mout, ld);
+    } else if (Mout) {
+        for (int j = 0; j < n; j++) {
+            memset(e, 0, sizeof(double) * n);
+            e[j] = 1.0;
+            rnea(A, m, K, zero, e, inertia, 0, col);
+            for (int i = 0; i < n; i++) Mout[i * ld + j] = col[i];
+        }
+        /* symmetrise away round-off */
+        for (int i = 0; i < n; i++)
+            for (int j = i + 1; j < n; j++) {
+                double s = 0.5 * (Mout[i * ld + j] + Mout[j * ld + i]);
+                Mout[i * ld + j] = Mout[j * ld + i] = s;
+            }
+    }
+}
+
+/* ------------------------------------------------------------------ constraints (Eq 4, 69) */
+/* Rows 6c..6c+5 of r, J (nlam x nq, row-major), Jdot q_dot. Jacobians are exact (docs/dynamics.md). */
+static void constraints(const Assembly *A, const double *x, double *r, double *J, double *Jdqd) {
+    int nq = A->nq;
+    const double *qd = x + nq;
+    if (J) memset(J, 0, sizeof(double) * A->nlam * nq);
+    for (int c = 0; c < A->ncons; c++) {
+        int a = A->ca[c], b = A->cb[c];
+        double Ra[9], pa[3], Rb[9], pb[3], qb[4];
+        const double *xa, *xb;
+        base_pose(A, a, x, Ra, pa, &xa);
+        const double *wa = qd + A->qoff[a] + 3, *va = qd + A->qoff[a];
+        double wb[3] = {0, 0, 0}, vb[3] = {0, 0, 0};
+        if (A->ctype[c] == 0) {
+            base_pose(A, b, x, Rb, pb, &xb);
+            memcpy(qb, xb, sizeof(qb));
+            memcpy(wb, qd + A->qoff[b] + 3, sizeof(wb));
+            memcpy(vb, qd + A->qoff[b], sizeof(vb));
+        } else {
+            memcpy(pb, A->ct_p[c], sizeof(pb));
+            memcpy(qb, A->ct_q[c], sizeof(qb));
+        }
+        double qbc[4] = {qb[0], -qb[1], -qb[2], -qb[3]}, e[4];
+        qmul(xa, qbc, e);
+        int r0 = 6 * c;
+        if (r) {
+            for (int k = 0; k < 3; k++) r[r0 + k] = pa[k] - pb[k];
+            for (int k = 0; k < 3; k++) r[r0 + 3 + k] = e[1 + k];
+        }
+        /* B = 0.5 (e0 I - [ev]x) Ra ; rotational rows: B (wa - wb) */
+        double C[9] = {e[0], e[3], -e[2], -e[3], e[0], e[1], e[2], -e[1], e[0]};
+        double B[9];
+        m3m(C, Ra, B);
+        for (int k = 0; k < 9; k++) B[k] *= 0.5;
+        if (J) {
+            for (int k = 0; k < 3; k++) J[(r0 + k) * nq + A->qoff[a] + k] = 1.0;
+            if (A->ctype[c] == 0)
+                for (int k = 0; k < 3; k++) J[(r0 + k) * nq + A->qoff[b] + k] = -1.0;
+            for (int i = 0; i < 3; i++)
+                for (int k = 0; k < 3; k++) {
+                    J[(r0 + 3 + i) * nq + A->qoff[a] + 3 + k] = B[3 * i + k];
+                    if (A->ctype[c] == 0) J[(r0 + 3 + i) * nq + A->qoff[b] + 3 + k] = -B[3 * i + k];
+                }
+        }
+        if (Jdqd) {
+            (void)va; (void)vb;
+            for (int k = 0; k < 3; k++) Jdqd[r0 + k] = 0.0;
+            double dw[3] = {wa[0] - wb[0], wa[1] - wb[1], wa[2] - wb[2]};
+            double Rdw[3];
+            m3v(Ra, dw, Rdw);
+            /* e_dot = 0.5 [0, Ra dw] (x) e */
+            double pq[4] = {0, Rdw[0], Rdw[1], Rdw[2]}, ed[4];
+            qmul(pq, e, ed);
+            for (int k = 0; k < 4; k++) ed[k] *= 0.5;
+            double Cd[9] = {ed[0], ed[3], -ed[2], -ed[3], ed[0], ed[1], ed[2], -ed[1], ed[0]};
+            double t1[3], wxdw[3], t2[3], t3[3];
+            m3v(Cd, Rdw, t1);
+            cross(wa, dw, wxdw);
+            m3v(Ra, wxdw, t2);
+            m3v(C, t2, t3);
+            for (int k = 0; k < 3; k++) Jdqd[r0 + 3 + k] = 0.5 * (t1[k] + t3[k]);
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ public: model terms */
+/*
+ * Assembled terms at state x: M (nq x nq), H (nq), J (nlam x nq), Jdqd (nlam), r (nlam).
+ * Any output pointer may be NULL. Returns 1.
+ */
+int am_terms(const Assembly *A, const double *x, double *M, double *H, double *J, double *Jdqd, double *r) {
+    int nq = A->nq;
+    if (M) memset(M, 0, sizeof(double) * nq * nq);
+    for (int m = 0; m < A->nmod; m++) {
+        Kin K;
+        kinematics(A, m, x, &K);
+        int o = A->qoff[m];
+        module_MH(A, m, &K, x + nq + o, (const double (*)[10])A->mod[m].inertia, 1,
+                  M ? M + o * nq + o : 0, nq, H ? H + o : 0);
+    }
+    if (J || Jdqd || r) constraints(A, x, r, J, Jdqd);
+    return 1;
+}
+
+/*
+ * Contribution of a unit inertial element (params el[10] about the origin of body `body` of
+ * module `mod`) to M and H: M_k (nq x nq), H_k (nq), zero outside the module's block.
+ */
+int am_element_terms(const Assembly *A, int mod, int body, const double *el, const double *x, double *Mk, double *Hk) {
+    int nq = A->nq, o = A->qoff[mod];
+    double in[MB][10];
+    memset(in, 0, sizeof(in));
+    memcpy(in[body], el, sizeof(double) * 10);
+    Kin K;
+    kinematics(A, mod, x, &K);
+    if (Mk) memset(Mk, 0, sizeof(double) * nq * nq);
+    if (Hk) memset(Hk, 0, sizeof(double) * nq);
+    module_MH(A, mod, &K, x + nq + o, (const double (*)[10])in, 1, Mk ? Mk + o * nq + o : 0, nq, Hk ? Hk + o : 0);
+    return 1;
+}
+
+/* World pose of every body: out[m][b] = R (9), p (3), 12 doubles each, modules in order. */
+int am_body_poses(const Assembly *A, const double *x, double *out) {
+    int k = 0;
+    for (int m = 0; m < A->nmod; m++) {
+        Kin K;
+        kinematics(A, m, x, &K);
+        for (int b = 0; b < A->mod[m].nb; b++) {
+            memcpy(out + 12 * k, K.R[b], sizeof(double) * 9);
+            memcpy(out + 12 * k + 9, K.p[b], sizeof(double) * 3);
+            k++;
+        }
+    }
+    return k;
+}
+
+/* Total mechanical energy: 0.5 q_dot^T M q_dot - sum_b m_b g . p_com,b */
+double am_energy(const Assembly *A, const double *x) {
+    int nq = A->nq;
+    double M[MQ * MQ];
+    am_terms(A, x, M, 0, 0, 0, 0);
+    const double *qd = x + nq;
+    double T = 0;
+    for (int i = 0; i < nq; i++)
+        for (int j = 0; j < nq; j++) T += 0.5 * qd[i] * M[i * nq + j] * qd[j];
+    double U = 0;
+    for (int m = 0; m < A->nmod; m++) {
+        Kin K;
+        kinematics(A, m, x, &K);
+        for (int b = 0; b < A->mod[m].nb; b++) {
+            const double *in = A->mod[m].inertia[b];
+            double hw[3];
+            m3v(K.R[b], in + 1, hw);
+            for (int k = 0; k < 3; k++) U -= A->gravity[k] * (in[0] * K.p[b][k] + hw[k]);
+        }
+    }
+    return T + U;
+}
+
+/* Generalised external force Q (nq) of the loads at state x. */
+static void gen_forces(const Assembly *A, const Loads *L, const double *x, double *Q) {
+    int nq = A->nq;
+    for (int i = 0; i < nq; i++) Q[i] = L->gen_force[i] - L->damping[i] * x[nq + i];
+    for (int m = 0; m < A->nmod; m++) {
+        if (!A->mod[m].floating) continue;
+        double R[9], p[3], fw[3];
+        base_pose(A, m, x, R, p, 0);
+        m3v(R, L->base_wrench_body[m] + 3, fw);
+        int o = A->qoff[m];
+        for (int k = 0; k < 3; k++) {
+            Q[o + k] += fw[k] + L->base_force_world[m][k];
+            Q[o + 3 + k] += L->base_wrench_body[m][k];
+        }
+    }
+}
+
+/* Cholesky factor of each module's block of M (in place, block diagonal, Eq 3). */
+static int factor_blocks(const Assembly *A, double *M) {
+    for (int m = 0; m < A->nmod; m++) {
+        int o = A->qoff[m];
+        if (!chol(M + o * A->nq + o, A->nv[m], A->nq)) return 0;
+    }
+    return 1;
+}
+static void solve_blocks(const Assembly *A, const double *L, double *b) {
+    for (int m = 0; m < A->nmod; m++) {
+        int o = A->qoff[m];
+        chol_solve(L + o * A->nq + o, A->nv[m], A->nq, b + o);
+    }
+}
+
+static void fwd_blocks(const Assembly *A, const double *L, double *b) {
+    int ld = A->nq;
+    for (int m = 0; m < A->nmod; m++) {
+        int o = A->qoff[m], n = A->nv[m];
+        const double *Lm = L + o * ld + o;
+        double *bm = b + o;
+        for (int i = 0; i < n; i++) {
+            double s = bm[i];
+            for (int k = 0; k < i; k++) s -= Lm[i * ld + k] * bm[k];
+            bm[i] = s / Lm[i * ld + i];
+        }
+    }
+}
+static void bwd_blocks(const Assembly *A, const double *L, double *b) {
+    int ld = A->nq;
+    for (int m = 0; m < A->nmod; m++) {
+        int o = A->qoff[m], n = A->nv[m];
+        const double *Lm = L + o * ld + o;
+        double *bm = b + o;
+        for (int i = n - 1; i >= 0; i--) {
+            double s = bm[i];
+            for (int k = i + 1; k < n; k++) s -= Lm[k * ld + i] * bm[k];
+            bm[i] = s / Lm[i * ld + i];
+        }
+    }
+}
+
+/*
+ * Constrained accelerations (Eq 5-6): q_ddot (nq) and lambda (nlam) at state x under loads L.
+ * With M = L L^T (block diagonal): Z = L^-1 J^T, Lambda_lambda = Z^T Z, u = L^-1 (H + Q),
+ * lambda = Lambda^-1 (b - Z^T u), q_ddot = L^-T (u + Z lambda), where
+ * b = -Jdot q_dot - 2 alpha J q_dot - beta^2 r (the Baumgarte form of r_lambda_ddot).
+ * Returns 0 if M or Lambda_lambda is not positive definite.
+ */
+int am_accel(const Assembly *A, const Loads *Ld, const double *x, double *qdd, double *lam) {
+    int nq = A->nq, nl = A->nlam;
+    double M[MQ * MQ], H[MQ], J[ML * MQ], Jd[ML], r[ML], Q[MQ];
+    am_terms(A, x, M, H, J, Jd, r);
+    gen_forces(A, Ld, x, Q);
+    if (!factor_blocks(A, M)) return 0;
+    for (int i = 0; i < nq; i++) qdd[i] = H[i] + Q[i];
+    fwd_blocks(A, M, qdd); /* u */
+    if (nl > 0) {
+        double Z[ML][MQ], Lam[ML * ML], rhs[ML];
+        for (int c = 0; c < nl; c++) {
+            memcpy(Z[c], J + c * nq, sizeof(double) * nq);
+            fwd_blocks(A, M, Z[c]);
+        }
+        const double *qd = x + nq;
+        for (int i = 0; i < nl; i++) {
+            double Jqd = 0, Zu = 0;
+            for (int k = 0; k < nq; k++) { Jqd += J[i * nq + k] * qd[k]; Zu += Z[i][k] * qdd[k]; }
+            rhs[i] = -Jd[i] - 2 * A->alpha * Jqd - A->beta * A->beta * r[i] - Zu;
+            for (int j = 0; j <= i; j++) {
+                double s = 0;
+                for (int k = 0; k < nq; k++) s += Z[i][k] * Z[j][k];
+                Lam[i * ML + j] = Lam[j * ML + i] = s;
+            }
+        }
+        if (!chol(Lam, nl, ML)) return 0;
+        chol_solve(Lam, nl, ML, rhs);
+        for (int c = 0; c < nl; c++)
+            for (int k = 0; k < nq; k++) qdd[k] += Z[c][k] * rhs[c];
+        if (lam) memcpy(lam, rhs, sizeof(double) * nl);
+    }
+    bwd_blocks(A, M, qdd);
+    return 1;
+}
+
+/* State derivative x_dot (Eq 6 with Eq 2 / 67 for the quaternions). */
+int am_deriv(const Assembly *A, const Loads *L, const double *x, double *xd, double *lam) {
+    int nq = A->nq;
+    memcpy(xd, x + nq, sizeof(double) * nq);
+    if (!am_accel(A, L, x, xd + nq, lam)) return 0;
+    for (int m = 0; m < A->nmod; m++) {
+        if (!A->mod[m].floating) continue;
+        const double *xi = x + 2 * nq + A->xioff[m];
+        const double *w = x + nq + A->qoff[m] + 3;
+        double pw[4] = {0, w[0], w[1], w[2]}, d[4];
+        qmul(xi, pw, d);
+        for (int k = 0; k < 4; k++) xd[2 * nq + A->xioff[m] + k] = 0.5 * d[k];
+    }
+    return 1;
+}
+
+/*
+ * Coordinate projection onto the constraint manifold (one Gauss-Newton step, M-weighted):
+ * dq = -M^-1 J^T Lambda^-1 r applied to positions (rotations as small body-frame rotations of the
+ * quaternions), then q_dot -= M^-1 J^T Lambda^-1 J q_dot.
+ */
+static int project(const Assembly *A, double *x) {
+    int nq = A->nq, nl = A->nlam;
+    if (nl == 0) return 1;
+    double M[MQ * MQ], J[ML * MQ], r[ML];
+    am_terms(A, x, M, 0, J, 0, r);
+    if (!factor_blocks(A, M)) return 0;
+    double Y[ML][MQ], Lam[ML * ML];
+    for (int c = 0; c < nl; c++) {
+        memcpy(Y[c], J + c * nq, sizeof(double) * nq);
+        solve_blocks(A, M, Y[c]);
+    }
+    for (int i = 0; i < nl; i++)
+        for (int j = 0; j < nl; j++) {
+            double s = 0;
+            for (int k = 0; k < nq; k++) s += J[i * nq + k] * Y[j][k];
+            Lam[i * ML + j] = s;
+        }
+    if (!chol(Lam, nl, ML)) return 0;
+    double y[ML], dq[MQ];
+    memcpy(y, r, sizeof(double) * nl);
+    chol_solve(Lam, nl, ML, y);
+    for (int k = 0; k < nq; k++) {
+        double s = 0;
+        for (int c = 0; c < nl; c++) s += Y[c][k] * y[c];
+        dq[k] = -s;
+    }
+    for (int m = 0; m < A->nmod; m++) {
+        int o = A->qoff[m];
+        int s = 0;
+        if (A->mod[m].floating) {
+            for (int k = 0; k < 3; k++) x[o + k] += dq[o + k];
+            double *xi = x + 2 * nq + A->xioff[m];
+            double dp[4] = {1.0, 0.5 * dq[o + 3], 0.5 * dq[o + 4], 0.5 * dq[o + 5]}, n[4];
+            qmul(xi, dp, n);
+            double nn = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] + n[3] * n[3]);
+            for (int k = 0; k < 4; k++) xi[k] = n[k] / nn;
+            s = 6;
+        }
+        for (int k = s; k < A->nv[m]; k++) x[o + k] += dq[o + k];
+    }
+    /* velocity projection at the corrected position */
+    am_terms(A, x, M, 0, J, 0, 0);
+    if (!factor_blocks(A, M)) return 0;
+    for (int c = 0; c < nl; c++) {
+        memcpy(Y[c], J + c * nq, sizeof(double) * nq);
+        solve_blocks(A, M, Y[c]);
+    }
+    for (int i = 0; i < nl; i++) {
+        double s = 0;
+        for (int k = 0; k < nq; k++) s += J[i * nq + k] * x[nq + k];
+        y[i] = s;
+        for (int j = 0; j < nl; j++) {
+            double t = 0;
+            for (int k = 0; k < nq; k++) t += J[i * nq + k] * Y[j][k];
+            Lam[i * ML + j] = t;
+        }
+    }
+    if (!chol(Lam, nl, ML)) return 0;
+    chol_solve(Lam, nl, ML, y);
+    for (int k = 0; k < nq; k++) {
+        double s = 0;
+        for (int c = 0; c < nl; c++) s += Y[c][k] * y[c];
+        x[nq + k] -= s;
+    }
+    return 1;
+}
+
+static void normalise_quats(const Assembly *A, double *x) {
+    for (int m = 0; m < A->nmod; m++) {
+        if (!A->mod[m].floating) continue;
+        double *xi = x + 2 * A->nq + A->xioff[m];
+        double n = sqrt(xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2] + xi[3] * xi[3]);
+        for (int k = 0; k < 4; k++) xi[k] /= n;
+    }
+}
+
+/*
+ * Advance x by nsub RK4 steps of size h under constant loads L (zero-order hold).
+ * lam (nlam, may be NULL) receives the constraint force at the final state.
+ * Returns 1 on success, 0 on a singular system or a non-finite state (x then holds the last good state).
+ */
+int am_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, double *lam) {
+    int n = 2 * A->nq + A->nxi;
+    double k1[2 * MQ + 4 * MM], k2[2 * MQ + 4 * MM], k3[2 * MQ + 4 * MM], k4[2 * MQ + 4 * MM], xt[2 * MQ + 4 * MM], x0[2 * MQ + 4 * MM];
+    for (int s = 0; s < nsub; s++) {
+        memcpy(x0, x, sizeof(double) * n);
+        if (!am_deriv(A, L, x, k1, 0)) return 0;
+        for (int i = 0; i < n; i++) xt[i] = x[i] + 0.5 * h * k1[i];
+        if (!am_deriv(A, L, xt, k2, 0)) return 0;
+        for (int i = 0; i < n; i++) xt[i] = x[i] + 0.5 * h * k2[i];
+        if (!am_deriv(A, L, xt, k3, 0)) return 0;
+        for (int i = 0; i < n; i++) xt[i] = x[i] + h * k3[i];
+        if (!am_deriv(A, L, xt, k4, 0)) return 0;
+        for (int i = 0; i < n; i++) xt[i] = x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+        normalise_quats(A, xt);
+        if (A->project && s == nsub - 1 && !project(A, xt)) return 0;
+        for (int i = 0; i < n; i++)
+            if (!isfinite(xt[i])) { memcpy(x, x0, sizeof(double) * n); return 0; }
+        memcpy(x, xt, sizeof(double) * n);
+    }
+    if (lam) {
+        double xd[2 * MQ + 4 * MM];
+        if (!am_deriv(A, L, x, xd, lam)) return 0;
+    }
+    return 1;
+}
+
+int am_sizeof_assembly(void) { return (int)sizeof(Assembly); }
+int am_sizeof_loads(void) { return (int)sizeof(Loads); }

@@ -1,0 +1,71 @@
+"""The ``mrs`` command line: one entry point, subcommands provided by the packages.
+
+    mrs fmu build | describe FMU      plant FMU (fmu_plant.cli)
+    mrs controller serve --listen ... the RD2 controller service (controller_service.cli)
+    mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (scenarios.runner)
+    mrs inspect LOG.tlog              MAVLink log inspection (scenarios.inspect)
+    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (scenarios.sweep)
+    mrs demo --out DIR                the paper's disturbed scenario end to end
+
+Library code raises; this module turns an error into one line on stderr and an exit code
+(2: bad input, 1: failure, 3: controller lost during a run).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> module providing add_parser(subparsers) and run(args) -> int
+_COMMANDS = {
+    "fmu": "fmu_plant.cli",
+    "controller": "controller_service.cli",
+    "run": "scenarios.runner_cli",
+    "inspect": "scenarios.inspect",
+    "sweep": "scenarios.sweep",
+    "report": "scenarios.report",
+    "demo": "scenarios.demo",
+}
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    parser = argparse.ArgumentParser(
+        prog="mrs",
+        description="mrs-cosim: HIL-style co-simulation of the RD2 robust adaptive controller on a "
+                    "constrained aerial manipulator (plant FMU + controller service over MAVLink 2).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    handlers = {}
+    for name, modname in _COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name == modname:
+                continue  # not built yet
+            raise
+        mod.add_parser(sub)
+        handlers[name] = mod.run
+    return parser, handlers
+
+
+def main(argv=None) -> int:
+    parser, handlers = build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 2
+    try:
+        return int(handlers[args.command](args) or 0)
+    except KeyboardInterrupt:
+        print("mrs: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, KeyError, TypeError) as exc:
+        print(f"mrs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
+        print(f"mrs {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
