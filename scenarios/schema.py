@@ -40,7 +40,7 @@ from pydantic import (
     ValidationInfo,
     field_validator,
 )
-from pydantic_core import PydanticCustomError
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from interfaces.contract import (
     BY_NAME,
@@ -59,6 +59,8 @@ __all__ = [
     "apply_overrides", "read_yaml", "validate_with_lines", "json_schema", "json_schema_text",
     "export_json_schema", "DEFAULT_FMU", "SEED_MAX",
 ]
+
+Loc = tuple  # a key path: tuple[str | int, ...]
 
 DEFAULT_FMU = "build/AerialManipulator.fmu"
 SEED_MAX = 2**63 - 1
@@ -92,6 +94,23 @@ def _check(message: str, at: tuple = (), **ctx: Any) -> PydanticCustomError:
     """
     return PydanticCustomError("mrs_check", message.format(**ctx),
                                {"at": tuple(at)})
+
+
+def _with_extra_errors(handler: Any, value: Any, extra: list[tuple[Loc, str]], title: str) -> Any:
+    """Run a wrap validator's ``handler`` and raise its errors together with ``extra``
+    ((loc, message) pairs relative to the field), so that none hides another."""
+    try:
+        out = handler(value)
+        errors: list[dict] = []
+    except ValidationError as e:
+        out, errors = None, e.errors()
+    if not errors and not extra:
+        return out
+    details = [InitErrorDetails(type=PydanticCustomError(e["type"], e["msg"], e.get("ctx") or {}),
+                                loc=tuple(e["loc"]), input=e["input"]) for e in errors]
+    details += [InitErrorDetails(type=PydanticCustomError("mrs_check", msg, {}), loc=tuple(loc),
+                                 input=value) for loc, msg in extra]
+    raise ValidationError.from_exception_data(title, details)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -141,20 +160,24 @@ class PlantConfig(_Strict):
         "Overrides of the initial state x(0) by state name (contract units). Absent entries "
         "keep paper Table 2: zeros and identity quaternions."))
 
-    @field_validator("parameters")
+    @field_validator("parameters", mode="wrap")
     @classmethod
-    def _parameter_ranges(cls, v: dict[str, float]) -> dict[str, float]:
-        for name, value in v.items():
-            if name in _PHYS_POSITIVE and not value > 0:
-                raise _check("{name} must be > 0, got {value}", at=(name,), name=name, value=value)
-            if name in _PHYS_NONNEGATIVE and not value >= 0:
-                raise _check("{name} must be >= 0, got {value}", at=(name,), name=name, value=value)
-        lo = v.get("thrust_min", _PHYS_DEFAULTS["thrust_min"])
-        hi = v.get("thrust_max", _PHYS_DEFAULTS["thrust_max"])
-        if not lo < hi:
-            key = "thrust_min" if "thrust_min" in v else "thrust_max"
-            raise _check("thrust_min ({lo}) must be below thrust_max ({hi})", at=(key,), lo=lo, hi=hi)
-        return v
+    def _parameter_ranges(cls, v: Any, handler: Any) -> dict[str, float]:
+        # Wrap, so that range errors are reported together with unknown-name errors.
+        extra: list[tuple[Loc, str]] = []
+        if isinstance(v, dict):
+            num = {k: x for k, x in v.items() if isinstance(x, (int, float)) and not isinstance(x, bool)}
+            for name, value in num.items():
+                if name in _PHYS_POSITIVE and not value > 0:
+                    extra.append(((name,), f"{name} must be > 0, got {value}"))
+                elif name in _PHYS_NONNEGATIVE and not value >= 0:
+                    extra.append(((name,), f"{name} must be >= 0, got {value}"))
+            lo = num.get("thrust_min", _PHYS_DEFAULTS["thrust_min"])
+            hi = num.get("thrust_max", _PHYS_DEFAULTS["thrust_max"])
+            if not lo < hi:
+                key = "thrust_min" if "thrust_min" in num else "thrust_max"
+                extra.append(((key,), f"thrust_min ({lo}) must be below thrust_max ({hi})"))
+        return _with_extra_errors(handler, v, extra, "parameters")
 
     @field_validator("variables")
     @classmethod
@@ -519,9 +542,6 @@ class ScenarioError(ValueError):
 # ----------------------------------------------------------------------------------------------
 # YAML with line numbers
 # ----------------------------------------------------------------------------------------------
-Loc = tuple  # tuple[str | int, ...]
-
-
 def _plain(node: Any, path: Loc, lines: dict[Loc, int]) -> Any:
     """Convert a ruamel round-trip tree to plain Python, recording each node's 1-based line."""
     from ruamel.yaml.comments import CommentedMap, CommentedSeq
@@ -609,12 +629,36 @@ def _split_key(key: str) -> Optional[Loc]:
     return tuple(int(p) if p.isdigit() else p for p in key.split("."))
 
 
-def apply_overrides(data: Any, overrides: Optional[dict[str, Any]]) -> tuple[Any, dict[Loc, str], list[tuple[str, str]]]:
+def _default_at(model: Optional[type[BaseModel]], path: Loc) -> Any:
+    """The model's default value (plain data) at a key path, or None."""
+    value: Any = None
+    tp: Any = model
+    for seg in path:
+        tp = _strip_type(tp)
+        if isinstance(value, BaseModel):
+            value = value.model_dump()
+        if isinstance(tp, type) and issubclass(tp, BaseModel) and isinstance(seg, str) and seg in tp.model_fields:
+            f = tp.model_fields[seg]
+            value = f.get_default(call_default_factory=True) if value is None else value.get(seg)
+            tp = f.annotation
+        elif isinstance(value, list) and isinstance(seg, int) and seg < len(value):
+            value, tp = value[seg], None
+        else:
+            return None
+    if isinstance(value, BaseModel):
+        value = value.model_dump()
+    return copy.deepcopy(value) if isinstance(value, (dict, list)) else None
+
+
+def apply_overrides(data: Any, overrides: Optional[dict[str, Any]],
+                    model: Optional[type[BaseModel]] = None) -> tuple[Any, dict[Loc, str], list[tuple[str, str]]]:
     """Apply dotted-key overrides to a (copied) plain data tree.
 
     Returns (new data, {key path: override key}, [(override key, problem)]) where a problem is a
     key that cannot be applied (malformed, or it walks through a scalar / off a list).
-    Missing intermediate mappings are created. Integer segments index lists ("controller.k.0").
+    Missing intermediate nodes are created: a list from ``model``'s default (so
+    ``controller.k.1`` edits the default k), anything else as an empty mapping. Integer segments index
+    lists (``controller.k.0``).
     """
     data = copy.deepcopy(data)
     applied: dict[Loc, str] = {}
@@ -638,7 +682,10 @@ def apply_overrides(data: Any, overrides: Optional[dict[str, Any]]) -> tuple[Any
                 if last:
                     cur[seg] = _plain_value(value)
                 else:
-                    cur = cur.setdefault(seg, {})
+                    if seg not in cur:
+                        default = _default_at(model, path[:i + 1])
+                        cur[seg] = default if isinstance(default, list) else {}
+                    cur = cur[seg]
             elif isinstance(cur, list) and isinstance(seg, int):
                 if seg >= len(cur):
                     problems.append((key, f"index {seg} is out of range: {where} has {len(cur)} items"))
@@ -751,6 +798,15 @@ def _dotted(loc: Loc) -> str:
     return ".".join(str(s) for s in loc)
 
 
+def _file_problem_keys(model: type[BaseModel], data: Any, filename: str, lines: dict[Loc, int]) -> set[tuple[str, str]]:
+    """(path, message) of the problems the file has without any override."""
+    try:
+        validate_with_lines(model, data, filename, lines)
+    except ScenarioError as e:
+        return {(p.path, p.message) for p in e.problems}
+    return set()
+
+
 def validate_with_lines(model: type[BaseModel], data: Any, filename: str, lines: dict[Loc, int],
                         overrides: Optional[dict[str, Any]] = None) -> BaseModel:
     """Apply ``overrides`` to ``data``, validate with ``model`` and raise one ScenarioError
@@ -760,7 +816,8 @@ def validate_with_lines(model: type[BaseModel], data: Any, filename: str, lines:
     if not isinstance(data, dict):
         raise ScenarioError([Problem(filename, lines.get((), 1), "",
                                      f"the file must be a mapping of keys, not a {type(data).__name__}")])
-    data, applied, override_problems = apply_overrides(data, overrides)
+    original = data
+    data, applied, override_problems = apply_overrides(data, overrides, model)
     problems = [Problem(filename, None, key, msg, override=key) for key, msg in override_problems]
     try:
         result = model.model_validate(data)
@@ -777,6 +834,14 @@ def validate_with_lines(model: type[BaseModel], data: Any, filename: str, lines:
                     break
             line = None if over is not None else _line_for(loc, lines)
             found.append((line or 0, order, Problem(filename, line, _dotted(loc), message, override=over)))
+        if applied and any(p.override is None for *_, p in found):
+            # A cross-field check can fail at a file location because of an override (e.g.
+            # law: adaptive_pid overridden while the file sets c_w): blame all the overrides.
+            in_file = _file_problem_keys(model, original, filename, lines)
+            blame = ", ".join(applied.values())
+            found = [(ln, o, p if p.override is not None or (p.path, p.message) in in_file
+                      else Problem(p.file, p.line, p.path, p.message, override=blame))
+                     for ln, o, p in found]
         found.sort(key=lambda t: (t[2].override is not None, t[0], t[1]))
         problems.extend(p for *_, p in found)
         raise ScenarioError(problems) from None
