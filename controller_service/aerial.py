@@ -1,0 +1,422 @@
+"""RD2 on the aerial manipulator (paper Sec. 4.1, spec section 3): multi-loop and fully actuated.
+
+Multi-loop (Fig 3): the outer loop ``y1 = [rho1, delta]``, ``u1 = [u_vf (world force at the UAV
+COM), u_tau]`` gives the virtual force, hence the attitude reference (with the yaw reference); the
+inner loop ``y2 = [z, delta, xi_err]``, ``u2 = [u_f, u_tau]`` computes the rotor thrusts and joint
+torques. Only the outer loop drives the parameter update (spec 3.0). Fully actuated (Fig 8):
+``y = [rho1, xi_err, delta]``, ``u = [u_vf, u_vtau (body torque, Jacobian of w_1tau), u_tau]``.
+
+The law is a pure step: ``step(t, x, state) -> (command, new_state)`` with everything it remembers
+in :class:`ControllerState`; no sockets, no clocks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+from dynamics import aerial_manipulator as am
+from dynamics.modules import PlantParams, theta_elements
+from dynamics.quaternion import qconj, qmul, skew, to_matrix
+from interfaces.contract import N_Q
+
+from .rd2 import LoopGains, LoopModel, DesignError, loop_law, project_box, solve_s_W, constrained_inverse
+from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, body_rate_and_accel, limit_tilt
+
+# index sets of q / q_dot (interfaces.contract order)
+I_RHO1 = np.arange(0, 3)
+I_OMEGA1 = np.arange(3, 6)
+I_DELTA = np.arange(12, 15)
+
+FLAG_SATURATED = 1 << 0
+FLAG_PROJECTED = 1 << 1
+FLAG_BOUND_EXCEEDED = 1 << 2
+FLAG_FROZEN = 1 << 3
+FLAG_TILT_LIMITED = 1 << 4
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """All options of the controller (defaults: Table 2 and spec section 3)."""
+
+    variant: str = "underactuated"          # "underactuated" (multi-loop) | "fully_actuated"
+    law: str = "rd2"                        # "rd2" | "adaptive_pid" (c_w = 0) | "pd" (Eq 10)
+    rate_hz: float = 200.0
+    c_w: float = 0.1
+    c1: float = 2.0
+    k: tuple = (0.1, 0.75, 0.05, 0.05, 0.25)
+    K1_diag: tuple = (2.0,) * 6
+    K2_diag: tuple = (2.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0)
+    K_fa_diag: tuple = (2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 2.0, 2.0, 2.0)
+    C_R1_scale: float = 1.5
+    C_R2_scale: float = 1.5
+    C_R_scale: float = 1.0
+    Gamma_diag: tuple = (5.0, 50.0, 50.0, 5.0e4)
+    theta_hat0: tuple = (0.0, 0.0, 0.0, 0.0)
+    adaptation: str = "projection"          # "projection" | "literal" | "off"
+    theta_bounds: tuple = ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
+    attitude_reference_derivative: str = "analytic"  # "analytic" | "filtered" | "raw"
+    filter_tau_s: float = 0.02
+    max_tilt_rad: float = 0.6                # attitude-reference tilt limit (choice, ~34 deg)
+    min_lift_fraction: float = 0.3           # f_z >= this * weight in the attitude reference
+    sampling_bound: float = 0.95
+    c_w_design: float = 0.2
+    s_W: Optional[float] = None             # override the computed scale
+    a_A: tuple = (2.0, 0.5, 1.0)
+    omega_c: tuple = (0.5, 1.0, 1.5)
+
+    @property
+    def h(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def effective_c_w(self) -> float:
+        return 0.0 if self.law in ("adaptive_pid", "pd") else self.c_w
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ControllerParams":
+        names = set(cls.__dataclass_fields__)
+        bad = [k for k in d if k not in names]
+        if bad:
+            raise ValueError(f"unknown controller option(s): {', '.join(bad)}")
+        conv = {}
+        for k, v in d.items():
+            if isinstance(v, list):
+                v = tuple(tuple(e) if isinstance(e, list) else e for e in v)
+            conv[k] = v
+        return cls(**conv)
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """What the law remembers between samples."""
+
+    e_I1: np.ndarray
+    e_I2: np.ndarray
+    theta_hat: np.ndarray
+    wd_ref_prev: np.ndarray
+    xi_ref_prev: Optional[np.ndarray] = None
+    w_ref_prev: Optional[np.ndarray] = None
+    w_ref_f: Optional[np.ndarray] = None
+    wd_ref_f: Optional[np.ndarray] = None
+    u_prev: Optional[np.ndarray] = None
+    k: int = 0
+
+
+@dataclass
+class Telemetry:
+    """What one step reports (besides the command)."""
+
+    position_error: np.ndarray
+    joint_error: np.ndarray
+    attitude_error: np.ndarray
+    theta_hat: np.ndarray
+    s_W: float
+    hg: float
+    flags: int
+    xi_ref: np.ndarray
+    u_vf: np.ndarray
+
+
+def _att_error(xi: np.ndarray, xi_r: np.ndarray, w: np.ndarray, w_r: np.ndarray, wd_r: np.ndarray):
+    """y = vec(q_e), q_e = conj(xi_r) (x) xi (w_e >= 0): y, y_dot, J_h (wrt omega body), b_h."""
+    qe = qmul(qconj(xi_r), xi)
+    if qe[0] < 0:
+        qe = -qe
+    pw = np.array([0.0, *w])
+    pwr = np.array([0.0, *w_r])
+    qe_d = 0.5 * qmul(qe, pw) - 0.5 * qmul(pwr, qe)
+    Jh = 0.5 * (qe[0] * np.eye(3) + skew(qe[1:]))
+    b = (0.5 * qmul(qe_d, pw) - 0.5 * qmul(np.array([0.0, *wd_r]), qe) - 0.5 * qmul(pwr, qe_d))[1:]
+    return qe[1:], qe_d[1:], Jh, b
+
+
+def desaturate(u_f: np.ndarray, lo: float, hi: float):
+    """Rotor thrusts within [lo, hi] keeping the body torques when possible (torque priority).
+
+    u_f = c 1 + d with d the differential part (zero sum, all three torques): first the collective c
+    is shifted into the feasible band; if the spread of d exceeds the band, d is scaled down to fit
+    (yaw last is not singled out: all torques scale together). Standard multirotor mixer
+    desaturation (e.g. Faessler, Falanga & Scaramuzza, IEEE RA-L 2017, Sec. III). Returns the thrusts
+    and the number of rotors whose original command was outside the band.
+    """
+    nsat = int(np.count_nonzero((u_f < lo) | (u_f > hi)))
+    if nsat == 0:
+        return u_f, 0
+    c = float(np.mean(u_f))
+    d = u_f - c
+    span = float(d.max() - d.min())
+    band = hi - lo
+    if span > band:
+        d = d * (band / span)
+    c = min(max(c, lo - d.min()), hi - d.max())
+    return np.clip(c + d, lo, hi), nsat
+
+
+class AerialManipulatorLaw:
+    """The RD2 law configured for the aerial manipulator. Immutable after construction."""
+
+    def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None):
+        self.p = params
+        self.plant = plant or PlantParams()
+        if params.variant not in ("underactuated", "fully_actuated"):
+            raise ValueError(f"controller.variant = {params.variant!r}: expected 'underactuated' or 'fully_actuated'")
+        if params.law not in ("rd2", "adaptive_pid", "pd"):
+            raise ValueError(f"controller.law = {params.law!r}: expected 'rd2', 'adaptive_pid' or 'pd'")
+        if params.adaptation not in ("projection", "literal", "off"):
+            raise ValueError(f"controller.adaptation = {params.adaptation!r}: expected 'projection', 'literal' or 'off'")
+        if params.attitude_reference_derivative not in ("analytic", "filtered", "raw"):
+            raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
+        self.asm = am.nominal_assembly(self.plant, projection=False)
+        self.elements = theta_elements(self.plant)
+        self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
+        self.h = params.h
+        self.cw = params.effective_c_w()
+        self.Gamma_inv = np.diag(1.0 / np.asarray(params.Gamma_diag, float))
+        self.bounds = np.asarray(params.theta_bounds, float)
+        self.m_nominal = sum(b.inertia[0] for mod in self.asm.modules for b in mod.bodies)
+        s = params.C_R_scale
+        if params.variant == "underactuated":
+            self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw, params.c1)
+            self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K2_diag)), s * params.C_R2_scale * np.eye(7), self.cw, params.c1)
+        else:
+            self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K_fa_diag)), s * params.C_R1_scale * np.eye(9), self.cw, params.c1)
+            self.g2 = None
+        # constant selectors
+        nq = self.asm.nq
+        self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
+        self.S_xy = np.zeros((2, nq)); self.S_xy[0, 0] = self.S_xy[1, 1] = 1.0
+        self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, 0:3] = np.eye(3); self.JuT1[I_DELTA, 3:6] = np.eye(3)
+        self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, 0:3] = np.eye(3); self.JuT_fa[I_OMEGA1, 3:6] = np.eye(3); self.JuT_fa[I_DELTA, 6:9] = np.eye(3)
+        self.s_W = float(params.s_W) if params.s_W is not None else self._design_s_W()
+        self.W = am.paper_W(self.s_W)
+
+    # ------------------------------------------------------------------ design
+    def _design_s_W(self) -> float:
+        """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=
+        sampling_bound at the initial configuration for c_w_design (the largest c_w of the study)."""
+        cw = max(self.p.c_w_design, self.cw)
+        if cw == 0:
+            return 1.0
+        x = self.asm.initial_state()
+        th = np.asarray(self.p.theta_hat0, float)
+        M, H, J, Jd, _ = self._model(x, th)
+        MinvPhi, _ = constrained_inverse(np.linalg.inv(M), J)
+        out = []
+        for Jh, g in self._design_outputs():
+            out.append(solve_s_W(lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s), g, cw, self.h, self.p.sampling_bound))
+        return min(out)
+
+    def _design_outputs(self):
+        nq = self.asm.nq
+        if self.p.variant == "underactuated":
+            J1 = np.zeros((6, nq)); J1[0:3, I_RHO1] = np.eye(3); J1[3:6, I_DELTA] = np.eye(3)
+            J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = 0.5 * np.eye(3)
+            return [(J1, self.g1), (J2, self.g2)]
+        J = np.zeros((9, nq)); J[0:3, I_RHO1] = np.eye(3); J[3:6, I_OMEGA1] = 0.5 * np.eye(3); J[6:9, I_DELTA] = np.eye(3)
+        return [(J, self.g1)]
+
+    def _model(self, x, theta):
+        """M, H (at theta for certainty equivalence, nominal for the literal form), J, Jd, r; and regressor."""
+        M, H, J, Jd, r = self.asm.terms(x)
+        self._Mk = np.zeros((len(self.elements), self.asm.nq, self.asm.nq))
+        self._Hk = np.zeros((self.asm.nq, len(self.elements)))
+        for i, (mod, el) in enumerate(self.elements):
+            Mk, Hk = self.asm.element_terms(mod, el, x)
+            self._Mk[i] = Mk
+            self._Hk[:, i] = Hk
+        if self.p.adaptation != "literal":
+            M = M + np.einsum("k,kij->ij", theta, self._Mk)
+            H = H + self._Hk @ theta
+        return M, H, J, Jd, r
+
+    # ------------------------------------------------------------------ state
+    def initial_state(self) -> ControllerState:
+        n1 = 6 if self.p.variant == "underactuated" else 9
+        return ControllerState(e_I1=np.zeros(n1), e_I2=np.zeros(7), theta_hat=np.asarray(self.p.theta_hat0, float).copy(),
+                               wd_ref_prev=np.zeros(3))
+
+    # ------------------------------------------------------------------ the law
+    def step(self, t: float, x: np.ndarray, state: ControllerState):
+        """One sample: (command u (7 underactuated: [u_f, u_tau]; 9 fully actuated), new state, Telemetry)."""
+        x = np.asarray(x, float)
+        if x.shape != (38,) or not np.all(np.isfinite(x)):
+            raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
+        if self.p.variant == "fully_actuated":
+            return self._step_fa(t, x, state)
+        return self._step_ua(t, x, state)
+
+    def _step_ua(self, t, x, st: ControllerState):
+        p, h = self.p, self.h
+        nq = N_Q
+        q, qd = x[:nq], x[nq:2 * nq]
+        xi1 = x[30:34]
+        th = st.theta_hat
+        M, H, J, Jd, _ = self._model(x, th)
+        Minv = np.linalg.inv(M)
+        literal = p.adaptation == "literal"
+        rp = self.ref.position(t, 4)
+        rj = self.ref.joints(t, 2)
+        ryaw = self.ref.yaw(t, 2)
+        zero3 = np.zeros(3)
+        # ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]
+        J1 = np.zeros((6, nq)); J1[0:3, I_RHO1] = np.eye(3); J1[3:6, I_DELTA] = np.eye(3)
+        m1 = LoopModel(Minv, H, J, Jd, self.JuT1, J1, np.zeros(6), self.S_omega1, st.wd_ref_prev,
+                       self._Hk, self._Mk, self.W)
+        y1 = np.concatenate([q[I_RHO1], q[I_DELTA]])
+        yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
+        r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
+        eP1, eD1 = y1 - r1, yd1 - rd1
+        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw)
+        u_vf = res1.u[0:3]
+        # ---------------- attitude reference from the yaw reference and the thrust direction of
+        # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
+        # acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
+        # feed the measured attitude back into its own reference (docs/controller.md).
+        mhat = self.m_nominal + th[0] + th[1] + th[2]
+        g = self.plant.gravity
+        f_raw = mhat * (rp[2] + res1.psi_2[0:3] + np.array([0.0, 0.0, g]))
+        limiter = lambda v: limit_tilt(v, p.max_tilt_rad, p.min_lift_fraction * mhat * g)
+        f_cmd = limiter(f_raw)
+        tilt_limited = bool(np.any(np.abs(f_cmd - f_raw) > 1e-12))
+        e1 = np.concatenate([st.e_I1, eP1, eD1])
+        mode = p.attitude_reference_derivative
+        new = {}
+        if mode == "analytic":
+            n = 6
+            A_cl = np.zeros((3 * n, 3 * n))
+            A_cl[0:n, n:2 * n] = np.eye(n); A_cl[n:2 * n, 2 * n:] = np.eye(n); A_cl[2 * n:, :] = res1.Kpsi
+            # e1_dot with the measured e_P, e_D and, for the position rows, the acceleration of
+            # Eq 70 from the measured attitude and the thrust applied over the last period
+            # (Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
+            ideal = A_cl @ e1
+            T_prev = float(np.sum(st.u_prev[0:4])) if st.u_prev is not None else mhat * g
+            acc = to_matrix(xi1)[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
+            de = ideal.copy()
+            de[12:15] = acc - rp[2]
+            psi_d = res1.Kpsi @ de
+            dde = A_cl @ de
+            dde[12:15] = psi_d[0:3]
+            psi_dd = res1.Kpsi @ dde
+            fd = mhat * (rp[3] + psi_d[0:3])
+            fdd = mhat * (rp[4] + psi_dd[0:3])
+            xi_r, w_r, wd_r = analytic_attitude_reference(f_raw, fd, fdd, ryaw, limiter=limiter)
+        else:
+            xi_r = attitude_from_force(f_cmd, ryaw[0])
+            if st.xi_ref_prev is None:
+                w_raw, wd_raw = np.zeros(3), np.zeros(3)
+            else:
+                xp = st.xi_ref_prev if np.dot(st.xi_ref_prev, xi_r) >= 0 else -st.xi_ref_prev
+                w_raw = 2 * qmul(qconj(xp), xi_r)[1:] / h
+                wd_raw = (w_raw - st.w_ref_prev) / h if st.w_ref_prev is not None else np.zeros(3)
+            new["xi_ref_prev"], new["w_ref_prev"] = xi_r, w_raw
+            if mode == "raw":
+                w_r, wd_r = w_raw, wd_raw
+            else:
+                a = h / (p.filter_tau_s + h)
+                w_r = w_raw if st.w_ref_f is None else st.w_ref_f + a * (w_raw - st.w_ref_f)
+                wd_r = wd_raw if st.wd_ref_f is None else st.wd_ref_f + a * (wd_raw - st.wd_ref_f)
+                new["w_ref_f"], new["wd_ref_f"] = w_r, wd_r
+        # ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau]
+        ya, yda, Ja, ba = _att_error(xi1, xi_r, qd[I_OMEGA1], w_r, wd_r)
+        J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = Ja
+        b2 = np.concatenate([[0.0], zero3, ba])
+        # Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration
+        rho_dd_z = rp[2, 2] + res1.psi_2[2]
+        fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
+        qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
+        m2 = LoopModel(Minv, H, J, Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
+                       self._Hk, self._Mk, self.W)
+        y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
+        yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
+        r2 = np.concatenate([[rp[0, 2]], rj[0], zero3]); rd2 = np.concatenate([[rp[1, 2]], rj[1], zero3])
+        rdd2 = np.concatenate([[rp[2, 2]], rj[2], zero3])
+        eP2, eD2 = y2 - r2, yd2 - rd2
+        res2 = loop_law(m2, self.g2, st.e_I2, eP2, eD2, rdd2, th, self.Gamma_inv, h, literal, self.cw)
+        u = res2.u.copy()
+        if p.law == "pd":
+            u = self._pd(m2, res2, eP2, eD2)
+        u_f_sat, nsat = desaturate(u[0:4], self.plant.thrust_min, self.plant.thrust_max)
+        u[0:4] = u_f_sat
+        flags = FLAG_SATURATED if nsat else 0
+        # ---------------- integrals and parameter update (outer loop only), frozen while saturated
+        eI1, eI2, th_new = st.e_I1, st.e_I2, th
+        if tilt_limited:
+            flags |= FLAG_TILT_LIMITED
+        if nsat == 0 and not tilt_limited and p.law != "pd":
+            eI1 = st.e_I1 + h * eP1
+            eI2 = st.e_I2 + h * eP2
+            if p.adaptation != "off":
+                th_new = th + h * res1.theta_dot
+                if p.adaptation == "projection":
+                    th_new, proj = project_box(th_new, self.bounds)
+                    if proj:
+                        flags |= FLAG_PROJECTED
+        elif nsat or tilt_limited:
+            flags |= FLAG_FROZEN
+        hg = max(res1.hg, res2.hg)
+        if hg > 1.0:
+            flags |= FLAG_BOUND_EXCEEDED
+        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), k=st.k + 1, **new)
+        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf)
+        return u, new_state, tel
+
+    def _pd(self, m: LoopModel, res, eP, eD):
+        """Model-based PD of Eq 10 with the RD2 loop's gains at c_w = 0 and no integral/adaptation:
+        K_P = c1 R^-1 K^T K k_p, K_D = c1 R^-1 K^T K (docs/controller.md)."""
+        B = -self.p.c1 * self.g2.base_Rinv @ self.g2.KK
+        psi = B @ (self.g2.k[1] * eP + eD)
+        return res.u_f + res.Lam_u_dag @ psi
+
+    def _step_fa(self, t, x, st: ControllerState):
+        p, h = self.p, self.h
+        nq = N_Q
+        q, qd = x[:nq], x[nq:2 * nq]
+        th = st.theta_hat
+        M, H, J, Jd, _ = self._model(x, th)
+        Minv = np.linalg.inv(M)
+        rp = self.ref.position(t, 2)
+        rj = self.ref.joints(t, 2)
+        w1 = self.p.omega_c[0]
+        xi_r = np.array([np.cos(0.5 * w1 * t), 0.0, 0.0, np.sin(0.5 * w1 * t)])  # roll = pitch = 0, yaw = w1 t
+        w_r, wd_r = np.array([0.0, 0.0, w1]), np.zeros(3)
+        ya, yda, Ja, ba = _att_error(x[30:34], xi_r, qd[I_OMEGA1], w_r, wd_r)
+        Jh = np.zeros((9, nq)); Jh[0:3, I_RHO1] = np.eye(3); Jh[3:6, I_OMEGA1] = Ja; Jh[6:9, I_DELTA] = np.eye(3)
+        bh = np.concatenate([np.zeros(3), ba, np.zeros(3)])
+        m = LoopModel(Minv, H, J, Jd, self.JuT_fa, Jh, bh, np.zeros((0, nq)), np.zeros(0), self._Hk, self._Mk, self.W)
+        y = np.concatenate([q[I_RHO1], ya, q[I_DELTA]])
+        yd = np.concatenate([qd[I_RHO1], yda, qd[I_DELTA]])
+        z3 = np.zeros(3)
+        r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
+        eP, eD = y - r, yd - rd
+        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw)
+        flags = 0
+        th_new = th
+        if p.adaptation != "off":
+            th_new = th + h * res.theta_dot
+            if p.adaptation == "projection":
+                th_new, proj = project_box(th_new, self.bounds)
+                flags |= FLAG_PROJECTED if proj else 0
+        if res.hg > 1.0:
+            flags |= FLAG_BOUND_EXCEEDED
+        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1)
+        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3])
+        return res.u, new_state, tel
+
+
+def step(t: float, measurement: np.ndarray, reference, controller_state: ControllerState, params: ControllerParams):
+    """The pure form of the law: (command, new controller state). ``reference`` is unused (the
+    paper's reference generator is part of params); kept for the signature of conventions.md."""
+    law = _law_cache(params)
+    u, s, _ = law.step(t, measurement, controller_state)
+    return u, s
+
+
+_CACHE: dict = {}
+
+
+def _law_cache(params: ControllerParams) -> AerialManipulatorLaw:
+    law = _CACHE.get(params)
+    if law is None:
+        law = _CACHE[params] = AerialManipulatorLaw(params)
+    return law

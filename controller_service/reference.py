@@ -1,0 +1,111 @@
+"""Reference trajectories (paper Sec. 4.1, spec 3.1) and the attitude reference of the multi-loop law.
+
+``PaperReference(t)`` returns the position, yaw and joint references with analytic time derivatives
+up to the fourth (the attitude-reference derivatives need the jerk and snap of the position).
+
+The attitude reference (roll, pitch) follows from the outer loop's virtual COM force and the yaw
+reference: the body z axis along the force, ZYX Euler angles, then a quaternion (paper Sec. 4.1).
+Its body rate and acceleration come from one of three methods (docs/controller.md):
+``analytic`` (default; the force is propagated along the ideal closed-loop error dynamics of the
+outer loop and the analytic reference, then the closed-form attitude map is differentiated),
+``filtered`` (differencing with a first-order filter, spec 3.0 rule 2) and ``raw`` (the paper's
+numerical double differencing; unstable on this plant at 200 Hz, kept for reproduction).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynamics.quaternion import from_euler_zyx, qconj, qmul
+
+
+@dataclass(frozen=True)
+class PaperReference:
+    """r_x = a1(cos w1 t - 0.5 sin w2 t), r_y = a1(sin w1 t - 0.5 sin w2 t), r_z = a2 sin w2 t,
+    r_yaw = w1 t, r_delta1 = w3 t, r_delta2 = r_delta3 = a3 sin w2 t (a3: spec 3.1 reading)."""
+
+    a_A: tuple = (2.0, 0.5, 1.0)
+    omega_c: tuple = (0.5, 1.0, 1.5)
+
+    def position(self, t: float, order: int = 4) -> np.ndarray:
+        """(order+1) x 3: r_rho and its derivatives."""
+        a1, a2, _ = self.a_A
+        w1, w2, _ = self.omega_c
+        out = np.zeros((order + 1, 3))
+        for n in range(order + 1):
+            out[n, 0] = a1 * (_dcos(w1, t, n) - 0.5 * _dsin(w2, t, n))
+            out[n, 1] = a1 * (_dsin(w1, t, n) - 0.5 * _dsin(w2, t, n))
+            out[n, 2] = a2 * _dsin(w2, t, n)
+        return out
+
+    def joints(self, t: float, order: int = 2) -> np.ndarray:
+        """(order+1) x 3: r_delta and its derivatives."""
+        _, _, a3 = self.a_A
+        w1, w2, w3 = self.omega_c
+        out = np.zeros((order + 1, 3))
+        out[0, 0] = w3 * t
+        if order >= 1:
+            out[1, 0] = w3
+        for n in range(order + 1):
+            out[n, 1] = out[n, 2] = a3 * _dsin(w2, t, n)
+        return out
+
+    def yaw(self, t: float, order: int = 2) -> np.ndarray:
+        w1 = self.omega_c[0]
+        return np.array([w1 * t, w1, 0.0, 0.0, 0.0][: order + 1])
+
+
+def _dsin(w, t, n):
+    return w ** n * np.sin(w * t + n * np.pi / 2)
+
+
+def _dcos(w, t, n):
+    return w ** n * np.cos(w * t + n * np.pi / 2)
+
+
+def attitude_from_force(f: np.ndarray, yaw: float) -> np.ndarray:
+    """Quaternion whose body z axis is along f, with ZYX yaw ``yaw`` (roll, pitch from f)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    fp = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1], f[2]])  # Rz(yaw)^T f
+    pitch = np.arctan2(fp[0], fp[2])
+    roll = np.arctan2(-fp[1], np.hypot(fp[0], fp[2]))
+    return from_euler_zyx(roll, pitch, yaw)
+
+
+def body_rate_and_accel(xi_m, xi_0, xi_p, d: float):
+    """Body rate and acceleration from three samples of a smooth quaternion path at -d, 0, +d."""
+    if np.dot(xi_m, xi_0) < 0:
+        xi_m = -xi_m
+    if np.dot(xi_p, xi_0) < 0:
+        xi_p = -xi_p
+    xd = (xi_p - xi_m) / (2 * d)
+    xdd = (xi_p - 2 * xi_0 + xi_m) / (d * d)
+    w = 2 * qmul(qconj(xi_0), xd)[1:]
+    wd = 2 * (qmul(qconj(xd), xd) + qmul(qconj(xi_0), xdd))[1:]
+    return w, wd
+
+
+def limit_tilt(f: np.ndarray, max_tilt: float, fz_min: float) -> np.ndarray:
+    """The force direction limited to ``max_tilt`` from vertical, with f_z >= fz_min (a smooth
+    envelope is not needed: the map is applied before differentiation, so derivatives stay exact
+    away from the switching surface)."""
+    fz = max(f[2], fz_min)
+    r = float(np.hypot(f[0], f[1]))
+    lim = fz * np.tan(max_tilt)
+    if r > lim:
+        return np.array([f[0] * lim / r, f[1] * lim / r, fz])
+    return np.array([f[0], f[1], fz])
+
+
+def analytic_attitude_reference(f: np.ndarray, fd: np.ndarray, fdd: np.ndarray, yaw: np.ndarray, d: float = 1e-3,
+                                limiter=None):
+    """xi_ref, omega_ref, omega_dot_ref of the attitude map applied to the local quadratic model
+    f(t + s) = f + s fd + s^2/2 fdd, yaw(t + s) = yaw0 + s yaw1 + s^2/2 yaw2."""
+    lim = limiter or (lambda v: v)
+
+    def at(s):
+        return attitude_from_force(lim(f + s * fd + 0.5 * s * s * fdd), yaw[0] + s * yaw[1] + 0.5 * s * s * yaw[2])
+    x0 = at(0.0)
+    w, wd = body_rate_and_accel(at(-d), x0, at(d), d)
+    return x0, w, wd
