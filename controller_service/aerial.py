@@ -34,6 +34,7 @@ FLAG_PROJECTED = 1 << 1
 FLAG_BOUND_EXCEEDED = 1 << 2
 FLAG_FROZEN = 1 << 3
 FLAG_TILT_LIMITED = 1 << 4
+FLAG_G_SCALED = 1 << 5
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class ControllerParams:
     min_lift_fraction: float = 0.3           # f_z >= this * weight in the attitude reference
     sampling_bound: float = 0.95
     c_w_design: float = 0.2
+    enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
@@ -169,9 +171,12 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
+        self._terms = self.asm.element_set(self.elements)
+        self._B_rotor = self.asm.modules[0].rotor_wrench_map()
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
         self.h = params.h
         self.cw = params.effective_c_w()
+        self.enforce = params.sampling_bound if params.enforce_sampling_bound else None
         self.Gamma_inv = np.diag(1.0 / np.asarray(params.Gamma_diag, float))
         self.bounds = np.asarray(params.theta_bounds, float)
         self.m_nominal = sum(b.inertia[0] for mod in self.asm.modules for b in mod.bodies)
@@ -218,17 +223,22 @@ class AerialManipulatorLaw:
 
     def _model(self, x, theta):
         """M, H (at theta for certainty equivalence, nominal for the literal form), J, Jd, r; and regressor."""
-        M, H, J, Jd, r = self.asm.terms(x)
-        self._Mk = np.zeros((len(self.elements), self.asm.nq, self.asm.nq))
-        self._Hk = np.zeros((self.asm.nq, len(self.elements)))
-        for i, (mod, el) in enumerate(self.elements):
-            Mk, Hk = self.asm.element_terms(mod, el, x)
-            self._Mk[i] = Mk
-            self._Hk[:, i] = Hk
+        M0, H0, J, Jd, r, Mk, Hk = self._terms(x)
+        self._Mk, self._Hk = Mk, Hk
         if self.p.adaptation != "literal":
-            M = M + np.einsum("k,kij->ij", theta, self._Mk)
-            H = H + self._Hk @ theta
+            M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
+            H = H0 + Hk @ theta
+        else:
+            M, H = M0.copy(), H0.copy()
         return M, H, J, Jd, r
+
+    def _input_jacobian_T(self, xi1):
+        """J_u^T of Eq 66/68 (as dynamics.aerial_manipulator.input_jacobian_T, rotor map cached)."""
+        JT = np.zeros((N_Q, 7))
+        JT[0:3, 0:4] = to_matrix(xi1) @ self._B_rotor[3:6]
+        JT[3:6, 0:4] = self._B_rotor[0:3]
+        JT[12:15, 4:7] = np.eye(3)
+        return JT
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> ControllerState:
@@ -267,7 +277,7 @@ class AerialManipulatorLaw:
         yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
-        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw)
+        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce)
         u_vf = res1.u[0:3]
         # ---------------- attitude reference from the yaw reference and the thrust direction of
         # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
@@ -325,14 +335,14 @@ class AerialManipulatorLaw:
         rho_dd_z = rp[2, 2] + res1.psi_2[2]
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
         qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
-        m2 = LoopModel(Minv, H, J, Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
+        m2 = LoopModel(Minv, H, J, Jd, self._input_jacobian_T(xi1), J2, b2, self.S_xy, qdd_i2,
                        self._Hk, self._Mk, self.W)
         y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
         yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
         r2 = np.concatenate([[rp[0, 2]], rj[0], zero3]); rd2 = np.concatenate([[rp[1, 2]], rj[1], zero3])
         rdd2 = np.concatenate([[rp[2, 2]], rj[2], zero3])
         eP2, eD2 = y2 - r2, yd2 - rd2
-        res2 = loop_law(m2, self.g2, st.e_I2, eP2, eD2, rdd2, th, self.Gamma_inv, h, literal, self.cw)
+        res2 = loop_law(m2, self.g2, st.e_I2, eP2, eD2, rdd2, th, self.Gamma_inv, h, literal, self.cw, self.enforce)
         u = res2.u.copy()
         if p.law == "pd":
             u = self._pd(m2, res2, eP2, eD2)
@@ -355,6 +365,8 @@ class AerialManipulatorLaw:
         elif nsat or tilt_limited:
             flags |= FLAG_FROZEN
         hg = max(res1.hg, res2.hg)
+        if min(res1.G_scale, res2.G_scale) < 1.0:
+            flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), k=st.k + 1, **new)
@@ -389,7 +401,7 @@ class AerialManipulatorLaw:
         z3 = np.zeros(3)
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
-        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw)
+        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce)
         flags = 0
         th_new = th
         if p.adaptation != "off":

@@ -86,6 +86,8 @@ class LoopGains:
         KK = self.K.T @ self.K
         object.__setattr__(self, "KK", KK)
         object.__setattr__(self, "KK_inv", np.linalg.inv(KK))
+        w, V = np.linalg.eigh(KK)
+        object.__setattr__(self, "KKh", V @ np.diag(np.sqrt(w)) @ V.T)  # (K^T K)^1/2
         object.__setattr__(self, "base_Rinv", (self.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + self.C_R)
         if self.c1 < 2:
             warnings.warn(f"c1 = {self.c1} < 2: Theorem 2.1 / 3.1 need c1 >= 2", stacklevel=3)
@@ -132,6 +134,7 @@ class LoopResult:
     Rinv: np.ndarray
     Lam_u_dag: np.ndarray
     Kpsi: np.ndarray        # psi_PID = Kpsi @ [e_I, e_P, e_D]
+    G_scale: float = 1.0    # < 1 when the run-time sampling bound scaled G G^T down
 
 
 def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
@@ -146,7 +149,7 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
 
 def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: np.ndarray,
              r_dd: np.ndarray, theta_hat: np.ndarray, Gamma_inv: np.ndarray, h: float,
-             literal: bool, c_w: Optional[float] = None) -> LoopResult:
+             literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None) -> LoopResult:
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
     c_w = g.c_w if c_w is None else c_w
@@ -157,9 +160,19 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     drift = m.Jh @ (X @ (-m.Jd_lam)) if X.shape[1] else 0.0
     u_f = Lud @ ((r_dd - m.bh) - A_h @ m.H - drift)               # Eq 9b (r_lambda_ddot = 0)
     eps = ki * e_I + kp * e_P + e_D                                 # Eq 48
+    scale = 1.0
     if c_w > 0:
         G = c_w * (A_h @ m.W)                                       # Eq 50
-        Rinv = G @ G.T + g.base_Rinv                                # Eq 57
+        GG = G @ G.T
+        if enforce_bound is not None:
+            # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time):
+            # Weyl's inequality bounds lambda_max(KKh (s GG + base) KKh) by s l_G + l_base
+            l_base = float(np.linalg.eigvalsh(g.KKh @ g.base_Rinv @ g.KKh)[-1])
+            l_G = float(np.linalg.eigvalsh(g.KKh @ GG @ g.KKh)[-1])
+            room = enforce_bound / (h * g.c1) - l_base
+            if l_G > 0 and l_G > room:
+                scale = max(room, 0.0) / l_G
+        Rinv = scale * GG + g.base_Rinv                             # Eq 57
     else:
         Rinv = g.base_Rinv
     RKK = Rinv @ g.KK
@@ -173,7 +186,8 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     sol = np.linalg.solve(C, np.column_stack([rhs_ref, rhs_o]))
     qdd_pred = sol[:, 0] + sol[:, 1]
     # F + L_1(psi_PID) = J_h M^-1 Phi (Y + L_i + L_o(psi)), L(q_ddot) = -[M_k q_ddot]
-    Z = m.Hk - np.einsum("kij,j->ik", m.Mk, qdd_pred)
+    nth = m.Mk.shape[0]
+    Z = m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ qdd_pred).reshape(nth, -1).T
     FL = A_h @ Z                                                     # n_y x n_theta
     if literal:
         psi2 = psi - FL @ theta_hat                                  # Eq 59
@@ -181,9 +195,9 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
         psi2 = psi                                                   # model evaluated at theta_hat
     u = u_f + Lud @ psi2                                             # Eq 60
     theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps))                    # Eq 61
-    lam_max = float(np.max(np.real(np.linalg.eigvals(RKK))))
+    lam_max = float(np.linalg.eigvalsh(g.KKh @ Rinv @ g.KKh)[-1])  # spectrum of R^-1 K^T K
     Kpsi = np.hstack([ki * B, kp * B, B])
-    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi)
+    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale)
 
 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:

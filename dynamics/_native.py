@@ -147,6 +147,8 @@ def lib() -> ctypes.CDLL:
         L.am_energy.restype = ctypes.c_double
         L.am_accel.argtypes = [ap, lp, dp, dp, dp]
         L.am_deriv.argtypes = [ap, lp, dp, dp, dp]
+        vp = ctypes.c_void_p
+        L.am_terms_elements.argtypes = [ap, vp, ctypes.c_int, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
         L.am_set_crba.argtypes = [ctypes.c_int]
         L.am_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, dp]
         if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct):

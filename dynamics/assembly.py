@@ -197,6 +197,11 @@ class Assembly:
         self._lib.am_terms(self._sp, P(x), P(M), P(H), P(J) if self.nlam else None, P(Jd) if self.nlam else None, P(r) if self.nlam else None)
         return M, H, J, Jd, r
 
+    def element_set(self, elements):
+        """A reusable evaluator of the model terms and the M_k, H_k of ``elements`` (a sequence of
+        (module name, InertialElement)) in one compiled call; see :class:`ElementTerms`."""
+        return ElementTerms(self, elements)
+
     def mass_matrix(self, x) -> np.ndarray:
         return self.terms(x)[0]
 
@@ -274,6 +279,35 @@ class Assembly:
         if self.nlam == 0:
             return 0.0
         return float(np.max(np.abs(self.terms(x)[4])))
+
+
+class ElementTerms:
+    """Preallocated evaluation of (M, H, J, Jdot q_dot, r, M_k, H_k) at a state: the hot path of the
+    controller (one ctypes call; the returned arrays are overwritten by the next call)."""
+
+    def __init__(self, asm: Assembly, elements):
+        self.asm = asm
+        n = len(elements)
+        nq, nl = asm.nq, max(asm.nlam, 1)
+        self.mods = np.array([asm.index(m) for m, _ in elements], dtype=np.intc)
+        self.bodies = np.array([asm.modules[asm.index(m)].body_index(e.body) for m, e in elements], dtype=np.intc)
+        self.el = np.ascontiguousarray(np.array([e.params for _, e in elements], float).reshape(-1))
+        self.M = np.zeros((nq, nq)); self.H = np.zeros(nq)
+        self.J = np.zeros((nl, nq)); self.Jd = np.zeros(nl); self.r = np.zeros(nl)
+        self.Mk = np.zeros((n, nq, nq)); self.Hk_rows = np.zeros((n, nq))
+        self._x = np.zeros(asm.nx)
+        self._n = n
+        a = lambda arr: arr.ctypes.data
+        self._ptrs = (a(self.mods), a(self.bodies), a(self.el), a(self.M), a(self.H), a(self.J), a(self.Jd), a(self.r), a(self.Mk), a(self.Hk_rows))
+        self._xp = a(self._x)
+
+    def __call__(self, x):
+        """(M, H, J, Jd, r, Mk (n x nq x nq), Hk (nq x n)) at x."""
+        self._x[:] = x
+        A = self.asm
+        A._lib.am_terms_elements(A._sp, self._xp, self._n, *self._ptrs)
+        nl = A.nlam
+        return self.M, self.H, self.J[:nl], self.Jd[:nl], self.r[:nl], self.Mk, self.Hk_rows.T
 
 
 def constrained_terms(M, J):

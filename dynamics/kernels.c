@@ -782,3 +782,26 @@ int am_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, do
 
 int am_sizeof_assembly(void) { return (int)sizeof(Assembly); }
 int am_sizeof_loads(void) { return (int)sizeof(Loads); }
+
+/*
+ * Model terms and the contributions of nel unit inertial elements in one call (the controller's
+ * per-sample need): as am_terms, plus Mk (nel x nq x nq) and Hk (nel x nq); element e is the
+ * 10-parameter set el[10 e] on body bodies[e] of module mods[e].
+ */
+int am_terms_elements(const Assembly *A, const double *x, int nel, const int *mods, const int *bodies, const double *el,
+                      double *M, double *H, double *J, double *Jdqd, double *r, double *Mk, double *Hk) {
+    int nq = A->nq;
+    am_terms(A, x, M, H, J, Jdqd, r);
+    Kin K[MM];
+    for (int m = 0; m < A->nmod; m++) kinematics(A, m, x, &K[m]);
+    memset(Mk, 0, sizeof(double) * nel * nq * nq);
+    memset(Hk, 0, sizeof(double) * nel * nq);
+    for (int e = 0; e < nel; e++) {
+        int m = mods[e], o = A->qoff[m];
+        double in[MB][10];
+        memset(in, 0, sizeof(in));
+        memcpy(in[bodies[e]], el + 10 * e, sizeof(double) * 10);
+        module_MH(A, m, &K[m], x + nq + o, (const double (*)[10])in, 1, Mk + e * nq * nq + o * nq + o, nq, Hk + e * nq + o);
+    }
+    return 1;
+}
