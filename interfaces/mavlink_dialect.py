@@ -54,6 +54,9 @@ INCLUDE_FILES: tuple[str, ...] = ("common.xml", "standard.xml", "minimal.xml")
 DIALECTS_PACKAGE = "pymavlink.dialects.v20"
 MODULE_NAME = f"{DIALECTS_PACKAGE}.{DIALECT_NAME}"
 
+#: MAVLink's payload limit (the length field is one byte).
+MAX_PAYLOAD = 255
+
 _WIRE_PROTOCOL = "2.0"
 _LANGUAGE = "Python3"
 
@@ -217,6 +220,10 @@ def load() -> ModuleType:
         )
     if getattr(module, "WIRE_PROTOCOL_VERSION", None) != _WIRE_PROTOCOL:
         raise DialectError(f"{module.__file__} is not MAVLink {_WIRE_PROTOCOL} bindings")
+    # mavgen does not check the payload limit; an oversize message would fail only in pack().
+    oversize = [f"{c.msgname} ({c.unpacker.size} B)" for c in module.mavlink_map.values() if c.unpacker.size > MAX_PAYLOAD]
+    if oversize:
+        raise DialectError(f"{XML_PATH}: payload over {MAX_PAYLOAD} bytes: " + ", ".join(oversize))
     _loaded = module
     return module
 
@@ -266,6 +273,10 @@ def _run_mavlogdump(args: Sequence[str]) -> int:
         runpy.run_module("pymavlink.tools.mavlogdump", run_name="__main__", alter_sys=True)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    except BrokenPipeError:  # `... | head`: stop quietly, as a shell tool should
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     return 0
 
 

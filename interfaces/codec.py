@@ -1,0 +1,462 @@
+"""The one codec between the contract's named signals and MAVLink messages.
+
+Everything that crosses the plant <-> controller link goes through here, and everything here goes
+through the contract (``interfaces/contract.py``): the state ``x`` (38 entries, ``STATE_NAMES``),
+the command ``u`` (7 entries, ``ACTUATOR_NAMES``). Messages are the generated pymavlink message
+objects of the ``mrs_cosim`` dialect (``interfaces/mavlink_dialect.py``); packing them into frames
+(sequence numbers, system ids, signing) is the link's job (``interfaces/link.py``).
+
+Message map (ids and precisions in docs/mavlink.md):
+
+===================== ======================================================================
+PLANT_STATE_A (61000)  time_s, step, q = x[Q_SLICE], q_dot = x[QD_SLICE]    doubles, bit-exact
+PLANT_STATE_B (61001)  time_s, step, xi = x[XI_SLICE]                        doubles, bit-exact
+ACTUATOR_COMMAND       time_s, step (echoed), u (ACTUATOR_NAMES order, doubles), status, cycle
+CONTROLLER_TELEMETRY   errors, theta_hat, s_W, h*g: float32, diagnostics only
+HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED    standard, NED/FRD (see model_to_ned)
+===================== ======================================================================
+
+Frames: the model's world frame is x North, y West, z Up (NWU) and the body frame is x forward,
+y left, z up (FLU); MAVLink wants world North-East-Down and body Forward-Right-Down. Both changes
+are the same proper rotation ``T = diag(1, -1, -1)`` (180 degrees about x), so
+``R_ned_frd = T @ R_model @ T``, ``p_ned = T @ p``, ``omega_frd = T @ omega`` and, for a
+scalar-first quaternion, ``(w, x, y, z) -> (w, x, -y, -z)``. NWU is the one world frame for which
+an identity model attitude is an identity NED/FRD attitude with z up; a yaw of +90 degrees about
+z-up (nose from North to West) is then a NED yaw of -90 degrees, as a heading of West should be.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
+
+import numpy as np
+
+from interfaces import contract
+from interfaces import mavlink_dialect
+
+# --- the contract's partition of x ---------------------------------------------------------------
+#: x = [q (N_Q), q_dot (N_Q), xi (N_XI)] (contract module docstring).
+Q_SLICE = slice(0, contract.N_Q)
+QD_SLICE = slice(contract.N_Q, 2 * contract.N_Q)
+XI_SLICE = slice(2 * contract.N_Q, contract.N_X)
+assert contract.STATE_NAMES[QD_SLICE][0] == "rho1_dot_x" and contract.STATE_NAMES[XI_SLICE][0] == "xi1_w"
+assert XI_SLICE.stop == len(contract.STATE_NAMES)
+
+#: Contract names of the array elements of the dialect's messages (used by ``mrs inspect``).
+FIELD_ELEMENT_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
+    "PLANT_STATE_A": {"q": contract.STATE_NAMES[Q_SLICE], "q_dot": contract.STATE_NAMES[QD_SLICE]},
+    "PLANT_STATE_B": {"xi": contract.STATE_NAMES[XI_SLICE]},
+    "ACTUATOR_COMMAND": {"u": contract.ACTUATOR_NAMES},
+    "CONTROLLER_TELEMETRY": {
+        "position_error": ("e_rho1_x", "e_rho1_y", "e_rho1_z"),
+        "joint_error": ("e_delta_1", "e_delta_2", "e_delta_3"),
+        "attitude_error": ("e_att_x", "e_att_y", "e_att_z"),
+        "theta_hat": ("theta_hat_1", "theta_hat_2", "theta_hat_3", "theta_hat_4"),
+    },
+}
+
+_RHO1 = contract.state_slice("rho1")
+_RHO1_DOT = contract.state_slice("rho1_dot")
+_OMEGA1 = contract.state_slice("omega1")
+_XI1 = contract.state_slice("xi1")
+
+_N_U = len(contract.ACTUATOR_NAMES)
+_UINT32_MAX = 2**32 - 1
+
+#: ``T = diag(1, -1, -1)``: NWU -> NED for world vectors and FLU -> FRD for body vectors.
+T_MODEL_TO_NED = np.diag([1.0, -1.0, -1.0])
+
+
+class CodecError(ValueError):
+    """A signal does not fit its message (wrong shape, range or message type); says which."""
+
+
+class StatusFlag(enum.IntFlag):
+    """Bits of ACTUATOR_COMMAND.status and CONTROLLER_TELEMETRY.flags (dialect enum MRS_COSIM_STATUS_FLAG)."""
+
+    ROTOR1_SATURATED = 1
+    ROTOR2_SATURATED = 2
+    ROTOR3_SATURATED = 4
+    ROTOR4_SATURATED = 8
+    ESTIMATOR_PROJECTION = 16
+    FAILSAFE = 32
+    ARMED = 64
+    SAMPLING_BOUND_EXCEEDED = 128
+    STATE_STALE = 256
+    NONFINITE_INPUT = 512
+
+    @classmethod
+    def rotors_saturated(cls, saturated: Sequence[bool]) -> "StatusFlag":
+        """Bits for rotors 1..4 from four booleans (e.g. ``u_f != clip(u_f)``)."""
+        if len(saturated) != 4:
+            raise CodecError(f"saturated: expected 4 rotor flags, got {len(saturated)}")
+        bits = cls(0)
+        for i, s in enumerate(saturated):
+            if s:
+                bits |= cls(1 << i)
+        return bits
+
+
+def dialect():
+    """The generated dialect module (``interfaces.mavlink_dialect.load()``)."""
+    return mavlink_dialect.load()
+
+
+# --- helpers --------------------------------------------------------------------------------------
+def _vector(name: str, value: Any, n: int) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CodecError(f"{name}: expected {n} real numbers, got {type(value).__name__}: {exc}") from exc
+    if a.shape != (n,):
+        raise CodecError(f"{name}: expected shape ({n},), got {a.shape}")
+    return a
+
+
+def _step(step: Any) -> int:
+    s = int(step)
+    if s != step or not 0 <= s <= _UINT32_MAX:
+        raise CodecError(f"step: expected an integer in [0, 2**32 - 1], got {step!r}")
+    return s
+
+
+def _uint16(name: str, v: Any) -> int:
+    i = int(v)
+    if i != v or not 0 <= i <= 0xFFFF:
+        raise CodecError(f"{name}: expected an integer in [0, 65535], got {v!r}")
+    return i
+
+
+def _f32(values: Any) -> list[float]:
+    """Round to float32 (overflow -> +-inf, never an exception from struct) as Python floats."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64).tolist()
+
+
+def _check_type(msg: Any, expected: str) -> None:
+    t = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
+    if t != expected:
+        raise CodecError(f"expected a {expected} message, got {t}")
+
+
+# --- plant state ----------------------------------------------------------------------------------
+class PlantState(NamedTuple):
+    """A complete plant state: ``x`` has shape (38,) in ``STATE_NAMES`` order."""
+
+    time_s: float
+    step: int
+    x: np.ndarray
+
+
+def encode_state(time_s: float, step: int, x: np.ndarray) -> list:
+    """``[PLANT_STATE_A, PLANT_STATE_B]`` carrying ``x`` (shape (38,), ``STATE_NAMES`` order) bit-exactly."""
+    xv = _vector("x", x, contract.N_X).tolist()
+    s = _step(step)
+    t = float(time_s)
+    mod = dialect()
+    return [
+        mod.MAVLink_plant_state_a_message(t, s, xv[Q_SLICE], xv[QD_SLICE]),
+        mod.MAVLink_plant_state_b_message(t, s, xv[XI_SLICE]),
+    ]
+
+
+def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
+    """The state carried by a PLANT_STATE_A and a PLANT_STATE_B of the same step and time."""
+    _check_type(msg_a, "PLANT_STATE_A")
+    _check_type(msg_b, "PLANT_STATE_B")
+    if msg_a.step != msg_b.step or not _same_double(msg_a.time_s, msg_b.time_s):
+        raise CodecError(
+            f"PLANT_STATE_A (step {msg_a.step}, t={msg_a.time_s!r}) and PLANT_STATE_B "
+            f"(step {msg_b.step}, t={msg_b.time_s!r}) are not halves of one state"
+        )
+    x = np.empty(contract.N_X)
+    x[Q_SLICE] = msg_a.q
+    x[QD_SLICE] = msg_a.q_dot
+    x[XI_SLICE] = msg_b.xi
+    return PlantState(msg_a.time_s, msg_a.step, x)
+
+
+def _same_double(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+@dataclass
+class StateAssembler:
+    """Reassembles PLANT_STATE_A + PLANT_STATE_B of one step, in either order.
+
+    ``push(msg)`` returns a :class:`PlantState` exactly when the second half of a step arrives,
+    else None (also for messages of other types, which it ignores). Halves are matched on
+    ``(step, time_s)``. When a step completes, incomplete older steps are discarded (they can
+    never be answered in lockstep); at most ``max_pending`` incomplete steps are kept.
+    """
+
+    max_pending: int = 8
+    completed: int = 0
+    discarded_incomplete: int = 0
+    duplicates: int = 0
+    _pending: dict = field(default_factory=dict, repr=False)
+
+    def push(self, msg: Any) -> Optional[PlantState]:
+        mtype = msg.get_type()
+        if mtype == "PLANT_STATE_A":
+            slot = 0
+        elif mtype == "PLANT_STATE_B":
+            slot = 1
+        else:
+            return None
+        t = msg.time_s
+        key = (msg.step, t if t == t else "nan")
+        halves = self._pending.get(key)
+        if halves is None:
+            halves = [None, None]
+            self._pending[key] = halves
+            while len(self._pending) > self.max_pending:
+                self._pending.pop(next(iter(self._pending)))
+                self.discarded_incomplete += 1
+        elif halves[slot] is not None:
+            self.duplicates += 1
+        halves[slot] = msg
+        if halves[0] is None or halves[1] is None:
+            return None
+        del self._pending[key]
+        for k in [k for k in self._pending if k[0] < msg.step]:
+            del self._pending[k]
+            self.discarded_incomplete += 1
+        self.completed += 1
+        return decode_state(halves[0], halves[1])
+
+    def reset(self) -> None:
+        """Forget all pending halves (e.g. at a new run)."""
+        self._pending.clear()
+
+
+# --- actuator command -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ActuatorCommand:
+    """A decoded ACTUATOR_COMMAND; ``u`` has shape (7,) in ``ACTUATOR_NAMES`` order."""
+
+    time_s: float
+    step: int
+    u: np.ndarray
+    status: StatusFlag = StatusFlag(0)
+    cycle_time_us: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        """``{actuator name: value}`` in ``ACTUATOR_NAMES`` order."""
+        return dict(zip(contract.ACTUATOR_NAMES, self.u.tolist()))
+
+
+def command_vector(u: Union[np.ndarray, Sequence[float], Mapping[str, float]]) -> np.ndarray:
+    """``u`` as shape (7,) in ``ACTUATOR_NAMES`` order, from an array or a ``{name: value}`` mapping."""
+    if isinstance(u, Mapping):
+        names = set(u)
+        expected = set(contract.ACTUATOR_NAMES)
+        if names != expected:
+            raise CodecError(
+                f"u: expected exactly the actuator names {list(contract.ACTUATOR_NAMES)}; "
+                f"missing {sorted(expected - names)}, unknown {sorted(names - expected)}"
+            )
+        return np.array([float(u[n]) for n in contract.ACTUATOR_NAMES])
+    return _vector("u", u, _N_U)
+
+
+def encode_command(
+    time_s: float,
+    step: int,
+    u: Union[np.ndarray, Sequence[float], Mapping[str, float]],
+    status: int = 0,
+    cycle_time_us: float = 0.0,
+):
+    """ACTUATOR_COMMAND answering the state ``(time_s, step)``; ``u`` per :func:`command_vector`."""
+    uv = command_vector(u).tolist()
+    return dialect().MAVLink_actuator_command_message(
+        float(time_s), _step(step), uv, _uint16("status", status), _f32(cycle_time_us)
+    )
+
+
+def decode_command(msg: Any) -> ActuatorCommand:
+    """The :class:`ActuatorCommand` carried by an ACTUATOR_COMMAND message."""
+    _check_type(msg, "ACTUATOR_COMMAND")
+    return ActuatorCommand(msg.time_s, msg.step, np.array(msg.u, dtype=np.float64), StatusFlag(msg.status), msg.cycle_time_us)
+
+
+# --- controller telemetry -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControllerTelemetry:
+    """Diagnostics of one controller cycle (carried as float32, see docs/mavlink.md).
+
+    position_error (3,) m world, joint_error (3,) rad, attitude_error (3,) rad body,
+    theta_hat (4,), s_w (the composite error norm s_W), hg_bound (h*g, the sampling bound).
+    """
+
+    time_s: float
+    step: int
+    position_error: np.ndarray
+    joint_error: np.ndarray
+    attitude_error: np.ndarray
+    theta_hat: np.ndarray
+    s_w: float
+    hg_bound: float
+    flags: StatusFlag = StatusFlag(0)
+
+
+def encode_telemetry(t: ControllerTelemetry):
+    """CONTROLLER_TELEMETRY for ``t`` (values rounded to float32; overflow becomes +-inf)."""
+    return dialect().MAVLink_controller_telemetry_message(
+        float(t.time_s),
+        _step(t.step),
+        _f32(_vector("position_error", t.position_error, 3)),
+        _f32(_vector("joint_error", t.joint_error, 3)),
+        _f32(_vector("attitude_error", t.attitude_error, 3)),
+        _f32(_vector("theta_hat", t.theta_hat, 4)),
+        _f32(float(t.s_w)),
+        _f32(float(t.hg_bound)),
+        _uint16("flags", t.flags),
+    )
+
+
+def decode_telemetry(msg: Any) -> ControllerTelemetry:
+    """The :class:`ControllerTelemetry` carried by a CONTROLLER_TELEMETRY message."""
+    _check_type(msg, "CONTROLLER_TELEMETRY")
+    return ControllerTelemetry(
+        msg.time_s,
+        msg.step,
+        np.array(msg.position_error, dtype=np.float64),
+        np.array(msg.joint_error, dtype=np.float64),
+        np.array(msg.attitude_error, dtype=np.float64),
+        np.array(msg.theta_hat, dtype=np.float64),
+        msg.s_w,
+        msg.hg_bound,
+        StatusFlag(msg.flags),
+    )
+
+
+# --- standard messages ----------------------------------------------------------------------------
+def encode_heartbeat(mav_type: int, *, armed: bool = False, system_status: Optional[int] = None,
+                     autopilot: Optional[int] = None, custom_mode: int = 0):
+    """HEARTBEAT. ``mav_type``: e.g. ``MAV_TYPE_QUADROTOR`` (plant) or ``MAV_TYPE_ONBOARD_CONTROLLER``
+    (controller); ``autopilot`` defaults to MAV_AUTOPILOT_GENERIC for a vehicle type and
+    MAV_AUTOPILOT_INVALID for the onboard controller; ``system_status`` to MAV_STATE_ACTIVE."""
+    mod = dialect()
+    if autopilot is None:
+        autopilot = mod.MAV_AUTOPILOT_INVALID if mav_type == mod.MAV_TYPE_ONBOARD_CONTROLLER else mod.MAV_AUTOPILOT_GENERIC
+    base_mode = mod.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mod.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    status = mod.MAV_STATE_ACTIVE if system_status is None else system_status
+    return mod.MAVLink_heartbeat_message(mav_type, autopilot, base_mode, int(custom_mode), status, 3)
+
+
+@dataclass(frozen=True)
+class NedPose:
+    """A pose in MAVLink's frames: world NED, body FRD.
+
+    position_ned (3,) m, velocity_ned (3,) m/s, q_ned_frd (4,) scalar-first body(FRD) -> world(NED),
+    omega_frd (3,) rad/s body rates (roll, pitch, yaw speed).
+    """
+
+    position_ned: np.ndarray
+    velocity_ned: np.ndarray
+    q_ned_frd: np.ndarray
+    omega_frd: np.ndarray
+
+
+def quat_model_to_ned(q_wb: Sequence[float]) -> np.ndarray:
+    """Scalar-first quaternion body(FLU) -> world(NWU) to body(FRD) -> world(NED): ``(w, x, -y, -z)``.
+
+    It is ``q_T * q * q_T^-1`` with ``q_T = (0, 1, 0, 0)``, the quaternion of ``T = diag(1, -1, -1)``;
+    the map is its own inverse.
+    """
+    q = _vector("q", q_wb, 4)
+    return q * np.array([1.0, 1.0, -1.0, -1.0])
+
+
+def model_to_ned(position_w: Sequence[float], velocity_w: Sequence[float], xi_wb: Sequence[float],
+                 omega_b: Sequence[float]) -> NedPose:
+    """Model (world NWU z-up, body FLU) to MAVLink (world NED, body FRD); see the module docstring.
+
+    All four vectors are multiplied by ``T = diag(1, -1, -1)`` (the quaternion by its conjugation),
+    so a point 2 m above ground (z = +2) has down = -2.
+    """
+    return NedPose(
+        T_MODEL_TO_NED @ _vector("position_w", position_w, 3),
+        T_MODEL_TO_NED @ _vector("velocity_w", velocity_w, 3),
+        quat_model_to_ned(xi_wb),
+        T_MODEL_TO_NED @ _vector("omega_b", omega_b, 3),
+    )
+
+
+def ned_to_model(pose: NedPose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`model_to_ned` (the same map): ``(position_w, velocity_w, xi_wb, omega_b)``."""
+    return (T_MODEL_TO_NED @ pose.position_ned, T_MODEL_TO_NED @ pose.velocity_ned,
+            quat_model_to_ned(pose.q_ned_frd), T_MODEL_TO_NED @ pose.omega_frd)
+
+
+def uav_pose_ned(x: np.ndarray) -> NedPose:
+    """The UAV's pose (rho1, rho1_dot, xi1, omega1 of the state ``x``, shape (38,)) in NED/FRD."""
+    xv = _vector("x", x, contract.N_X)
+    return model_to_ned(xv[_RHO1], xv[_RHO1_DOT], xv[_XI1], xv[_OMEGA1])
+
+
+def _time_boot_ms(time_s: float) -> int:
+    return int(max(0.0, float(time_s)) * 1000.0) & _UINT32_MAX
+
+
+def encode_pose(time_s: float, x: np.ndarray) -> list:
+    """``[ATTITUDE_QUATERNION, LOCAL_POSITION_NED]`` of the UAV for ground stations (float32).
+
+    ``time_boot_ms`` is the simulation time in ms. ``repr_offset_q`` is sent as zeros (not used).
+    """
+    pose = uav_pose_ned(x)
+    ms = _time_boot_ms(time_s)
+    mod = dialect()
+    q = _f32(pose.q_ned_frd)
+    w = _f32(pose.omega_frd)
+    p = _f32(pose.position_ned)
+    v = _f32(pose.velocity_ned)
+    return [
+        mod.MAVLink_attitude_quaternion_message(ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0] * 4),
+        mod.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]),
+    ]
+
+
+def decode_pose(attitude: Any, position: Any) -> NedPose:
+    """The :class:`NedPose` carried by an ATTITUDE_QUATERNION and a LOCAL_POSITION_NED message."""
+    _check_type(attitude, "ATTITUDE_QUATERNION")
+    _check_type(position, "LOCAL_POSITION_NED")
+    return NedPose(
+        np.array([position.x, position.y, position.z]),
+        np.array([position.vx, position.vy, position.vz]),
+        np.array([attitude.q1, attitude.q2, attitude.q3, attitude.q4]),
+        np.array([attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed]),
+    )
+
+
+# --- generic --------------------------------------------------------------------------------------
+def payload_size(message_class: Any) -> int:
+    """Wire payload size in bytes of a generated message class (before zero truncation)."""
+    return message_class.unpacker.size
+
+
+def dialect_message_classes() -> dict[str, Any]:
+    """``{message name: generated class}`` of the four mrs-cosim messages."""
+    mod = dialect()
+    return {c.msgname: c for c in (mod.MAVLink_plant_state_a_message, mod.MAVLink_plant_state_b_message,
+                                   mod.MAVLink_actuator_command_message, mod.MAVLink_controller_telemetry_message)}
+
+
+def element_names(msg_type: str, field_name: str, length: int) -> tuple[str, ...]:
+    """Column names for the elements of an array field: contract names where known, else ``field_i``."""
+    names = FIELD_ELEMENT_NAMES.get(msg_type, {}).get(field_name)
+    if names is not None and len(names) == length:
+        return tuple(names)
+    return tuple(f"{field_name}_{i}" for i in range(length))
+
+
+__all__ = [
+    "ActuatorCommand", "CodecError", "ControllerTelemetry", "FIELD_ELEMENT_NAMES", "NedPose", "PlantState",
+    "QD_SLICE", "Q_SLICE", "StateAssembler", "StatusFlag", "T_MODEL_TO_NED", "XI_SLICE", "command_vector",
+    "decode_command", "decode_pose", "decode_state", "decode_telemetry", "dialect", "dialect_message_classes",
+    "element_names", "encode_command", "encode_heartbeat", "encode_pose", "encode_state", "encode_telemetry",
+    "model_to_ned", "ned_to_model", "payload_size", "quat_model_to_ned", "uav_pose_ned",
+]

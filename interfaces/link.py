@@ -1,0 +1,502 @@
+"""A UDP MAVLink 2 endpoint that survives garbage: one datagram at a time, every frame counted.
+
+Built on the generated dialect (``interfaces/mavlink_dialect.py``) and a raw UDP socket rather
+than ``mavutil``, following the measurements in ``shared/design/mavlink-notes.md``:
+
+* every datagram is parsed on its own: the parser's ``buf``, ``buf_index`` and
+  ``expected_length`` are reset first, so a truncated frame never swallows the next datagram and
+  a bad prefix never builds a backlog;
+* ``robust_parsing = True`` turns errors into ``BAD_DATA`` messages, which are dropped and
+  counted by reason; ``MAVError`` and, as a backstop, any ``Exception`` from the parser are caught
+  and counted; ``UNKNOWN_*`` messages (ids not in the dialect) are dropped and counted;
+* frames from a system id outside ``accept_systems`` are dropped and counted;
+* optional MAVLink 2 signing from a 32-byte key file. Unsigned frames are rejected and counted
+  here (pymavlink counts them nowhere); ``allow_unsigned_callback`` is never set, because pymavlink
+  also consults it for badly signed frames. The signature is verified *before* the stream
+  timestamp is updated (pymavlink updates it first, so one forged frame with a future timestamp
+  would lock the genuine sender out); wrong-key and replayed frames are counted apart.
+* ``recv(timeout)`` returns None at the deadline and never blocks longer; socket errors
+  (``OSError``, including ``ConnectionRefusedError`` after the peer is gone) are counted, not
+  raised, on both send and receive;
+* loopback only, unless ``allow_non_loopback=True``.
+
+A hook ``hook(direction, frame, msg)`` sees every frame sent (``"tx"``, after the datagram left)
+and every frame accepted (``"rx"``); :meth:`interfaces.tlog.TlogWriter.link_hook` makes one that
+logs.
+"""
+from __future__ import annotations
+
+import hashlib
+import hmac
+import ipaddress
+import os
+import secrets
+import select
+import socket
+import stat
+import struct
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Optional, Sequence, Union
+
+from interfaces import mavlink_dialect
+
+#: ``hook(direction, frame, msg)`` with direction ``"tx"`` or ``"rx"`` and the raw frame bytes.
+FrameHook = Callable[[str, bytes, Any], None]
+
+#: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC (MAVLink 2 signing spec).
+_SIGNING_EPOCH = 1420070400
+_SIGNING_NEW_STREAM_WINDOW = 6000 * 1000  # 1 minute, as pymavlink
+_MAX_DATAGRAM = 65535
+_LATE_DATAGRAMS = 256  # datagrams recv() still examines once its deadline has passed
+
+
+class LinkError(OSError):
+    """The endpoint cannot be set up (address refused, bind failed); the message says why."""
+
+
+class SigningKeyError(ValueError):
+    """The signing key file is unusable: unsafe permissions, wrong size or unreadable."""
+
+
+def signing_timestamp_now() -> int:
+    """The current MAVLink 2 signing timestamp (10 us units since 2015-01-01 UTC)."""
+    return int((time.time() - _SIGNING_EPOCH) * 1e5)
+
+
+def load_signing_key(path: Union[str, Path]) -> bytes:
+    """Read a 32-byte signing key: 32 raw bytes, or 64 hex digits (surrounding whitespace allowed).
+
+    Refuses a file that group or others may read or write (``chmod 600 FILE`` fixes it).
+    """
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise SigningKeyError(f"signing key file {p}: {exc.strerror or exc}") from exc
+    if not stat.S_ISREG(st.st_mode):
+        raise SigningKeyError(f"signing key file {p}: not a regular file")
+    if st.st_mode & 0o077:
+        raise SigningKeyError(
+            f"signing key file {p} has mode {stat.S_IMODE(st.st_mode):04o}: it is accessible by group/others; "
+            f"refusing it (run: chmod 600 {p})"
+        )
+    data = p.read_bytes()
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise SigningKeyError(f"signing key file {p}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes")
+
+
+def write_signing_key(path: Union[str, Path], key: Optional[bytes] = None) -> bytes:
+    """Create ``path`` (mode 0600, must not exist) holding ``key`` or 32 fresh random bytes; return the key."""
+    key = secrets.token_bytes(32) if key is None else key
+    if len(key) != 32:
+        raise SigningKeyError(f"signing key: expected 32 bytes, got {len(key)}")
+    fd = os.open(str(path), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        os.write(fd, key)
+    finally:
+        os.close(fd)
+    return key
+
+
+@dataclass
+class LinkCounters:
+    """Everything the endpoint saw or did. Each dropped frame lands in exactly one reason counter.
+
+    ``datagrams_received = datagrams_accepted + datagrams_dropped`` where a datagram is accepted
+    when it yields at least one accepted frame.
+    """
+
+    datagrams_received: int = 0
+    datagrams_accepted: int = 0
+    datagrams_dropped: int = 0
+    bytes_received: int = 0
+    frames_received: int = 0  # accepted frames
+    bad_crc: int = 0
+    bad_prefix: int = 0  # bytes that do not start a frame (a run of them counts once)
+    truncated: int = 0  # a datagram ending inside a frame
+    empty: int = 0  # zero-length datagrams
+    bad_other: int = 0  # bad length, bad incompat flags, unpack errors
+    unknown: int = 0  # message id not in the dialect
+    wrong_system: int = 0
+    unsigned: int = 0  # signing on: unsigned (or MAVLink 1) frame
+    bad_signature: int = 0  # signing on: signature does not verify (wrong key, corrupted)
+    replayed: int = 0  # signing on: good signature, timestamp not newer than the stream's last / stale
+    parse_errors: int = 0  # MAVError escaping the robust parser
+    parse_exceptions: int = 0  # any other exception from the parser (backstop)
+    ignored: int = 0  # accepted but not of the type recv_match asked for
+    recv_errors: int = 0  # OSError from recvfrom
+    sent: int = 0  # frames sent
+    bytes_sent: int = 0
+    datagrams_sent: int = 0
+    send_errors: int = 0  # OSError from sendto, or no peer known yet (frames not sent)
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    @property
+    def frames_rejected(self) -> int:
+        """Sum of the per-frame reject reasons."""
+        return (self.bad_crc + self.bad_prefix + self.truncated + self.empty + self.bad_other + self.unknown
+                + self.wrong_system + self.unsigned + self.bad_signature + self.replayed
+                + self.parse_errors + self.parse_exceptions)
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    """Configuration of a :class:`MavlinkLink`.
+
+    bind: local (host, port); port 0 picks a free one. peer: where to send; None learns it from
+    the first accepted frame (like mavutil's ``udpin``) and follows the latest sender of an
+    accepted frame. system_id/component_id: our ids in sent frames. accept_systems: source system
+    ids accepted (None: any). signing_key_file / signing_key: enable MAVLink 2 signing (the file
+    is checked by :func:`load_signing_key`; ``signing_key`` is for tests and callers that already
+    hold the key). signing_link_id: link id in our signatures. allow_non_loopback: permit binding
+    a non-loopback address (e.g. 0.0.0.0). rcvbuf_bytes: SO_RCVBUF to request. spin_s: how long
+    :meth:`MavlinkLink.recv` busy-polls before it sleeps in ``select`` (0: never spin). Spinning a
+    few hundred microseconds halves the lockstep round trip (no vCPU wake-up) at the price of a
+    busy core while waiting.
+    """
+
+    bind: tuple[str, int] = ("127.0.0.1", 0)
+    peer: Optional[tuple[str, int]] = None
+    system_id: int = 1
+    component_id: int = 1
+    accept_systems: Optional[frozenset[int]] = None
+    signing_key_file: Optional[Union[str, Path]] = None
+    signing_key: Optional[bytes] = None
+    signing_link_id: int = 0
+    allow_non_loopback: bool = False
+    rcvbuf_bytes: Optional[int] = 1 << 20
+    spin_s: float = 0.0
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        infos = socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror:
+        return False
+    return bool(infos) and all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
+
+
+def _signed_mavlink_class(base: type) -> type:
+    """Subclass of the generated ``MAVLink`` whose signature check verifies before it updates state."""
+
+    class _MAVLink(base):  # type: ignore[misc, valid-type]
+        last_signature_reject: str = ""
+
+        def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+            key = self.signing.secret_key
+            digest = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
+            if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+                self.last_signature_reject = "bad_signature"
+                return False
+            link_id = msgbuf[-13]
+            tlow, thigh = struct.unpack_from("<IH", msgbuf, len(msgbuf) - 12)
+            timestamp = tlow + (thigh << 32)
+            stream = (link_id, srcSystem, srcComponent)
+            last = self.signing.stream_timestamps.get(stream)
+            if last is not None:
+                if timestamp <= last:
+                    self.last_signature_reject = "replayed"
+                    return False
+            elif timestamp + _SIGNING_NEW_STREAM_WINDOW < self.signing.timestamp:
+                self.last_signature_reject = "replayed"  # a new stream more than a minute in the past
+                return False
+            self.signing.stream_timestamps[stream] = timestamp
+            self.signing.timestamp = max(self.signing.timestamp, timestamp)
+            return True
+
+    return _MAVLink
+
+
+class MavlinkLink:
+    """A MAVLink 2 endpoint on one UDP socket (see the module docstring).
+
+    >>> with MavlinkLink(LinkOptions(peer=("127.0.0.1", 14560))) as link:  # doctest: +SKIP
+    ...     link.send_many(codec.encode_state(t, k, x))
+    ...     msg = link.recv_match({"ACTUATOR_COMMAND"}, timeout=0.05)
+    """
+
+    def __init__(self, options: Optional[LinkOptions] = None, *, hooks: Iterable[FrameHook] = ()) -> None:
+        self.options = opts = options if options is not None else LinkOptions()
+        self.counters = LinkCounters()
+        self._hooks: list[FrameHook] = list(hooks)
+        self._queue: deque = deque()
+        self._peer: Optional[tuple[str, int]] = opts.peer
+        self._mod = mavlink_dialect.load()
+        self._bad_data_id = self._mod.MAVLINK_MSG_ID_BAD_DATA
+        self._unknown_id = self._mod.MAVLINK_MSG_ID_UNKNOWN
+
+        key: Optional[bytes] = None
+        if opts.signing_key_file is not None:
+            key = load_signing_key(opts.signing_key_file)
+        elif opts.signing_key is not None:
+            key = bytes(opts.signing_key)
+            if len(key) != 32:
+                raise SigningKeyError(f"signing_key: expected 32 bytes, got {len(key)}")
+        self.signing = key is not None
+
+        cls = _signed_mavlink_class(self._mod.MAVLink) if self.signing else self._mod.MAVLink
+        self.mav = cls(None, srcSystem=opts.system_id, srcComponent=opts.component_id)
+        self.mav.robust_parsing = True
+        if key is not None:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = opts.signing_link_id
+            self.mav.signing.timestamp = signing_timestamp_now()
+            self.mav.signing.allow_unsigned_callback = None  # also consulted for bad signatures: never set
+
+        host, port = opts.bind
+        if not opts.allow_non_loopback and not _is_loopback(host):
+            raise LinkError(f"refusing to bind {host}:{port}: not a loopback address (pass allow_non_loopback=True to expose the link)")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if opts.rcvbuf_bytes:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(opts.rcvbuf_bytes))
+            self.sock.bind((host, port))
+        except OSError as exc:
+            self.sock.close()
+            raise LinkError(f"cannot bind UDP {host}:{port}: {exc.strerror or exc}") from exc
+        self.sock.setblocking(False)
+
+    # --- properties ---------------------------------------------------------------------------
+    @property
+    def address(self) -> tuple[str, int]:
+        """The bound (host, port)."""
+        return self.sock.getsockname()
+
+    @property
+    def peer(self) -> Optional[tuple[str, int]]:
+        """Where :meth:`send` sends (None until known)."""
+        return self._peer
+
+    @peer.setter
+    def peer(self, address: Optional[tuple[str, int]]) -> None:
+        self._peer = address
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def add_hook(self, hook: FrameHook) -> None:
+        """Call ``hook(direction, frame, msg)`` for every sent and every accepted frame."""
+        self._hooks.append(hook)
+
+    # --- sending ------------------------------------------------------------------------------
+    def pack(self, msg: Any) -> bytes:
+        """Frame ``msg`` with our ids, the next sequence number and (if on) a signature."""
+        mav = self.mav
+        if self.signing:
+            now = signing_timestamp_now()
+            if now > mav.signing.timestamp:
+                mav.signing.timestamp = now
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return buf
+
+    def send(self, msg: Any) -> bool:
+        """Send one message in its own datagram; False (and counted) when it could not be sent."""
+        return self.send_many((msg,), coalesce=False)
+
+    def send_many(self, msgs: Sequence[Any], coalesce: bool = True) -> bool:
+        """Send messages, by default as one datagram of consecutive frames (one syscall, one wake-up).
+
+        Returns True when every datagram left. Frames not sent still used a sequence number, so the
+        receiver sees the loss as a gap.
+        """
+        frames = [self.pack(m) for m in msgs]
+        if self._peer is None:
+            self.counters.send_errors += len(frames)
+            return False
+        if coalesce and len(frames) > 1 and sum(map(len, frames)) <= 65507:
+            datagrams = [(b"".join(frames), range(len(frames)))]
+        else:
+            datagrams = [(f, range(i, i + 1)) for i, f in enumerate(frames)]
+        ok = True
+        c = self.counters
+        for data, idx in datagrams:
+            try:
+                self.sock.sendto(data, self._peer)
+            except OSError:  # includes ConnectionRefusedError, BlockingIOError (socket buffer full)
+                ok = False
+                c.send_errors += len(idx)
+                continue
+            c.datagrams_sent += 1
+            c.bytes_sent += len(data)
+            c.sent += len(idx)
+            for i in idx:
+                for h in self._hooks:
+                    h("tx", frames[i], msgs[i])
+        return ok
+
+    def send_raw(self, data: bytes, address: Optional[tuple[str, int]] = None) -> bool:
+        """Send bytes as they are (tests, replay); not counted as frames, not hooked."""
+        try:
+            self.sock.sendto(data, address or self._peer)
+        except (OSError, TypeError):
+            self.counters.send_errors += 1
+            return False
+        return True
+
+    # --- receiving ----------------------------------------------------------------------------
+    def recv(self, timeout: float = 0.0) -> Optional[Any]:
+        """The next accepted message, waiting at most ``timeout`` seconds (0: poll); None on timeout."""
+        if self._queue:
+            return self._queue.popleft()
+        start = time.monotonic()
+        deadline = start + max(0.0, float(timeout))
+        spin_until = start + min(self.options.spin_s, max(0.0, float(timeout)))
+        sock = self.sock
+        late_budget = _LATE_DATAGRAMS
+        while True:
+            try:
+                data, addr = sock.recvfrom(_MAX_DATAGRAM)
+            except BlockingIOError:
+                now = time.monotonic()
+                remaining = deadline - now
+                if remaining <= 0:
+                    return None
+                if now < spin_until:  # busy-poll: no sleep, no wake-up latency
+                    continue
+                try:
+                    select.select((sock,), (), (), remaining)
+                except (OSError, ValueError):
+                    self.counters.recv_errors += 1
+                    return None
+                continue
+            except ConnectionRefusedError:  # reported once after an ICMP port unreachable
+                self.counters.recv_errors += 1
+                if time.monotonic() >= deadline:
+                    return None
+                continue
+            except OSError:  # closed socket, ...: nothing more will come
+                self.counters.recv_errors += 1
+                return None
+            self._handle_datagram(data, addr)
+            if self._queue:
+                return self._queue.popleft()
+            if time.monotonic() >= deadline:
+                # Past the deadline: look at a bounded number of datagrams already waiting (a valid
+                # frame may sit behind garbage), so a flood of garbage cannot keep us here.
+                late_budget -= 1
+                if late_budget <= 0:
+                    return None
+
+    def recv_match(self, types: Union[str, Iterable[str]], timeout: float = 0.0) -> Optional[Any]:
+        """The next accepted message whose type is in ``types``; others are dropped (counted as ignored)."""
+        wanted = {types} if isinstance(types, str) else set(types)
+        deadline = time.monotonic() + max(0.0, float(timeout))
+        while True:
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                return None
+            if msg.get_type() in wanted:
+                return msg
+            self.counters.ignored += 1
+
+    def drain(self) -> int:
+        """Discard every message already received or waiting in the socket; return how many."""
+        n = 0
+        while self.recv(0.0) is not None:
+            n += 1
+        return n
+
+    def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        c = self.counters
+        c.datagrams_received += 1
+        c.bytes_received += len(data)
+        if not data:
+            c.empty += 1
+            c.datagrams_dropped += 1
+            return
+        mav = self.mav
+        # One datagram at a time: forget whatever the previous one left in the parser.
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = self._mod.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+        accepted = 0
+        accept_systems = self.options.accept_systems
+        try:
+            m = mav.parse_char(data)
+            while m is not None:
+                mid = m.get_msgId()
+                if mid == self._bad_data_id:
+                    self._count_bad(m)
+                elif mid == self._unknown_id:
+                    c.unknown += 1
+                elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
+                    c.wrong_system += 1
+                else:
+                    accepted += 1
+                    c.frames_received += 1
+                    self._queue.append(m)
+                    if self._hooks:
+                        frame = bytes(m.get_msgbuf())
+                        for h in self._hooks:
+                            h("rx", frame, m)
+                m = mav.parse_char(b"")
+            if mav.buf_len() > 0:
+                c.truncated += 1
+        except self._mod.MAVError:
+            c.parse_errors += 1
+        except Exception:  # backstop: a parser bug must not take the link down
+            c.parse_exceptions += 1
+        if accepted:
+            c.datagrams_accepted += 1
+            if self.options.peer is None:
+                self._peer = addr
+        else:
+            c.datagrams_dropped += 1
+
+    def _count_bad(self, m: Any) -> None:
+        c = self.counters
+        reason = str(m.reason)
+        if reason.startswith("invalid MAVLink CRC"):
+            c.bad_crc += 1
+        elif reason == "Bad prefix" or reason.startswith("invalid MAVLink prefix"):
+            c.bad_prefix += 1
+        elif reason == "Invalid signature":
+            data = m.data
+            signed = len(data) > 2 and data[0] == self._mod.PROTOCOL_MARKER_V2 and data[2] & self._mod.MAVLINK_IFLAG_SIGNED
+            if not signed:
+                c.unsigned += 1
+            elif getattr(self.mav, "last_signature_reject", "") == "replayed":
+                c.replayed += 1
+            else:
+                c.bad_signature += 1
+        else:
+            c.bad_other += 1
+
+    # --- lifecycle ----------------------------------------------------------------------------
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+    def __enter__(self) -> "MavlinkLink":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        try:
+            addr = self.address
+        except OSError:
+            addr = ("closed", 0)
+        return f"MavlinkLink(bind={addr[0]}:{addr[1]}, peer={self._peer}, signing={self.signing})"
+
+
+__all__ = ["FrameHook", "LinkCounters", "LinkError", "LinkOptions", "MavlinkLink", "SigningKeyError",
+           "load_signing_key", "signing_timestamp_now", "write_signing_key"]

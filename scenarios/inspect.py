@@ -1,0 +1,481 @@
+"""``mrs inspect LOG.tlog [--csv DIR] [--plot OUT.png|DIR] [--link ID]``: what happened on the MAVLink link.
+
+Reads a .tlog (``interfaces/tlog.py``) and reports
+
+* per message type: count and rate (``(count - 1) / (last - first)`` of its log timestamps);
+* sequence gaps per (system, component): frames lost (a jump of the 8-bit ``seq``), duplicates
+  (same ``seq`` twice in a row) and reorders (a backwards jump of more than half the range);
+* lockstep latency: for every step, the time from its plant state being complete (the later of
+  the PLANT_STATE_A and PLANT_STATE_B records of that step) to the first ACTUATOR_COMMAND echoing
+  that step; p50 / p99 (numpy's linear-interpolation percentiles) and max, in microseconds of log
+  time (4 us resolution: the low two timestamp bits are the record's link id);
+* the lockstep timeline: steps with a state, answered, missing (no command), duplicated (more than
+  one command), commands for steps never seen, and holes in the state step sequence.
+
+``--csv DIR`` writes ``<TYPE>.csv`` per message type (columns ``log_time_us``, ``log_time_s``
+(relative to the first record), ``link_id``, ``src_system``, ``src_component``, ``seq``, then the
+fields, arrays one column per element named from the contract where possible, e.g. ``rho1_x``)
+and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position, joint angles, rotor
+thrusts and joint torques against simulation time (matplotlib, Agg backend): into one PNG when the
+argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
+(repeatable) keeps only records of those 2-bit link ids (e.g. one side of a log holding both).
+
+Run as ``python -m scenarios.inspect`` (or through ``mrs``), not by file path: by path,
+``scenarios/`` would come first on ``sys.path`` and this file would shadow the standard library's
+``inspect``.
+
+The lead wires this into the ``mrs`` CLI with :func:`add_parser` and :func:`run`.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+_IMAGE_SUFFIXES = {".png", ".svg", ".pdf", ".jpg", ".jpeg"}
+
+
+class InspectError(ValueError):
+    """The log cannot be inspected (not a tlog, truncated, unreadable, empty)."""
+
+
+@dataclass
+class TypeStats:
+    name: str
+    count: int = 0
+    first_us: int = 0
+    last_us: int = 0
+
+    @property
+    def rate_hz(self) -> float:
+        span = (self.last_us - self.first_us) * 1e-6
+        return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
+
+
+@dataclass
+class SeqStats:
+    system: int
+    component: int
+    frames: int = 0
+    lost: int = 0
+    duplicates: int = 0
+    reordered: int = 0
+    last_seq: Optional[int] = None
+    link_ids: set = field(default_factory=set)
+
+    def push(self, seq: int) -> None:
+        self.frames += 1
+        if self.last_seq is not None:
+            d = (seq - self.last_seq) & 0xFF
+            if d == 0:
+                self.duplicates += 1
+            elif d > 128:
+                self.reordered += 1
+            else:
+                self.lost += d - 1
+        self.last_seq = seq
+
+
+@dataclass
+class LatencyStats:
+    n: int
+    p50_us: float
+    p99_us: float
+    max_us: float
+    mean_us: float
+
+    @classmethod
+    def of(cls, latencies_us: np.ndarray) -> "LatencyStats":
+        if latencies_us.size == 0:
+            nan = float("nan")
+            return cls(0, nan, nan, nan, nan)
+        p50, p99 = np.percentile(latencies_us, [50, 99])
+        return cls(int(latencies_us.size), float(p50), float(p99), float(latencies_us.max()), float(latencies_us.mean()))
+
+
+@dataclass
+class StepRow:
+    """One step of the lockstep timeline (times in log microseconds; -1 when absent)."""
+
+    step: int
+    sim_time_s: float
+    state_us: int
+    first_command_us: int
+    n_commands: int
+
+    @property
+    def latency_us(self) -> float:
+        return float(self.first_command_us - self.state_us) if self.state_us >= 0 and self.first_command_us >= 0 else float("nan")
+
+
+@dataclass
+class LockstepStats:
+    states: int  # steps with a complete state (A and B)
+    answered: int
+    missing: int
+    duplicated: int
+    extra_commands: int  # commands beyond the first of a step
+    orphan_commands: int  # commands for steps without a complete state in the log
+    incomplete_states: int  # steps with only one of the two halves
+    state_step_holes: int  # steps absent between the first and last state step
+    first_step: Optional[int]
+    last_step: Optional[int]
+    missing_steps: list[int]
+    duplicated_steps: list[int]
+
+
+@dataclass
+class InspectReport:
+    path: str
+    records: int
+    bad_frames: int
+    unknown_frames: int
+    first_us: int
+    last_us: int
+    types: dict[str, TypeStats]
+    sequences: list[SeqStats]
+    latency: LatencyStats
+    lockstep: LockstepStats
+    timeline: list[StepRow]
+
+    @property
+    def duration_s(self) -> float:
+        return (self.last_us - self.first_us) * 1e-6
+
+
+def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
+    """``(record, message)`` of every record (of the link ids ``links`` only, if given)."""
+    from interfaces import tlog
+    from interfaces.mavlink_dialect import DialectError
+
+    try:
+        items = [(r, m) for r, m in tlog.read_messages(path) if links is None or r.link_id in links]
+    except tlog.TlogFormatError as exc:
+        raise InspectError(str(exc)) from None
+    except DialectError as exc:
+        raise InspectError(f"MAVLink dialect unavailable: {exc}") from None
+    if not items:
+        raise InspectError(f"{path}: empty log (no records" + (f" with link id in {sorted(links)})" if links else ")"))
+    return items
+
+
+def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> InspectReport:
+    """Read the tlog at ``path`` and compute the report (see the module docstring)."""
+    items = _load(path) if items is None else items
+    types: dict[str, TypeStats] = {}
+    seqs: dict[tuple[int, int], SeqStats] = {}
+    bad = unknown = 0
+    # step -> [t_A, t_B, sim time]; step -> list of command times
+    halves: dict[int, list] = {}
+    commands: dict[int, list[int]] = defaultdict(list)
+    for rec, msg in items:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            bad += 1
+            continue
+        if mtype.startswith("UNKNOWN"):
+            unknown += 1  # counted per type below; its header was not decoded, so no sequence stats
+        ts = types.get(mtype)
+        if ts is None:
+            ts = types[mtype] = TypeStats(mtype, 0, rec.t_usec, rec.t_usec)
+        ts.count += 1
+        ts.first_us = min(ts.first_us, rec.t_usec)
+        ts.last_us = max(ts.last_us, rec.t_usec)
+        if mtype.startswith("UNKNOWN"):
+            continue
+        hdr = msg.get_header()
+        key = (hdr.srcSystem, hdr.srcComponent)
+        st = seqs.get(key)
+        if st is None:
+            st = seqs[key] = SeqStats(*key)
+        st.push(hdr.seq)
+        st.link_ids.add(rec.link_id)
+        if mtype in ("PLANT_STATE_A", "PLANT_STATE_B"):
+            h = halves.setdefault(msg.step, [-1, -1, msg.time_s])
+            slot = 0 if mtype == "PLANT_STATE_A" else 1
+            if h[slot] < 0:
+                h[slot] = rec.t_usec
+        elif mtype == "ACTUATOR_COMMAND":
+            commands[msg.step].append(rec.t_usec)
+
+    timeline: list[StepRow] = []
+    complete = {s: h for s, h in halves.items() if h[0] >= 0 and h[1] >= 0}
+    for s in sorted(set(complete) | set(commands)):
+        h = complete.get(s)
+        cmd = sorted(commands.get(s, []))
+        timeline.append(StepRow(s, h[2] if h else float("nan"), max(h[0], h[1]) if h else -1,
+                                cmd[0] if cmd else -1, len(cmd)))
+    with_state = [r for r in timeline if r.state_us >= 0]
+    lat = np.array([r.latency_us for r in with_state if r.n_commands > 0], dtype=float)
+    steps = sorted(complete)
+    holes = (steps[-1] - steps[0] + 1 - len(steps)) if steps else 0
+    lock = LockstepStats(
+        states=len(with_state),
+        answered=sum(1 for r in with_state if r.n_commands > 0),
+        missing=sum(1 for r in with_state if r.n_commands == 0),
+        duplicated=sum(1 for r in with_state if r.n_commands > 1),
+        extra_commands=sum(r.n_commands - 1 for r in with_state if r.n_commands > 1),
+        orphan_commands=sum(r.n_commands for r in timeline if r.state_us < 0),
+        incomplete_states=len(halves) - len(complete),
+        state_step_holes=holes,
+        first_step=steps[0] if steps else None,
+        last_step=steps[-1] if steps else None,
+        missing_steps=[r.step for r in with_state if r.n_commands == 0],
+        duplicated_steps=[r.step for r in with_state if r.n_commands > 1],
+    )
+    t_all = [rec.t_usec for rec, _ in items]
+    return InspectReport(path, len(items), bad, unknown, min(t_all), max(t_all), types,
+                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
+                         LatencyStats.of(lat), lock, timeline)
+
+
+def _fmt(v: float, spec: str = ".1f") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def _steps(lst: list[int], limit: int = 10) -> str:
+    s = ", ".join(map(str, lst[:limit]))
+    return s + (f", ... ({len(lst)} in all)" if len(lst) > limit else "")
+
+
+def format_report(r: InspectReport) -> str:
+    """The report as text (what ``mrs inspect`` prints)."""
+    out = [f"{r.path}: {r.records} records over {r.duration_s:.3f} s"
+           + (f", {r.bad_frames} bad frames" if r.bad_frames else "")
+           + (f", {r.unknown_frames} of unknown types" if r.unknown_frames else "")]
+    out.append("")
+    out.append(f"{'message':<28}{'count':>8}{'rate Hz':>11}")
+    for t in sorted(r.types.values(), key=lambda t: t.name):
+        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.rate_hz):>11}")
+    out.append("")
+    out.append(f"{'sequence (sys, comp)':<28}{'frames':>8}{'lost':>8}{'dup':>6}{'reord':>7}  links")
+    for s in r.sequences:
+        out.append(f"{f'({s.system}, {s.component})':<28}{s.frames:>8}{s.lost:>8}{s.duplicates:>6}{s.reordered:>7}  "
+                   + ",".join(map(str, sorted(s.link_ids))))
+    out.append("")
+    lk, la = r.lockstep, r.latency
+    if lk.states or lk.orphan_commands:
+        out.append(f"lockstep: steps {lk.first_step}..{lk.last_step}: {lk.states} states, {lk.answered} answered, "
+                   f"{lk.missing} missing, {lk.duplicated} duplicated ({lk.extra_commands} extra commands), "
+                   f"{lk.orphan_commands} orphan commands, {lk.incomplete_states} incomplete states, "
+                   f"{lk.state_step_holes} step holes")
+        if lk.missing_steps:
+            out.append(f"  missing steps: {_steps(lk.missing_steps)}")
+        if lk.duplicated_steps:
+            out.append(f"  duplicated steps: {_steps(lk.duplicated_steps)}")
+        out.append(f"latency state -> command (us): n={la.n} p50={_fmt(la.p50_us)} p99={_fmt(la.p99_us)} "
+                   f"max={_fmt(la.max_us)} mean={_fmt(la.mean_us)}")
+    else:
+        out.append("lockstep: no PLANT_STATE / ACTUATOR_COMMAND messages")
+    return "\n".join(out)
+
+
+# --- CSV ----------------------------------------------------------------------------------------
+def _columns(msg: Any) -> tuple[list[str], list[tuple[str, int]]]:
+    """Header names and (field, length) for a message type (length 0: scalar)."""
+    from interfaces.codec import element_names
+
+    names: list[str] = []
+    spec: list[tuple[str, int]] = []
+    for f in msg.get_fieldnames():
+        v = getattr(msg, f)
+        if isinstance(v, (list, tuple)):
+            names.extend(element_names(msg.get_type(), f, len(v)))
+            spec.append((f, len(v)))
+        else:
+            names.append(f)
+            spec.append((f, 0))
+    return names, spec
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, (bytes, bytearray)):
+        return v.decode("ascii", "replace")
+    if isinstance(v, float):
+        return repr(v)  # shortest exact round trip of a double
+    return v
+
+
+def write_csv(items: list[tuple[Any, Any]], r: InspectReport, directory: Path) -> list[Path]:
+    """One ``<TYPE>.csv`` per message type plus ``lockstep.csv``; returns the files written."""
+    directory.mkdir(parents=True, exist_ok=True)
+    t0 = r.first_us
+    by_type: dict[str, list[tuple[Any, Any]]] = defaultdict(list)
+    for rec, msg in items:
+        t = msg.get_type()
+        if t != "BAD_DATA" and not t.startswith("UNKNOWN"):
+            by_type[t].append((rec, msg))
+    written = []
+    for t, rows in sorted(by_type.items()):
+        names, spec = _columns(rows[0][1])
+        path = directory / f"{t}.csv"
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["log_time_us", "log_time_s", "link_id", "src_system", "src_component", "seq", *names])
+            for rec, msg in rows:
+                h = msg.get_header()
+                cells: list[Any] = [rec.t_usec, repr((rec.t_usec - t0) * 1e-6), rec.link_id, h.srcSystem, h.srcComponent, h.seq]
+                for f, n in spec:
+                    v = getattr(msg, f)
+                    if n:
+                        cells.extend(_cell(e) for e in v)
+                    else:
+                        cells.append(_cell(v))
+                w.writerow(cells)
+        written.append(path)
+    path = directory / "lockstep.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["step", "sim_time_s", "state_log_time_us", "command_log_time_us", "n_commands", "latency_us"])
+        for row in r.timeline:
+            w.writerow([row.step, repr(row.sim_time_s), row.state_us, row.first_command_us, row.n_commands,
+                        "" if math.isnan(row.latency_us) else repr(row.latency_us)])
+    written.append(path)
+    return written
+
+
+# --- plots --------------------------------------------------------------------------------------
+def _series(items: list[tuple[Any, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]]:
+    """group -> (sim time (n,), values (n, k), names) for the plotted signal groups."""
+    from interfaces import contract
+    from interfaces.codec import Q_SLICE
+
+    q_names = contract.STATE_NAMES[Q_SLICE]
+    pos_idx = [q_names.index(n) for n in ("rho1_x", "rho1_y", "rho1_z")]
+    joint_idx = [q_names.index(n) for n in ("delta_1", "delta_2", "delta_3")]
+    thrust_idx = [contract.ACTUATOR_NAMES.index(f"u_f{i}") for i in (1, 2, 3, 4)]
+    torque_idx = [contract.ACTUATOR_NAMES.index(f"u_tau{i}") for i in (1, 2, 3)]
+    states: dict[int, tuple[float, list[float]]] = {}
+    cmds: dict[int, tuple[float, list[float]]] = {}
+    for _, msg in items:
+        t = msg.get_type()
+        if t == "PLANT_STATE_A":
+            states.setdefault(msg.step, (msg.time_s, msg.q))
+        elif t == "ACTUATOR_COMMAND":
+            cmds.setdefault(msg.step, (msg.time_s, msg.u))
+    out = {}
+    if states:
+        ts = np.array([states[s][0] for s in sorted(states)])
+        q = np.array([states[s][1] for s in sorted(states)])
+        out["position"] = (ts, q[:, pos_idx], ("rho1_x", "rho1_y", "rho1_z"))
+        out["joints"] = (ts, q[:, joint_idx], ("delta_1", "delta_2", "delta_3"))
+    if cmds:
+        tc = np.array([cmds[s][0] for s in sorted(cmds)])
+        u = np.array([cmds[s][1] for s in sorted(cmds)])
+        out["thrust"] = (tc, u[:, thrust_idx], tuple(contract.ACTUATOR_NAMES[i] for i in thrust_idx))
+        out["torque"] = (tc, u[:, torque_idx], tuple(contract.ACTUATOR_NAMES[i] for i in torque_idx))
+    return out
+
+
+_LABELS = {"position": ("UAV position (world)", "m"), "joints": ("joint angles", "rad"),
+           "thrust": ("rotor thrust commands", "N"), "torque": ("joint torque commands", "N.m")}
+
+
+def plot(items: list[tuple[Any, Any]], out: Path) -> list[Path]:
+    """Draw the main signals into ``out`` (one image, or one per group in folder ``out``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = _series(items)
+    if not series:
+        raise InspectError("nothing to plot: no PLANT_STATE_A or ACTUATOR_COMMAND messages")
+
+    def draw(ax, group):
+        t, v, names = series[group]
+        for k, n in enumerate(names):
+            ax.plot(t, v[:, k], label=n, lw=1.0)
+        title, unit = _LABELS[group]
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel(unit)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+
+    written = []
+    if out.suffix.lower() in _IMAGE_SUFFIXES:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig, axes = plt.subplots(len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True, squeeze=False)
+        for ax, group in zip(axes[:, 0], series):
+            draw(ax, group)
+        axes[-1, 0].set_xlabel("simulation time (s)")
+        fig.tight_layout()
+        fig.savefig(out, dpi=100)
+        plt.close(fig)
+        written.append(out)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        for group in series:
+            fig, ax = plt.subplots(figsize=(8, 3))
+            draw(ax, group)
+            ax.set_xlabel("simulation time (s)")
+            fig.tight_layout()
+            p = out / f"{group}.png"
+            fig.savefig(p, dpi=100)
+            plt.close(fig)
+            written.append(p)
+    return written
+
+
+# --- CLI ----------------------------------------------------------------------------------------
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``inspect`` on an ``argparse`` subparsers object; the parser's ``func`` is :func:`run`."""
+    p = subparsers.add_parser("inspect", help="summarise a MAVLink .tlog (rates, gaps, lockstep latency)",
+                              description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_arguments(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def _add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", metavar="LOG.tlog", help="telemetry log written by interfaces.tlog.TlogWriter")
+    p.add_argument("--csv", metavar="DIR", default=None, help="write one CSV per message type (and lockstep.csv) into DIR")
+    p.add_argument("--plot", metavar="OUT.png|DIR", default=None,
+                   help="plot positions, joint angles and commands into one image, or one PNG per group into DIR")
+    p.add_argument("--link", metavar="ID", type=int, action="append", choices=range(4), default=None,
+                   help="only records with this 2-bit link id (0..3; repeatable), e.g. one side of a log holding both")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``mrs inspect``; prints the report, returns 0, or prints one error line and returns 2."""
+    try:
+        items = _load(args.log, set(args.link) if getattr(args, "link", None) else None)
+        report = analyze(args.log, items)
+        print(format_report(report))
+        if args.csv:
+            files = write_csv(items, report, Path(args.csv))
+            print(f"wrote {len(files)} CSV files to {args.csv}")
+        if args.plot:
+            files = plot(items, Path(args.plot))
+            print("wrote " + ", ".join(map(str, files)))
+    except InspectError as exc:
+        print(f"mrs inspect: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"mrs inspect: error: {exc} (matplotlib is needed for --plot)", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"mrs inspect: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # backstop: a CLI prints one line, never a traceback
+        print(f"mrs inspect: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """``python -m scenarios.inspect LOG.tlog ...`` (the same as ``mrs inspect``)."""
+    p = argparse.ArgumentParser(prog="mrs inspect", description=__doc__.split("\n\n")[0])
+    _add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
