@@ -248,8 +248,15 @@ def error_dynamics_eq55(e: np.ndarray, g: LoopGains, G: np.ndarray) -> np.ndarra
     return np.concatenate([eP, eD, eD_dot])
 
 
-def raclf_derivative_eq58(e: np.ndarray, g: LoopGains) -> float:
-    """The closed form of the RACLF derivative, Eq 58."""
+def raclf_derivative_eq58(e: np.ndarray, g: LoopGains, printed: bool = False) -> float:
+    """The closed form of the RACLF derivative (Eq 56 completed to a square, as Eq 58 does).
+
+    Eq 56 carries the cross term eps^T K^T K s once (s = beta1 e_I + beta2 e_P); Eq 58 as printed
+    completes the square as if it were there twice, -(eps/a3 - a3 s)^T K^T K (eps/a3 - a3 s), which
+    does not equal Eq 56 (measured: docs/controller.md). The correct completion is
+    -(eps/a3 - a3 s/2)^T K^T K (eps/a3 - a3 s/2) - (3/4) a3^2 s^T K^T K s, still negative definite,
+    so Theorem 3.1's conclusion stands. ``printed=True`` returns Eq 58 as printed.
+    """
     ki, kp = g.k[0], g.k[1]
     alpha, beta, a = design_coefficients(g.k)
     a1, a2, a3 = a
@@ -258,6 +265,9 @@ def raclf_derivative_eq58(e: np.ndarray, g: LoopGains) -> float:
     eps = ki * eI + kp * eP + eD
     KK = g.KK
     s = beta[0] * eI + beta[1] * eP
-    v = eps / a3 - a3 * s
-    return float(-a1 * a3 ** 2 * beta[0] ** 2 * eI @ KK @ eI - a2 * a3 ** 2 * beta[1] ** 2 * eP @ KK @ eP
-                 - eps @ KK @ g.C_R @ KK @ eps - v @ KK @ v)
+    common = -a1 * a3 ** 2 * beta[0] ** 2 * eI @ KK @ eI - a2 * a3 ** 2 * beta[1] ** 2 * eP @ KK @ eP - eps @ KK @ g.C_R @ KK @ eps
+    if printed:
+        v = eps / a3 - a3 * s
+        return float(common - v @ KK @ v)
+    v = eps / a3 - 0.5 * a3 * s
+    return float(common - v @ KK @ v - 0.75 * a3 ** 2 * s @ KK @ s)
