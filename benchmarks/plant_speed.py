@@ -1,0 +1,231 @@
+"""Plant FMU speed: real-time factor through fmpy at hover inputs, and where the time goes.
+
+    python benchmarks/plant_speed.py [--fmu FMU] [--seconds 60] [--repeats 3]
+
+Builds the FMU from the working tree into a temporary folder (unless --fmu is given), then runs
+60 simulated seconds at 5 ms communication steps (12 000 steps, step_size 0.5 ms -> 10 RK4
+substeps per step) three times through ``fmu_plant.host.PlantFMU`` (fmpy, preallocated ctypes
+buffers: one fmi2SetReal of the 16 inputs, fmi2DoStep, one fmi2GetReal of the 52 Real outputs per
+step). Prints:
+
+* us per doStep, setReal and getReal (medians of per-call timings), for PlantFMU and for fmpy's
+  plain ``FMU2Slave.setReal/getReal`` (which build ctypes arrays on every call);
+* the in-process costs: ``Assembly.step(nsub=10)``, the slave's ``do_step`` called directly (no
+  FMI), and us per dynamics evaluation = (Assembly.step with nsub=20 minus nsub=10) / 40, i.e.
+  the slope per RK4 derivative evaluation, without the projection, the final lambda evaluation
+  and the call overhead, which happen once per call;
+* as the LAST line ``plant_rtf: N x`` = simulated / wall time, median of the repeats.
+
+The process ends with ``os._exit`` after flushing (pythonfmu's exit hook, toolchain notes).
+Exit status 1 if plant_rtf < 20 (the requirement).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+DT = 0.005
+REQUIRED_RTF = 20.0
+
+
+def _median_us(samples) -> float:
+    return statistics.median(samples) * 1e6
+
+
+def in_process_costs() -> dict:
+    from dynamics.aerial_manipulator import hover_thrust, set_plant_loads, true_assembly
+    from dynamics.modules import PlantParams
+    from fmu_plant.aerial_manipulator_slave import AerialManipulator
+
+    p = PlantParams()
+    asm = true_assembly(p)
+    L = asm.loads()
+    x = asm.initial_state()
+    u = np.array([hover_thrust(p)] * 4 + [0.0] * 3)
+    set_plant_loads(L, asm, p, u, np.zeros(9))
+
+    def per_call(fn, n=400, reps=7):
+        best = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best.append((time.perf_counter() - t0) / n)
+        return min(best)
+
+    x0 = x.copy()
+
+    def step(nsub):
+        x[:] = x0
+        asm.step(x, L, 5e-4, nsub)
+
+    t10, t20 = per_call(lambda: step(10)), per_call(lambda: step(20))
+    t_loads = per_call(lambda: set_plant_loads(L, asm, p, u, np.zeros(9)), n=100)
+    s = AerialManipulator(instance_name="bench")
+    s.setup_experiment(0.0)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    n_in = 16
+    z = [hover_thrust(p)] * 4 + [0.0] * 12
+    s.set_real(list(range(n_in)), z)
+    x_start = s._x.copy()
+
+    def slave_step():
+        s._x[:] = x_start
+        s.do_step(0.0, DT)
+
+    t_slave = per_call(slave_step)
+    t_kernel = per_call(lambda: (s._x.__setitem__(slice(None), x_start), s._k.step(5e-4, 10)))
+    return {"assembly_step_nsub10_us": t10 * 1e6, "per_eval_us": (t20 - t10) / 40 * 1e6,
+            "fixed_per_call_us": (t10 - 40 * (t20 - t10) / 40) * 1e6,
+            "set_plant_loads_us": t_loads * 1e6, "slave_do_step_us": t_slave * 1e6,
+            "slave_kernel_us": t_kernel * 1e6}
+
+
+def run_plantfmu(fmu: Path, seconds: float) -> dict:
+    from dynamics.aerial_manipulator import hover_thrust
+    from dynamics.modules import PlantParams
+    from fmu_plant.host import PlantFMU
+
+    n = int(round(seconds / DT))
+    z = [hover_thrust(PlantParams())] * 4 + [0.0] * 12
+    with PlantFMU(fmu) as plant:
+        f = plant._fmu
+        comp, ivr, ival, ovr, oval = f.component, plant._in_vr, plant._in_val, plant._out_vr, plant._out_val
+        ni, no = len(ivr), len(ovr)
+        # the loop of PlantFMU.step, instrumented per call
+        ts, td, tg = [], [], []
+        pc = time.perf_counter
+        t_wall = pc()
+        for k in range(n):
+            a = pc()
+            ival[:] = z
+            f.fmi2SetReal(comp, ivr, ni, ival)
+            b = pc()
+            f.fmi2DoStep(comp, k * DT, DT, 1)
+            c = pc()
+            f.fmi2GetReal(comp, ovr, no, oval)
+            d = pc()
+            ts.append(b - a), td.append(c - b), tg.append(d - c)
+        wall_instr = pc() - t_wall
+        # the same, uninstrumented, through the public method: this is plant_rtf
+        t0 = pc()
+        for k in range(n):
+            plant.step(k * DT, DT, z)
+        wall = pc() - t0
+        final_z = plant.output("rho1_z")
+    mean = lambda v: statistics.fmean(v) * 1e6  # noqa: E731
+    return {"wall_s": wall, "rtf": seconds / wall, "rtf_instrumented": seconds / wall_instr,
+            "set_us": _median_us(ts), "do_step_us": _median_us(td), "get_us": _median_us(tg),
+            "set_mean_us": mean(ts), "do_step_mean_us": mean(td), "get_mean_us": mean(tg), "rho1_z": final_z}
+
+
+def run_plain_fmpy(fmu: Path, seconds: float) -> dict:
+    """fmpy's FMU2Slave convenience methods (new ctypes arrays each call) plus getInteger."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from dynamics.aerial_manipulator import hover_thrust
+    from dynamics.modules import PlantParams
+    from interfaces import contract
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    ivr = [vr[v.name] for v in contract.INPUTS]
+    ovr = [vr[v.name] for v in contract.OUTPUTS if v.type == "Real"]
+    sat = [vr["rotor_saturated"]]
+    d = extract(str(fmu))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="plain")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    z = [hover_thrust(PlantParams())] * 4 + [0.0] * 12
+    n = int(round(seconds / DT))
+    pc = time.perf_counter
+    ts, td, tg, ti = [], [], [], []
+    t0 = pc()
+    for k in range(n):
+        a = pc()
+        f.setReal(ivr, z)
+        b = pc()
+        f.doStep(k * DT, DT)
+        c = pc()
+        f.getReal(ovr)
+        e = pc()
+        f.getInteger(sat)
+        g = pc()
+        ts.append(b - a), td.append(c - b), tg.append(e - c), ti.append(g - e)
+    wall = pc() - t0
+    f.terminate()
+    f.freeInstance()
+    return {"rtf": seconds / wall, "set_us": _median_us(ts), "do_step_us": _median_us(td),
+            "get_us": _median_us(tg), "get_int_us": _median_us(ti)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fmu", type=Path, help="use this FMU instead of building one from the working tree")
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per repeat (default 60)")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    tmp = None
+    if args.fmu is None:
+        from fmu_plant.build import build_fmu
+
+        tmp = tempfile.TemporaryDirectory(prefix="mrs-bench-")
+        t0 = time.perf_counter()
+        fmu = build_fmu(Path(tmp.name) / "AerialManipulator.fmu", smoke=False).path
+        print(f"built {fmu} in {time.perf_counter() - t0:.1f} s")
+    else:
+        fmu = args.fmu
+
+    ip = in_process_costs()
+    print(f"in-process: Assembly.step(nsub=10) {ip['assembly_step_nsub10_us']:.1f} us "
+          f"= {ip['per_eval_us']:.2f} us per derivative evaluation x 40 "
+          f"+ {ip['fixed_per_call_us']:.1f} us per call (projection, final lambda evaluation, ctypes)")
+    print(f"in-process: slave do_step (no FMI) {ip['slave_do_step_us']:.1f} us, of which kernel "
+          f"{ip['slave_kernel_us']:.1f} us; set_plant_loads would cost {ip['set_plant_loads_us']:.1f} us")
+
+    plain = run_plain_fmpy(fmu, min(args.seconds, 10.0))
+    print(f"fmpy FMU2Slave.setReal/doStep/getReal/getInteger: {plain['set_us']:.1f} / {plain['do_step_us']:.1f} / "
+          f"{plain['get_us']:.1f} / {plain['get_int_us']:.1f} us per call (median), rtf {plain['rtf']:.1f} x")
+
+    runs = []
+    for r in range(args.repeats):
+        res = run_plantfmu(fmu, args.seconds)
+        runs.append(res)
+        print(f"repeat {r + 1}: PlantFMU {args.seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x; "
+              f"per call (median, instrumented run): setReal {res['set_us']:.1f} us, doStep {res['do_step_us']:.1f} us, "
+              f"getReal {res['get_us']:.1f} us")
+    rtf = statistics.median(r["rtf"] for r in runs)
+    per_step = DT / rtf * 1e6
+    mid = sorted(runs, key=lambda r: r["rtf"])[len(runs) // 2]
+    ds, st, gt = mid["do_step_mean_us"], mid["set_mean_us"], mid["get_mean_us"]
+    print(f"per communication step (means of the median repeat): {per_step:.1f} us wall = doStep {ds:.1f} us "
+          f"[kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
+          f"+ FMI/pythonfmu bridge {ds - ip['slave_do_step_us']:.1f}] + setReal {st:.1f} + getReal {gt:.1f} "
+          f"+ host loop {per_step - ds - st - gt:.1f} us")
+    print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the 40 RK4 evaluations + projection alone)")
+    print(f"plant_rtf: {rtf:.1f} x")
+    sys.stdout.flush()
+    if tmp is not None:
+        tmp.cleanup()
+    return 0 if rtf >= REQUIRED_RTF else 1
+
+
+if __name__ == "__main__":
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
