@@ -28,6 +28,9 @@ _COMMANDS = {
 }
 
 
+_NOT_YET: set = set()
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     parser = argparse.ArgumentParser(
         prog="mrs",
@@ -40,17 +43,28 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
-            if exc.name == modname:
-                continue  # not built yet
-            raise
+            if exc.name != modname:
+                raise
+            # not built yet: say so honestly instead of failing obscurely
+            sub.add_parser(name, help="(not built yet)", add_help=False)
+            handlers[name] = lambda args, n=name: _not_yet(n)
+            _NOT_YET.add(name)
+            continue
         mod.add_parser(sub)
         handlers[name] = mod.run
     return parser, handlers
 
 
+def _not_yet(name: str) -> int:
+    print(f"mrs {name}: not yet built in this version (see the open issues); nothing was run", file=sys.stderr)
+    return 1
+
+
 def main(argv=None) -> int:
     parser, handlers = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command not in _NOT_YET:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if not args.command:
         parser.print_help()
         return 2
