@@ -449,6 +449,29 @@ def test_regressor_exact():
         np.testing.assert_allclose(Hs, H, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(H))))
 
 
+def test_element_set_matches_terms_and_element_terms():
+    """``Assembly.element_set`` (one compiled call, the controller's hot path) returns the same
+    M, H, J, Jdot q_dot, r as ``terms`` and the same M_k, H_k (H_k as columns) as ``element_terms``."""
+    from dynamics.modules import theta_elements
+
+    nom = nominal_assembly(P)
+    ev = nom.element_set(theta_elements(P))
+    theta = P.theta_true()
+    tru = true_assembly(P)
+    rng = np.random.default_rng(23)
+    for _ in range(20):
+        x = free_state(rng)
+        M, H, J, Jd, r, Mk, Hk = ev(x)
+        for a, b in zip((M, H, J, Jd, r), nom.terms(x)):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+        for k, (Mk_ref, Hk_ref) in enumerate(theta_regressor(nom, P, x)):
+            np.testing.assert_allclose(Mk[k], Mk_ref, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(Hk[:, k], Hk_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(M + np.tensordot(theta, Mk, 1), tru.mass_matrix(x), rtol=0, atol=1e-12)
+        Ht = tru.bias(x)
+        np.testing.assert_allclose(H + Hk @ theta, Ht, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(Ht))))
+
+
 # ----------------------------------------------------------------------------- fixed base
 def test_fixed_base_arm_equals_floating_arm_with_world_fixture():
     """The arm on a base fixed at (R, p) (fixed-base module) and the same arm on a floating base
