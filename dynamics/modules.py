@@ -106,7 +106,15 @@ class TreeModule:
         raise KeyError(f"module {self.name!r} has no body {name!r} (bodies: {[b.name for b in self.bodies]})")
 
     def rotor_wrench_map(self) -> np.ndarray:
-        """6 x n map from rotor thrusts to the body wrench [torque; force] (spec 2.1)."""
+        """6 x n map from rotor thrusts to the body wrench [torque; force] (spec 2.1); read-only, cached."""
+        B = self.__dict__.get("_rotor_map")
+        if B is None:
+            B = self._build_rotor_map()
+            B.setflags(write=False)
+            self.__dict__["_rotor_map"] = B  # frozen dataclass: cache outside the fields
+        return B
+
+    def _build_rotor_map(self) -> np.ndarray:
         P = np.asarray(self.rotor_positions, float).reshape(-1, 3)
         B = np.zeros((6, len(P)))
         for i, p in enumerate(P):
