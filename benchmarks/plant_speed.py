@@ -55,13 +55,14 @@ def in_process_costs() -> dict:
     set_plant_loads(L, asm, p, u, np.zeros(9))
 
     def per_call(fn, n=400, reps=7):
-        best = []
+        """Median over ``reps`` batches of ``n`` calls (the median, like the FMU timings)."""
+        per = []
         for _ in range(reps):
             t0 = time.perf_counter()
             for _ in range(n):
                 fn()
-            best.append((time.perf_counter() - t0) / n)
-        return min(best)
+            per.append((time.perf_counter() - t0) / n)
+        return statistics.median(per)
 
     x0 = x.copy()
 
@@ -69,7 +70,7 @@ def in_process_costs() -> dict:
         x[:] = x0
         asm.step(x, L, 5e-4, nsub)
 
-    t10, t20 = per_call(lambda: step(10)), per_call(lambda: step(20))
+    t10, t20 = per_call(lambda: step(10), reps=15), per_call(lambda: step(20), reps=15)
     t_loads = per_call(lambda: set_plant_loads(L, asm, p, u, np.zeros(9)), n=100)
     s = AerialManipulator(instance_name="bench")
     s.setup_experiment(0.0)
@@ -169,6 +170,9 @@ def run_plain_fmpy(fmu: Path, seconds: float) -> dict:
     wall = pc() - t0
     f.terminate()
     f.freeInstance()
+    import shutil
+
+    shutil.rmtree(d, ignore_errors=True)
     return {"rtf": seconds / wall, "set_us": _median_us(ts), "do_step_us": _median_us(td),
             "get_us": _median_us(tg), "get_int_us": _median_us(ti)}
 
@@ -190,12 +194,13 @@ def main() -> int:
     else:
         fmu = args.fmu
 
+    print("load average before: %.2f %.2f %.2f (a 2-core machine shared with other jobs slows the kernel)" % os.getloadavg())
     ip = in_process_costs()
     print(f"in-process: Assembly.step(nsub=10) {ip['assembly_step_nsub10_us']:.1f} us "
           f"= {ip['per_eval_us']:.2f} us per derivative evaluation x 40 "
           f"+ {ip['fixed_per_call_us']:.1f} us per call (projection, final lambda evaluation, ctypes)")
     print(f"in-process: slave do_step (no FMI) {ip['slave_do_step_us']:.1f} us, of which kernel "
-          f"{ip['slave_kernel_us']:.1f} us; set_plant_loads would cost {ip['set_plant_loads_us']:.1f} us")
+          f"{ip['slave_kernel_us']:.1f} us; the slave's input mapping replaces set_plant_loads, which costs {ip['set_plant_loads_us']:.1f} us")
 
     plain = run_plain_fmpy(fmu, min(args.seconds, 10.0))
     print(f"fmpy FMU2Slave.setReal/doStep/getReal/getInteger: {plain['set_us']:.1f} / {plain['do_step_us']:.1f} / "
@@ -212,15 +217,19 @@ def main() -> int:
     per_step = DT / rtf * 1e6
     mid = sorted(runs, key=lambda r: r["rtf"])[len(runs) // 2]
     ds, st, gt = mid["do_step_mean_us"], mid["set_mean_us"], mid["get_mean_us"]
-    print(f"per communication step (means of the median repeat): {per_step:.1f} us wall = doStep {ds:.1f} us "
-          f"[kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
-          f"+ FMI/pythonfmu bridge {ds - ip['slave_do_step_us']:.1f}] + setReal {st:.1f} + getReal {gt:.1f} "
-          f"+ host loop {per_step - ds - st - gt:.1f} us")
+    per_instr = DT / mid["rtf_instrumented"] * 1e6
+    print(f"breakdown (instrumented run of the median repeat, means): {per_instr:.1f} us per step = "
+          f"doStep {ds:.1f} + setReal {st:.1f} + getReal {gt:.1f} + host loop and timers {per_instr - ds - st - gt:.1f}; "
+          f"doStep ~ kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
+          f"(in-process medians, measured earlier) + FMI bridge and drift {ds - ip['slave_do_step_us']:.1f}")
+    print("load average after: %.2f %.2f %.2f" % os.getloadavg())
     print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the 40 RK4 evaluations + projection alone)")
     print(f"plant_rtf: {rtf:.1f} x")
     sys.stdout.flush()
     if tmp is not None:
         tmp.cleanup()
+    if rtf < REQUIRED_RTF:
+        print(f"plant_speed: below the required {REQUIRED_RTF:g} x (see the load average above)", file=sys.stderr)
     return 0 if rtf >= REQUIRED_RTF else 1
 
 

@@ -347,7 +347,7 @@ class AerialManipulator(Fmi2Slave):
         loads.damping[3:6] = p.damping_torque
         loads.damping[o:o + 3] = p.joint_friction
         self._loads = loads
-        self._B = asm.modules[0].rotor_wrench_map()   # 6 x 4, what set_plant_loads computes per call
+        self._B = asm.modules[0].rotor_wrench_map()   # 6 x 4, the map set_plant_loads uses
         self._c_bw0 = loads._s.base_wrench_body[0]     # ctypes arrays sharing the struct's memory
         self._c_bfw0 = loads._s.base_force_world[0]
         self._c_gf = loads._s.gen_force
@@ -378,8 +378,9 @@ class AerialManipulator(Fmi2Slave):
             self._apply_inputs(inputs)
             self._k.lam_now()
         self._update_outputs()
-        if self._out[self._i_norm] > 1e-9:
-            self.log(f"x0 violates the fixture constraint (max |r_lambda| = {self._out[self._i_norm]:.3g}); "
+        r_norm = self._v[self._out0 + self._i_norm]
+        if r_norm > 1e-9:
+            self.log(f"x0 violates the fixture constraint (max |r_lambda| = {r_norm:.3g}); "
                      "the first step projects it onto the constraint manifold", Fmi2Status.warning)
         self._initialised = True
         self._nsub_cache.clear()

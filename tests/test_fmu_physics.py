@@ -140,6 +140,17 @@ def test_outputs_after_initialisation_are_consistent():
     assert abs(y[names.index("lambda_f_z")]) > 1.0  # lambda at t0 from the inputs already set
 
 
+def test_x0_off_the_manifold_warns_and_is_projected():
+    s = _slave(x0_rho1_z=0.01)                          # rho2_z stays 0: r_lambda_rho_z = 0.01
+    s.exit_initialization_mode()
+    assert any("x0 violates the fixture constraint" in m and "0.01" in m for m in _messages(s))
+    names = [v.name for v in contract.OUTPUTS if v.type == "Real"]
+    assert s.get_real(OUT)[names.index("constraint_residual_norm")] == pytest.approx(0.01)
+    s.set_real(IN, H.inputs_at(0.0))
+    assert s.do_step(0.0, 0.005)
+    assert s.get_real(OUT)[names.index("constraint_residual_norm")] < 1e-9
+
+
 @pytest.mark.parametrize("name, value, match", [
     ("m_uav", -1.0, "parameter m_uav = -1.0 must be > 0"),
     ("I_uav_zz", 5.0, "I_uav_xx/yy/zz"),
