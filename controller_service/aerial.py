@@ -64,6 +64,8 @@ class ControllerParams:
     sampling_bound: float = 0.95
     c_w_design: float = 0.2
     enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
+    adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
+    time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
@@ -118,6 +120,7 @@ class Telemetry:
     flags: int
     xi_ref: np.ndarray
     u_vf: np.ndarray
+    eps_norm: float = 0.0   # ||K eps|| of the loop that drives the update
 
 
 def _att_error(xi: np.ndarray, xi_r: np.ndarray, w: np.ndarray, w_r: np.ndarray, wd_r: np.ndarray):
@@ -183,13 +186,16 @@ class AerialManipulatorLaw:
         s = params.C_R_scale
         if params.variant == "underactuated":
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw, params.c1)
-            self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K2_diag)), s * params.C_R2_scale * np.eye(7), self.cw, params.c1)
+            self.K2_diag = self._separated_K2(s)
+            self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(self.K2_diag)), s * params.C_R2_scale * np.eye(7), self.cw, params.c1)
         else:
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K_fa_diag)), s * params.C_R1_scale * np.eye(9), self.cw, params.c1)
             self.g2 = None
         # constant selectors
         nq = self.asm.nq
         self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
+        self.J_outer = np.zeros((6, nq)); self.J_outer[0:3, I_RHO1] = np.eye(3); self.J_outer[3:6, I_DELTA] = np.eye(3)
+        self._A_cl = np.zeros((18, 18)); self._A_cl[0:6, 6:12] = np.eye(6); self._A_cl[6:12, 12:18] = np.eye(6)
         self.S_xy = np.zeros((2, nq)); self.S_xy[0, 0] = self.S_xy[1, 1] = 1.0
         self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, 0:3] = np.eye(3); self.JuT1[I_DELTA, 3:6] = np.eye(3)
         self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, 0:3] = np.eye(3); self.JuT_fa[I_OMEGA1, 3:6] = np.eye(3); self.JuT_fa[I_DELTA, 6:9] = np.eye(3)
@@ -197,6 +203,26 @@ class AerialManipulatorLaw:
         self.W = am.paper_W(self.s_W)
 
     # ------------------------------------------------------------------ design
+    def _separated_K2(self, C_R_scale: float) -> tuple:
+        """K2 with its attitude entries raised, if needed, so that the inner loop's attitude gain
+        c1 lambda(R^-1 K^T K) is at least ``time_scale_separation`` times the outer loop's position
+        gain (the multi-loop premise of Sec. 4.1: the attitude responds "almost instantaneously"
+        compared with the position loop; cascade design rule, docs/controller.md). Without G:
+        c1 ((k_p + 1/a3^2) + C_R KK) per row, so KK_att = (N g_outer / c1 - (k_p + 1/a3^2)) / C_R2."""
+        p = self.p
+        K2 = list(p.K2_diag)
+        N = p.time_scale_separation
+        if not N:
+            return tuple(K2)
+        base = p.k[1] + 1.0 / self.g1.a[2] ** 2
+        cr1 = C_R_scale * p.C_R1_scale
+        cr2 = C_R_scale * p.C_R2_scale
+        g_outer = p.c1 * (base + cr1 * max(p.K1_diag[0:3]))
+        kk_att = (N * g_outer / p.c1 - base) / cr2
+        for i in (4, 5, 6):
+            K2[i] = max(K2[i], kk_att)
+        return tuple(K2)
+
     def _design_s_W(self) -> float:
         """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=
         sampling_bound at the initial configuration for c_w_design (the largest c_w of the study)."""
@@ -264,15 +290,15 @@ class AerialManipulatorLaw:
         th = st.theta_hat
         M, H, J, Jd, _ = self._model(x, th)
         Minv = np.linalg.inv(M)
+        shared = constrained_inverse(Minv, J)
         literal = p.adaptation == "literal"
         rp = self.ref.position(t, 4)
         rj = self.ref.joints(t, 2)
         ryaw = self.ref.yaw(t, 2)
         zero3 = np.zeros(3)
         # ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]
-        J1 = np.zeros((6, nq)); J1[0:3, I_RHO1] = np.eye(3); J1[3:6, I_DELTA] = np.eye(3)
-        m1 = LoopModel(Minv, H, J, Jd, self.JuT1, J1, np.zeros(6), self.S_omega1, st.wd_ref_prev,
-                       self._Hk, self._Mk, self.W)
+        m1 = LoopModel(Minv, H, J, Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
+                       self._Hk, self._Mk, self.W, shared)
         y1 = np.concatenate([q[I_RHO1], q[I_DELTA]])
         yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
@@ -293,9 +319,8 @@ class AerialManipulatorLaw:
         mode = p.attitude_reference_derivative
         new = {}
         if mode == "analytic":
-            n = 6
-            A_cl = np.zeros((3 * n, 3 * n))
-            A_cl[0:n, n:2 * n] = np.eye(n); A_cl[n:2 * n, 2 * n:] = np.eye(n); A_cl[2 * n:, :] = res1.Kpsi
+            A_cl = self._A_cl.copy()
+            A_cl[12:18, :] = res1.Kpsi
             # e1_dot with the measured e_P, e_D and, for the position rows, the acceleration of
             # Eq 70 from the measured attitude and the thrust applied over the last period
             # (Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
@@ -336,7 +361,7 @@ class AerialManipulatorLaw:
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
         qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
         m2 = LoopModel(Minv, H, J, Jd, self._input_jacobian_T(xi1), J2, b2, self.S_xy, qdd_i2,
-                       self._Hk, self._Mk, self.W)
+                       self._Hk, self._Mk, self.W, shared)
         y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
         yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
         r2 = np.concatenate([[rp[0, 2]], rj[0], zero3]); rd2 = np.concatenate([[rp[1, 2]], rj[1], zero3])
@@ -357,7 +382,7 @@ class AerialManipulatorLaw:
             eI1 = st.e_I1 + h * eP1
             eI2 = st.e_I2 + h * eP2
             if p.adaptation != "off":
-                th_new = th + h * res1.theta_dot
+                th_new = th + h * self._deadzone(res1) * res1.theta_dot
                 if p.adaptation == "projection":
                     th_new, proj = project_box(th_new, self.bounds)
                     if proj:
@@ -370,8 +395,19 @@ class AerialManipulatorLaw:
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), k=st.k + 1, **new)
-        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf)
+        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf,
+                        float(np.linalg.norm(self.g1.K @ res1.eps)))
         return u, new_state, tel
+
+    def _deadzone(self, res) -> float:
+        """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
+        by max(0, 1 - d0 / ||K eps||), so errors inside the ball the disturbance alone sustains do
+        not drive the estimate."""
+        d0 = self.p.adaptation_deadzone
+        if d0 <= 0:
+            return 1.0
+        n = float(np.linalg.norm(self.g1.K @ res.eps))
+        return max(0.0, 1.0 - d0 / n) if n > 0 else 0.0
 
     def _pd(self, m: LoopModel, res, eP, eD):
         """Model-based PD of Eq 10 with the RD2 loop's gains at c_w = 0 and no integral/adaptation:
@@ -412,7 +448,8 @@ class AerialManipulatorLaw:
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1)
-        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3])
+        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3],
+                        float(np.linalg.norm(self.g1.K @ res.eps)))
         return res.u, new_state, tel
 
 

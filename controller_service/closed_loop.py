@@ -48,6 +48,7 @@ class Trace:
     hg: np.ndarray
     flags: np.ndarray
     residual: np.ndarray
+    eps_norm: np.ndarray
     wall_s: float
     s_W: float
     failed: Optional[str] = None
@@ -69,7 +70,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
     n = int(round(duration_s / h))
     nu = 9 if ctrl.variant == "fully_actuated" else 7
     T = np.zeros(n); X = np.zeros((n, 38)); U = np.zeros((n, nu)); TH = np.zeros((n, 4))
-    PE = np.zeros((n, 3)); JE = np.zeros((n, 3)); AE = np.zeros((n, 3)); HG = np.zeros(n); FL = np.zeros(n, int); RES = np.zeros(n)
+    PE = np.zeros((n, 3)); JE = np.zeros((n, 3)); AE = np.zeros((n, 3)); HG = np.zeros(n); FL = np.zeros(n, int); RES = np.zeros(n); EPS = np.zeros(n)
     t0 = time.perf_counter()
     failed = None
     k = 0
@@ -83,7 +84,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
         w = disturbance(t) if disturbance else np.zeros(9)
         act, dist = plant_inputs(ctrl.variant, u, w)
         T[k], X[k], U[k], TH[k] = t, x, u, tel.theta_hat
-        PE[k], JE[k], AE[k], HG[k], FL[k] = tel.position_error, tel.joint_error, tel.attitude_error, tel.hg, tel.flags
+        PE[k], JE[k], AE[k], HG[k], FL[k], EPS[k] = tel.position_error, tel.joint_error, tel.attitude_error, tel.hg, tel.flags, tel.eps_norm
         am.set_plant_loads(loads, asm, plant, act, dist)
         if asm.step(x, loads, plant_step, nsub) is None or np.max(np.abs(x)) > 1e6:
             failed = f"plant diverged at t = {t:.3f} s"
@@ -93,7 +94,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
             progress(t)
     m = k + 1 if failed is None else k
     sl = slice(0, m)
-    return Trace(T[sl], X[sl], U[sl], TH[sl], PE[sl], JE[sl], AE[sl], HG[sl], FL[sl], RES[sl],
+    return Trace(T[sl], X[sl], U[sl], TH[sl], PE[sl], JE[sl], AE[sl], HG[sl], FL[sl], RES[sl], EPS[sl],
                  time.perf_counter() - t0, law.s_W, failed)
 
 

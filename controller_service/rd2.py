@@ -89,6 +89,7 @@ class LoopGains:
         w, V = np.linalg.eigh(KK)
         object.__setattr__(self, "KKh", V @ np.diag(np.sqrt(w)) @ V.T)  # (K^T K)^1/2
         object.__setattr__(self, "base_Rinv", (self.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + self.C_R)
+        object.__setattr__(self, "l_base", float(np.linalg.eigvalsh(self.KKh @ self.base_Rinv @ self.KKh)[-1]))
         if self.c1 < 2:
             warnings.warn(f"c1 = {self.c1} < 2: Theorem 2.1 / 3.1 need c1 >= 2", stacklevel=3)
 
@@ -120,6 +121,7 @@ class LoopModel:
     Hk: np.ndarray          # nq x ntheta
     Mk: np.ndarray          # ntheta x nq x nq
     W: np.ndarray           # nq x nw
+    MinvPhi_X: Optional[tuple] = None  # (M^-1 Phi, X) when shared between loops
 
 
 @dataclass
@@ -153,7 +155,7 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
     c_w = g.c_w if c_w is None else c_w
-    MinvPhi, X = constrained_inverse(m.Minv, m.J_lam)
+    MinvPhi, X = m.MinvPhi_X if m.MinvPhi_X is not None else constrained_inverse(m.Minv, m.J_lam)
     A_h = m.Jh @ MinvPhi                          # J_h M^-1 Phi_lambda
     Lam_u = A_h @ m.JuT                           # Lambda_u (Eq 9c)
     Lud = weighted_pinv(Lam_u, g.O)
@@ -167,11 +169,12 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
         if enforce_bound is not None:
             # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time):
             # Weyl's inequality bounds lambda_max(KKh (s GG + base) KKh) by s l_G + l_base
-            l_base = float(np.linalg.eigvalsh(g.KKh @ g.base_Rinv @ g.KKh)[-1])
-            l_G = float(np.linalg.eigvalsh(g.KKh @ GG @ g.KKh)[-1])
-            room = enforce_bound / (h * g.c1) - l_base
-            if l_G > 0 and l_G > room:
-                scale = max(room, 0.0) / l_G
+            room = enforce_bound / (h * g.c1) - g.l_base
+            KGGK = g.KKh @ GG @ g.KKh
+            if np.trace(KGGK) > room:  # trace >= lambda_max for a PSD matrix: cheap common case
+                l_G = float(np.linalg.eigvalsh(KGGK)[-1])
+                if l_G > room:
+                    scale = max(room, 0.0) / l_G
         Rinv = scale * GG + g.base_Rinv                             # Eq 57
     else:
         Rinv = g.base_Rinv
