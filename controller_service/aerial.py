@@ -64,6 +64,7 @@ class ControllerParams:
     sampling_bound: float = 0.95
     c_w_design: float = 0.2
     enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
+    update_regressor: str = "predicted"      # "predicted": F + L_1(psi_PID) (Eq 61); "desired": F on the reference only
     adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     s_W: Optional[float] = None             # override the computed scale
@@ -104,6 +105,8 @@ class ControllerState:
     w_ref_f: Optional[np.ndarray] = None
     wd_ref_f: Optional[np.ndarray] = None
     u_prev: Optional[np.ndarray] = None
+    qd_prev: Optional[np.ndarray] = None
+    reg_prev: Optional[tuple] = None
     k: int = 0
 
 
@@ -303,7 +306,8 @@ class AerialManipulatorLaw:
         yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
-        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce)
+        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce,
+                        p.update_regressor == "desired")
         u_vf = res1.u[0:3]
         # ---------------- attitude reference from the yaw reference and the thrust direction of
         # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
@@ -382,7 +386,12 @@ class AerialManipulatorLaw:
             eI1 = st.e_I1 + h * eP1
             eI2 = st.e_I2 + h * eP2
             if p.adaptation != "off":
-                th_new = th + h * self._deadzone(res1) * res1.theta_dot
+                if p.update_regressor == "measured":
+                    td = self._measured_update(qd, st)
+                    td = np.zeros_like(th) if td is None else td
+                else:
+                    td = res1.theta_dot
+                th_new = th + h * self._deadzone(res1) * td
                 if p.adaptation == "projection":
                     th_new, proj = project_box(th_new, self.bounds)
                     if proj:
@@ -394,10 +403,27 @@ class AerialManipulatorLaw:
             flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), k=st.k + 1, **new)
+        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1,
+                            reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
+                            if p.update_regressor == "measured" else None, **new)
         tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf,
                         float(np.linalg.norm(self.g1.K @ res1.eps)))
         return u, new_state, tel
+
+    def _measured_update(self, qd, st):
+        """theta_dot of Eq 61 one period late, with the measured acceleration over that period.
+
+        The regressor F + L_1 needs the acceleration the plant actually had (Remark 3.2); the mean
+        acceleration over [t_k-1, t_k] is (q_dot_k - q_dot_k-1)/h, the response to the command
+        computed at t_k-1, so it is paired with the regressor and eps of t_k-1 (stored in the state).
+        """
+        if st.reg_prev is None:
+            return None
+        A_h, Hk, Mk, KKeps = st.reg_prev
+        qdd = (qd - st.qd_prev) / self.h
+        nth = Mk.shape[0]
+        Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
+        return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
 
     def _deadzone(self, res) -> float:
         """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
@@ -437,7 +463,8 @@ class AerialManipulatorLaw:
         z3 = np.zeros(3)
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
-        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce)
+        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
+                       p.update_regressor == "desired")
         flags = 0
         th_new = th
         if p.adaptation != "off":

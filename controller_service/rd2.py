@@ -137,6 +137,7 @@ class LoopResult:
     Lam_u_dag: np.ndarray
     Kpsi: np.ndarray        # psi_PID = Kpsi @ [e_I, e_P, e_D]
     G_scale: float = 1.0    # < 1 when the run-time sampling bound scaled G G^T down
+    A_h: Optional[np.ndarray] = None  # J_h M^-1 Phi_lambda
 
 
 def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
@@ -151,7 +152,8 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
 
 def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: np.ndarray,
              r_dd: np.ndarray, theta_hat: np.ndarray, Gamma_inv: np.ndarray, h: float,
-             literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None) -> LoopResult:
+             literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None,
+             desired_regressor: bool = False) -> LoopResult:
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
     c_w = g.c_w if c_w is None else c_w
@@ -197,10 +199,17 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     else:
         psi2 = psi                                                   # model evaluated at theta_hat
     u = u_f + Lud @ psi2                                             # Eq 60
-    theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps))                    # Eq 61
+    if desired_regressor:
+        # desired-compensation form (Sadegh & Horowitz, IJRR 1990): the regressor on the reference
+        # accelerations only, F of Eq 28d without L_1(psi_PID), so that the disturbance response in
+        # eps does not correlate with its own regressor (docs/controller.md)
+        F_ref = A_h @ (m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ sol[:, 0]).reshape(nth, -1).T)
+        theta_dot = Gamma_inv @ (F_ref.T @ (g.KK @ eps))
+    else:
+        theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps))                # Eq 61
     lam_max = float(np.linalg.eigvalsh(g.KKh @ Rinv @ g.KKh)[-1])  # spectrum of R^-1 K^T K
     Kpsi = np.hstack([ki * B, kp * B, B])
-    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale)
+    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h)
 
 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:
