@@ -64,6 +64,7 @@ class ControllerParams:
     sampling_bound: float = 0.95
     c_w_design: float = 0.2
     enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
+    update_error: str = "eps"                # "eps": Eq 61; "pd": k_p e_P + e_D (no integral state in the update)
     update_regressor: str = "predicted"      # "predicted": F + L_1(psi_PID) (Eq 61); "desired": F on the reference only
     adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
@@ -307,7 +308,7 @@ class AerialManipulatorLaw:
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
         res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce,
-                        p.update_regressor == "desired")
+                        p.update_regressor == "desired", p.update_error == "pd")
         u_vf = res1.u[0:3]
         # ---------------- attitude reference from the yaw reference and the thrust direction of
         # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
@@ -464,7 +465,7 @@ class AerialManipulatorLaw:
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
         res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
-                       p.update_regressor == "desired")
+                       p.update_regressor == "desired", p.update_error == "pd")
         flags = 0
         th_new = th
         if p.adaptation != "off":

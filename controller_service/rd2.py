@@ -153,7 +153,7 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
 def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: np.ndarray,
              r_dd: np.ndarray, theta_hat: np.ndarray, Gamma_inv: np.ndarray, h: float,
              literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None,
-             desired_regressor: bool = False) -> LoopResult:
+             desired_regressor: bool = False, pd_update: bool = False) -> LoopResult:
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
     c_w = g.c_w if c_w is None else c_w
@@ -199,14 +199,15 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     else:
         psi2 = psi                                                   # model evaluated at theta_hat
     u = u_f + Lud @ psi2                                             # Eq 60
+    eps_a = eps if not pd_update else kp * e_P + e_D
     if desired_regressor:
         # desired-compensation form (Sadegh & Horowitz, IJRR 1990): the regressor on the reference
         # accelerations only, F of Eq 28d without L_1(psi_PID), so that the disturbance response in
         # eps does not correlate with its own regressor (docs/controller.md)
         F_ref = A_h @ (m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ sol[:, 0]).reshape(nth, -1).T)
-        theta_dot = Gamma_inv @ (F_ref.T @ (g.KK @ eps))
+        theta_dot = Gamma_inv @ (F_ref.T @ (g.KK @ eps_a))
     else:
-        theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps))                # Eq 61
+        theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps_a))              # Eq 61
     lam_max = float(np.linalg.eigvalsh(g.KKh @ Rinv @ g.KKh)[-1])  # spectrum of R^-1 K^T K
     Kpsi = np.hstack([ki * B, kp * B, B])
     return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h)
