@@ -24,7 +24,7 @@ demo: $(STAMP)
 	$(BIN)/mrs demo --out runs/demo
 
 bench: $(STAMP)
-	for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@fail=0; for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || fail=1; done; exit $$fail
 
 clean:
 	rm -rf build runs .pytest_cache

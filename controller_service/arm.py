@@ -83,6 +83,7 @@ class ArmState:
 
 @dataclass
 class ArmTelemetry:
+    e_I: np.ndarray               # the integral error used at this sample
     joint_error: np.ndarray       # e_P = delta - r
     joint_rate_error: np.ndarray  # e_D
     theta_hat: np.ndarray
@@ -149,16 +150,20 @@ class ArmLaw:
                          [0.0, -a * w * w * s, -a * w * w * s]])
 
     # ------------------------------------------------------------------ model
-    def model(self, x: np.ndarray, theta: np.ndarray) -> LoopModel:
-        """The loop's model terms at x: M, H at theta (certainty equivalence) or nominal (literal)."""
+    def model(self, x: np.ndarray, theta: np.ndarray, copy: bool = True) -> LoopModel:
+        """The loop's model terms at x: M, H at theta (certainty equivalence) or nominal (literal).
+        ``copy=False`` (the step's hot path) leaves views of the evaluator's buffers, which the next
+        evaluation overwrites."""
         M0, H0, J, Jd, _, Mk, Hk = self._terms(x)
         if self.p.adaptation != "literal":
-            M = M0 + np.tensordot(theta, Mk, axes=1)
+            M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
             H = H0 + Hk @ theta
         else:
-            M, H = M0, H0
-        return LoopModel(np.linalg.inv(M), H.copy(), J.copy(), Jd.copy(), self.JuT, self.Jh, self.bh,
-                         self.Si, self.qdd_i, Hk.copy(), Mk.copy(), self.W)
+            M, H = M0.copy(), H0.copy()
+        if copy:
+            J, Jd, Hk, Mk = J.copy(), Jd.copy(), Hk.copy(), Mk.copy()
+        return LoopModel(np.linalg.inv(M), H, J, Jd, self.JuT, self.Jh, self.bh,
+                         self.Si, self.qdd_i, Hk, Mk, self.W)
 
     def initial_state(self) -> ArmState:
         return ArmState(e_I=np.zeros(3), theta_hat=np.asarray(self.p.theta_hat0, float).copy())
@@ -171,7 +176,7 @@ class ArmLaw:
             raise ValueError(f"arm measurement must be {N_X} finite values [q (9), q_dot (9), xi (4)]")
         p, h = self.p, self.h
         th = state.theta_hat
-        m = self.model(x, th)
+        m = self.model(x, th, copy=False)
         r = self.reference(t)
         eP = x[I_DELTA] - r[0]
         eD = x[N_Q + I_DELTA] - r[1]
@@ -189,7 +194,7 @@ class ArmLaw:
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new = replace(state, e_I=state.e_I + h * eP, theta_hat=th_new, k=state.k + 1)
-        return res.u, new, ArmTelemetry(eP, eD, th_new, res.hg, res.G_scale, flags)
+        return res.u, new, ArmTelemetry(state.e_I, eP, eD, th_new, res.hg, res.G_scale, flags)
 
 
 # ----------------------------------------------------------------------------- closed loop
@@ -205,6 +210,7 @@ class ArmTrace:
     x: np.ndarray
     u: np.ndarray
     theta_hat: np.ndarray
+    e_I: np.ndarray
     joint_error: np.ndarray
     joint_rate_error: np.ndarray
     hg: np.ndarray
@@ -227,11 +233,13 @@ def run_arm_closed_loop(params: ArmParams, duration_s: float, plant: Optional[Pl
                         payload: bool = True, friction: bool = False,
                         disturbance: Optional[Callable[[float], np.ndarray]] = None,
                         x0: Optional[np.ndarray] = None, plant_step: float = 0.5e-3,
-                        record_every: int = 1, law: Optional[ArmLaw] = None,
+                        record_every: int = 1, residual_every: int = 10, law: Optional[ArmLaw] = None,
                         progress: Optional[Callable[[float], None]] = None) -> ArmTrace:
     """The true arm (payload of spec 2.4 unless ``payload=False``; joint friction of spec 2.2 if
     ``friction``) integrated by RK4 at ``plant_step`` under the law's torques held over each control
-    period; ``disturbance(t)`` (3 joint torques) sampled at the start of each period."""
+    period; ``disturbance(t)`` (3 joint torques) sampled at the start of each period. Every
+    ``record_every``-th sample is recorded; the constraint residual is evaluated at every
+    ``residual_every``-th recorded sample and held in between (it costs a model evaluation)."""
     plant = plant or PlantParams()
     law = law or ArmLaw(params, plant)
     asm = fixed_arm_assembly(plant, payload=payload)
@@ -248,7 +256,7 @@ def run_arm_closed_loop(params: ArmParams, duration_s: float, plant: Optional[Pl
         loads.damping[I_DELTA] = plant.joint_friction
     n = int(round(duration_s / h))
     m = (n + record_every - 1) // record_every
-    T = np.zeros(m); X = np.zeros((m, N_X)); U = np.zeros((m, 3)); TH = np.zeros((m, 3))
+    T = np.zeros(m); X = np.zeros((m, N_X)); U = np.zeros((m, 3)); TH = np.zeros((m, 3)); EI = np.zeros((m, 3))
     JE = np.zeros((m, 3)); JD = np.zeros((m, 3)); HG = np.zeros(m); GS = np.zeros(m); FL = np.zeros(m, int); RES = np.zeros(m)
     failed = None
     j = 0
@@ -262,19 +270,21 @@ def run_arm_closed_loop(params: ArmParams, duration_s: float, plant: Optional[Pl
             break
         w = disturbance(t) if disturbance else 0.0
         if k % record_every == 0:
-            T[j], X[j], U[j], TH[j] = t, x, u, tel.theta_hat
+            T[j], X[j], U[j], TH[j], EI[j] = t, x, u, tel.theta_hat, tel.e_I
             JE[j], JD[j], HG[j], GS[j], FL[j] = tel.joint_error, tel.joint_rate_error, tel.hg, tel.G_scale, tel.flags
         loads.gen_force[I_DELTA] = u + w
         if asm.step(x, loads, plant_step, nsub) is None or np.max(np.abs(x)) > 1e6:
             failed = f"plant diverged at t = {t:.3f} s"
             break
         if k % record_every == 0:
-            RES[j] = asm.residual_norm(x)
+            if j % residual_every == 0:
+                res_last = asm.residual_norm(x)
+            RES[j] = res_last
             j += 1
         if progress and k % 1000 == 0:
             progress(t)
     sl = slice(0, j)
-    return ArmTrace(T[sl], X[sl], U[sl], TH[sl], JE[sl], JD[sl], HG[sl], GS[sl], FL[sl], RES[sl],
+    return ArmTrace(T[sl], X[sl], U[sl], TH[sl], EI[sl], JE[sl], JD[sl], HG[sl], GS[sl], FL[sl], RES[sl],
                     time.perf_counter() - t0, failed)
 
 

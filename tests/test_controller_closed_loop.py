@@ -1,0 +1,76 @@
+"""The aerial manipulator in the in-process closed loop (controller_service.closed_loop): short runs.
+
+The paper scenario's long checks (60 s, disturbed) belong to the scenario runner; these are the
+fast properties every change must keep.
+"""
+import numpy as np
+import pytest
+
+from controller_service.aerial import FLAG_SATURATED, ControllerParams
+from controller_service.closed_loop import run_closed_loop
+from dynamics.modules import PlantParams
+
+P = PlantParams()
+HOVER = dict(a_A=(0.0, 0.0, 0.0), omega_c=(0.0, 0.0, 0.0))  # every reference constant at x(0)
+
+
+@pytest.fixture(scope="module")
+def adaptive_run():
+    """Multi-loop, undisturbed, projected adaptation from theta_hat(0) = 0, paper reference, 4 s."""
+    return run_closed_loop(ControllerParams(), 4.0, P)
+
+
+def test_multiloop_adaptive_run_completes(adaptive_run):
+    tr = adaptive_run
+    assert tr.failed is None
+    assert tr.t[-1] == pytest.approx(4.0 - 1 / 200)
+    assert np.all(np.isfinite(tr.x))
+
+
+def test_multiloop_thrusts_within_rotor_limits(adaptive_run):
+    u_f = adaptive_run.u[:, 0:4]
+    assert u_f.min() >= P.thrust_min - 1e-12
+    assert u_f.max() <= P.thrust_max + 1e-12
+    # the limits are really reached in the 2 m initial transient (r_x(0) = 2 m, x(0) = 0), and
+    # the desaturation hands control back: saturation is a transient, not the steady state
+    sat = (adaptive_run.flags & FLAG_SATURATED) != 0
+    assert not np.any(sat[adaptive_run.t > 2.0])
+
+
+def test_multiloop_estimate_within_bounds(adaptive_run):
+    b = np.asarray(ControllerParams().theta_bounds)
+    th = adaptive_run.theta_hat
+    assert np.all(th >= b[:, 0] - 1e-15) and np.all(th <= b[:, 1] + 1e-15)
+
+
+def test_multiloop_errors_bounded(adaptive_run):
+    tr = adaptive_run
+    pe = np.linalg.norm(tr.position_error, axis=1)
+    je = np.linalg.norm(tr.joint_error, axis=1)
+    ae = np.linalg.norm(tr.attitude_error, axis=1)
+    assert pe.max() <= 2.0 + 1e-9          # never further than the initial 2 m offset
+    assert pe[tr.t > 3.0].max() < 1.0      # and closing in
+    assert je.max() < 1.0 and ae.max() < 1.0
+    assert np.max(np.abs(tr.residual)) < 1e-9
+
+
+@pytest.mark.parametrize("variant", ["fully_actuated", "underactuated"])
+def test_hover_with_true_theta_has_zero_error(variant):
+    """Exact property: the true theta in the model, no disturbance, a constant reference equal to
+    x(0) (hover): the feed-forward holds the plant at rest, so the control error stays zero (to
+    rounding), in both variants."""
+    c = ControllerParams(variant=variant, theta_hat0=tuple(P.theta_true()), adaptation="off", **HOVER)
+    tr = run_closed_loop(c, 2.0, P)
+    assert tr.failed is None
+    for err in (tr.position_error, tr.joint_error, tr.attitude_error):
+        assert np.max(np.abs(err)) < 1e-12
+    assert np.max(np.abs(tr.x[:, :30])) < 1e-12   # q and q_dot stay at x(0)
+
+
+def test_hover_with_nominal_model_is_not_exact():
+    """Control for the exactness test: with theta_hat = 0 (model without theta_M and payload) and
+    adaptation off, the same hover does leave the set point."""
+    c = ControllerParams(variant="fully_actuated", adaptation="off", **HOVER)
+    tr = run_closed_loop(c, 1.0, P)
+    assert tr.failed is None
+    assert np.max(np.abs(tr.position_error)) > 1e-3
