@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
+from scipy.linalg import lapack as _lapack
 
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
@@ -162,6 +163,15 @@ def desaturate(u_f: np.ndarray, lo: float, hi: float):
     return np.clip(c + d, lo, hi), nsat
 
 
+def _inv_spd(M: np.ndarray) -> np.ndarray:
+    """Inverse of the (block-diagonal, Eq 3) mass matrix through LAPACK's Cholesky routines."""
+    c, info = _lapack.dpotrf(M, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("the model's mass matrix is not positive definite")
+    inv, info = _lapack.dpotri(c, lower=1)
+    return np.tril(inv) + np.tril(inv, -1).T
+
+
 class AerialManipulatorLaw:
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
@@ -293,7 +303,7 @@ class AerialManipulatorLaw:
         xi1 = x[30:34]
         th = st.theta_hat
         M, H, J, Jd, _ = self._model(x, th)
-        Minv = np.linalg.inv(M)
+        Minv = _inv_spd(M)
         shared = constrained_inverse(Minv, J)
         literal = p.adaptation == "literal"
         rp = self.ref.position(t, 4)
@@ -449,7 +459,7 @@ class AerialManipulatorLaw:
         q, qd = x[:nq], x[nq:2 * nq]
         th = st.theta_hat
         M, H, J, Jd, _ = self._model(x, th)
-        Minv = np.linalg.inv(M)
+        Minv = _inv_spd(M)
         rp = self.ref.position(t, 2)
         rj = self.ref.joints(t, 2)
         w1 = self.p.omega_c[0]

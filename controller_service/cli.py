@@ -94,7 +94,12 @@ def serve(args) -> int:
                           accept_systems=accept, spin_s=max(0.0, args.spin_us) * 1e-6, tlog=args.tlog)
     try:
         svc = ControllerService(params, plant, opts, log=lambda s: print(f"mrs controller: {s}", file=sys.stderr, flush=True))
-    except (ServiceError, LinkError, SigningKeyError, OSError) as exc:
+    except LinkError as exc:
+        msg = str(exc)
+        if "not a loopback address" in msg:
+            msg = f"refusing to listen on {listen[0]}: not a loopback address (pass --allow-remote to expose the controller)"
+        return _fail(msg)
+    except (ServiceError, SigningKeyError, OSError) as exc:
         return _fail(str(exc))
 
     stop = {"flag": False}

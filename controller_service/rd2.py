@@ -27,6 +27,19 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
+from scipy.linalg import lapack as _lapack
+
+
+def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^-1 B through LAPACK dgesv (the np.linalg wrapper costs more than the solve at this size)."""
+    lu, piv, x, info = _lapack.dgesv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix in the control law (dgesv info {info})")
+    return x
+
+
+def _inv(A: np.ndarray) -> np.ndarray:
+    return _solve(A, np.eye(A.shape[0]))
 
 
 class DesignError(ValueError):
@@ -98,7 +111,7 @@ def weighted_pinv(Lu: np.ndarray, O: Optional[np.ndarray]) -> np.ndarray:
     """Lambda_u^dagger = O^-1/2 (Lambda_u O^-1/2)^+ (Eq 9c); the inverse when square and O = I."""
     if O is None:
         if Lu.shape[0] == Lu.shape[1]:
-            return np.linalg.inv(Lu)
+            return _inv(Lu)
         return np.linalg.pinv(Lu)
     w, V = np.linalg.eigh(O)
     Oih = V @ np.diag(w ** -0.5) @ V.T
@@ -146,7 +159,7 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
         return Minv, np.zeros((Minv.shape[0], 0))
     MJ = Minv @ J.T
     Lam = J @ MJ
-    X = np.linalg.solve(Lam, MJ.T).T
+    X = _solve(Lam, MJ.T).T
     return Minv - X @ MJ.T, X
 
 
@@ -188,7 +201,7 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     ny, ni = m.Jh.shape[0], m.Si.shape[0]
     rhs_ref = np.concatenate([r_dd - m.bh, m.qdd_i, -m.Jd_lam])
     rhs_o = np.concatenate([psi, np.zeros(ni + m.J_lam.shape[0])])
-    sol = np.linalg.solve(C, np.column_stack([rhs_ref, rhs_o]))
+    sol = _solve(C, np.column_stack([rhs_ref, rhs_o]))
     qdd_pred = sol[:, 0] + sol[:, 1]
     # F + L_1(psi_PID) = J_h M^-1 Phi (Y + L_i + L_o(psi)), L(q_ddot) = -[M_k q_ddot]
     nth = m.Mk.shape[0]

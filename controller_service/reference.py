@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from dynamics.quaternion import from_euler_zyx, qconj, qmul
@@ -57,11 +59,11 @@ class PaperReference:
 
 
 def _dsin(w, t, n):
-    return w ** n * np.sin(w * t + n * np.pi / 2)
+    return w ** n * math.sin(w * t + n * math.pi / 2)
 
 
 def _dcos(w, t, n):
-    return w ** n * np.cos(w * t + n * np.pi / 2)
+    return w ** n * math.cos(w * t + n * math.pi / 2)
 
 
 def attitude_from_force(f: np.ndarray, yaw: float) -> np.ndarray:

@@ -33,14 +33,14 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
 from dynamics.modules import PlantParams
-from interfaces import codec, contract, mavlink_dialect
+from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 
 from . import aerial
@@ -389,7 +389,6 @@ class ControllerService:
         self._pending: Optional[tuple[codec.PlantState, tuple]] = None  # paced: newest complete state
         self._tel_pending = None
         self._peers: dict[tuple[str, int], float] = {}
-        self._plant_peer: Optional[tuple[str, int]] = None
         self._tlog = None
         lo = LinkOptions(bind=tuple(opts.listen), system_id=opts.system_id, component_id=opts.component_id,
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
@@ -500,14 +499,16 @@ class ControllerService:
         """Process one accepted message."""
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
         if addr is not None:
+            new_peer = addr not in self._peers
             self._peers[addr] = time.monotonic()
+            if new_peer:   # a new peer hears from us at once, then at heartbeat_hz
+                self._heartbeat(time.monotonic(), only=addr)
         t = msg.get_type()
         if t in ("PLANT_STATE_A", "PLANT_STATE_B"):
             st = self._assembler.push(msg)
             if st is None:
                 return
             self.counters.states += 1
-            self._plant_peer = addr
             if self.options.paced:
                 if self._pending is not None and self._pending[0].step != st.step:
                     self.counters.skipped_states += 1
@@ -668,12 +669,12 @@ class ControllerService:
             del self._peers[a]
         return list(self._peers)
 
-    def _heartbeat(self, now: float) -> None:
+    def _heartbeat(self, now: float, only: Optional[tuple] = None) -> None:
         mod = self._mod
         status = mod.MAV_STATE_ACTIVE if self.armed else mod.MAV_STATE_STANDBY
         hb = codec.encode_heartbeat(mod.MAV_TYPE_ONBOARD_CONTROLLER, armed=self.armed, system_status=status,
                                     custom_mode=VARIANTS.index(self.params.variant))
-        for addr in self._live_peers(now):
+        for addr in ([only] if only else self._live_peers(now)):
             self.link.send_to([hb], addr)
             self.counters.heartbeats += 1
 
@@ -736,6 +737,7 @@ class ControllerService:
             return
         index = PARAMS.index(spec)
         value = float(msg.param_value) if spec.kind != "real" else float32_decimal(msg.param_value)
+        problem = None
         try:
             if spec.read_only:
                 raise ValueError(f"{pid} is read-only")
@@ -744,10 +746,12 @@ class ControllerService:
                 self.set_params(new)
         except (ValueError, ServiceError) as exc:
             self.counters.params_rejected += 1
-            self.statustext(f"PARAM_SET {pid}={value:g} rejected: {exc}", severity=4, to=addr)
+            problem = f"PARAM_SET {pid}={value:g} rejected: {exc}"
         else:
             self.counters.params_set += 1
         self._send_param(index, addr)   # the value now in force (unchanged when rejected)
+        if problem:
+            self.statustext(problem, severity=4, to=addr)
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg, addr) -> None:
