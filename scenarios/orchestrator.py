@@ -1,0 +1,1190 @@
+"""The HIL orchestrator: the plant FMU stepped at the control period, the controller over MAVLink.
+
+One run, one explicit lifecycle (conventions 7), all in ``try/finally``::
+
+    orch = Orchestrator(scenario, out_dir)    # nothing opened yet
+    orch.prepare()                            # read the FMU's modelDescription, map its variables
+                                              # (FmuMappingError lists every problem at once)
+    result = orch.run()                       # RunResult; never raises for run-time failures
+
+``run`` opens ``telemetry.tlog`` (every frame sent and accepted, both directions), instantiates the
+FMU through fmpy (``FMU2Slave``, by value references from the mapping), spawns the controller
+service as a subprocess on a free loopback port (``python -m controller_service.cli serve
+--listen udp:127.0.0.1:0``; it prints its port) or attaches to ``controller.address``, resets and
+arms it with COMMAND_LONG, then steps:
+
+* **lockstep** (deterministic): send the state of step k (PLANT_STATE_A + B in one datagram), wait
+  at most ``timing.timeout_s`` for the ACTUATOR_COMMAND of step k, apply it, step the FMU by one
+  control period. A missing reply leaves the previous command in force (zero-order hold) and is a
+  deadline miss. Nothing ever waits longer than ``timeout_s``.
+* **realtime** (paced to the wall clock): period k starts at ``t0 + k h`` (sleep to ~1 ms before,
+  then spin); the command of step k must arrive by ``t0 + (k + 1) h - guard`` (the guard leaves
+  time for the FMU step); otherwise the newest command received so far stays in force (ZOH) and
+  the period counts as a deadline miss.
+
+Disturbances come from ``scenarios.disturbances`` (sampled at the start of each period, as the
+in-process loop does); commands map onto the FMU inputs through
+``controller_service.closed_loop.plant_inputs`` (the same function as in-process, so both paths
+compute the same numbers). Link faults (``scenarios.linkfaults``) are applied here: a dropped
+state is never sent, a dropped command is discarded on arrival (it is in the tlog: the log records
+the wire), delays hold a datagram for whole periods (lockstep) or seconds (realtime), duplicates
+send a datagram twice.
+
+The controller is declared lost after ``timing.silence_periods`` consecutive periods without a
+delivered command, or at once when the spawned process has exited; the configured failsafe
+(``hold``: the last command; ``zero_torque_hover``: every rotor at the true plant's hover thrust,
+zero joint torques) is then applied for ``failsafe_tail_s`` (1 s) more of simulated time, so the
+logs show the plant's response, and the run ends with exit code 3 and a one-line reason. A
+non-finite plant input (from the command or the disturbance) stops the run with a one-line error
+naming the input (exit code 1); so does an FMU step the FMU discards.
+"""
+from __future__ import annotations
+
+import ctypes
+import difflib
+import heapq
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from interfaces import codec, contract, mavlink_dialect
+from interfaces.link import LinkError, LinkOptions, MavlinkLink, SigningKeyError
+
+#: Our ids: the plant is the vehicle's autopilot component (system 1, component 1).
+PLANT_SYSTEM_ID = 1
+PLANT_COMPONENT_ID = 1
+#: Optional FMU outputs read when present (our FMU has them).
+OPTIONAL_OUTPUTS = ("constraint_residual_norm", "energy_J", "rotor_saturated")
+_LISTEN_RE = re.compile(r"listening on udp:([0-9.]+):(\d+)")
+_STATUS_RE = re.compile(r"^mrs controller: status (\{.*\})\s*$", re.M)
+
+
+# ------------------------------------------------------------------------------------------------
+# errors
+# ------------------------------------------------------------------------------------------------
+class FmuMappingError(ValueError):
+    """The FMU does not provide the contract (every missing or mistyped variable, at once)."""
+
+    def __init__(self, fmu: str, problems: list[str]):
+        self.fmu = fmu
+        self.problems = list(problems)
+        head = f"plant FMU {fmu}: {len(self.problems)} problem(s) mapping its variables onto the contract"
+        super().__init__("\n".join([head] + [f"  {p}" for p in self.problems]))
+
+
+class UnsupportedScenarioError(ValueError):
+    """A valid scenario the HIL path cannot run (says why and what to do instead)."""
+
+
+class RunError(RuntimeError):
+    """A run stopped early; ``exit_code`` is what ``mrs run`` returns."""
+
+    exit_code = 1
+
+
+class ControllerLostError(RunError):
+    """The controller died or went silent (exit code 3)."""
+
+    exit_code = 3
+
+
+class PlantInputError(RunError):
+    """A plant input was NaN or infinite."""
+
+
+class PlantStepError(RunError):
+    """The FMU refused a step (fmi2Discard / error)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# FMU: variable mapping and a thin fmpy host
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FmuBinding:
+    """FMU variables for the contract: ``inputs`` (16, contract.INPUTS order), ``states`` (38,
+    STATE_NAMES order), ``extras`` (optional outputs found: contract name -> variable) and
+    ``parameters`` (contract name -> variable, for the parameters the scenario sets)."""
+
+    inputs: tuple
+    states: tuple
+    extras: dict
+    parameters: dict
+
+
+def bind_fmu(model_description: Any, fmu: str, variables: Optional[dict] = None,
+             parameters: tuple = ()) -> FmuBinding:
+    """Map the FMU's variables onto the contract by name, or through ``variables`` (contract name ->
+    FMU name). Collects every problem (missing, wrong causality, wrong type, unit differing from the
+    contract) and raises :class:`FmuMappingError` once. ``parameters``: contract parameter names
+    the run must set (plant parameters and ``x0_*`` initial-state entries)."""
+    md = model_description
+    problems: list[str] = []
+    missing: list[str] = []
+    mapping = dict(variables or {})
+    by_name = {v.name: v for v in md.modelVariables}
+    if str(md.fmiVersion) != "2.0":
+        problems.append(f"FMI version {md.fmiVersion}: only FMI 2.0 co-simulation FMUs are supported")
+    if getattr(md, "coSimulation", None) is None:
+        problems.append("the FMU has no co-simulation interface")
+
+    def lookup(cname: str, causality: tuple, vtype: str, required: bool = True):
+        cv = contract.BY_NAME[cname]
+        fname = mapping.get(cname, cname)
+        v = by_name.get(fname)
+        if v is None:
+            if cname in mapping:
+                close = difflib.get_close_matches(fname, list(by_name), n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                problems.append(f"plant.variables maps {cname} to {fname!r}, which the FMU does not have{hint}")
+            elif required:
+                missing.append(cname)
+            return None
+        bad = []
+        if v.causality not in causality:
+            bad.append(f"is {v.causality}, expected {' or '.join(causality)}")
+        if v.type != vtype:
+            bad.append(f"is {v.type}, expected {vtype}")
+        unit = getattr(v, "unit", None)
+        if unit is None and getattr(v, "declaredType", None) is not None:
+            unit = getattr(v.declaredType, "unit", None)
+        if unit not in (None, "") and vtype == "Real" and unit != cv.unit:
+            bad.append(f"has unit {unit!r}, the contract's is {cv.unit!r}")
+        if bad:
+            where = f"{fname!r}" + (f" (modelDescription.xml line {v.sourceline})" if getattr(v, "sourceline", None) else "")
+            what = f"{cname} -> {where}" if fname != cname else where
+            problems.append(f"{what} {'; '.join(bad)}")
+            return None
+        return v
+
+    inputs = tuple(lookup(v.name, ("input",), "Real") for v in contract.INPUTS)
+    states = tuple(lookup(v.name, ("output",), "Real") for v in contract.STATE)
+    extras = {}
+    for name in OPTIONAL_OUTPUTS:
+        cv = contract.BY_NAME[name]
+        v = lookup(name, ("output",), cv.type, required=False)
+        if v is not None:
+            extras[name] = v
+    params = {}
+    for name in parameters:
+        cv = contract.BY_NAME[name]
+        v = lookup(name, ("parameter",), cv.type)
+        if v is not None:
+            params[name] = v
+    if missing:
+        problems.insert(0, f"{len(missing)} contract variable(s) not found in the FMU (map them with plant.variables): "
+                           + ", ".join(missing))
+    if problems:
+        raise FmuMappingError(fmu, problems)
+    return FmuBinding(inputs, states, extras, params)
+
+
+class PlantFmu:
+    """A plant FMU hosted by fmpy's ``FMU2Slave``, driven by value references from a binding.
+
+    ``step(t, dt, z)`` sets the 16 inputs (contract.INPUTS order), does one step and reads the 38
+    state outputs and the optional extras; False on fmi2Discard (``messages`` says why). ``close``
+    terminates, frees and deletes the extracted folder (idempotent).
+    """
+
+    def __init__(self, path: Path, md: Any, binding: FmuBinding, parameter_values: dict,
+                 instance_name: str = "plant", log: Optional[Callable[[str], None]] = None):
+        from fmpy import extract
+        from fmpy.fmi2 import FMU2Slave
+
+        self.path = Path(path)
+        self.messages: list[str] = []
+        self._log = log
+        self._fmu = None
+        self._instantiated = False
+        self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="mrs-plant-"))
+        try:
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
+                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+            self._callbacks = self._make_callbacks()
+            vr = ctypes.c_uint
+            self._in_vr = (vr * 16)(*[v.valueReference for v in binding.inputs])
+            self._in_val = (ctypes.c_double * 16)()
+            real_out = list(binding.states) + [binding.extras[n] for n in ("constraint_residual_norm", "energy_J")
+                                               if n in binding.extras]
+            self._extra_names = [n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras]
+            self._out_vr = (vr * len(real_out))(*[v.valueReference for v in real_out])
+            self._out_val = (ctypes.c_double * len(real_out))()
+            self._out = np.ctypeslib.as_array(self._out_val)
+            self._sat = binding.extras.get("rotor_saturated")
+            self._sat_vr = (vr * 1)(self._sat.valueReference) if self._sat is not None else None
+            self._sat_val = (ctypes.c_int * 1)()
+            f = self._fmu
+            f.instantiate(callbacks=self._callbacks, loggingOn=True)
+            # the raw ctypes entry points (fmpy set their argtypes): no Python wrapper per call
+            self._c_set_real, self._c_do_step = f.dll.fmi2SetReal, f.dll.fmi2DoStep
+            self._c_get_real, self._c_get_integer = f.dll.fmi2GetReal, f.dll.fmi2GetInteger
+            self._instantiated = True
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            for cname, value in parameter_values.items():
+                v = binding.parameters[cname]
+                if v.type == "Integer":
+                    f.setInteger([v.valueReference], [int(value)])
+                else:
+                    f.setReal([v.valueReference], [float(value)])
+            self._call("exitInitializationMode", f.exitInitializationMode)
+            self._read()
+        except BaseException:
+            self.close()
+            raise
+
+    def _make_callbacks(self):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                               fmi2CallbackLoggerTYPE)
+        from fmpy.logging import addLoggerProxy
+
+        def logger(_env, _instance, status, category, message):
+            text = (message or b"").decode("utf-8", "replace")
+            self.messages.append(text)
+            if len(self.messages) > 200:
+                del self.messages[:100]
+            if self._log is not None:
+                self._log(f"[fmu status {int(status)}] {text}")
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        self._logger_fn = logger
+        return cb
+
+    def _call(self, what: str, fn, *args):
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise PlantStepError(f"plant FMU {self.path.name}: {what} failed with status {exc.status}: "
+                                 + (self.last_message() or "no message from the FMU")) from None
+
+    def last_message(self) -> str:
+        return self.messages[-1].strip().splitlines()[0] if self.messages else ""
+
+    def _read(self) -> None:
+        comp = self._fmu.component
+        st = self._c_get_real(comp, self._out_vr, len(self._out_vr), self._out_val)
+        if st > 1:
+            raise PlantStepError(f"plant FMU {self.path.name}: fmi2GetReal failed with status {st}: "
+                                 f"{self.last_message() or 'no message from the FMU'}")
+        if self._sat_vr is not None:
+            self._c_get_integer(comp, self._sat_vr, 1, self._sat_val)
+
+    def step(self, t: float, dt: float, z: np.ndarray) -> bool:
+        comp = self._fmu.component
+        self._in_val[:] = z
+        st = self._c_set_real(comp, self._in_vr, 16, self._in_val)
+        if st <= 1:
+            st = self._c_do_step(comp, t, dt, 1)
+        if st == 2:      # fmi2Discard: the FMU logged why, its state stays at t
+            return False
+        if st > 1:
+            raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
+                                 f"{self.last_message() or 'no message from the FMU'}")
+        self._read()
+        return True
+
+    @property
+    def state(self) -> np.ndarray:
+        """x (38) after the last step (a view: copy to keep)."""
+        return self._out[:contract.N_X]
+
+    def extra(self, name: str) -> float:
+        if name == "rotor_saturated":
+            return float(self._sat_val[0]) if self._sat_vr is not None else math.nan
+        if name in self._extra_names:
+            return float(self._out[contract.N_X + self._extra_names.index(name)])
+        return math.nan
+
+    def close(self) -> None:
+        fmu, self._fmu = self._fmu, None
+        try:
+            if fmu is not None and self._instantiated:
+                try:
+                    fmu.terminate()
+                except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
+                    pass
+                fmu.freeInstance()
+        finally:
+            self._instantiated = False
+            d, self._unzipdir = getattr(self, "_unzipdir", None), None
+            if d:
+                shutil.rmtree(d, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------------------------------
+# the controller process
+# ------------------------------------------------------------------------------------------------
+def _set_pdeathsig() -> None:  # pragma: no cover - runs in the child
+    """Linux: the controller gets SIGTERM if the orchestrator dies (no orphaned services)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+class ControllerProcess:
+    """``python -m controller_service.cli serve`` as a child process, logging to ``log_path``."""
+
+    def __init__(self, argv: list[str], log_path: Path):
+        self.argv = argv
+        self.log_path = Path(log_path)
+        self.proc: Optional[subprocess.Popen] = None
+        self._log = None
+
+    def start(self, timeout_s: float) -> tuple[str, int]:
+        """Start it and wait (at most ``timeout_s``) for its ``listening on`` line; (host, port)."""
+        self._log = open(self.log_path, "wb")
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        # same process group as the orchestrator (Ctrl-C and a supervisor's killpg reach both; each
+        # stops cleanly), and PR_SET_PDEATHSIG in case the orchestrator dies without cleaning up
+        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=env, preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            text = self.log_text()
+            m = _LISTEN_RE.search(text)
+            if m:
+                return m.group(1), int(m.group(2))
+            if self.proc.poll() is not None:
+                tail = " | ".join(text.strip().splitlines()[-3:]) or "no output"
+                raise ControllerLostError(f"controller service exited with status {self.proc.returncode} at start: {tail}")
+            if time.monotonic() > deadline:
+                raise ControllerLostError(f"controller service did not report its port within {timeout_s:g} s "
+                                          f"(log: {self.log_path})")
+            time.sleep(0.01)
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    @property
+    def returncode(self) -> Optional[int]:
+        return None if self.proc is None else self.proc.poll()
+
+    def stop(self, timeout_s: float = 3.0) -> Optional[dict]:
+        """SIGTERM (then SIGKILL after ``timeout_s``); the status the service printed, if any."""
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                self.proc.terminate()
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+            except OSError:
+                pass
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        m = None
+        for m in _STATUS_RE.finditer(self.log_text()):
+            pass
+        if m is None:
+            return None
+        try:
+            return json.loads(m.group(1))
+        except json.JSONDecodeError:
+            return None
+
+
+# ------------------------------------------------------------------------------------------------
+# results
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class RunRecord:
+    """Per-step arrays of one run (``m`` rows filled). Rows are control periods k = 0..m-1; x is
+    the state at the start of the period, the inputs those applied over it, the residual and
+    rotor count after it; telemetry is the controller's report for the state of step k."""
+
+    n: int
+    n_u: int
+    m: int = 0
+
+    def __post_init__(self):
+        n, nan = self.n, np.nan
+        self.t = np.zeros(n)
+        self.x = np.zeros((n, contract.N_X))
+        self.u = np.full((n, self.n_u), nan)
+        self.cmd_step = np.full(n, -1, dtype=np.int64)
+        self.cmd_status = np.zeros(n, dtype=np.int64)
+        self.act = np.zeros((n, len(contract.ACTUATOR_NAMES)))
+        self.dist = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
+        self.w = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
+        self.tel_position = np.full((n, 3), nan)
+        self.tel_joint = np.full((n, 3), nan)
+        self.tel_attitude = np.full((n, 3), nan)
+        self.tel_theta = np.full((n, 4), nan)
+        self.tel_s_w = np.full(n, nan)
+        self.tel_hg = np.full(n, nan)
+        self.tel_flags = np.full(n, -1, dtype=np.int64)
+        self.residual = np.full(n, nan)
+        self.energy = np.full(n, nan)
+        self.rotor_saturated = np.full(n, nan)
+        self.lost = np.zeros(n, dtype=bool)
+        self.late = np.zeros(n, dtype=bool)
+        self.failsafe = np.zeros(n, dtype=bool)
+        # wall-clock timing (not deterministic; kept out of timeseries.csv)
+        self.period_start_err_us = np.full(n, nan)
+        self.latency_us = np.full(n, nan)
+        self.cycle_time_us = np.full(n, nan)
+
+
+@dataclass
+class RunResult:
+    """What a run produced: the record, counters, timing and how it ended."""
+
+    record: RunRecord
+    mode: str
+    variant: str
+    exit_code: int = 0
+    reason: str = ""
+    error_detail: str = ""
+    counters: dict = field(default_factory=dict)
+    link_counters: dict = field(default_factory=dict)
+    controller_status: Optional[dict] = None
+    statustexts: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    failsafe: Optional[dict] = None
+    startup_s: float = 0.0
+    wall_s: float = 0.0
+    s_W: float = math.nan
+    in_process: bool = False
+    timesync_rtt_us: Optional[float] = None
+    fmu_path: str = ""
+    controller_address: str = ""
+
+
+@dataclass
+class OrchestratorOptions:
+    """Knobs of a run that are not part of the scenario.
+
+    spin_s: how long the link busy-polls before sleeping while waiting for a command (the wait is
+    mostly the controller's compute time; spinning saves a vCPU wake-up at the price of a busy
+    core). failsafe_tail_s: simulated time run under the failsafe after the controller is lost.
+    pose_every: send ATTITUDE_QUATERNION + LOCAL_POSITION_NED with every n-th state (0: never).
+    realtime_guard_s: realtime: the command deadline is this long before the next period (time for
+    the FMU step). on_step(k, orchestrator): called at the start of each period (tests, faults).
+    progress(k, n): called every 50 periods. controller_args: extra ``serve`` arguments.
+    """
+
+    spin_s: float = 0.0
+    startup_timeout_s: float = 30.0
+    handshake_timeout_s: float = 10.0
+    failsafe_tail_s: float = 1.0
+    pose_every: int = 4
+    realtime_guard_s: float = 1.0e-3
+    write_tlog: bool = True
+    on_step: Optional[Callable[[int, "Orchestrator"], None]] = None
+    progress: Optional[Callable[[int, int], None]] = None
+    controller_args: tuple = ()
+    python: str = sys.executable
+
+
+# ------------------------------------------------------------------------------------------------
+# the orchestrator
+# ------------------------------------------------------------------------------------------------
+class Orchestrator:
+    """One HIL run of a validated scenario (see the module docstring)."""
+
+    def __init__(self, scenario, out_dir: Path | str, options: Optional[OrchestratorOptions] = None):
+        from controller_service.service import params_from_scenario
+        from dynamics.modules import PlantParams
+        from scenarios.disturbances import Disturbance
+        from scenarios.linkfaults import LinkFaults
+
+        self.scn = scenario
+        self.out = Path(out_dir)
+        self.opts = options or OrchestratorOptions()
+        self.params = params_from_scenario(scenario.controller)
+        self.plant_params = PlantParams.from_dict(scenario.plant.parameter_values())
+        self.variant = self.params.variant
+        self.h = scenario.controller.period_s
+        self.n = scenario.n_steps
+        self.mode = scenario.timing.mode
+        self.disturbance = Disturbance.from_scenario(scenario)
+        self.faults = LinkFaults.from_scenario(scenario)
+        self.fmu_path = Path(scenario.plant.fmu)
+        self.controller: Optional[ControllerProcess] = None
+        self.link: Optional[MavlinkLink] = None
+        self.fmu: Optional[PlantFmu] = None
+        self._md = None
+        self._binding: Optional[FmuBinding] = None
+        self._mod = None
+        self._tlog = None
+        self._tlog_pending: list = []
+        self._fmu_log = None
+
+    # ------------------------------------------------------------------ preparation
+    def _parameter_values(self) -> dict:
+        values = dict(self.scn.plant.parameters)
+        for name, v in (self.scn.plant.initial_state or {}).items():
+            values[f"x0_{name}"] = v
+        return values
+
+    def prepare(self) -> FmuBinding:
+        """Read the FMU's modelDescription and map its variables (raises FileNotFoundError,
+        FmuMappingError with every problem). Opens nothing."""
+        from fmpy import read_model_description
+
+        if self.variant == "fully_actuated" and \
+                "wrench" not in mavlink_dialect.load().MAVLink_actuator_command_message.fieldnames:
+            raise UnsupportedScenarioError(
+                "controller.variant fully_actuated cannot run over MAVLink yet: its command [u_vf, u_vtau, u_tau] "
+                "has 9 entries and the dialect's ACTUATOR_COMMAND carries 7 (u); the virtual wrench needs an "
+                "ACTUATOR_COMMAND.wrench[6] extension field (docs/hil.md); run this variant with --in-process")
+        if not self.fmu_path.is_file():
+            hint = " (build it with `mrs fmu build`)" if self.fmu_path.name == "AerialManipulator.fmu" else ""
+            raise FileNotFoundError(f"plant FMU {self.fmu_path} does not exist{hint}")
+        try:
+            self._md = read_model_description(str(self.fmu_path))
+        except Exception as exc:  # noqa: BLE001 - fmpy raises many kinds for a broken FMU
+            raise FmuMappingError(str(self.fmu_path), [f"cannot read modelDescription.xml: {exc}"]) from None
+        self._binding = bind_fmu(self._md, str(self.fmu_path), self.scn.plant.variables,
+                                 tuple(self._parameter_values()))
+        return self._binding
+
+    # ------------------------------------------------------------------ commands
+    def hover_command(self) -> np.ndarray:
+        """The zero_torque_hover command of this variant for the true plant."""
+        from dynamics import aerial_manipulator as am
+
+        p = self.plant_params
+        if self.variant == "fully_actuated":
+            m = 4.0 * am.hover_thrust(p, truth=True) / p.gravity
+            u = np.zeros(9)
+            u[2] = m * p.gravity
+            return u
+        u = np.zeros(7)
+        u[0:4] = am.hover_thrust(p, truth=True)
+        return u
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> RunResult:
+        """Run the scenario; every failure ends up in the returned RunResult (exit code, reason)."""
+        n_tail = int(math.ceil(self.opts.failsafe_tail_s / self.h - 1e-9))
+        rec = RunRecord(self.n + n_tail, 9 if self.variant == "fully_actuated" else 7)
+        res = RunResult(rec, self.mode, self.variant, fmu_path=str(self.fmu_path))
+        self.result = res
+        self._c = c = dict(states_sent=0, state_copies_sent=0, commands_received=0, commands_delivered=0,
+                           duplicate_replies=0, unexpected_commands=0, mismatched_commands=0,
+                           dropped_outgoing=0, dropped_incoming=0, duplicated_outgoing=0, duplicated_incoming=0,
+                           delayed_outgoing=0, delayed_incoming=0, deadline_misses=0, timeouts=0,
+                           telemetry_received=0, heartbeats_received=0, overruns=0)
+        res.counters = c
+        t_start = time.monotonic()
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            if self._binding is None:
+                self.prepare()
+            self._mod = mavlink_dialect.load()
+            self._open_link()
+            self._fmu_log = open(self.out / "fmu.log", "w")
+            self.fmu = PlantFmu(self.fmu_path, self._md, self._binding, self._parameter_values(),
+                                log=lambda s: (self._fmu_log.write(s + "\n"), self._fmu_log.flush()))
+            self._start_controller()
+            self._handshake()
+            res.startup_s = time.monotonic() - t_start
+            t0 = time.monotonic()
+            try:
+                if self.mode == "realtime":
+                    self._loop_realtime()
+                else:
+                    self._loop_lockstep()
+            finally:
+                res.wall_s = time.monotonic() - t0
+        except RunError as exc:
+            res.exit_code = exc.exit_code
+            res.reason = str(exc)
+        except FmuMappingError as exc:
+            res.exit_code, res.reason = 2, str(exc)
+        except (FileNotFoundError, LinkError, SigningKeyError) as exc:   # bad input: key file, address
+            res.exit_code, res.reason = 2, str(exc)
+        except Exception as exc:  # noqa: BLE001 - a bug must still close everything and leave logs
+            res.exit_code = 1
+            res.reason = f"{type(exc).__name__}: {exc}"
+            res.error_detail = traceback.format_exc()
+        except KeyboardInterrupt:   # Ctrl-C, or SIGTERM turned into it by `mrs run`: stop cleanly, keep the logs
+            res.exit_code = 130
+            res.reason = f"interrupted at step {getattr(self, '_k', 0)}"
+        finally:
+            self._shutdown(res)
+        if res.exit_code == 0 and res.failsafe is not None:
+            res.exit_code = 3
+        return res
+
+    # ------------------------------------------------------------------ setup
+    def _open_link(self) -> None:
+        key = self.scn.controller.signing_key
+        lo = LinkOptions(bind=("127.0.0.1", 0), system_id=PLANT_SYSTEM_ID, component_id=PLANT_COMPONENT_ID,
+                         signing_key_file=key, signing_link_id=0, spin_s=self.opts.spin_s)
+        self.link = MavlinkLink(lo)
+        if self.opts.write_tlog:
+            from interfaces.tlog import TlogWriter, link_direction_id, now_usec
+
+            self._tlog = TlogWriter(self.out / "telemetry.tlog")
+            ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
+            pending = self._tlog_pending
+
+            def hook(direction: str, frame: bytes, msg: Any) -> None:
+                pending.append((frame, ids[direction], now_usec()))   # stamped now, written while waiting
+
+            self.link.add_hook(hook)
+
+    def _start_controller(self) -> None:
+        from controller_service.service import write_params_file
+
+        addr = self.scn.controller.address
+        if addr:
+            scheme, host, port = addr.split(":")
+            if scheme not in ("udp", "udpout"):
+                raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
+            self.link.peer = (host, int(port))
+            self.result.controller_address = f"udp:{host}:{port}"
+            return
+        pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
+        argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
+                "--params", str(pfile)]
+        if self.scn.controller.signing_key:
+            argv += ["--signing-key", str(self.scn.controller.signing_key)]
+        argv += list(self.opts.controller_args)
+        self.controller = ControllerProcess(argv, self.out / "controller.log")
+        host, port = self.controller.start(self.opts.startup_timeout_s)
+        self.link.peer = (host, port)
+        self.result.controller_address = f"udp:{host}:{port}"
+
+    def _command_long(self, command: int, *params: float):
+        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID
+
+        p = list(params) + [0.0] * (7 - len(params))
+        return self._mod.MAVLink_command_long_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID, command, 0, *p)
+
+    def _request(self, msg, until: Callable[[], bool], timeout_s: float, retry_s: float = 0.25) -> bool:
+        """Send ``msg`` (again every ``retry_s``) until ``until()`` or ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        next_send = 0.0
+        while not until():
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            if self.controller is not None and not self.controller.alive():
+                return False
+            if now >= next_send:
+                self.link.send(msg)
+                next_send = now + retry_s
+            m = self.link.recv(min(0.02, max(0.0, deadline - now)))
+            if m is not None:
+                self._on_message(m, time.monotonic())
+        return True
+
+    def _handshake(self) -> None:
+        """Reset and arm the controller (COMMAND_LONG -> COMMAND_ACK); measure one TIMESYNC."""
+        from controller_service.service import CMD_ARM_DISARM, CMD_RESET
+
+        mod = self._mod
+        self._acks: dict = {}
+        self._named: dict = {}
+        self._timesync: dict = {}
+        self._param_values: dict = {}
+        self.link.send(codec.encode_heartbeat(mod.MAV_TYPE_QUADROTOR, armed=True))
+        where = self.result.controller_address
+        for cmd, params, what in ((CMD_RESET, (), "reset"), (CMD_ARM_DISARM, (1.0,), "arm")):
+            self._acks.pop(cmd, None)
+            ok = self._request(self._command_long(cmd, *params), lambda: cmd in self._acks, self.opts.handshake_timeout_s)
+            if not ok:
+                why = (f"exited with status {self.controller.returncode}" if self.controller is not None
+                       and not self.controller.alive() else f"no COMMAND_ACK within {self.opts.handshake_timeout_s:g} s")
+                raise ControllerLostError(f"controller at {where} did not answer the {what} command: {why}")
+            if self._acks[cmd] != mod.MAV_RESULT_ACCEPTED:
+                raise ControllerLostError(f"controller at {where} refused the {what} command (MAV_RESULT {self._acks[cmd]})")
+        ts = time.time_ns()
+        t0 = time.monotonic()
+        if self._request(mod.MAVLink_timesync_message(0, ts), lambda: ts in self._timesync, 1.0, retry_s=1.0):
+            self.result.timesync_rtt_us = (self._timesync[ts] - t0) * 1e6
+        if self.scn.controller.address:
+            self._compare_params()
+        while self.link.recv(0.0) is not None:   # nothing of the handshake may leak into step 0
+            pass
+
+    def _compare_params(self) -> None:
+        """Attached controller: warn where its parameters differ from the scenario's (float32)."""
+        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, PARAMS
+
+        req = self._mod.MAVLink_param_request_list_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
+        self._request(req, lambda: len(self._param_values) >= len(PARAMS), 2.0, retry_s=1.0)
+        for spec in PARAMS:
+            got = self._param_values.get(spec.id)
+            want = float(np.float32(spec.get(self.params)))
+            if got is not None and got != want:
+                self.result.warnings.append(f"attached controller: {spec.id} = {got:g}, the scenario says {want:g}")
+
+    def _flush_tlog(self) -> None:
+        """Write the frames sent and received since the last flush (one os.write per record)."""
+        pending = self._tlog_pending
+        if pending and self._tlog is not None:
+            w = self._tlog.write
+            for frame, lid, t in pending:
+                w(frame, lid, t)
+        pending.clear()
+
+    # ------------------------------------------------------------------ messages
+    def _on_message(self, msg, now: float) -> None:
+        t = msg.get_type()
+        c = self._c
+        if t == "ACTUATOR_COMMAND":
+            s = msg.step
+            c["commands_received"] += 1
+            info = self._sent.get(s) if hasattr(self, "_sent") else None
+            if info is None or not 0 <= s < self.result.record.n:
+                c["unexpected_commands"] += 1
+                return
+            if msg.time_s != info[0]:
+                c["mismatched_commands"] += 1
+                return
+            if s in self._replied:
+                c["duplicate_replies"] += 1
+                return
+            self._replied.add(s)
+            rec = self.result.record
+            rec.latency_us[s] = (now - info[1]) * 1e6
+            rec.cycle_time_us[s] = msg.cycle_time_us
+            plan = self.faults.plan(s, "incoming") if self.faults.active else None
+            if plan is not None and plan.drop:
+                c["dropped_incoming"] += 1
+                self._lost_in.add(s)
+                rec.lost[s] = True
+                return
+            u = self._decode_u(msg)
+            copies = 1 if plan is None else plan.copies
+            if copies > 1:
+                c["duplicated_incoming"] += copies - 1
+            delay = 0.0 if plan is None else plan.delay_s
+            if delay > 0:
+                c["delayed_incoming"] += 1
+            due = (self._k + (plan.delay_periods(self.h) if plan else 0)) if self.mode == "lockstep" else now + delay
+            heapq.heappush(self._incoming, (due, s, u, int(msg.status)))
+        elif t == "CONTROLLER_TELEMETRY":
+            s = msg.step
+            rec = self.result.record
+            if 0 <= s < rec.n and s not in getattr(self, "_lost_in", ()):
+                c["telemetry_received"] += 1
+                rec.tel_position[s] = msg.position_error
+                rec.tel_joint[s] = msg.joint_error
+                rec.tel_attitude[s] = msg.attitude_error
+                rec.tel_theta[s] = msg.theta_hat
+                rec.tel_s_w[s] = msg.s_w
+                rec.tel_hg[s] = msg.hg_bound
+                rec.tel_flags[s] = msg.flags
+        elif t == "HEARTBEAT":
+            c["heartbeats_received"] += 1
+        elif t == "COMMAND_ACK":
+            self._acks[msg.command] = msg.result
+        elif t == "TIMESYNC":
+            if msg.tc1 != 0:
+                self._timesync[msg.ts1] = now
+        elif t == "STATUSTEXT":
+            text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
+            self.result.statustexts.append(text.rstrip("\x00"))
+        elif t == "NAMED_VALUE_INT":
+            name = msg.name.decode() if isinstance(msg.name, bytes) else str(msg.name)
+            self._named[name.rstrip("\x00")] = msg.value
+        elif t == "PARAM_VALUE":
+            pid = msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)
+            self._param_values[pid.rstrip("\x00")] = msg.param_value
+
+    def _decode_u(self, msg) -> np.ndarray:
+        u = np.array(msg.u, dtype=np.float64)
+        if self.variant == "fully_actuated":
+            w = np.array(getattr(msg, "wrench", [math.nan] * 6), dtype=np.float64)
+            return np.concatenate([w, u[4:7]])
+        return u
+
+    # ------------------------------------------------------------------ per-step pieces
+    def _send_extras(self, k: int, x: np.ndarray) -> None:
+        """The standard messages for ground stations and logs, in their own datagram sent once the
+        period's command is in (the controller is idle then: off the critical path): the UAV pose in
+        NED every ``pose_every`` periods and the plant's HEARTBEAT once per simulated second."""
+        msgs = []
+        pe = self.opts.pose_every
+        if pe and k % pe == 0:
+            msgs += codec.encode_pose(k * self.h, x)
+        if k % self._hb_every == 0:
+            msgs.append(codec.encode_heartbeat(self._mod.MAV_TYPE_QUADROTOR, armed=True))
+        if msgs:
+            self.link.send_many(msgs)
+
+    def _transmit(self, k: int, msgs: list, copies: int, now: float) -> None:
+        for _ in range(copies):
+            self.link.send_many(msgs)
+            self._c["state_copies_sent"] += 1
+        self._c["states_sent"] += 1
+        self._sent[k] = (k * self.h, now)
+        self._sent_now.append(k)
+
+    def _deliver_due(self, due_now: float) -> None:
+        inc = self._incoming
+        while inc and inc[0][0] <= due_now:
+            _, s, u, status = heapq.heappop(inc)
+            self._c["commands_delivered"] += 1
+            self._delivered_this_period = True
+            if s > self._cmd_step:
+                self._cmd_step, self._u, self._cmd_status = s, u, status
+
+    def _apply(self, k: int, x: np.ndarray, failsafe: bool) -> None:
+        """Record row k, map the command onto the FMU inputs, step the FMU by one period."""
+        from controller_service.closed_loop import plant_inputs
+
+        rec = self.result.record
+        t = k * self.h
+        w = self.disturbance.at(t, k)
+        u = self._u
+        act, dist = plant_inputs(self.variant, u, w)
+        z = np.concatenate([act, dist])
+        rec.t[k] = t
+        rec.x[k] = x
+        rec.u[k] = u
+        rec.cmd_step[k] = self._cmd_step
+        rec.cmd_status[k] = self._cmd_status
+        rec.act[k] = act
+        rec.dist[k] = dist
+        rec.w[k] = w
+        rec.failsafe[k] = failsafe
+        rec.m = k + 1
+        if not np.all(np.isfinite(z)):
+            names = contract.ACTUATOR_NAMES + contract.DISTURBANCE_NAMES
+            i = int(np.flatnonzero(~np.isfinite(z))[0])
+            from_w = not np.isfinite(w).all() and (i >= 7 and not np.isfinite(w[i - 7]))
+            source = "the scenario disturbance" if from_w else (
+                "the failsafe command" if failsafe else f"the controller's command of step {self._cmd_step}")
+            raise PlantInputError(f"non-finite plant input {names[i]} = {z[i]} at t = {t:.4f} s (step {k}), "
+                                  f"from {source}; run stopped")
+        if not self.fmu.step(t, self.h, z):
+            raise PlantStepError(f"plant FMU discarded the step at t = {t:.4f} s (step {k}): "
+                                 f"{self.fmu.last_message() or 'no message'}; run stopped")
+        rec.residual[k] = self.fmu.extra("constraint_residual_norm")
+        rec.energy[k] = self.fmu.extra("energy_J")
+        rec.rotor_saturated[k] = self.fmu.extra("rotor_saturated")
+
+    def _init_loop(self) -> None:
+        self._sent: dict = {}
+        self._replied: set = set()
+        self._lost_in: set = set()
+        self._incoming: list = []
+        self._outgoing: list = []
+        self._seq = 0
+        self._u = self.hover_command()
+        self._cmd_step = -1
+        self._cmd_status = 0
+        self._k = 0
+        self._silent = 0
+        self._silent_from = 0
+        self._delivered_this_period = False
+        self._sent_now: list = []
+        self._hb_every = max(1, int(round(self.scn.controller.rate_hz)))
+
+    def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
+        """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""
+        deadline = time.monotonic() + timeout_s
+        while not until():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            msg = self.link.recv(remaining)
+            if msg is None:
+                return
+            self._on_message(msg, time.monotonic())
+
+    def _controller_gone(self) -> Optional[str]:
+        if self.controller is not None and not self.controller.alive():
+            rc = self.controller.returncode
+            sig = ""
+            if rc is not None and rc < 0:
+                try:
+                    sig = f" ({signal.Signals(-rc).name})"
+                except ValueError:
+                    pass
+            return f"controller process exited with status {rc}{sig}"
+        return None
+
+    def _check_silence(self, k: int) -> Optional[str]:
+        if self._delivered_this_period:
+            self._silent = 0
+            return None
+        if self._silent == 0:
+            self._silent_from = k
+        self._silent += 1
+        gone = self._controller_gone()
+        if gone:
+            return gone
+        if self._silent >= self.scn.timing.silence_periods:
+            a = self._silent_from
+            return (f"controller silent for {self._silent} control periods (steps {a}-{k}, "
+                    f"t = {a * self.h:.3f}-{k * self.h:.3f} s)")
+        return None
+
+    def _enter_failsafe(self, k: int, why: str) -> None:
+        action = self.scn.failsafe.action
+        last = self._cmd_step
+        if action == "zero_torque_hover" or last < 0:
+            self._u = self.hover_command()
+        self.result.failsafe = {"step": k, "t_s": k * self.h, "action": action, "reason": why,
+                                "last_command_step": last}
+        since = f"last command for step {last} (t = {last * self.h:.3f} s)" if last >= 0 else "no command received"
+        self._lost_reason = (f"{why}; {since}; failsafe '{action}' applied from t = {k * self.h:.3f} s "
+                             f"for {self.opts.failsafe_tail_s:g} s")
+
+    def _run_tail(self, k0: int, realtime: bool, t0: float) -> None:
+        rec = self.result.record
+        end = min(rec.n, k0 + int(math.ceil(self.opts.failsafe_tail_s / self.h - 1e-9)))
+        for k in range(k0, end):
+            if realtime:
+                _sleep_until(t0 + k * self.h)
+            self._apply(k, self.fmu.state.copy(), failsafe=True)
+        self._flush_tlog()
+        raise ControllerLostError(self._lost_reason)
+
+    # ------------------------------------------------------------------ lockstep
+    def _loop_lockstep(self) -> None:
+        self._init_loop()
+        n, h = self.n, self.h
+        timeout = self.scn.timing.timeout_s
+        c = self._c
+        faults = self.faults if self.faults.active else None
+        link = self.link
+        on_step, progress = self.opts.on_step, self.opts.progress
+        rec = self.result.record
+        replied = self._replied
+        slice_s = 0.05 if self.controller is not None else timeout
+        for k in range(n):
+            self._k = k
+            if on_step is not None:
+                on_step(k, self)
+            x = self.fmu.state.copy()
+            # -- critical path: the state of step k out
+            self._sent_now.clear()
+            msgs = codec.encode_state(k * h, k, x)
+            plan = faults.plan(k, "outgoing") if faults else None
+            now = time.monotonic()
+            if plan is None:
+                self._transmit(k, msgs, 1, now)
+            elif plan.drop:
+                c["dropped_outgoing"] += 1
+                rec.lost[k] = True
+            elif plan.delay_periods(h) > 0:
+                c["delayed_outgoing"] += 1
+                heapq.heappush(self._outgoing, (k + plan.delay_periods(h), k, msgs, plan.copies))
+            else:
+                if plan.copies > 1:
+                    c["duplicated_outgoing"] += plan.copies - 1
+                self._transmit(k, msgs, plan.copies, now)
+            while self._outgoing and self._outgoing[0][0] <= k:
+                _, kk, mm, copies = heapq.heappop(self._outgoing)
+                if copies > 1:
+                    c["duplicated_outgoing"] += copies - 1
+                self._transmit(kk, mm, copies, time.monotonic())
+            # -- while the controller computes: everything that is not on the critical path
+            self._flush_tlog()
+            if k % 64 == 0:
+                for s in [s for s in self._sent if s < k - 64]:
+                    del self._sent[s]
+                    replied.discard(s)
+            if progress is not None and k % 50 == 0:
+                progress(k, n)
+            # -- wait for the replies to every state sent in this period
+            awaiting = [s for s in self._sent_now if s not in replied]
+            if awaiting:
+                deadline = time.monotonic() + timeout
+                while True:
+                    if all(s in replied for s in awaiting):
+                        break
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    # in slices when we own the process: a dead controller is noticed within 50 ms
+                    msg = link.recv(min(remaining, slice_s))
+                    if msg is None:
+                        if self._controller_gone():
+                            break
+                        continue
+                    self._on_message(msg, time.monotonic())
+                for s in awaiting:
+                    if s not in replied:
+                        c["timeouts"] += 1
+                        c["deadline_misses"] += 1
+                        rec.late[s] = True
+            # the controller has answered and is idle: pose / heartbeat now cost it nothing
+            self._send_extras(k, x)
+            self._delivered_this_period = False
+            self._deliver_due(k)
+            why = self._check_silence(k)
+            if why:
+                self._enter_failsafe(k, why)
+                self._run_tail(k, realtime=False, t0=0.0)
+            self._apply(k, x, failsafe=False)
+        self._finish(n)
+
+    def _finish(self, n: int) -> None:
+        """After the last period: collect the telemetry still in flight (at most 0.2 s)."""
+        rec = self.result.record
+        last = max((s for s in self._replied if s not in self._lost_in), default=-1)
+        if last >= 0:
+            self._drain(lambda: rec.tel_flags[last] >= 0, 0.2)
+        self._flush_tlog()
+
+    # ------------------------------------------------------------------ realtime
+    def _loop_realtime(self) -> None:
+        self._init_loop()
+        n, h = self.n, self.h
+        c = self._c
+        faults = self.faults if self.faults.active else None
+        link = self.link
+        guard = min(self.opts.realtime_guard_s, 0.5 * h)
+        on_step, progress = self.opts.on_step, self.opts.progress
+        rec = self.result.record
+        t0 = time.monotonic() + 0.01
+        for k in range(n):
+            self._k = k
+            ts = t0 + k * h
+            _sleep_until(ts)
+            start = time.monotonic()
+            rec.period_start_err_us[k] = (start - ts) * 1e6
+            if start - ts > h:
+                c["overruns"] += 1
+            if on_step is not None:
+                on_step(k, self)
+            x = self.fmu.state.copy()
+            self._sent_now.clear()
+            msgs = codec.encode_state(k * h, k, x)
+            plan = faults.plan(k, "outgoing") if faults else None
+            if plan is not None and plan.drop:
+                c["dropped_outgoing"] += 1
+                rec.lost[k] = True
+            elif plan is not None and plan.delay_s > 0:
+                c["delayed_outgoing"] += 1
+                self._seq += 1
+                heapq.heappush(self._outgoing, (start + plan.delay_s, self._seq, k, msgs, plan.copies))
+            else:
+                if plan is not None and plan.copies > 1:
+                    c["duplicated_outgoing"] += plan.copies - 1
+                self._transmit(k, msgs, 1 if plan is None else plan.copies, start)
+            self._flush_tlog()
+            self._delivered_this_period = False
+            deadline = ts + h - guard
+            while True:
+                now = time.monotonic()
+                while self._outgoing and self._outgoing[0][0] <= now:
+                    _, _, kk, mm, copies = heapq.heappop(self._outgoing)
+                    if copies > 1:
+                        c["duplicated_outgoing"] += copies - 1
+                    self._transmit(kk, mm, copies, now)
+                self._deliver_due(now)
+                if self._cmd_step >= k or now >= deadline:
+                    break
+                wake = deadline
+                if self._outgoing:
+                    wake = min(wake, self._outgoing[0][0])
+                if self._incoming:
+                    wake = min(wake, self._incoming[0][0])
+                msg = link.recv(max(0.0, wake - now))
+                while msg is not None:
+                    self._on_message(msg, time.monotonic())
+                    msg = link.recv(0.0)
+            if self._cmd_step < k and not rec.lost[k]:
+                c["deadline_misses"] += 1
+                rec.late[k] = True
+            self._send_extras(k, x)
+            if k % 64 == 0:
+                for s in [s for s in self._sent if s < k - 64]:
+                    del self._sent[s]
+                    self._replied.discard(s)
+            why = self._check_silence(k)
+            if why:
+                self._enter_failsafe(k, why)
+                self._run_tail(k, realtime=True, t0=t0)
+            self._apply(k, x, failsafe=False)
+            if progress is not None and k % 50 == 0:
+                progress(k, n)
+        self._finish(n)
+
+    # ------------------------------------------------------------------ shutdown
+    def _shutdown(self, res: RunResult) -> None:
+        """Disarm/status request (attached), stop the service, close FMU, link and logs. Never raises."""
+        from controller_service.service import CMD_ARM_DISARM, CMD_STATUS
+
+        try:
+            if self.link is not None and self._mod is not None and hasattr(self, "_acks"):
+                while self.link.recv(0.0) is not None:
+                    pass
+                if self.scn.controller.address:   # attached: ask for its counters, leave it disarmed
+                    self._named = {}
+                    self._request(self._command_long(CMD_STATUS), lambda: "parse_exc" in self._named, 0.5)
+                    self.link.send(self._command_long(CMD_ARM_DISARM, 0.0))
+                if self._named:
+                    res.controller_status = dict(self._named)
+        except Exception:  # noqa: BLE001
+            pass
+        try:
+            if self.controller is not None:
+                status = self.controller.stop()
+                if status is not None:
+                    res.controller_status = status
+        except Exception:  # noqa: BLE001
+            pass
+        try:
+            if self.fmu is not None:
+                self.fmu.close()
+        except Exception as exc:  # noqa: BLE001
+            res.warnings.append(f"closing the FMU: {exc}")
+        if self.link is not None:
+            res.link_counters = self.link.counters.as_dict()
+            self.link.close()
+        if self._tlog is not None:
+            try:
+                self._flush_tlog()
+            finally:
+                self._tlog.close()
+        if self._fmu_log is not None:
+            self._fmu_log.close()
+        if getattr(self, "_lost_reason", None) and res.exit_code in (0, 3):
+            res.exit_code, res.reason = 3, self._lost_reason
+        if res.failsafe is None and res.exit_code == 3 and not res.reason:
+            res.reason = "controller lost"
+
+
+def _sleep_until(t: float, spin_s: float = 1.0e-3) -> None:
+    """Sleep until ``spin_s`` before ``t`` (monotonic), then spin (p99 error of a few us)."""
+    while True:
+        remaining = t - time.monotonic()
+        if remaining <= 0:
+            return
+        if remaining > spin_s:
+            time.sleep(remaining - spin_s)
+
+
+__all__ = ["ControllerLostError", "ControllerProcess", "FmuBinding", "FmuMappingError", "Orchestrator",
+           "OrchestratorOptions", "PlantFmu", "PlantInputError", "PlantStepError", "RunError", "RunRecord",
+           "RunResult", "UnsupportedScenarioError", "bind_fmu"]

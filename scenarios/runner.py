@@ -1,0 +1,444 @@
+"""Run one scenario and write its outputs: ``telemetry.tlog``, ``timeseries.csv``, ``summary.json``, plots.
+
+    outcome = run_scenario("scenarios/paper_disturbed.yaml", "runs/demo", duration_s=2.0)
+    outcome.exit_code, outcome.summary["rms_position_error_m"]
+
+Two paths, one set of outputs:
+
+* HIL (default): :class:`scenarios.orchestrator.Orchestrator` -- the plant FMU through fmpy and
+  the controller service as a separate process over MAVLink (writes the tlog, ``controller.log``,
+  ``fmu.log``, ``timing.csv``).
+* in-process (``in_process=True``): ``controller_service.closed_loop.run_closed_loop`` -- the
+  same plant model and controller in one process, no FMU, no socket, no tlog.
+
+Outputs are written in a ``finally``: a run that stops early (controller lost, NaN input, plant
+diverged) still leaves every file complete and readable, with the reason in ``summary.json``.
+``timeseries.csv`` holds only deterministic values (two lockstep runs give identical files);
+wall-clock measurements go to ``timing.csv`` and the summary.
+
+Metrics (``summary.json``): errors over the steady-state window (``metrics.steady_state_start_s``,
+default the second half), RMS as in ``closed_loop.steady_state_metrics`` (root of the mean squared
+vector norm); position and joint errors are recomputed in double from the state and the
+reference (the same definition as the controller's); the attitude error is the controller's
+(CONTROLLER_TELEMETRY, float32 on the wire). Thrust and torque extremes are over the whole run.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+
+from interfaces import contract
+
+SUMMARY_KEYS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+                "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
+                "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max")
+THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
+THETA_UNITS = ("kg", "kg", "kg", "kg.m2")
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run_scenario` did: exit code (0 ok, 1 failure, 2 bad input, 3 controller lost)."""
+
+    exit_code: int
+    reason: str
+    out_dir: Path
+    summary: dict = field(default_factory=dict)
+    files: list = field(default_factory=list)
+    fmu_loaded: bool = False
+
+
+# ------------------------------------------------------------------------------------------------
+# in-process path
+# ------------------------------------------------------------------------------------------------
+def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
+    """The scenario through ``run_closed_loop`` (no FMU, no socket), as a RunResult."""
+    from controller_service.closed_loop import plant_inputs, run_closed_loop
+    from controller_service.service import params_from_scenario, status_bits
+    from dynamics.modules import PlantParams
+    from interfaces.codec import StatusFlag
+    from scenarios.disturbances import Disturbance
+    from scenarios.orchestrator import RunRecord, RunResult
+
+    params = params_from_scenario(scn.controller)
+    plant = PlantParams.from_dict(scn.plant.parameter_values())
+    dist = Disturbance.from_scenario(scn)
+    x0 = np.array(scn.plant.initial_state_vector())
+    n = scn.n_steps
+    h = scn.controller.period_s
+    cb = (lambda t: progress(int(round(t / h)), n)) if progress else None
+    t0 = time.monotonic()
+    tr = run_closed_loop(params, n * h, plant, disturbance=lambda t: dist.at(t), plant_step=0.5e-3, x0=x0, progress=cb)
+    wall = time.monotonic() - t0
+    nu = tr.u.shape[1]
+    rec = RunRecord(n, nu)
+    m = len(tr.t)
+    rec.m = m
+    rec.t[:m], rec.x[:m], rec.u[:m] = tr.t, tr.x, tr.u
+    rec.cmd_step[:m] = np.arange(m)
+    for k in range(m):
+        w = dist.at(tr.t[k], k)
+        act, d = plant_inputs(params.variant, tr.u[k], w)
+        rec.act[k], rec.dist[k], rec.w[k] = act, d, w
+        rec.cmd_status[k] = int(status_bits(int(tr.flags[k]), tr.u[k], plant) | StatusFlag.ARMED)
+    rec.tel_flags[:m] = rec.cmd_status[:m]
+    rec.tel_position[:m], rec.tel_joint[:m], rec.tel_attitude[:m] = tr.position_error, tr.joint_error, tr.attitude_error
+    rec.tel_theta[:m], rec.tel_hg[:m], rec.tel_s_w[:m] = tr.theta_hat, tr.hg, tr.s_W
+    rec.residual[:m] = tr.residual
+    uf = rec.act[:m, 0:4]
+    rec.rotor_saturated[:m] = np.count_nonzero((uf < plant.thrust_min) | (uf > plant.thrust_max), axis=1)
+    res = RunResult(rec, "in-process", params.variant, in_process=True, wall_s=wall, s_W=tr.s_W)
+    res.counters = {"deadline_misses": 0, "dropped_outgoing": 0, "dropped_incoming": 0}
+    if tr.failed:
+        res.exit_code, res.reason = 1, f"{tr.failed}; run stopped"
+    return res
+
+
+# ------------------------------------------------------------------------------------------------
+# metrics
+# ------------------------------------------------------------------------------------------------
+def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position error rho1 - r_rho and joint error delta - r_delta (double), rows of ``t``/``x``."""
+    from controller_service.reference import PaperReference
+
+    ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
+    i_rho = contract.state_slice("rho1")
+    i_delta = [contract.STATE_INDEX[f"delta_{i}"] for i in (1, 2, 3)]
+    pe = np.empty((len(t), 3))
+    je = np.empty((len(t), 3))
+    for k, tk in enumerate(t):
+        pe[k] = x[k, i_rho] - ref.position(float(tk), 0)[0]
+        je[k] = x[k, i_delta] - ref.joints(float(tk), 0)[0]
+    return pe, je
+
+
+def _finite(v: Any) -> Any:
+    """JSON-safe: NaN/inf -> None, numpy -> Python."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _finite(v.tolist())
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    return v
+
+
+def _pct(a: np.ndarray) -> dict:
+    a = a[np.isfinite(a)]
+    if not len(a):
+        return {"n": 0}
+    return {"n": int(len(a)), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()), "mean": float(a.mean())}
+
+
+def summarize(scn, res) -> dict:
+    """The summary.json of a run (keys of SUMMARY_KEYS first, then details)."""
+    from controller_service.service import params_from_scenario
+    from dynamics.modules import PlantParams
+
+    rec = res.record
+    m = rec.m
+    params = params_from_scenario(scn.controller)
+    plant = PlantParams.from_dict(scn.plant.parameter_values())
+    h = scn.controller.period_s
+    t, x = rec.t[:m], rec.x[:m]
+    pe, je = reference_errors(params, t, x)
+    sel = t >= scn.steady_state_start_s
+    if not np.any(sel):
+        sel = np.ones(m, dtype=bool)
+    nan = math.nan
+
+    def rms(a):
+        a = a[sel]
+        ok = np.all(np.isfinite(a), axis=1)
+        return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else nan
+
+    act = rec.act[:m]
+    theta_rows = rec.tel_theta[:m]
+    ok_theta = np.all(np.isfinite(theta_rows), axis=1)
+    theta_final = theta_rows[ok_theta][-1].tolist() if ok_theta.any() else [nan] * 4
+    hg = rec.tel_hg[:m]
+    s_w = res.s_W if math.isfinite(res.s_W) else (float(rec.tel_s_w[:m][np.isfinite(rec.tel_s_w[:m])][0])
+                                                   if np.isfinite(rec.tel_s_w[:m]).any() else nan)
+    c = res.counters
+    sim_s = m * h
+    je_sel = je[sel]
+    summary = {
+        "rms_position_error_m": rms(pe),
+        "rms_joint_error_rad": rms(je),
+        "rms_attitude_error_rad": rms(rec.tel_attitude[:m]),
+        "max_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
+        "max_rotor_thrust_N": float(act[:, 0:4].max()) if m else nan,
+        "min_rotor_thrust_N": float(act[:, 0:4].min()) if m else nan,
+        "max_joint_torque_Nm": float(np.abs(act[:, 4:7]).max()) if m else nan,
+        "theta_hat_final": theta_final,
+        "theta_true": plant.theta_true().tolist(),
+        "constraint_residual_max": float(np.nanmax(rec.residual[:m])) if np.isfinite(rec.residual[:m]).any() else nan,
+        "deadline_misses": int(c.get("deadline_misses", 0)),
+        "lost_packets": int(c.get("dropped_outgoing", 0) + c.get("dropped_incoming", 0)),
+        "sim_s": sim_s,
+        "wall_s": res.wall_s,
+        "rtf": sim_s / res.wall_s if res.wall_s > 0 else nan,
+        "s_W": s_w,
+        "hg_max": float(np.nanmax(hg)) if np.isfinite(hg).any() else nan,
+        # details
+        "scenario": scn.name,
+        "exit_code": res.exit_code,
+        "reason": res.reason,
+        "path": "in-process" if res.in_process else "hil",
+        "mode": res.mode,
+        "variant": res.variant,
+        "steps": m,
+        "steps_planned": scn.n_steps,
+        "rate_hz": scn.controller.rate_hz,
+        "steady_state_start_s": scn.steady_state_start_s,
+        "theta_names": list(THETA_NAMES),
+        "failsafe": res.failsafe,
+        "startup_s": res.startup_s,
+        "latency_us": _pct(rec.latency_us[:m]),
+        "controller_cycle_time_us": _pct(rec.cycle_time_us[:m]),
+        "counters": dict(c),
+        "link_counters": res.link_counters,
+        "controller_status": res.controller_status,
+        "timesync_rtt_us": res.timesync_rtt_us,
+        "fmu": res.fmu_path,
+        "controller_address": res.controller_address,
+        "warnings": list(res.warnings) + list(scn.warnings()),
+        "statustexts": res.statustexts[-20:],
+    }
+    if res.mode == "realtime":
+        err = rec.period_start_err_us[:m]
+        summary["period_jitter_us"] = _pct(np.abs(err))
+        summary["overruns"] = int(c.get("overruns", 0))
+    return _finite(summary)
+
+
+# ------------------------------------------------------------------------------------------------
+# files
+# ------------------------------------------------------------------------------------------------
+def _columns(rec, params) -> list[tuple[str, str, np.ndarray]]:
+    """(name, unit, values) of every timeseries.csv column, rows 0..m-1."""
+    m = rec.m
+    cols: list[tuple[str, str, np.ndarray]] = [("step", "1", np.arange(m)), ("t", "s", rec.t[:m])]
+    for i, v in enumerate(contract.STATE):
+        cols.append((v.name, v.unit, rec.x[:m, i]))
+    for i, v in enumerate(contract.ACTUATOR_INPUTS):
+        cols.append((v.name, v.unit, rec.act[:m, i]))
+    for i, v in enumerate(contract.DISTURBANCE_INPUTS):
+        cols.append((v.name, v.unit, rec.dist[:m, i]))
+    if rec.n_u == 9:
+        for i, (nm, un) in enumerate([("u_vf_x", "N"), ("u_vf_y", "N"), ("u_vf_z", "N"),
+                                      ("u_vtau_x", "N.m"), ("u_vtau_y", "N.m"), ("u_vtau_z", "N.m")]):
+            cols.append((nm, un, rec.u[:m, i]))
+    cols += [("cmd_step", "1", rec.cmd_step[:m]), ("cmd_status", "1", rec.cmd_status[:m]),
+             ("cmd_lost", "1", rec.lost[:m].astype(int)), ("cmd_late", "1", rec.late[:m].astype(int)),
+             ("failsafe", "1", rec.failsafe[:m].astype(int))]
+    tel = [("e_rho1_x", "m"), ("e_rho1_y", "m"), ("e_rho1_z", "m")]
+    for i, (nm, un) in enumerate(tel):
+        cols.append((nm, un, rec.tel_position[:m, i]))
+    for i in range(3):
+        cols.append((f"e_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
+    for i, a in enumerate("xyz"):
+        cols.append((f"e_att_{a}", "rad", rec.tel_attitude[:m, i]))
+    for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
+        cols.append((f"{nm}_hat", un, rec.tel_theta[:m, i]))
+    cols += [("s_W", "1", rec.tel_s_w[:m]), ("hg", "1", rec.tel_hg[:m]), ("ctrl_flags", "1", rec.tel_flags[:m]),
+             ("constraint_residual_norm", "1", rec.residual[:m]), ("rotor_saturated", "1", rec.rotor_saturated[:m]),
+             ("energy_J", "J", rec.energy[:m])]
+    return cols
+
+
+def write_timeseries(path: Path, rec, params, decimation: int = 1) -> Path:
+    """timeseries.csv: header ``name [unit]``, one row per control period (every ``decimation``-th),
+    doubles with 17 significant digits (exact), NaN where a value is missing (e.g. lost telemetry)."""
+    cols = _columns(rec, params)
+    header = ",".join(f"{n} [{u}]" for n, u, _ in cols)
+    if rec.m == 0:
+        path.write_text(header + "\n")
+        return path
+    data = np.column_stack([np.asarray(v, dtype=np.float64) for _, _, v in cols])[::max(1, decimation)]
+    ints = {i for i, (n, _, _) in enumerate(cols) if n in ("step", "cmd_step", "cmd_status", "cmd_lost", "cmd_late",
+                                                              "failsafe", "ctrl_flags", "rotor_saturated")}
+    fmt = ["%d" if i in ints else "%.17g" for i in range(len(cols))]
+    # integer columns may hold NaN (rotor_saturated of an external FMU): write those as floats
+    for i in list(ints):
+        if not np.all(np.isfinite(data[:, i])):
+            fmt[i] = "%.17g"
+    with open(path, "w") as f:
+        f.write(header + "\n")
+        np.savetxt(f, data, fmt=fmt, delimiter=",")
+    return path
+
+
+def write_timing(path: Path, rec) -> Path:
+    """timing.csv: the wall-clock measurements of each period (not deterministic)."""
+    m = rec.m
+    data = np.column_stack([np.arange(m), rec.latency_us[:m], rec.cycle_time_us[:m], rec.period_start_err_us[:m]])
+    with open(path, "w") as f:
+        f.write("step [1],state_to_command_latency [us],controller_cycle_time [us],period_start_error [us]\n")
+        np.savetxt(f, data, fmt=["%d", "%.3f", "%.3f", "%.3f"], delimiter=",")
+    return path
+
+
+def write_plots(out: Path, scn, res) -> list[Path]:
+    """tracking_errors.png, inputs.png, theta_hat.png (matplotlib, Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from controller_service.service import params_from_scenario
+    from dynamics.modules import PlantParams
+
+    rec = res.record
+    m = rec.m
+    if m == 0:
+        return []
+    t = rec.t[:m]
+    params = params_from_scenario(scn.controller)
+    plant = PlantParams.from_dict(scn.plant.parameter_values())
+    pe, je = reference_errors(params, t, rec.x[:m])
+    files = []
+    title = f"{scn.name} ({'in-process' if res.in_process else res.mode})"
+
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for i, a in enumerate("xyz"):
+        ax[0].plot(t, pe[:, i], label=f"rho1_{a}")
+        ax[2].plot(t, rec.tel_attitude[:m, i], label=f"att_{a}")
+    for i in range(3):
+        ax[1].plot(t, je[:, i], label=f"delta_{i + 1}")
+    for a, lab in zip(ax, ("position error [m]", "joint error [rad]", "attitude error [rad]")):
+        a.set_ylabel(lab)
+        a.grid(True, alpha=0.3)
+        a.legend(loc="upper right", fontsize=8)
+    ax[-1].set_xlabel("t [s]")
+    ax[0].set_title(title)
+    fig.tight_layout()
+    files.append(out / "tracking_errors.png")
+    fig.savefig(files[-1], dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for i in range(4):
+        ax[0].plot(t, rec.act[:m, i], label=f"u_f{i + 1}")
+    ax[0].axhline(plant.thrust_max, color="k", ls="--", lw=0.8)
+    ax[0].axhline(plant.thrust_min, color="k", ls="--", lw=0.8)
+    for i in range(3):
+        ax[1].plot(t, rec.act[:m, 4 + i], label=f"u_tau{i + 1}")
+    ax[0].set_ylabel("rotor thrust [N]")
+    ax[1].set_ylabel("joint torque [N.m]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="upper right", fontsize=8)
+    ax[-1].set_xlabel("t [s]")
+    ax[0].set_title(title)
+    fig.tight_layout()
+    files.append(out / "inputs.png")
+    fig.savefig(files[-1], dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    truth = plant.theta_true()
+    for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
+        ax[i].plot(t, rec.tel_theta[:m, i], label=f"{nm} estimate")
+        ax[i].axhline(truth[i], color="k", ls="--", lw=0.8, label="true")
+        ax[i].set_ylabel(f"{nm} [{un}]")
+        ax[i].grid(True, alpha=0.3)
+        ax[i].legend(loc="upper right", fontsize=8)
+    ax[-1].set_xlabel("t [s]")
+    ax[0].set_title(title)
+    fig.tight_layout()
+    files.append(out / "theta_hat.png")
+    fig.savefig(files[-1], dpi=90)
+    plt.close(fig)
+    return files
+
+
+# ------------------------------------------------------------------------------------------------
+# the entry point
+# ------------------------------------------------------------------------------------------------
+def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, duration_s: Optional[float] = None,
+                 in_process: bool = False, overrides: Optional[dict] = None,
+                 progress: Optional[Callable[[int, int], None]] = None, options=None) -> RunOutcome:
+    """Load, validate and run one scenario; write every output into ``out_dir``.
+
+    Raises ScenarioError (invalid file: nothing is written), FileNotFoundError / FmuMappingError
+    (the FMU is missing or does not provide the contract: nothing is run). Run-time failures are
+    reported in the outcome (``exit_code``, ``reason``) with all outputs written.
+    """
+    from scenarios.orchestrator import Orchestrator, OrchestratorOptions
+    from scenarios.schema import load_scenario
+
+    over = dict(overrides or {})
+    notes = []
+    if duration_s is not None:
+        # a shortened run whose metrics window would start after its end: use the second half
+        start = load_scenario(scenario, over).metrics.steady_state_start_s
+        if start is not None and start >= duration_s and "metrics.steady_state_start_s" not in over:
+            over["metrics.steady_state_start_s"] = None
+            notes.append(f"--duration {duration_s:g}: metrics.steady_state_start_s ({start:g} s) is after the end; "
+                         f"the metrics window is the second half instead")
+        over["duration_s"] = float(duration_s)
+    scn = load_scenario(scenario, over)
+    out = Path(out_dir)
+    orch = None
+    if not in_process:
+        opts = options or OrchestratorOptions()
+        if progress is not None and opts.progress is None:
+            opts.progress = progress
+        orch = Orchestrator(scn, out, opts)
+        orch.prepare()                     # FMU missing / unmappable: raise before anything runs
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("telemetry.tlog", "timing.csv", "controller.log", "controller_params.json", "fmu.log"):
+        (out / stale).unlink(missing_ok=True)
+    outcome = RunOutcome(1, "", out, fmu_loaded=orch is not None)
+    res = None
+    try:
+        res = run_in_process(scn, progress) if in_process else orch.run()
+        res.warnings[:0] = notes
+        outcome.exit_code, outcome.reason = res.exit_code, res.reason
+    finally:
+        if res is not None:
+            _write_outputs(out, scn, res, outcome)
+    return outcome
+
+
+def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
+    from controller_service.service import params_from_scenario
+
+    params = params_from_scenario(scn.controller)
+    files = [write_timeseries(out / "timeseries.csv", res.record, params, scn.output.csv_decimation)]
+    if not res.in_process:
+        files.append(write_timing(out / "timing.csv", res.record))
+    summary = summarize(scn, res)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    files.append(out / "summary.json")
+    if res.error_detail:
+        (out / "error.txt").write_text(res.error_detail)
+        files.append(out / "error.txt")
+    if scn.output.plots:
+        try:
+            files += write_plots(out, scn, res)
+        except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
+            summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
+            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for extra in ("telemetry.tlog", "controller.log", "fmu.log", "controller_params.json"):
+        if (out / extra).exists():
+            files.append(out / extra)
+    outcome.summary = summary
+    outcome.files = files
+
+
+__all__ = ["RunOutcome", "SUMMARY_KEYS", "reference_errors", "run_in_process", "run_scenario", "summarize",
+           "write_plots", "write_timeseries"]
