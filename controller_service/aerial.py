@@ -68,6 +68,7 @@ class ControllerParams:
     update_error: str = "eps"                # "eps": Eq 61; "pd": k_p e_P + e_D (no integral state in the update)
     update_regressor: str = "predicted"      # "predicted": F + L_1(psi_PID) (Eq 61); "desired": F on the reference only
     adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
+    leakage_sigma: float = 0.2               # sigma-modification toward theta_hat0 (1/s; 0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
@@ -196,6 +197,7 @@ class AerialManipulatorLaw:
         self.enforce = params.sampling_bound if params.enforce_sampling_bound else None
         self.Gamma_inv = np.diag(1.0 / np.asarray(params.Gamma_diag, float))
         self.bounds = np.asarray(params.theta_bounds, float)
+        self.theta0 = np.asarray(params.theta_hat0, float)
         self.m_nominal = sum(b.inertia[0] for mod in self.asm.modules for b in mod.bodies)
         s = params.C_R_scale
         if params.variant == "underactuated":
@@ -402,7 +404,10 @@ class AerialManipulatorLaw:
                     td = np.zeros_like(th) if td is None else td
                 else:
                     td = res1.theta_dot
-                th_new = th + h * self._deadzone(res1) * td
+                td = self._deadzone(res1) * td
+                if p.leakage_sigma > 0:  # sigma-modification (Ioannou & Sun 1996, Sec. 8.5.2)
+                    td = td - p.leakage_sigma * (th - self.theta0)
+                th_new = th + h * td
                 if p.adaptation == "projection":
                     th_new, proj = project_box(th_new, self.bounds)
                     if proj:

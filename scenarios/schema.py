@@ -281,6 +281,21 @@ class ControllerConfig(_Strict):
         "[choice]; a zero-order-hold loop needs < 2."))
     s_W: Optional[PositiveFloat] = Field(None, description=(
         "Scale of the torque blocks of W. Absent: computed at design time from sampling_bound."))
+    time_scale_separation: Optional[PositiveFloat] = Field(5.0, description=(
+        "Inner attitude gain at least this many times the outer position gain: K2's attitude "
+        "entries are raised to meet it (docs/controller.md) [choice]. null: K2 as printed."))
+    leakage_sigma: Annotated[float, Field(ge=0)] = Field(0.2, description=(
+        "sigma-modification rate of the update toward theta_hat0 (1/s); 0 turns it off "
+        "(docs/controller.md: without it the estimate drifts under the disturbance) [choice]."))
+    update_error: Literal["eps", "pd"] = Field("eps", description=(
+        "Error driving the update: eps (Eq 61) or k_p e_P + e_D (study option)."))
+    update_regressor: Literal["predicted", "desired", "measured"] = Field("predicted", description=(
+        "Regressor of the update: predicted accelerations (Eq 61), reference only, or the measured "
+        "acceleration one period late (study options)."))
+    adaptation_deadzone: Annotated[float, Field(ge=0)] = Field(0.0, description=(
+        "Continuous dead zone on ||K eps|| for the update (0: off; study option)."))
+    max_tilt_rad: Annotated[float, Field(gt=0, lt=1.5)] = Field(0.6, description=(
+        "Tilt limit of the attitude reference (rad) [choice]."))
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig, description="Reference trajectory (spec 3.1).")
     signing_key: Optional[Annotated[str, Field(min_length=1)]] = Field(None, description=(
         "Path of a MAVLink 2 signing key file. Absent: unsigned link."))
