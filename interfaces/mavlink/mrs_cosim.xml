@@ -13,7 +13,7 @@
   Payload sizes (mavgen does not check the 255-byte limit; tests/test_mavlink_codec.py does):
     PLANT_STATE_A         252 B   (8 + 4 + 15*8 + 15*8)
     PLANT_STATE_B          76 B   (8 + 4 + 8*8)
-    ACTUATOR_COMMAND       74 B   (8 + 4 + 7*8 + 2 + 4)
+    ACTUATOR_COMMAND       74 B   (8 + 4 + 7*8 + 2 + 4), 122 B with the wrench extension
     CONTROLLER_TELEMETRY   74 B   (8 + 4 + 13*4 + 4 + 4 + 2)
   Precision choices are explained in docs/mavlink.md.
 -->
@@ -77,6 +77,8 @@
       <field type="double[7]" name="u">Command u in ACTUATOR_NAMES order: rotor thrusts (N), joint torques (N.m).</field>
       <field type="uint16_t" name="status" enum="MRS_COSIM_STATUS_FLAG" display="bitmask">Status bits (MRS_COSIM_STATUS_FLAG).</field>
       <field type="float" name="cycle_time_us" units="us">Wall-clock time the controller spent computing this command.</field>
+      <extensions/>
+      <field type="double[6]" name="wrench">Fully actuated variant only: virtual world force at the UAV COM (N, x y z) and virtual UAV body torque (N.m, x y z), applied through the w_1f / w_1tau input channels; zeros (and truncated off the wire) otherwise.</field>
     </message>
     <message id="61003" name="CONTROLLER_TELEMETRY">
       <description>Diagnostics of the RD2 controller at one step, for logs and plots only (float32: nothing is fed back from it).</description>
