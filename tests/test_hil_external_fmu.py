@@ -22,7 +22,10 @@ def _scenario(path, fmu, variables=None):
     plant = {"fmu": str(fmu)}
     if variables is not None:
         plant["variables"] = variables
+    # a generous reply timeout: lockstep is deterministic only without deadline misses (a loaded CI
+    # machine can stall a process for longer than the default 0.5 s)
     path.write_text(json.dumps({"name": "external_plant", "duration_s": 1.0, "seed": 1, "plant": plant,
+                                "timing": {"timeout_s": 5.0},
                                 "output": {"plots": False}}, indent=1))   # JSON is YAML
     return path
 
@@ -48,6 +51,7 @@ def test_external_fmu_with_a_map_flies_like_ours(tmp_path, fmus):
     q = mrs_run(_scenario(tmp_path / "ours.yaml", ours), b, duration=1.0)
     assert q.returncode == 0, q.stderr
     assert summary(a)["fmu"].endswith("ExternalPlant.fmu")
+    assert summary(a)["deadline_misses"] == 0 and summary(b)["deadline_misses"] == 0
     assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
     # the controller process got the same parameters: the service is unchanged
     assert (a / "controller_params.json").read_text() == (b / "controller_params.json").read_text()

@@ -160,11 +160,14 @@ def test_garbage_on_both_ports_during_a_run_changes_nothing(tmp_path, fmu, clean
     assert r["exit"] == 0, r["reason"]
     assert r["sent"] == [10000, 2000] and r["done_step"] < 400, r   # the flood ended before the run
     ctrl, orch = r["ctrl"], r["orch"]
-    assert ctrl["link_datagrams_dropped"] == 10000 and ctrl["states"] == 400 and ctrl["law_steps"] == 400
+    # the kernel may discard part of a flood when the socket buffer is full (net.core.rmem_max caps
+    # it; seen under load: 9,014 of 10,000 arrived): every datagram that arrived is dropped and counted
+    dropped = ctrl["link_datagrams_dropped"]
+    assert 5000 <= dropped <= 10000 and ctrl["states"] == 400 and ctrl["law_steps"] == 400
     rejected = sum(ctrl[f"link_{k}"] for k in ("bad_crc", "bad_prefix", "truncated", "empty", "bad_other", "unknown",
                                                "wrong_system", "parse_errors", "parse_exceptions"))
-    assert rejected >= 10000 and ctrl["link_wrong_system"] > 0 and ctrl["link_unknown"] > 0 and ctrl["link_bad_crc"] > 0
-    assert orch["datagrams_dropped"] == 2000
+    assert rejected >= dropped and ctrl["link_wrong_system"] > 0 and ctrl["link_unknown"] > 0 and ctrl["link_bad_crc"] > 0
+    assert 1000 <= orch["datagrams_dropped"] <= 2000
     assert r["misses"] == 0
     assert (out / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
     _tlog_ok(out / "telemetry.tlog")

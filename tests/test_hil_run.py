@@ -25,7 +25,9 @@ def runs(tmp_path_factory, fmu):
     """Two lockstep HIL runs (the first with plots) and one in-process run of the same scenario."""
     base = tmp_path_factory.mktemp("hil-runs")
     out = {}
-    for name, sets, extra in (("hil_a", (), ()), ("hil_b", ("output.plots=false",), ()),
+    # lockstep is deterministic only without deadline misses: a generous reply timeout, so a
+    # loaded CI machine stalling a process does not turn into a zero-order hold
+    for name, sets, extra in (("hil_a", ("timing.timeout_s=5.0",), ()), ("hil_b", ("output.plots=false", "timing.timeout_s=5.0"), ()),
                               ("inproc", ("output.plots=false",), ("--in-process",))):
         p = mrs_run(SCENARIO, base / name, *sets, duration=DURATION, fmu=fmu, extra=extra)
         assert p.returncode == 0, p.stderr
