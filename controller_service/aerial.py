@@ -404,14 +404,8 @@ class AerialManipulatorLaw:
                     td = np.zeros_like(th) if td is None else td
                 else:
                     td = res1.theta_dot
-                td = self._deadzone(res1) * td
-                if p.leakage_sigma > 0:  # sigma-modification (Ioannou & Sun 1996, Sec. 8.5.2)
-                    td = td - p.leakage_sigma * (th - self.theta0)
-                th_new = th + h * td
-                if p.adaptation == "projection":
-                    th_new, proj = project_box(th_new, self.bounds)
-                    if proj:
-                        flags |= FLAG_PROJECTED
+                th_new, f = self._adapt(th, td, res1)
+                flags |= f
         elif nsat or tilt_limited:
             flags |= FLAG_FROZEN
         hg = max(res1.hg, res2.hg)
@@ -440,6 +434,20 @@ class AerialManipulatorLaw:
         nth = Mk.shape[0]
         Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
         return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
+
+    def _adapt(self, th, td, res):
+        """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
+        (Ioannou & Sun 1996, Sec. 8.5.2), then projection onto the box. (theta_new, flags)."""
+        p = self.p
+        td = self._deadzone(res) * td
+        if p.leakage_sigma > 0:
+            td = td - p.leakage_sigma * (th - self.theta0)
+        th_new = th + self.h * td
+        if p.adaptation == "projection":
+            th_new, proj = project_box(th_new, self.bounds)
+            if proj:
+                return th_new, FLAG_PROJECTED
+        return th_new, 0
 
     def _deadzone(self, res) -> float:
         """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
@@ -484,10 +492,8 @@ class AerialManipulatorLaw:
         flags = 0
         th_new = th
         if p.adaptation != "off":
-            th_new = th + h * res.theta_dot
-            if p.adaptation == "projection":
-                th_new, proj = project_box(th_new, self.bounds)
-                flags |= FLAG_PROJECTED if proj else 0
+            th_new, f = self._adapt(th, res.theta_dot, res)
+            flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1)

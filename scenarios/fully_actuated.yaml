@@ -11,6 +11,7 @@ controller:
   variant: fully_actuated
   law: rd2
   rate_hz: 2000       # [paper, Fig 8]
+  leakage_sigma: 0.0  # w = 0: no sigma-modification, so the estimate can converge (docs/controller.md)
 
 disturbance:
   harmonic:
