@@ -101,6 +101,10 @@ def test_ground_station_lists_sets_and_commands(setup):
     u_new, st_new, _ = law_new.step(3 * T, _state(3), st)
     u_old, _, _ = law.step(3 * T, _state(3), st)
     assert np.array_equal(c3.u, u_new) and not np.allclose(c3.u, u_old, rtol=0, atol=1e-9)
+    # --- a repeated state gets the same answer, the law is not stepped twice (checked before the
+    # variant switch below, which rebuilds the law and so may answer a repeated step afresh)
+    c3b = _exchange(plant, 3)
+    assert np.array_equal(c3b.u, c3.u)
 
     # --- a gain the design rejects, a read-only one, an unknown one: refused, old value echoed
     gcs.mav.param_set_send(1, 191, b"K_P", 1.0, mod.MAV_PARAM_TYPE_REAL32)
@@ -115,26 +119,19 @@ def test_ground_station_lists_sets_and_commands(setup):
     # --- commands: unknown -> UNSUPPORTED; variant switch as the dialect allows; status report
     assert _ack(gcs, mod, 12345) == mod.MAV_RESULT_UNSUPPORTED
     has_wrench = "wrench" in mod.MAVLink_actuator_command_message.fieldnames
-    res = _ack(gcs, mod, CMD_SET_MODE, 0.0, 1.0)
-    assert res == (mod.MAV_RESULT_ACCEPTED if has_wrench else mod.MAV_RESULT_UNSUPPORTED)
-    if has_wrench:
-        assert _ack(gcs, mod, CMD_SET_MODE, 0.0, 0.0) == mod.MAV_RESULT_ACCEPTED
     assert _ack(gcs, mod, CMD_STATUS) == mod.MAV_RESULT_ACCEPTED
     counters = {}
     while "parse_exc" not in counters:
         m = gcs.recv_match(type="NAMED_VALUE_INT", blocking=True, timeout=5)
         assert m is not None
         counters[m.name] = m.value
-    assert counters["states"] == 4 and counters["par_set"] == 1 and counters["par_rej"] == 2
+    assert counters["states"] == 5 and counters["par_set"] == 1 and counters["par_rej"] == 2   # steps 0-3 and the repeat of 3
 
     # --- TIMESYNC
     gcs.mav.timesync_send(0, 424242)
     m = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=5)
     assert m.ts1 == 424242 and m.tc1 > 0
 
-    # --- a repeated state gets the same answer, the law is not stepped twice
-    c3b = _exchange(plant, 3)
-    assert np.array_equal(c3b.u, c3.u)
     # --- a NaN state: failsafe (hold the last command), flagged
     x = _state(4)
     x[5] = np.nan
@@ -151,6 +148,11 @@ def test_ground_station_lists_sets_and_commands(setup):
     c0 = _exchange(plant, 0)
     u0, _, _ = law_new.step(0.0, _state(0), law_new.initial_state())
     assert np.array_equal(c0.u, u0)
+    # --- variant switch (last: it rebuilds the law, so nothing is held or cached across it)
+    res = _ack(gcs, mod, CMD_SET_MODE, 0.0, 1.0)
+    assert res == (mod.MAV_RESULT_ACCEPTED if has_wrench else mod.MAV_RESULT_UNSUPPORTED)
+    if has_wrench:
+        assert _ack(gcs, mod, CMD_SET_MODE, 0.0, 0.0) == mod.MAV_RESULT_ACCEPTED
 
     status = svc.stop()
     assert status["repeated_states"] == 1 and status["nonfinite_states"] == 1 and status["params_set"] == 1
