@@ -14,7 +14,11 @@ The machine may be shared: the load average is printed before and after each swe
 during it (mean of the 1-minute figure, and the share of CPU time spent outside this benchmark's
 process tree, from /proc). A speed-up below 2x on 2 cores is expected when other work holds a core.
 
-Last line: ``sweep_speedup_2w: N x``. Exit status 1 if it is below 1.7 (the requirement).
+For each repeat the script also prints the speed-up attainable with the cores the other processes
+left (min(2, cores - other) / min(1, cores - other)) and the share of it the sweep achieved.
+
+Last line: ``sweep_speedup_2w: N x`` (the plain ratio of the medians). Exit status 1 if it is below
+1.7 (the requirement).
 """
 from __future__ import annotations
 
@@ -160,6 +164,13 @@ def main() -> int:
     tot2 = statistics.median(r["total_s"] for r in res[2])
     other = statistics.mean(r["other_cores"] for rr in res.values() for r in rr)
     speedup = t1 / t2
+    ncpu = os.cpu_count() or 1
+    for i, (a, b) in enumerate(zip(res[1], res[2])):
+        # what the machine left us: 1 worker can use at most 1 core, 2 workers at most the cores others left
+        attainable = min(2.0, ncpu - b["other_cores"]) / min(1.0, ncpu - a["other_cores"])
+        got = a["runs_s"] / b["runs_s"]
+        print(f"  repeat {i + 1}: speed-up {got:.2f} x; attainable with the cores other processes left "
+              f"{attainable:.2f} x; {100 * got / attainable:.0f} % of it")
     print(f"sweep_speedup_2w_total (including cluster start-up and aggregation): {tot1 / tot2:.2f} x")
     print(f"other processes used {other:.2f} core(s) on average during the measurement "
           f"(of {os.cpu_count()}); load average now {os.getloadavg()}")

@@ -705,6 +705,14 @@ def _claim_fig6(sw: dict) -> dict:
                            f"c_w = 0.2), so c_w = 0.2 acts on the joint rows like c_w ~ {eq} with the paper's printed W; "
                            "the spec predicts the direction of Fig 6, not its magnitude (with the printed W, c_w = 0.1 "
                            "diverged within 1.2 s in the spec's prototype)")
+            hg1, hg2 = _num(r1.get("hg_max")), _num(r2.get("hg_max"))
+            if math.isfinite(hg2) and hg2 >= 0.9:
+                reasons.append(
+                    f"at c_w = 0.2 the loop gain h c1 lambda_max(R_eps^-1 K^T K) reaches {_f(hg2)} (c_w = 0.1: "
+                    f"{_f(hg1)}), the limit s_W is designed for (spec 3.0 rule 1): G G^T grows with c_w^2, so doubling "
+                    "c_w brings the loop to its 200 Hz sampling bound; position / attitude RMS go from "
+                    f"{_f(r1.get('rms_position_error_m'))} / {_f(r1.get('rms_attitude_error_rad'))} to "
+                    f"{_f(r2.get('rms_position_error_m'))} / {_f(r2.get('rms_attitude_error_rad'))} (m / rad)")
     # (c) C_R
     if not cr or any(r is None for r in c_rows):
         parts += [None, None]
@@ -1172,6 +1180,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
+    used = {nm for nm, _, _ in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",
           _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started",
                      "code (commit+sha1 of the uncommitted diff)"],
@@ -1179,9 +1188,11 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
                       ", ".join(f"{v} {k}" for k, v in sorted(_count(d.rows).items())),
                       "/".join(sorted({_f(r.get('sim_s'), 4) for r in d.rows if r.get('sim_s') is not None})) or "-",
                       d.manifest.get("started"), _code_versions(d)]
-                     for nm, d in sorted(sweeps.items())]) if sweeps else "(none)", "",
+                     for nm, d in sorted(sweeps.items()) if nm in used]) if used else "(none)", "",
+          *([f"Other sweep outputs under `{runs_root}` (not used here): "
+             + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
           "Missing sweeps are produced by `mrs report reproduction --runs ROOT --run` "
-          "(which runs, or resumes, each of: " + ", ".join(f"`{f or 'montecarlo (generated)'}`" for _, _, f in PAPER_SWEEPS)
+          "(which runs, or resumes, each of: " + ", ".join(f"`{f or nm + ' (generated)'}`" for nm, _, f in PAPER_SWEEPS)
           + ").", ""]
     if figs:
         L += [f"Figures: `{fig_dir}` (written by this command next to the runs; not part of the repository).", ""]

@@ -375,8 +375,10 @@ def execute_run(task: dict) -> dict:
             status["summary"] = _summary_scalars(summary)
             if code != 0 and summary.get("reason"):
                 status["reason"] = summary["reason"]  # the run's own one-line reason
-        status["status"] = "ok" if code == 0 and summary is not None else (
-            "failed" if summary is not None else "error")
+        ran = summary is not None and (summary.get("steps") or 0) > 0
+        # "failed" is a result (the run stopped early, outputs written); a run that never took a
+        # step (e.g. the controller service refused its parameters) is an "error" like an exception
+        status["status"] = "ok" if code == 0 and summary is not None else ("failed" if ran else "error")
         if status["status"] != "ok" and not status["reason"]:
             status["reason"] = f"exit status {code}" + ("" if summary is not None else ", no summary.json written")
         if summary is not None:
@@ -429,7 +431,11 @@ def read_timeseries(path: Union[str, Path], columns: Optional[list] = None) -> d
     if missing:
         raise KeyError(f"{path}: no column(s) {', '.join(missing)}")
     idx = [names.index(c) for c in want]
-    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "input contained no data": a run that never stepped
+        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
     if data.size == 0:
         data = np.zeros((0, len(idx)))
     return {c: data[:, j] for j, c in enumerate(want)}
