@@ -1195,7 +1195,9 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
           "(which runs, or resumes, each of: " + ", ".join(f"`{f or nm + ' (generated)'}`" for nm, _, f in PAPER_SWEEPS)
           + ").", ""]
     if figs:
-        L += [f"Figures: `{fig_dir}` (written by this command next to the runs; not part of the repository).", ""]
+        inside = Path(fig_dir).resolve().is_relative_to(runs_root.resolve())
+        L += [f"Figures: `{fig_dir}`, written by this command"
+              + (" next to the runs (not in the repository; `--figures` puts them elsewhere)." if inside else "."), ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(L) + "\n")
     return out
