@@ -27,6 +27,24 @@ import numpy as np
 from interfaces import contract
 
 
+def release_fmu(host) -> None:
+    """End an fmpy-hosted FMU held by ``host`` (attributes ``_fmu``, ``_instantiated``,
+    ``_unzipdir``): terminate + freeInstance once, then remove the extracted folder. Idempotent."""
+    fmu, host._fmu = getattr(host, "_fmu", None), None
+    try:
+        if fmu is not None and getattr(host, "_instantiated", False):
+            try:
+                fmu.terminate()
+            except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
+                pass
+            fmu.freeInstance()
+    finally:
+        host._instantiated = False
+        d, host._unzipdir = getattr(host, "_unzipdir", None), None
+        if d:
+            shutil.rmtree(d, ignore_errors=True)
+
+
 class PlantFMUError(RuntimeError):
     """An FMI call of the plant failed (error or fatal); the message carries the FMU's log."""
 
@@ -181,19 +199,7 @@ class PlantFMU:
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
         """terminate + freeInstance (once), then remove the extracted FMU."""
-        fmu, self._fmu = getattr(self, "_fmu", None), None
-        try:
-            if fmu is not None and self._instantiated:
-                try:
-                    fmu.terminate()
-                except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
-                    pass
-                fmu.freeInstance()
-        finally:
-            self._instantiated = False
-            d, self._unzipdir = getattr(self, "_unzipdir", None), None
-            if d:
-                shutil.rmtree(d, ignore_errors=True)
+        release_fmu(self)
 
     def __enter__(self) -> "PlantFMU":
         return self

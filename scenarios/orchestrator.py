@@ -60,6 +60,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from fmu_plant.host import release_fmu
 from interfaces import codec, contract, mavlink_dialect
 from interfaces.link import LinkError, LinkOptions, MavlinkLink, SigningKeyError
 
@@ -316,19 +317,7 @@ class PlantFmu:
         return math.nan
 
     def close(self) -> None:
-        fmu, self._fmu = self._fmu, None
-        try:
-            if fmu is not None and self._instantiated:
-                try:
-                    fmu.terminate()
-                except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
-                    pass
-                fmu.freeInstance()
-        finally:
-            self._instantiated = False
-            d, self._unzipdir = getattr(self, "_unzipdir", None), None
-            if d:
-                shutil.rmtree(d, ignore_errors=True)
+        release_fmu(self)
 
 
 # ------------------------------------------------------------------------------------------------
