@@ -190,7 +190,6 @@ class AerialManipulatorLaw:
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
         self._terms = self.asm.element_set(self.elements)
-        self._B_rotor = self.asm.modules[0].rotor_wrench_map()
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
         self.h = params.h
         self.cw = params.effective_c_w()
@@ -273,14 +272,6 @@ class AerialManipulatorLaw:
         else:
             M, H = M0.copy(), H0.copy()
         return M, H, J, Jd, r
-
-    def _input_jacobian_T(self, xi1):
-        """J_u^T of Eq 66/68 (as dynamics.aerial_manipulator.input_jacobian_T, rotor map cached)."""
-        JT = np.zeros((N_Q, 7))
-        JT[0:3, 0:4] = to_matrix(xi1) @ self._B_rotor[3:6]
-        JT[3:6, 0:4] = self._B_rotor[0:3]
-        JT[12:15, 4:7] = np.eye(3)
-        return JT
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> ControllerState:
@@ -377,7 +368,7 @@ class AerialManipulatorLaw:
         rho_dd_z = rp[2, 2] + res1.psi_2[2]
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
         qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
-        m2 = LoopModel(Minv, H, J, Jd, self._input_jacobian_T(xi1), J2, b2, self.S_xy, qdd_i2,
+        m2 = LoopModel(Minv, H, J, Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
                        self._Hk, self._Mk, self.W, shared)
         y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
         yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
