@@ -1,12 +1,13 @@
 """Per-cycle compute time of the multi-loop RD2 law (issue 3, acceptance 6).
 
     python benchmarks/controller_cycle.py [--states 2000] [--calls 10000] [--repeats 1] [--no-gc] [--profile]
-                                          [--variant underactuated]
+                                          [--variant underactuated] [--python]
 
 Records ``--states`` (t, x, controller state) samples of a short in-process closed loop (true plant
 of spec 2, paper reference, adaptation on, undisturbed, 200 Hz; the same plant calls as
 ``controller_service.closed_loop.run_closed_loop``), then times ``--calls`` calls of
-``AerialManipulatorLaw(ControllerParams()).step(t, x, state)`` cycling through them (each call
+``AerialManipulatorLaw(ControllerParams()).step(t, x, state)`` (the compiled law; ``--python``
+for the Python reference law) cycling through them (each call
 timed alone with ``perf_counter_ns``; one untimed warm-up pass). Prints median, p90, p99, max and
 mean in microseconds; with ``--profile`` also the top cProfile entries of the timed calls (run
 separately, so the profiler's overhead does not enter the timings). ``--repeats R`` times R passes
@@ -110,7 +111,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-gc", action="store_true", help="garbage collector off during the timed calls")
     ap.add_argument("--profile", action="store_true", help="print the top cProfile entries")
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--python", action="store_true",
+                    help="time the Python reference law instead of the compiled one (controller_service/rd2_kernel.c)")
     a = ap.parse_args(argv)
+    if a.python:
+        import os
+        os.environ["MRS_COSIM_PYTHON_LAW"] = "1"
 
     from controller_service.aerial import ControllerParams
 
@@ -119,6 +125,7 @@ def main(argv=None) -> int:
     law, samples = record_states(params, a.states)
     print(f"recorded {len(samples)} states of the {a.variant} closed loop ({len(samples) * params.h:.1f} s simulated) "
           f"in {time.perf_counter() - t0:.1f} s", flush=True)
+    print(f"law: {law.backend}")
     print(f"calls: {a.calls} per pass, cycling through {len(samples)} states, gc {'off' if a.no_gc else 'on'}")
     p99s = []
     for r in range(max(1, a.repeats)):

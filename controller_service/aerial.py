@@ -11,6 +11,7 @@ in :class:`ControllerState`; no sockets, no clocks.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
@@ -22,6 +23,7 @@ from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import qconj, qmul, skew, to_matrix
 from interfaces.contract import N_Q
 
+from . import _native
 from .rd2 import LoopGains, LoopModel, DesignError, loop_law, project_box, solve_s_W, constrained_inverse
 from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, body_rate_and_accel, limit_tilt
 
@@ -176,7 +178,10 @@ def _inv_spd(M: np.ndarray) -> np.ndarray:
 class AerialManipulatorLaw:
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
-    def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None):
+    def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None, native: Optional[bool] = None):
+        """``native``: True to require the compiled law (controller_service/rd2_kernel.c), False for
+        the Python law, None (default) for the compiled one whenever it implements ``params`` and
+        MRS_COSIM_PYTHON_LAW is not set to 1. Both compute the same law (docs/controller.md)."""
         self.p = params
         self.plant = plant or PlantParams()
         if params.variant not in ("underactuated", "fully_actuated"):
@@ -216,6 +221,23 @@ class AerialManipulatorLaw:
         self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, 0:3] = np.eye(3); self.JuT_fa[I_OMEGA1, 3:6] = np.eye(3); self.JuT_fa[I_DELTA, 6:9] = np.eye(3)
         self.s_W = float(params.s_W) if params.s_W is not None else self._design_s_W()
         self.W = am.paper_W(self.s_W)
+        self._native = None
+        if native is None:
+            native = None if os.environ.get("MRS_COSIM_PYTHON_LAW", "") == "1" else True
+            required = False
+        else:
+            required = native
+        if native:
+            why = _native.supported(self)
+            if not why:
+                self._native = _native.NativeLaw(self)
+            elif required:
+                raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
+
+    @property
+    def backend(self) -> str:
+        """'native' (compiled) or 'python': which implementation ``step`` runs."""
+        return "native" if self._native is not None else "python"
 
     # ------------------------------------------------------------------ design
     def _separated_K2(self, C_R_scale: float) -> tuple:
@@ -285,9 +307,23 @@ class AerialManipulatorLaw:
         x = np.asarray(x, float)
         if x.shape != (38,) or not np.all(np.isfinite(x)):
             raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
+        if self._native is not None:
+            return self._step_native(t, x, state)
         if self.p.variant == "fully_actuated":
             return self._step_fa(t, x, state)
         return self._step_ua(t, x, state)
+
+    def _step_native(self, t, x, st: ControllerState):
+        """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
+        u, eI1, eI2, th, wd, u_prev, tv = self._native.step(t, x, st)
+        if self.p.variant == "underactuated":
+            new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
+                                        qd_prev=x[N_Q:2 * N_Q].copy(), k=st.k + 1)
+        else:
+            new_state = replace(st, e_I1=eI1, theta_hat=th, k=st.k + 1)
+        tel = Telemetry(tv[0:3], tv[3:6], tv[6:9], tv[9:13].copy(), float(tv[13]), float(tv[14]), int(tv[15]),
+                        tv[16:20], tv[20:23], float(tv[23]))
+        return u, new_state, tel
 
     def _step_ua(self, t, x, st: ControllerState):
         p, h = self.p, self.h

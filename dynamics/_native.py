@@ -95,19 +95,25 @@ def _cache_dir() -> Path:
 
 def compile_to(directory: Path) -> Path:
     """Compile the kernels into ``directory`` (atomically) and return the library path."""
+    return compile_source(_SRC, directory, library_name())
+
+
+def compile_source(src: Path, directory: Path, name: str) -> Path:
+    """Compile the C file ``src`` with CFLAGS into ``directory / name`` (atomically: a partial
+    library is never visible under that name) unless it is already there; return its path."""
     directory.mkdir(parents=True, exist_ok=True)
-    target = directory / library_name()
+    target = directory / name
     if target.exists():
         return target
     cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if not cc:
-        raise NativeBuildError("no C compiler found (need gcc or cc on PATH) to build dynamics/kernels.c")
+        raise NativeBuildError(f"no C compiler found (need gcc or cc on PATH) to build {src.name}")
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=directory)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(_SRC), "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(src), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
-            raise NativeBuildError(f"compiling {_SRC} failed: {proc.stderr.strip()}")
+            raise NativeBuildError(f"compiling {src} failed: {proc.stderr.strip()}")
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -115,16 +121,22 @@ def compile_to(directory: Path) -> Path:
     return target
 
 
-def _find_or_build() -> Path:
-    beside = _SRC.with_name(library_name())
+def find_or_build(src: Path, name: str) -> Path:
+    """The library ``name`` built from ``src``: beside the source if shipped there, else in the
+    user cache (or a per-user temporary folder), compiling it on first use."""
+    beside = src.with_name(name)
     if beside.exists():
         return beside
     for d in (_cache_dir(), Path(tempfile.gettempdir()) / f"mrs-cosim-{os.getuid()}"):
         try:
-            return compile_to(d)
+            return compile_source(src, d, name)
         except OSError:
             continue
-    raise NativeBuildError("no writable cache directory for the compiled kernels (set MRS_COSIM_CACHE)")
+    raise NativeBuildError(f"no writable cache directory for the compiled {src.name} (set MRS_COSIM_CACHE)")
+
+
+def _find_or_build() -> Path:
+    return find_or_build(_SRC, library_name())
 
 
 _LIB = None

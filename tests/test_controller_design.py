@@ -79,7 +79,8 @@ def test_law_linearises_the_outputs_of_the_model(variant, monkeypatch):
     acceleration the law asks for: J_h q_ddot + b_h = r_ddot + psi_2 (Eq 8 with Eq 9b, 60)."""
     import controller_service.aerial as A
     p = PlantParams()
-    law = AerialManipulatorLaw(ControllerParams(variant=variant, adaptation="off"), p)
+    # the Python law, whose loop_law can be spied on (the compiled law equals it: test_controller_native)
+    law = AerialManipulatorLaw(ControllerParams(variant=variant, adaptation="off"), p, native=False)
     asm = law.asm
     captured = []
     orig = rd2.loop_law

@@ -1,0 +1,171 @@
+"""The compiled RD2 law (``rd2_kernel.c``) behind :class:`controller_service.aerial.AerialManipulatorLaw`.
+
+The C file is a port of ``AerialManipulatorLaw._step_ua`` / ``_step_fa`` and ``rd2.loop_law``;
+the Python law stays the reference (``tests/test_controller_native.py`` checks that both agree).
+It is compiled on first use like the dynamics kernels (same flags, same cache, keyed by the
+source's hash). :func:`supported` says which option sets it implements; for the others the law
+runs in Python.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dynamics import _native as _dyn
+
+_SRC = Path(__file__).with_name("rd2_kernel.c")
+NQ, NL, NTH, NMAX = 15, 6, 4, 9
+S_LEN, T_LEN = 31, 24
+S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP = 0, 9, 16, 20, 23, 30
+ERRORS = {1: "the model's mass matrix is not positive definite", 2: "singular matrix in the control law"}
+
+D = ctypes.c_double
+
+
+class GainsStruct(ctypes.Structure):
+    _fields_ = [("ny", ctypes.c_int), ("k", D * 5), ("c1", D), ("K", D * (NMAX * NMAX)), ("KK", D * (NMAX * NMAX)),
+                ("KKh", D * (NMAX * NMAX)), ("base_Rinv", D * (NMAX * NMAX)), ("l_base", D)]
+
+
+class ConfigStruct(ctypes.Structure):
+    _fields_ = [
+        ("variant", ctypes.c_int), ("law", ctypes.c_int), ("adaptation", ctypes.c_int),
+        ("desired_regressor", ctypes.c_int), ("pd_update", ctypes.c_int), ("enforce", ctypes.c_int),
+        ("enforce_bound", D), ("h", D), ("c_w", D), ("g1", GainsStruct), ("g2", GainsStruct),
+        ("W", D * NQ), ("Gamma_inv", D * NTH), ("lo", D * NTH), ("hi", D * NTH), ("theta0", D * NTH),
+        ("leakage_sigma", D), ("deadzone", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
+        ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
+        ("min_lift_fraction", D), ("s_W", D), ("d_ref", D),
+    ]
+
+
+def library_name() -> str:
+    h = hashlib.sha256(_SRC.read_bytes())
+    h.update(" ".join(_dyn.CFLAGS).encode())
+    h.update(sys.platform.encode())
+    return f"_rd2_{h.hexdigest()[:16]}.so"
+
+
+_LIB = None
+
+
+def lib() -> ctypes.CDLL:
+    global _LIB
+    if _LIB is None:
+        L = ctypes.CDLL(str(_dyn.find_or_build(_SRC, library_name())))
+        vp = ctypes.c_void_p
+        L.rd2_step.argtypes = [vp, D, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
+        L.rd2_step.restype = ctypes.c_int
+        if (L.rd2_sizeof_config() != ctypes.sizeof(ConfigStruct) or L.rd2_state_len() != S_LEN
+                or L.rd2_telemetry_len() != T_LEN):
+            raise _dyn.NativeBuildError("rd2_kernel.c layout does not match controller_service/_native.py")
+        _LIB = L
+    return _LIB
+
+
+def supported(law) -> str:
+    """'' when the compiled law implements ``law``'s configuration, else the reason it does not."""
+    p = law.p
+    if p.attitude_reference_derivative != "analytic" and p.variant == "underactuated":
+        return f"attitude_reference_derivative = {p.attitude_reference_derivative!r}"
+    if p.update_regressor not in ("predicted", "desired"):
+        return f"update_regressor = {p.update_regressor!r}"
+    if law.asm.nq != NQ or law.asm.nlam != NL or len(law.elements) != NTH:
+        return "assembly dimensions differ from the aerial manipulator's"
+    if np.count_nonzero(law.W - np.diag(np.diag(law.W))):
+        return "non-diagonal W"
+    B = law.asm.modules[0].rotor_wrench_map()
+    if B.shape != (6, 4):
+        return "rotor count differs from 4"
+    return ""
+
+
+def _fill_gains(gs: GainsStruct, g) -> None:
+    n = g.K.shape[0]
+    gs.ny = n
+    gs.k[:] = [float(v) for v in g.k]
+    gs.c1 = float(g.c1)
+    for name, A in (("K", g.K), ("KK", g.KK), ("KKh", g.KKh), ("base_Rinv", g.base_Rinv)):
+        buf = np.zeros(NMAX * NMAX)
+        buf[: n * n] = np.asarray(A, float).reshape(-1)
+        getattr(gs, name)[:] = buf.tolist()
+    gs.l_base = float(g.l_base)
+
+
+class NativeLaw:
+    """The compiled step of one :class:`AerialManipulatorLaw` (its constants copied into a struct)."""
+
+    def __init__(self, law):
+        p = law.p
+        c = ConfigStruct()
+        c.variant = 0 if p.variant == "underactuated" else 1
+        c.law = {"rd2": 0, "adaptive_pid": 1, "pd": 2}[p.law]
+        c.adaptation = {"projection": 0, "literal": 1, "off": 2}[p.adaptation]
+        c.desired_regressor = int(p.update_regressor == "desired")
+        c.pd_update = int(p.update_error == "pd")
+        c.enforce = int(law.enforce is not None)
+        c.enforce_bound = float(law.enforce or 0.0)
+        c.h = float(law.h)
+        c.c_w = float(law.cw)
+        _fill_gains(c.g1, law.g1)
+        if law.g2 is not None:
+            _fill_gains(c.g2, law.g2)
+        c.W[:] = np.diag(law.W).tolist()
+        c.Gamma_inv[:] = np.diag(law.Gamma_inv).tolist()
+        c.lo[:] = law.bounds[:, 0].tolist()
+        c.hi[:] = law.bounds[:, 1].tolist()
+        c.theta0[:] = law.theta0.tolist()
+        c.leakage_sigma = float(p.leakage_sigma)
+        c.deadzone = float(p.adaptation_deadzone)
+        c.m_nominal = float(law.m_nominal)
+        c.gravity = float(law.plant.gravity)
+        c.thrust_min = float(law.plant.thrust_min)
+        c.thrust_max = float(law.plant.thrust_max)
+        c.B[:] = np.asarray(law.asm.modules[0].rotor_wrench_map(), float).reshape(-1).tolist()
+        c.a_A[:] = [float(v) for v in p.a_A]
+        c.omega_c[:] = [float(v) for v in p.omega_c]
+        c.max_tilt = float(p.max_tilt_rad)
+        c.min_lift_fraction = float(p.min_lift_fraction)
+        c.s_W = float(law.s_W)
+        c.d_ref = 1e-3   # reference.analytic_attitude_reference's default
+        self._cfg = c
+        self._lib = lib()
+        self._terms = law._terms
+        self.nu = 7 if c.variant == 0 else 9
+        self.n1 = 6 if c.variant == 0 else 9
+        self._st = np.zeros(S_LEN)
+        self._so = np.zeros(S_LEN)
+        self._u = np.zeros(NMAX)
+        self._tel = np.zeros(T_LEN)
+        t = law._terms
+        self._ptrs = (t.M.ctypes.data, t.H.ctypes.data, t.J.ctypes.data, t.Jd.ctypes.data, t.Mk.ctypes.data,
+                      t.Hk_rows.ctypes.data, self._st.ctypes.data, self._so.ctypes.data, self._u.ctypes.data,
+                      self._tel.ctypes.data)
+        self._cp = ctypes.addressof(c)
+        self._xbuf = np.zeros(38)
+
+    def step(self, t: float, x: np.ndarray, st):
+        """(u, (e_I1, e_I2, theta_hat, wd_ref, u_prev), telemetry vector) — copies, safe to keep."""
+        s = self._st
+        s[:] = 0.0
+        s[S_EI1:S_EI1 + self.n1] = st.e_I1
+        s[S_EI2:S_EI2 + 7] = st.e_I2
+        s[S_TH:S_TH + NTH] = st.theta_hat
+        s[S_WD:S_WD + 3] = st.wd_ref_prev
+        if st.u_prev is not None and len(st.u_prev) >= 4:
+            s[S_UP:S_UP + 4] = st.u_prev[0:4]
+            s[S_HASUP] = 1.0
+        self._terms(x)
+        xb = self._xbuf
+        xb[:] = x
+        M, H, J, Jd, Mk, Hk, sp, so, up, tp = self._ptrs
+        err = self._lib.rd2_step(self._cp, float(t), xb.ctypes.data, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
+        if err:
+            raise np.linalg.LinAlgError(ERRORS.get(err, f"control law error {err}"))
+        so = self._so
+        return (self._u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
+                so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(), self._tel.copy())

@@ -1,0 +1,111 @@
+"""The compiled RD2 law (controller_service/rd2_kernel.c) against the Python law it was ported from.
+
+The Python law (aerial.py, rd2.py) is the reference: at every state of a disturbed closed loop both
+must give the same command, controller state and telemetry to rounding. Rounding differs because
+the operations are ordered differently (LAPACK vs the kernel's own Cholesky/LU, numpy's sums);
+the attitude-reference acceleration is a second difference with step 1e-3 s of the attitude map,
+which amplifies a 1e-16 rounding difference by ~1e6, so it gets its own, looser, bound.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controller_service.aerial import AerialManipulatorLaw, ControllerParams
+from controller_service.closed_loop import harmonic_disturbance, plant_inputs, run_closed_loop
+from dynamics import aerial_manipulator as am
+from dynamics.modules import PlantParams
+
+BASE = ControllerParams()
+CASES = {
+    "default": BASE,
+    "adaptive_pid": dataclasses.replace(BASE, law="adaptive_pid"),
+    "pd": dataclasses.replace(BASE, law="pd"),
+    "literal": dataclasses.replace(BASE, adaptation="literal"),
+    "off": dataclasses.replace(BASE, adaptation="off"),
+    "desired_pd_deadzone": dataclasses.replace(BASE, update_regressor="desired", update_error="pd", adaptation_deadzone=0.05),
+    "cw02": dataclasses.replace(BASE, c_w=0.2),
+    "fully_actuated": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0),
+}
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(1e-9, float(np.max(np.abs(a)))))
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_native_law_equals_python_law_along_a_disturbed_run(name):
+    params = CASES[name]
+    py = AerialManipulatorLaw(params, native=False)
+    nat = AerialManipulatorLaw(params, native=True)
+    assert (py.backend, nat.backend) == ("python", "native")
+    plant = PlantParams()
+    asm = am.true_assembly(plant)
+    loads = asm.loads()
+    x, st, h = asm.initial_state(), py.initial_state(), params.h
+    n = 400 if params.variant == "fully_actuated" else 200         # 0.2 s / 1 s, incl. the start transient
+    nsub = max(1, int(round(h / 0.5e-3)))
+    worst: dict[str, float] = {}
+    flags_seen = set()
+    for k in range(n):
+        t = k * h
+        up, sp, tp = py.step(t, x, st)
+        un, sn, tn = nat.step(t, x, st)
+        pairs = {"u": (up, un), "e_I1": (sp.e_I1, sn.e_I1), "e_I2": (sp.e_I2, sn.e_I2), "theta": (sp.theta_hat, sn.theta_hat),
+                 "xi_ref": (tp.xi_ref, tn.xi_ref), "u_vf": (tp.u_vf, tn.u_vf), "hg": ([tp.hg], [tn.hg]),
+                 "att": (tp.attitude_error, tn.attitude_error), "eps": ([tp.eps_norm], [tn.eps_norm]),
+                 "wd_ref": (sp.wd_ref_prev, sn.wd_ref_prev)}
+        for key, (a, b) in pairs.items():
+            worst[key] = max(worst.get(key, 0.0), _rel(a, b))
+        assert tp.flags == tn.flags, f"flags differ at step {k}: {tp.flags} vs {tn.flags}"
+        flags_seen.add(tp.flags)
+        st = sp
+        act, dist = plant_inputs(params.variant, up, harmonic_disturbance(t))
+        am.set_plant_loads(loads, asm, plant, act, dist)
+        if asm.step(x, loads, min(h, 0.5e-3), nsub) is None:
+            # the literal form of Eq 59 diverges within ~50 ms on this plant (spec 3.0 item 3)
+            assert name == "literal" and k >= 5, f"plant failed at step {k}"
+            break
+    wd = worst.pop("wd_ref")
+    assert max(worst.values()) < 1e-9, worst
+    assert wd < 1e-6, wd
+
+
+def test_closed_loops_agree():
+    """Two seconds of the disturbed paper scenario, Python law vs compiled law: the same flight."""
+    from controller_service.closed_loop import harmonic_disturbance as w
+    import os
+    traces = []
+    for env in ("1", ""):
+        os.environ["MRS_COSIM_PYTHON_LAW"] = env
+        try:
+            traces.append(run_closed_loop(BASE, 2.0, disturbance=w))
+        finally:
+            os.environ.pop("MRS_COSIM_PYTHON_LAW", None)
+    a, b = traces
+    assert a.failed is None and b.failed is None
+    assert np.max(np.abs(a.x - b.x)) < 1e-7
+    assert np.max(np.abs(a.u - b.u)) < 1e-6
+
+
+def test_backend_selection():
+    filtered = dataclasses.replace(BASE, attitude_reference_derivative="filtered")
+    assert AerialManipulatorLaw(filtered).backend == "python"          # not compiled: falls back
+    with pytest.raises(ValueError, match="attitude_reference_derivative"):
+        AerialManipulatorLaw(filtered, native=True)
+    assert AerialManipulatorLaw(BASE).backend == "native"
+    assert AerialManipulatorLaw(dataclasses.replace(BASE, update_regressor="measured")).backend == "python"
+
+
+def test_native_law_reports_an_indefinite_model():
+    """theta_hat outside the box can make the model's mass matrix indefinite: a LinAlgError, as in Python."""
+    law = AerialManipulatorLaw(BASE, native=True)
+    x = law.asm.initial_state()
+    st = dataclasses.replace(law.initial_state(), theta_hat=np.array([-50.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(np.linalg.LinAlgError):
+        law.step(0.0, x, st)
+    with pytest.raises(np.linalg.LinAlgError):
+        AerialManipulatorLaw(BASE, native=False).step(0.0, x, st)
