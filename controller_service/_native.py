@@ -19,8 +19,8 @@ from dynamics import _native as _dyn
 
 _SRC = Path(__file__).with_name("rd2_kernel.c")
 NQ, NL, NTH, NMAX = 15, 6, 4, 9
-S_LEN, T_LEN = 31, 24
-S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP = 0, 9, 16, 20, 23, 30
+S_LEN, T_LEN = 40, 24
+S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP, S_RO, S_HASRO = 0, 9, 16, 20, 23, 30, 31, 39
 ERRORS = {1: "the model's mass matrix is not positive definite", 2: "singular matrix in the control law"}
 
 D = ctypes.c_double
@@ -39,7 +39,7 @@ class ConfigStruct(ctypes.Structure):
         ("W", D * NQ), ("Gamma_inv", D * NTH), ("lo", D * NTH), ("hi", D * NTH), ("theta0", D * NTH),
         ("leakage_sigma", D), ("deadzone", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
-        ("min_lift_fraction", D), ("s_W", D), ("d_ref", D),
+        ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D),
     ]
 
 
@@ -132,6 +132,7 @@ class NativeLaw:
         c.min_lift_fraction = float(p.min_lift_fraction)
         c.s_W = float(law.s_W)
         c.d_ref = 1e-3   # reference.analytic_attitude_reference's default
+        c.blend_T = max(0.0, float(p.reference_blend_s or 0.0))
         self._cfg = c
         self._lib = lib()
         self._terms = law._terms
@@ -149,7 +150,7 @@ class NativeLaw:
         self._xbuf = np.zeros(38)
 
     def step(self, t: float, x: np.ndarray, st):
-        """(u, (e_I1, e_I2, theta_hat, wd_ref, u_prev), telemetry vector) — copies, safe to keep."""
+        """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector): copies."""
         s = self._st
         s[:] = 0.0
         s[S_EI1:S_EI1 + self.n1] = st.e_I1
@@ -159,6 +160,9 @@ class NativeLaw:
         if st.u_prev is not None and len(st.u_prev) >= 4:
             s[S_UP:S_UP + 4] = st.u_prev[0:4]
             s[S_HASUP] = 1.0
+        if st.ref_origin is not None:
+            s[S_RO:S_RO + 8] = st.ref_origin
+            s[S_HASRO] = 1.0
         self._terms(x)
         xb = self._xbuf
         xb[:] = x
@@ -168,4 +172,5 @@ class NativeLaw:
             raise np.linalg.LinAlgError(ERRORS.get(err, f"control law error {err}"))
         so = self._so
         return (self._u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
-                so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(), self._tel.copy())
+                so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(),
+                so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, self._tel.copy())

@@ -25,7 +25,8 @@ from interfaces.contract import N_Q
 
 from . import _native
 from .rd2 import LoopGains, LoopModel, DesignError, loop_law, project_box, solve_s_W, constrained_inverse
-from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, body_rate_and_accel, limit_tilt
+from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
+                        body_rate_and_accel, limit_tilt, yaw_of)
 
 # index sets of q / q_dot (interfaces.contract order)
 I_RHO1 = np.arange(0, 3)
@@ -64,7 +65,7 @@ class ControllerParams:
     filter_tau_s: float = 0.02
     max_tilt_rad: float = 0.6                # attitude-reference tilt limit (choice, ~34 deg)
     min_lift_fraction: float = 0.3           # f_z >= this * weight in the attitude reference
-    sampling_bound: float = 0.95
+    sampling_bound: float = 0.5              # h c1 lambda_max bound (design of s_W and run time; docs/controller.md)
     c_w_design: float = 0.2
     enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
     update_error: str = "eps"                # "eps": Eq 61; "pd": k_p e_P + e_D (no integral state in the update)
@@ -75,6 +76,7 @@ class ControllerParams:
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
+    reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
 
     @property
     def h(self) -> float:
@@ -112,6 +114,7 @@ class ControllerState:
     u_prev: Optional[np.ndarray] = None
     qd_prev: Optional[np.ndarray] = None
     reg_prev: Optional[tuple] = None
+    ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
     k: int = 0
 
 
@@ -315,12 +318,12 @@ class AerialManipulatorLaw:
 
     def _step_native(self, t, x, st: ControllerState):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
-        u, eI1, eI2, th, wd, u_prev, tv = self._native.step(t, x, st)
+        u, eI1, eI2, th, wd, u_prev, ro, tv = self._native.step(t, x, st)
         if self.p.variant == "underactuated":
             new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
-                                        qd_prev=x[N_Q:2 * N_Q].copy(), k=st.k + 1)
+                                        qd_prev=x[N_Q:2 * N_Q].copy(), ref_origin=ro, k=st.k + 1)
         else:
-            new_state = replace(st, e_I1=eI1, theta_hat=th, k=st.k + 1)
+            new_state = replace(st, e_I1=eI1, theta_hat=th, ref_origin=ro, k=st.k + 1)
         tel = Telemetry(tv[0:3], tv[3:6], tv[6:9], tv[9:13].copy(), float(tv[13]), float(tv[14]), int(tv[15]),
                         tv[16:20], tv[20:23], float(tv[23]))
         return u, new_state, tel
@@ -335,9 +338,7 @@ class AerialManipulatorLaw:
         Minv = _inv_spd(M)
         shared = constrained_inverse(Minv, J)
         literal = p.adaptation == "literal"
-        rp = self.ref.position(t, 4)
-        rj = self.ref.joints(t, 2)
-        ryaw = self.ref.yaw(t, 2)
+        rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
         zero3 = np.zeros(3)
         # ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]
         m1 = LoopModel(Minv, H, J, Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
@@ -440,12 +441,32 @@ class AerialManipulatorLaw:
             flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1,
+        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
                             reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
                             if p.update_regressor == "measured" else None, **new)
         tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf,
                         float(np.linalg.norm(self.g1.K @ res1.eps)))
         return u, new_state, tel
+
+    def _references(self, t, x, st: ControllerState, pos_order: int):
+        """(rp, rj, ryaw, ref_origin): the paper's references, blended from the state latched at the
+        first sample when reference_blend_s > 0 (reference.blend_weights)."""
+        rp = self.ref.position(t, pos_order)
+        rj = self.ref.joints(t, 2)
+        ryaw = self.ref.yaw(t, 2)
+        T = self.p.reference_blend_s
+        if not T or T <= 0:
+            return rp, rj, ryaw, st.ref_origin
+        ro = st.ref_origin
+        if ro is None:
+            ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[30:34], ryaw[0])]])
+        sig = blend_weights(t - ro[0], T)
+        if sig[0] == 1.0:
+            return rp, rj, ryaw, ro
+        rp = blend(rp, ro[1:4], sig)
+        rj = blend(rj, ro[4:7], sig)
+        ryaw = blend(ryaw[:, None], ro[7:8], sig)[:, 0]
+        return rp, rj, ryaw, ro
 
     def _measured_update(self, qd, st):
         """theta_dot of Eq 61 one period late, with the measured acceleration over that period.
@@ -500,11 +521,9 @@ class AerialManipulatorLaw:
         th = st.theta_hat
         M, H, J, Jd, _ = self._model(x, th)
         Minv = _inv_spd(M)
-        rp = self.ref.position(t, 2)
-        rj = self.ref.joints(t, 2)
-        w1 = self.p.omega_c[0]
-        xi_r = np.array([np.cos(0.5 * w1 * t), 0.0, 0.0, np.sin(0.5 * w1 * t)])  # roll = pitch = 0, yaw = w1 t
-        w_r, wd_r = np.array([0.0, 0.0, w1]), np.zeros(3)
+        rp, rj, ryaw, ref_origin = self._references(t, x, st, 2)
+        xi_r = np.array([np.cos(0.5 * ryaw[0]), 0.0, 0.0, np.sin(0.5 * ryaw[0])])  # roll = pitch = 0, the yaw reference
+        w_r, wd_r = np.array([0.0, 0.0, ryaw[1]]), np.array([0.0, 0.0, ryaw[2]])
         ya, yda, Ja, ba = _att_error(x[30:34], xi_r, qd[I_OMEGA1], w_r, wd_r)
         Jh = np.zeros((9, nq)); Jh[0:3, I_RHO1] = np.eye(3); Jh[3:6, I_OMEGA1] = Ja; Jh[6:9, I_DELTA] = np.eye(3)
         bh = np.concatenate([np.zeros(3), ba, np.zeros(3)])
@@ -523,7 +542,7 @@ class AerialManipulatorLaw:
             flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1)
+        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin)
         tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3],
                         float(np.linalg.norm(self.g1.K @ res.eps)))
         return res.u, new_state, tel

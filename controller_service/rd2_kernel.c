@@ -68,16 +68,20 @@ typedef struct {
     double max_tilt, min_lift_fraction;
     double s_W;
     double d_ref;           /* half-width of the attitude-map differencing (reference.py: 1e-3) */
+    double blend_T;         /* smooth start over blend_T s (0: the paper's reference from the first sample) */
 } Config;
 
-/* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev */
+/* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
+ * ref_origin[8] (t0, rho1, delta, yaw) has_ref_origin */
 #define S_EI1 0
 #define S_EI2 9
 #define S_TH 16
 #define S_WD 20
 #define S_UP 23
 #define S_HASUP 30
-#define S_LEN 31
+#define S_RO 31
+#define S_HASRO 39
+#define S_LEN 40
 /* telemetry layout: pos_err[3] joint_err[3] att_err[3] theta[4] s_W hg flags xi_ref[4] u_vf[3] eps_norm */
 #define T_LEN 24
 
@@ -331,6 +335,70 @@ static void analytic_attitude_reference(const Config *c, const double *f, const 
     qmul(cjd, xd, a);
     qmul(cj, xdd, b);
     for (int k = 0; k < 3; k++) wd[k] = 2 * (a[k + 1] + b[k + 1]);
+}
+
+/* smooth start (reference.py: blend_weights, blend, yaw_of) */
+static void blend_weights(double t, double T, double *sg)
+{
+    for (int k = 0; k < 5; k++) sg[k] = 0.0;
+    if (t <= 0.0) return;
+    if (t >= T) { sg[0] = 1.0; return; }
+    double s = t / T, u = 1.0 - s;
+    sg[0] = pow(s, 5) * (126.0 - 420.0 * s + 540.0 * s * s - 315.0 * pow(s, 3) + 70.0 * pow(s, 4));
+    sg[1] = 630.0 * pow(s, 4) * pow(u, 4) / T;
+    sg[2] = 2520.0 * pow(s, 3) * pow(u, 3) * (1.0 - 2.0 * s) / pow(T, 2);
+    sg[3] = 2520.0 * s * s * u * u * (3.0 - 14.0 * s + 14.0 * s * s) / pow(T, 3);
+    sg[4] = 5040.0 * s * u * (1.0 - 2.0 * s) * (3.0 - 21.0 * s + 21.0 * s * s) / pow(T, 4);
+}
+
+/* r_b = p0 + sigma (R - p0) and derivatives 0..order of column col of R ((order+1) x ncol) */
+static void blend_column(double *R, int order, int ncol, int col, double p0, const double *sg)
+{
+    static const double binom[5][5] = {{1}, {1, 1}, {1, 2, 1}, {1, 3, 3, 1}, {1, 4, 6, 4, 1}};
+    double D[5], out[5];
+    for (int n = 0; n <= order; n++) D[n] = R[n * ncol + col];
+    D[0] = D[0] - p0;
+    for (int n = 0; n <= order; n++) {
+        double acc = 0.0;
+        for (int k = 0; k <= n; k++) acc = acc + binom[n][k] * sg[k] * D[n - k];
+        out[n] = acc;
+    }
+    out[0] = p0 + out[0];
+    for (int n = 0; n <= order; n++) R[n * ncol + col] = out[n];
+}
+
+static double yaw_of(const double *q, double near)
+{
+    double w = q[0], x = q[1], y = q[2], z = q[3];
+    double yaw = atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
+    /* Python's round(): half to even; nearbyint in the default rounding mode does the same */
+    return yaw + 2.0 * M_PI * nearbyint((near - yaw) / (2.0 * M_PI));
+}
+
+/* the references at t (position to pos_order, joints and yaw to 2), blended for a smooth start;
+ * ro: the latched origin (read from st or latched now), written to so by the caller */
+static void references(const Config *c, double t, const double *x, const double *st, int pos_order,
+                       double *rp, double *rj, double *ryaw, double *ro)
+{
+    ref_position(c, t, pos_order, rp);
+    ref_joints(c, t, rj);
+    ryaw[0] = c->omega_c[0] * t; ryaw[1] = c->omega_c[0]; ryaw[2] = 0.0;
+    if (!(c->blend_T > 0)) { memcpy(ro, st + S_RO, 8 * sizeof(double)); return; }
+    if (st[S_HASRO] != 0.0) {
+        memcpy(ro, st + S_RO, 8 * sizeof(double));
+    } else {
+        ro[0] = t;
+        for (int i = 0; i < 3; i++) { ro[1 + i] = x[i]; ro[4 + i] = x[12 + i]; }
+        ro[7] = yaw_of(x + 30, ryaw[0]);
+    }
+    double sg[5];
+    blend_weights(t - ro[0], c->blend_T, sg);
+    if (sg[0] == 1.0) return;
+    for (int i = 0; i < 3; i++) {
+        blend_column(rp, pos_order, 3, i, ro[1 + i], sg);
+        blend_column(rj, 2, 3, i, ro[4 + i], sg);
+    }
+    blend_column(ryaw, 2, 1, 0, ro[7], sg);
 }
 
 /* y = vec(q_e), q_e = conj(xi_r) (x) xi (w_e >= 0): y, y_dot, J_h (wrt body omega), b_h (aerial.py: _att_error) */
@@ -600,9 +668,8 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     const double g = c->gravity;
     const int literal = c->adaptation == 1;
     int err;
-    double rp[15], rj[9], ryaw[3] = {c->omega_c[0] * t, c->omega_c[0], 0.0};
-    ref_position(c, t, 4, rp);
-    ref_joints(c, t, rj);
+    double rp[15], rj[9], ryaw[3], ro[8];
+    references(c, t, x, st, 4, rp, rj, ryaw, ro);
     /* ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau] */
     static const double zero[NQ] = {0};
     double J1[6 * NQ] = {0}, JuT1[NQ * 6] = {0}, S1[3 * NQ] = {0};
@@ -714,6 +781,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     memcpy(so + S_WD, wd_r, 3 * sizeof(double));
     memcpy(so + S_UP, u, 7 * sizeof(double));
     so[S_HASUP] = 1.0;
+    if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
     /* telemetry */
     for (int i = 0; i < 3; i++) { tel[i] = eP1[i]; tel[3 + i] = eP1[3 + i]; tel[6 + i] = 2 * ya[i]; }
     memcpy(tel + 9, so + S_TH, NTH * sizeof(double));
@@ -732,12 +800,10 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
     const double *q = x, *qd = x + NQ;
     const double *th = st + S_TH;
     int err;
-    double rp[15], rj[9];
-    ref_position(c, t, 2, rp);
-    ref_joints(c, t, rj);
-    double w1 = c->omega_c[0];
-    double xi_r[4] = {cos(0.5 * w1 * t), 0.0, 0.0, sin(0.5 * w1 * t)};
-    double w_r[3] = {0.0, 0.0, w1}, wd_r[3] = {0.0, 0.0, 0.0};
+    double rp[15], rj[9], ryaw[3], ro[8];
+    references(c, t, x, st, 2, rp, rj, ryaw, ro);
+    double xi_r[4] = {cos(0.5 * ryaw[0]), 0.0, 0.0, sin(0.5 * ryaw[0])};   /* roll = pitch = 0, the yaw reference */
+    double w_r[3] = {0.0, 0.0, ryaw[1]}, wd_r[3] = {0.0, 0.0, ryaw[2]};
     double ya[3], yda[3], Ja[9], ba[3];
     att_error(x + 30, xi_r, qd + 3, w_r, wd_r, ya, yda, Ja, ba);
     double Jh[9 * NQ] = {0}, bh[9] = {0}, JuT[NQ * 9] = {0};
@@ -764,6 +830,7 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
     if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, r.eps, so + S_TH);
     if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
     for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
+    if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
     memcpy(u, r.u, 9 * sizeof(double));
     for (int i = 0; i < 3; i++) { tel[i] = eP[i]; tel[3 + i] = eP[6 + i]; tel[6 + i] = 2 * ya[i]; }
     memcpy(tel + 9, so + S_TH, NTH * sizeof(double));

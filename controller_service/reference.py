@@ -5,6 +5,11 @@ up to the fourth (the attitude-reference derivatives need the jerk and snap of t
 
 The attitude reference (roll, pitch) follows from the outer loop's virtual COM force and the yaw
 reference: the body z axis along the force, ZYX Euler angles, then a quaternion (paper Sec. 4.1).
+A smooth start (``reference_blend_s`` T > 0, default 3 s) blends from the measured state at the
+controller's first sample t0 to the paper's reference: r_b = p0 + sigma((t - t0)/T) (r - p0) with
+the C^4 polynomial of :func:`blend_weights`, so r_b starts at rest at x(t0) and equals r from t0 + T
+on (docs/controller.md, "Smooth start").
+
 Its body rate and acceleration come from one of three methods (docs/controller.md):
 ``analytic`` (default; the force is propagated along the ideal closed-loop error dynamics of the
 outer loop and the analytic reference, then the closed-form attitude map is differentiated),
@@ -56,6 +61,53 @@ class PaperReference:
     def yaw(self, t: float, order: int = 2) -> np.ndarray:
         w1 = self.omega_c[0]
         return np.array([w1 * t, w1, 0.0, 0.0, 0.0][: order + 1])
+
+
+def blend_weights(t: float, T: float) -> np.ndarray:
+    """sigma(t/T) and its first four time derivatives: the rest-to-rest polynomial of degree 9 with
+    derivatives 1..4 zero at both ends (Biagiotti & Melchiorri, *Trajectory Planning for Automatic
+    Machines and Robots*, Springer 2008, ch. 2); 0 before t = 0, 1 from t = T on."""
+    if t <= 0.0:
+        return np.zeros(5)
+    if t >= T:
+        return np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    s = t / T
+    u = 1.0 - s
+    return np.array([
+        s ** 5 * (126.0 - 420.0 * s + 540.0 * s * s - 315.0 * s ** 3 + 70.0 * s ** 4),
+        630.0 * s ** 4 * u ** 4 / T,
+        2520.0 * s ** 3 * u ** 3 * (1.0 - 2.0 * s) / T ** 2,
+        2520.0 * s * s * u * u * (3.0 - 14.0 * s + 14.0 * s * s) / T ** 3,
+        5040.0 * s * u * (1.0 - 2.0 * s) * (3.0 - 21.0 * s + 21.0 * s * s) / T ** 4,
+    ])
+
+
+_BINOM = ((1,), (1, 1), (1, 2, 1), (1, 3, 3, 1), (1, 4, 6, 4, 1))
+
+
+def blend(R: np.ndarray, p0: np.ndarray, sig: np.ndarray) -> np.ndarray:
+    """r_b = p0 + sigma (R - p0) and its derivatives (Leibniz) for R: (order+1) x channels holding a
+    reference and its derivatives, p0 the constant start values, sig from :func:`blend_weights`."""
+    R = np.asarray(R, float)
+    if sig[0] == 1.0 and not np.any(sig[1:]):
+        return R.copy()                     # after the blend: exactly the reference
+    D = R.copy()
+    D[0] = R[0] - p0
+    out = np.zeros_like(R)
+    for n in range(R.shape[0]):
+        acc = 0.0
+        for k in range(n + 1):
+            acc = acc + _BINOM[n][k] * sig[k] * D[n - k]
+        out[n] = acc
+    out[0] = p0 + out[0]
+    return out
+
+
+def yaw_of(xi: np.ndarray, near: float) -> float:
+    """ZYX yaw of the unit quaternion xi on the 2 pi branch nearest ``near``."""
+    w, x, y, z = (float(v) for v in xi)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw + 2.0 * math.pi * round((near - yaw) / (2.0 * math.pi))
 
 
 def _dsin(w, t, n):

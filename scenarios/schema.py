@@ -232,6 +232,10 @@ class ReferenceConfig(_Strict):
     a_A: list[float] = _vec(3, "Amplitudes [a1 (m), a2 (m), a3 (rad)] [paper]; a3 drives delta_2,3 [choice].",
                             default=[2.0, 0.5, 1.0])
     omega_c: list[float] = _vec(3, "Rates [w1, w2, w3] (rad/s) [paper].", default=[0.5, 1.0, 1.5])
+    blend_s: Annotated[float, Field(ge=0)] = Field(3.0, description=(
+        "Smooth start: the controller tracks p0 + sigma((t - t0)/T) (r - p0) from the state p0 latched at "
+        "its first sample t0, sigma the C^4 degree-9 blend, exactly r from t0 + T on (s; 0: r from the "
+        "first sample) [choice; docs/controller.md]. Metrics are always against r."))
 
 
 class ControllerConfig(_Strict):
@@ -276,9 +280,10 @@ class ControllerConfig(_Strict):
         "analytic (differentiate the force law) [choice], filtered (differences through a "
         "first-order filter of filter_tau_s), raw (the paper's double differencing)."))
     filter_tau_s: PositiveFloat = Field(0.02, description="Time constant of the 'filtered' option (s) [choice].")
-    sampling_bound: Annotated[float, Field(gt=0, lt=2)] = Field(0.95, description=(
-        "Target for h * c1 * lambda_max(R_eps^-1 K^T K) when computing s_W (spec 3.0 rule 1) "
-        "[choice]; a zero-order-hold loop needs < 2."))
+    sampling_bound: Annotated[float, Field(gt=0, lt=2)] = Field(0.5, description=(
+        "Target for h * c1 * lambda_max(R_eps^-1 K^T K) when computing s_W and enforced at run time "
+        "(spec 3.0 rule 1 with the sampled-design rule of thumb h w_c <= 0.5; the spec's 0.95 diverged "
+        "at c_w = 0.2, docs/controller.md) [choice]; a zero-order-hold loop needs < 2."))
     s_W: Optional[PositiveFloat] = Field(None, description=(
         "Scale of the torque blocks of W. Absent: computed at design time from sampling_bound."))
     time_scale_separation: Optional[PositiveFloat] = Field(5.0, description=(

@@ -31,10 +31,33 @@ def test_multiloop_thrusts_within_rotor_limits(adaptive_run):
     u_f = adaptive_run.u[:, 0:4]
     assert u_f.min() >= P.thrust_min - 1e-12
     assert u_f.max() <= P.thrust_max + 1e-12
-    # the limits are really reached in the 2 m initial transient (r_x(0) = 2 m, x(0) = 0), and
-    # the desaturation hands control back: saturation is a transient, not the steady state
+    # with the smooth start the 2 m initial offset (r_x(0) = 2 m, x(0) = 0) is taken up without
+    # saturating; without it the limits are reached and the desaturation hands control back
     sat = (adaptive_run.flags & FLAG_SATURATED) != 0
-    assert not np.any(sat[adaptive_run.t > 2.0])
+    assert not np.any(sat)
+    hard = run_closed_loop(ControllerParams(reference_blend_s=0.0), 2.0, P)
+    sat = (hard.flags & FLAG_SATURATED) != 0
+    assert np.any(sat[hard.t < 0.2]) and not np.any(sat[hard.t > 1.0])
+    assert hard.u[:, 0:4].min() >= P.thrust_min - 1e-12 and hard.u[:, 0:4].max() <= P.thrust_max + 1e-12
+
+
+def test_paper_disturbed_scenario_60s():
+    """Issue acceptance 3 (in-process, true plant, spec 2.5 disturbance, adaptation on, 60 s):
+    errors and estimate bounded, thrusts in [0, 40] N, joint torques below 2 N m over the whole
+    run (Fig 5) with a margin (the prototype's peak was 1.84 N m)."""
+    from controller_service.closed_loop import harmonic_disturbance, steady_state_metrics
+    tr = run_closed_loop(ControllerParams(), 60.0, P, disturbance=harmonic_disturbance)
+    assert tr.failed is None
+    u = tr.u
+    assert u[:, 0:4].min() >= P.thrust_min and u[:, 0:4].max() <= P.thrust_max
+    assert np.abs(u[:, 4:7]).max() < 1.6
+    m = steady_state_metrics(tr, 30.0)
+    assert m["rms_position_error_m"] < 0.05 and m["rms_joint_error_rad"] < 0.25 and m["rms_attitude_error_rad"] < 0.1
+    b = np.asarray(ControllerParams().theta_bounds)
+    assert np.all(tr.theta_hat >= b[:, 0]) and np.all(tr.theta_hat <= b[:, 1])
+    # bounded, not growing: the last 10 s no worse than the 10 s before
+    je = np.linalg.norm(tr.joint_error, axis=1)
+    assert je[tr.t >= 50].max() < 1.5 * je[(tr.t >= 40) & (tr.t < 50)].max()
 
 
 def test_multiloop_estimate_within_bounds(adaptive_run):

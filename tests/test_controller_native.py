@@ -57,7 +57,8 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
         pairs = {"u": (up, un), "e_I1": (sp.e_I1, sn.e_I1), "e_I2": (sp.e_I2, sn.e_I2), "theta": (sp.theta_hat, sn.theta_hat),
                  "xi_ref": (tp.xi_ref, tn.xi_ref), "u_vf": (tp.u_vf, tn.u_vf), "hg": ([tp.hg], [tn.hg]),
                  "att": (tp.attitude_error, tn.attitude_error), "eps": ([tp.eps_norm], [tn.eps_norm]),
-                 "wd_ref": (sp.wd_ref_prev, sn.wd_ref_prev)}
+                 "wd_ref": (sp.wd_ref_prev, sn.wd_ref_prev),
+                 "ref_origin": (sp.ref_origin, sn.ref_origin)}
         for key, (a, b) in pairs.items():
             worst[key] = max(worst.get(key, 0.0), _rel(a, b))
         assert tp.flags == tn.flags, f"flags differ at step {k}: {tp.flags} vs {tn.flags}"
@@ -109,3 +110,23 @@ def test_native_law_reports_an_indefinite_model():
         law.step(0.0, x, st)
     with pytest.raises(np.linalg.LinAlgError):
         AerialManipulatorLaw(BASE, native=False).step(0.0, x, st)
+
+
+def test_blend_is_c4_and_joins_the_reference():
+    """The smooth start: derivatives consistent with finite differences of the value, at rest at
+    t0 (value p0, derivatives 1-4 zero), equal to the reference from t0 + T on."""
+    from controller_service.reference import PaperReference, blend, blend_weights
+    ref, T, p0 = PaperReference(), 3.0, np.array([0.3, -0.2, 0.1])
+    rb = lambda t: blend(ref.position(t, 4), p0, blend_weights(t, T))
+    np.testing.assert_allclose(rb(0.0)[0], p0, atol=0)
+    assert np.all(rb(0.0)[1:] == 0.0)
+    np.testing.assert_array_equal(rb(T + 0.1), ref.position(T + 0.1, 4))
+    d = 1e-5
+    for t in (0.2, 1.1, 1.5, 2.7):
+        for n in range(4):
+            fd = (rb(t + d)[n] - rb(t - d)[n]) / (2 * d)
+            np.testing.assert_allclose(fd, rb(t)[n + 1], rtol=1e-6, atol=1e-6 * (1 + abs(rb(t)[n + 1]).max()))
+    # continuity of every derivative at both ends
+    for n in range(5):
+        np.testing.assert_allclose(rb(1e-9)[n], rb(0.0)[n], atol=1e-6)
+        np.testing.assert_allclose(rb(T - 1e-9)[n], ref.position(T, 4)[n], atol=1e-5)
