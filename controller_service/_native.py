@@ -37,7 +37,7 @@ class ConfigStruct(ctypes.Structure):
         ("desired_regressor", ctypes.c_int), ("pd_update", ctypes.c_int), ("enforce", ctypes.c_int),
         ("enforce_bound", D), ("h", D), ("c_w", D), ("g1", GainsStruct), ("g2", GainsStruct),
         ("W", D * NQ), ("Gamma_inv", D * NTH), ("lo", D * NTH), ("hi", D * NTH), ("theta0", D * NTH),
-        ("leakage_sigma", D), ("deadzone", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
+        ("leakage_sigma", D), ("deadzone", D), ("leakage_e", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D),
     ]
@@ -121,6 +121,7 @@ class NativeLaw:
         c.theta0[:] = law.theta0.tolist()
         c.leakage_sigma = float(p.leakage_sigma)
         c.deadzone = float(p.adaptation_deadzone)
+        c.leakage_e = float(p.leakage_e)
         c.m_nominal = float(law.m_nominal)
         c.gravity = float(law.plant.gravity)
         c.thrust_min = float(law.plant.thrust_min)

@@ -72,6 +72,7 @@ class ControllerParams:
     update_regressor: str = "predicted"      # "predicted": F + L_1(psi_PID) (Eq 61); "desired": F on the reference only
     adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
     leakage_sigma: float = 0.2               # sigma-modification toward theta_hat0 (1/s; 0: off)
+    leakage_e: float = 0.5                   # e-modification: leakage sigma_e ||K1 eps|| toward theta_hat0 (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
@@ -485,11 +486,16 @@ class AerialManipulatorLaw:
 
     def _adapt(self, th, td, res):
         """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
-        (Ioannou & Sun 1996, Sec. 8.5.2), then projection onto the box. (theta_new, flags)."""
+        (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, then projection onto the box.
+        (theta_new, flags)."""
         p = self.p
         td = self._deadzone(res) * td
         if p.leakage_sigma > 0:
             td = td - p.leakage_sigma * (th - self.theta0)
+        if p.leakage_e > 0:
+            # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
+            # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
+            td = td - (p.leakage_e * float(np.linalg.norm(self.g1.K @ res.eps))) * (th - self.theta0)
         th_new = th + self.h * td
         if p.adaptation == "projection":
             th_new, proj = project_box(th_new, self.bounds)

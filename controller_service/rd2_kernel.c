@@ -61,7 +61,7 @@ typedef struct {
     double Gamma_inv[NTH];  /* diagonal */
     double lo[NTH], hi[NTH];
     double theta0[NTH];
-    double leakage_sigma, deadzone;
+    double leakage_sigma, deadzone, leakage_e;
     double m_nominal, gravity, thrust_min, thrust_max;
     double B[6 * 4];        /* rotor wrench map [torque; force] x rotors */
     double a_A[3], omega_c[3];
@@ -566,8 +566,9 @@ static double knorm(const Gains *g, const double *eps)
 }
 
 static int adapt(const Config *c, const double *th, const double *td_in, const double *eps1, double *th_new)
-{   /* dead zone, sigma-modification toward theta_hat0, projection onto the box (aerial.py: _adapt) */
+{   /* dead zone, sigma- and e-modification toward theta_hat0, projection onto the box (aerial.py: _adapt) */
     double scale = 1.0, td[NTH];
+    double enorm = c->leakage_e > 0 ? knorm(&c->g1, eps1) : 0.0;
     if (c->deadzone > 0) {
         double nrm = knorm(&c->g1, eps1);
         scale = nrm > 0 ? (1.0 - c->deadzone / nrm > 0.0 ? 1.0 - c->deadzone / nrm : 0.0) : 0.0;
@@ -575,6 +576,7 @@ static int adapt(const Config *c, const double *th, const double *td_in, const d
     for (int k = 0; k < NTH; k++) {
         td[k] = scale * td_in[k];
         if (c->leakage_sigma > 0) td[k] = td[k] - c->leakage_sigma * (th[k] - c->theta0[k]);
+        if (c->leakage_e > 0) td[k] = td[k] - (c->leakage_e * enorm) * (th[k] - c->theta0[k]);  /* e-modification */
         th_new[k] = th[k] + c->h * td[k];
     }
     if (c->adaptation == 0) {

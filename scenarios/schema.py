@@ -292,6 +292,9 @@ class ControllerConfig(_Strict):
     leakage_sigma: Annotated[float, Field(ge=0)] = Field(0.2, description=(
         "sigma-modification rate of the update toward theta_hat0 (1/s); 0 turns it off "
         "(docs/controller.md: without it the estimate drifts under the disturbance) [choice]."))
+    leakage_e: Annotated[float, Field(ge=0)] = Field(0.5, description=(
+        "e-modification of the update: leakage sigma_e ||K1 eps|| toward theta_hat0; 0 turns it off "
+        "(docs/controller.md: without it 3 of 13 time shifts of the disturbance diverged) [choice]."))
     update_error: Literal["eps", "pd"] = Field("eps", description=(
         "Error driving the update: eps (Eq 61) or k_p e_P + e_D (study option)."))
     update_regressor: Literal["predicted", "desired", "measured"] = Field("predicted", description=(
