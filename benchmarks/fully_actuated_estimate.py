@@ -2,7 +2,7 @@
 
     python benchmarks/fully_actuated_estimate.py [--duration 600] [--rate 2000] [--verify 0.5]
 
-``ControllerParams(variant="fully_actuated", rate_hz=2000, leakage_sigma=0)`` (adaptation with projection,
+``ControllerParams(variant="fully_actuated", rate_hz=2000, leakage_sigma=0, leakage_e=0)`` (adaptation with projection,
 theta_hat(0) = 0), the true plant of spec 2, w = 0, the paper reference, in process: the plant
 integrated by RK4 at 0.5 ms under zero-order-hold inputs. The loop is the one of
 ``controller_service.closed_loop.run_closed_loop`` (same calls, same order) but keeps only running
@@ -107,7 +107,7 @@ def main(argv=None) -> int:
 
     from controller_service.aerial import ControllerParams
 
-    params = ControllerParams(variant="fully_actuated", rate_hz=a.rate, leakage_sigma=0.0)  # as scenarios/fully_actuated.yaml
+    params = ControllerParams(variant="fully_actuated", rate_hz=a.rate, leakage_sigma=0.0, leakage_e=0.0)  # as scenarios/fully_actuated.yaml
     if a.verify > 0:
         verify(params, a.verify)
     print(f"fully actuated, {a.rate:g} Hz, w = 0, {a.duration:g} s (window [{a.duration / 2:g}, {a.duration:g}] s)", flush=True)

@@ -12,6 +12,7 @@ controller:
   law: rd2
   rate_hz: 2000       # [paper, Fig 8]
   leakage_sigma: 0.0  # w = 0: no sigma-modification, so the estimate can converge (docs/controller.md)
+  leakage_e: 0.0      # nor e-modification (both are robustness terms for the disturbed runs)
 
 disturbance:
   harmonic:
