@@ -71,13 +71,14 @@ class ServiceError(ValueError):
 #: Scenario ``controller`` keys that are not options of the law.
 _NOT_LAW_KEYS = ("address", "signing_key")
 #: Scenario key paths whose ControllerParams name differs.
-_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c"}
+_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c", ("reference", "blend_s"): "reference_blend_s"}
 
 
 def params_from_scenario(controller_config) -> ControllerParams:
     """:class:`ControllerParams` of a scenario's ``controller`` section (``scenarios.schema.ControllerConfig``).
 
-    Names are equal except ``reference.a_A`` / ``reference.omega_c`` (-> ``a_A`` / ``omega_c``);
+    Names are equal except ``reference.a_A`` / ``reference.omega_c`` / ``reference.blend_s``
+    (-> ``a_A`` / ``omega_c`` / ``reference_blend_s``);
     ``address`` and ``signing_key`` configure the link, not the law. Options the schema does not
     expose keep the ControllerParams defaults.
     """
@@ -261,15 +262,25 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
     SAMPLING_BOUND_EXCEEDED. (FLAG_FROZEN and FLAG_TILT_LIMITED have no bit in the dialect.)
     """
     SF = codec.StatusFlag
-    s = SF(0)
+    s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
     if flags & aerial.FLAG_SATURATED and len(u) == 7:
         lo, hi = plant.thrust_min, plant.thrust_max
-        s |= SF.rotors_saturated([bool(f <= lo or f >= hi) for f in u[0:4]])
+        for i, f in enumerate(u[0:4]):
+            if f <= lo or f >= hi:
+                s |= 1 << i                       # ROTOR1_SATURATED .. ROTOR4_SATURATED
     if flags & aerial.FLAG_PROJECTED:
-        s |= SF.ESTIMATOR_PROJECTION
+        s |= _ESTIMATOR_PROJECTION
     if flags & aerial.FLAG_BOUND_EXCEEDED:
-        s |= SF.SAMPLING_BOUND_EXCEEDED
-    return s
+        s |= _SAMPLING_BOUND_EXCEEDED
+    return SF(s)
+
+
+_ESTIMATOR_PROJECTION = int(codec.StatusFlag.ESTIMATOR_PROJECTION)
+_SAMPLING_BOUND_EXCEEDED = int(codec.StatusFlag.SAMPLING_BOUND_EXCEEDED)
+_FAILSAFE = int(codec.StatusFlag.FAILSAFE)
+_NONFINITE_INPUT = int(codec.StatusFlag.NONFINITE_INPUT)
+_ARMED = int(codec.StatusFlag.ARMED)
+assert [int(codec.StatusFlag(1 << i)) for i in range(4)] == [int(codec.StatusFlag.ROTOR1_SATURATED) << i for i in range(4)]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -580,19 +591,19 @@ class ControllerService:
     def _answer(self, st: codec.PlantState) -> list:
         """[ACTUATOR_COMMAND] for one state; the CONTROLLER_TELEMETRY is left in ``_tel_pending``
         and encoded after the command has been sent."""
-        SF = codec.StatusFlag
         t0 = time.perf_counter()
         x = st.x
         tel = None
-        status = SF(0)
+        status = 0   # StatusFlag bits as a plain int
         if not self.armed:
             self.counters.disarmed_commands += 1
             u = self._idle_command()
-        elif not np.all(np.isfinite(x)):
+        elif not math.isfinite(sum(x.tolist())) and not np.isfinite(x).all():
+            # (a float sum is finite only if every term is: a cheap screen before the exact check)
             self.counters.nonfinite_states += 1
             self.counters.failsafe_commands += 1
             u = self._failsafe_command()
-            status |= SF.FAILSAFE | SF.NONFINITE_INPUT
+            status |= _FAILSAFE | _NONFINITE_INPUT
         else:
             try:
                 u, new_state, tel = self.law.step(st.time_s, x, self.state)
@@ -602,29 +613,28 @@ class ControllerService:
                 if self.counters.law_errors <= 3:
                     self.statustext(f"law failed at step {st.step}: {exc}", severity=3)
                 u = self._failsafe_command()
-                status |= SF.FAILSAFE
+                status |= _FAILSAFE
             else:
                 self.counters.law_steps += 1
                 self.state = new_state
                 u = np.asarray(u, dtype=np.float64)
-                status |= self._status_bits(tel.flags, u)
+                status |= int(self._status_bits(tel.flags, u))
                 self._last_u = u.copy()
         if self.armed:
-            status |= SF.ARMED
+            status |= _ARMED
         cycle_us = (time.perf_counter() - t0) * 1e6
-        cmd = self._encode_command(st, u, int(status), cycle_us)
+        cmd = self._encode_command(st, u, status, cycle_us)
         self._tel_pending = (st, tel, status)
         return [cmd]
 
-    def _telemetry(self, st: codec.PlantState, tel, status) -> Any:
+    def _telemetry(self, st: codec.PlantState, tel, status: int) -> Any:
         if tel is None:
             th = self.state.theta_hat
-            telemetry = codec.ControllerTelemetry(st.time_s, st.step, np.full(3, np.nan), np.full(3, np.nan),
-                                                  np.full(3, np.nan), np.asarray(th, float), self.law.s_W, np.nan, status)
-        else:
-            telemetry = codec.ControllerTelemetry(st.time_s, st.step, tel.position_error, tel.joint_error,
-                                                  tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg, status)
-        return codec.encode_telemetry(telemetry)
+            nan3 = [math.nan] * 3
+            return codec.encode_telemetry_values(st.time_s, st.step, nan3, nan3, nan3, np.asarray(th, float),
+                                                 self.law.s_W, math.nan, status)
+        return codec.encode_telemetry_values(st.time_s, st.step, tel.position_error, tel.joint_error,
+                                             tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg, status)
 
     def _encode_command(self, st: codec.PlantState, u: np.ndarray, status: int, cycle_us: float):
         if len(u) == 7:

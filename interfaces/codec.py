@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Mapping, NamedTuple, Optional, Sequence, Union
 
@@ -67,6 +68,8 @@ _UINT32_MAX = 2**32 - 1
 
 #: ``T = diag(1, -1, -1)``: NWU -> NED for world vectors and FLU -> FRD for body vectors.
 T_MODEL_TO_NED = np.diag([1.0, -1.0, -1.0])
+#: its action on a scalar-first quaternion, ``(w, x, y, z) -> (w, x, -y, -z)``, as a factor
+_Q_MODEL_TO_NED = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 class CodecError(ValueError):
@@ -135,6 +138,111 @@ def _f32(values: Any) -> list[float]:
         return np.asarray(values, dtype=np.float64).astype(np.float32).astype(np.float64).tolist()
 
 
+_F32_STRUCTS: dict[int, struct.Struct] = {}
+
+
+def _f32_list(values: list) -> list[float]:
+    """:func:`_f32` of a list of numbers, through ``struct`` (a C double -> float cast, the same
+    rounding as numpy's ``astype(float32)``) instead of three numpy calls and an ``errstate``
+    context (~0.5 us instead of ~4 us). A finite value beyond the float32 range makes struct raise;
+    then :func:`_f32` gives the +-inf."""
+    s = _F32_STRUCTS.get(len(values))
+    if s is None:
+        s = _F32_STRUCTS[len(values)] = struct.Struct(f"<{len(values)}f")
+    try:
+        return list(s.unpack(s.pack(*values)))
+    except (OverflowError, struct.error):
+        return _f32(values)
+
+
+# --- fast message objects -------------------------------------------------------------------------
+class MessageFormat:
+    """Fast, exact equivalents of three things pymavlink does with a generated message class.
+
+    * :meth:`new` ``(*values)`` builds the object ``cls(*values)`` builds (values in the class's
+      ``fieldnames`` order): the same attributes with the same values, without the chain of
+      ``__init__`` calls (~0.8 us instead of ~3 us).
+    * :meth:`payload` ``(msg)`` is the payload ``msg.pack(mav)`` puts into the frame (before the
+      zero truncation), from the class's own ``unpacker`` struct and field order.
+    * :meth:`build` ``(t, header, msgbuf, crc, signed, link_id)`` is the object
+      ``MAVLink.decode`` returns for a frame whose payload unpacked to the tuple ``t``: same
+      array grouping (the decoder's ``orders`` / ``lengths``), same attributes.
+
+    The functions are generated once per class from its metadata (``fieldnames``,
+    ``ordered_fieldnames``, ``array_lengths``, ``orders``, ``lengths``) as plain Python source, so
+    a call is one function with no loops. Only classes without ``char`` fields qualify (pymavlink
+    packs strings through per-class special cases); :data:`FAST_MESSAGE_NAMES` are the ones the
+    HIL loop sends every period. ``tests/test_mavlink_codec.py`` checks every one against
+    pymavlink (attributes after construction and decoding, bytes after packing).
+    """
+
+    def __init__(self, cls: type, header_cls: type):
+        types = dict(zip(cls.fieldnames, cls.fieldtypes))
+        if any(t == "char" for t in types.values()):
+            raise ValueError(f"{cls.msgname}: char fields are not supported by MessageFormat")
+        self.cls = cls
+        self.msg_id = cls.id
+        self.crc_extra = cls.crc_extra
+        self.crc_extra_byte = bytes([cls.crc_extra])
+        self.unpacker = cls.unpacker
+        self.size = cls.unpacker.size
+        ns = {"_new": object.__new__, "_cls": cls, "_u": cls.unpacker, "_H": header_cls, "_id": cls.id,
+              "_fn": cls.fieldnames, "_type": cls.msgname, "_if": cls.instance_field, "_io": cls.instance_offset}
+        fields = list(cls.fieldnames)
+        # the payload, as the generated pack(): ordered fields, arrays element by element (pack()
+        # indexes [0] .. [n-1]; a slice unpacked into the call passes the same values, faster)
+        parts = [f"*m.{name}[:{n}]" if n else f"m.{name}"
+                 for name, n in zip(cls.ordered_fieldnames, cls.array_lengths)]
+        # the decoded fields, as MAVLink.decode groups the unpacked tuple (fieldnames order)
+        decoded = []
+        for i, name in enumerate(fields):
+            order = cls.orders[i]
+            n = cls.lengths[order]
+            tip = sum(cls.lengths[:order])
+            decoded.append(f"{name!r}: t[{tip}]" if n == 1 else f"{name!r}: list(t[{tip}:{tip + n}])")
+        # the object's attribute dict as one dict display (assigned to __dict__: cheaper than setattr)
+        base = "'_fieldnames': _fn, '_type': _type, '_instances': None, '_instance_field': _if, '_instance_offset': _io"
+        src = (
+            f"def new({', '.join(fields)}):\n"
+            f"    m = _new(_cls)\n"
+            f"    m.__dict__ = {{'_header': _H(_id), '_payload': None, '_msgbuf': bytearray(), '_crc': None,\n"
+            f"                  '_signed': False, '_link_id': None, {base},\n"
+            f"                  {', '.join(f'{f!r}: {f}' for f in fields)}}}\n"
+            f"    return m\n"
+            f"def payload(m):\n"
+            f"    return _u.pack({', '.join(parts)})\n"
+            f"def build(t, header, msgbuf, crc, signed, link_id):\n"
+            f"    m = _new(_cls)\n"
+            f"    m.__dict__ = {{'_header': header, '_payload': msgbuf[6:len(msgbuf) - (15 if signed else 2)],\n"
+            f"                  '_msgbuf': msgbuf, '_crc': crc, '_signed': signed, '_link_id': link_id, {base},\n"
+            f"                  {', '.join(decoded)}}}\n"
+            f"    return m\n"
+        )
+        exec(compile(src, f"<MessageFormat {cls.msgname}>", "exec"), ns)  # noqa: S102 - source built above
+        self.source = src
+        self.new = ns["new"]
+        self.payload = ns["payload"]
+        self.build = ns["build"]
+
+
+#: The messages of every control period (both directions, plus the pose and heartbeat); the link
+#: frames and parses these on its fast path (interfaces/link.py).
+FAST_MESSAGE_NAMES = ("PLANT_STATE_A", "PLANT_STATE_B", "ACTUATOR_COMMAND", "CONTROLLER_TELEMETRY",
+                      "HEARTBEAT", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED")
+_formats: dict = {"module": None, "formats": {}}
+
+
+def message_formats() -> dict[str, MessageFormat]:
+    """``{message name: MessageFormat}`` of :data:`FAST_MESSAGE_NAMES` for the loaded dialect
+    module (built once per process, again only if another module object gets loaded)."""
+    mod = dialect()
+    if _formats["module"] is not mod:
+        by_name = {c.msgname: c for c in mod.mavlink_map.values()}
+        _formats["formats"] = {name: MessageFormat(by_name[name], mod.MAVLink_header) for name in FAST_MESSAGE_NAMES}
+        _formats["module"] = mod
+    return _formats["formats"]
+
+
 def _check_type(msg: Any, expected: str) -> None:
     t = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
     if t != expected:
@@ -155,10 +263,10 @@ def encode_state(time_s: float, step: int, x: np.ndarray) -> list:
     xv = _vector("x", x, contract.N_X).tolist()
     s = _step(step)
     t = float(time_s)
-    mod = dialect()
+    f = message_formats()
     return [
-        mod.MAVLink_plant_state_a_message(t, s, xv[Q_SLICE], xv[QD_SLICE]),
-        mod.MAVLink_plant_state_b_message(t, s, xv[XI_SLICE]),
+        f["PLANT_STATE_A"].new(t, s, xv[Q_SLICE], xv[QD_SLICE]),
+        f["PLANT_STATE_B"].new(t, s, xv[XI_SLICE]),
     ]
 
 
@@ -171,10 +279,12 @@ def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
             f"PLANT_STATE_A (step {msg_a.step}, t={msg_a.time_s!r}) and PLANT_STATE_B "
             f"(step {msg_b.step}, t={msg_b.time_s!r}) are not halves of one state"
         )
-    x = np.empty(contract.N_X)
-    x[Q_SLICE] = msg_a.q
-    x[QD_SLICE] = msg_a.q_dot
-    x[XI_SLICE] = msg_b.xi
+    x = np.array([*msg_a.q, *msg_a.q_dot, *msg_b.xi], dtype=np.float64)   # one allocation
+    if x.shape != (contract.N_X,):   # a half of the wrong size: say which, as the slices would
+        x = np.empty(contract.N_X)
+        x[Q_SLICE] = msg_a.q
+        x[QD_SLICE] = msg_a.q_dot
+        x[XI_SLICE] = msg_b.xi
     return PlantState(msg_a.time_s, msg_a.step, x)
 
 
@@ -271,8 +381,8 @@ def encode_command(
 ):
     """ACTUATOR_COMMAND answering the state ``(time_s, step)``; ``u`` per :func:`command_vector`."""
     uv = command_vector(u).tolist()
-    return dialect().MAVLink_actuator_command_message(
-        float(time_s), _step(step), uv, _uint16("status", status), _f32(cycle_time_us)
+    return message_formats()["ACTUATOR_COMMAND"].new(
+        float(time_s), _step(step), uv, _uint16("status", status), _f32_list([cycle_time_us])[0], (0, 0, 0, 0, 0, 0)
     )
 
 
@@ -304,17 +414,21 @@ class ControllerTelemetry:
 
 def encode_telemetry(t: ControllerTelemetry):
     """CONTROLLER_TELEMETRY for ``t`` (values rounded to float32; overflow becomes +-inf)."""
-    return dialect().MAVLink_controller_telemetry_message(
-        float(t.time_s),
-        _step(t.step),
-        _f32(_vector("position_error", t.position_error, 3)),
-        _f32(_vector("joint_error", t.joint_error, 3)),
-        _f32(_vector("attitude_error", t.attitude_error, 3)),
-        _f32(_vector("theta_hat", t.theta_hat, 4)),
-        _f32(float(t.s_w)),
-        _f32(float(t.hg_bound)),
-        _uint16("flags", t.flags),
-    )
+    return encode_telemetry_values(t.time_s, t.step, t.position_error, t.joint_error, t.attitude_error,
+                                   t.theta_hat, t.s_w, t.hg_bound, t.flags)
+
+
+def encode_telemetry_values(time_s: float, step: int, position_error: Any, joint_error: Any, attitude_error: Any,
+                            theta_hat: Any, s_w: float, hg_bound: float, flags: int = 0):
+    """:func:`encode_telemetry` from the fields of a :class:`ControllerTelemetry`, without building
+    one (the controller service's per-step path)."""
+    t, s = float(time_s), _step(step)
+    v = _f32_list(_vector("position_error", position_error, 3).tolist()
+                  + _vector("joint_error", joint_error, 3).tolist()
+                  + _vector("attitude_error", attitude_error, 3).tolist()
+                  + _vector("theta_hat", theta_hat, 4).tolist() + [float(s_w), float(hg_bound)])
+    return message_formats()["CONTROLLER_TELEMETRY"].new(
+        t, s, v[0:3], v[3:6], v[6:9], v[9:13], v[13], v[14], _uint16("flags", flags))
 
 
 def decode_telemetry(msg: Any) -> ControllerTelemetry:
@@ -344,7 +458,7 @@ def encode_heartbeat(mav_type: int, *, armed: bool = False, system_status: Optio
         autopilot = mod.MAV_AUTOPILOT_INVALID if mav_type == mod.MAV_TYPE_ONBOARD_CONTROLLER else mod.MAV_AUTOPILOT_GENERIC
     base_mode = mod.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mod.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
     status = mod.MAV_STATE_ACTIVE if system_status is None else system_status
-    return mod.MAVLink_heartbeat_message(mav_type, autopilot, base_mode, int(custom_mode), status, 3)
+    return message_formats()["HEARTBEAT"].new(mav_type, autopilot, base_mode, int(custom_mode), status, 3)
 
 
 @dataclass(frozen=True)
@@ -368,7 +482,7 @@ def quat_model_to_ned(q_wb: Sequence[float]) -> np.ndarray:
     the map is its own inverse.
     """
     q = _vector("q", q_wb, 4)
-    return q * np.array([1.0, 1.0, -1.0, -1.0])
+    return q * _Q_MODEL_TO_NED
 
 
 def model_to_ned(position_w: Sequence[float], velocity_w: Sequence[float], xi_wb: Sequence[float],
@@ -407,16 +521,17 @@ def encode_pose(time_s: float, x: np.ndarray) -> list:
 
     ``time_boot_ms`` is the simulation time in ms. ``repr_offset_q`` is sent as zeros (not used).
     """
-    pose = uav_pose_ned(x)
+    # uav_pose_ned(x) with the same numpy operations (so the same bits), without re-validating
+    # each slice or building a NedPose; then one float32 rounding of q, omega, position, velocity
+    xv = _vector("x", x, contract.N_X)
+    T = T_MODEL_TO_NED
+    v = _f32_list(np.concatenate((xv[_XI1] * _Q_MODEL_TO_NED, T @ xv[_OMEGA1], T @ xv[_RHO1],
+                                  T @ xv[_RHO1_DOT])).tolist())
     ms = _time_boot_ms(time_s)
-    mod = dialect()
-    q = _f32(pose.q_ned_frd)
-    w = _f32(pose.omega_frd)
-    p = _f32(pose.position_ned)
-    v = _f32(pose.velocity_ned)
+    f = message_formats()
     return [
-        mod.MAVLink_attitude_quaternion_message(ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0] * 4),
-        mod.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2]),
+        f["ATTITUDE_QUATERNION"].new(ms, v[0], v[1], v[2], v[3], v[4], v[5], v[6], [0.0] * 4),
+        f["LOCAL_POSITION_NED"].new(ms, v[7], v[8], v[9], v[10], v[11], v[12]),
     ]
 
 
@@ -454,9 +569,11 @@ def element_names(msg_type: str, field_name: str, length: int) -> tuple[str, ...
 
 
 __all__ = [
-    "ActuatorCommand", "CodecError", "ControllerTelemetry", "FIELD_ELEMENT_NAMES", "NedPose", "PlantState",
+    "ActuatorCommand", "CodecError", "ControllerTelemetry", "FAST_MESSAGE_NAMES", "FIELD_ELEMENT_NAMES",
+    "MessageFormat", "NedPose", "PlantState", "message_formats",
     "QD_SLICE", "Q_SLICE", "StateAssembler", "StatusFlag", "T_MODEL_TO_NED", "XI_SLICE", "command_vector",
     "decode_command", "decode_pose", "decode_state", "decode_telemetry", "dialect", "dialect_message_classes",
     "element_names", "encode_command", "encode_heartbeat", "encode_pose", "encode_state", "encode_telemetry",
+    "encode_telemetry_values",
     "model_to_ned", "ned_to_model", "payload_size", "quat_model_to_ned", "uav_pose_ned",
 ]

@@ -23,6 +23,15 @@ than ``mavutil``, following the measurements in ``shared/design/mavlink-notes.md
 A hook ``hook(direction, frame, msg)`` sees every frame sent (``"tx"``, after the datagram left)
 and every frame accepted (``"rx"``); :meth:`interfaces.tlog.TlogWriter.link_hook` makes one that
 logs.
+
+Fast paths (the messages of every control period, ``codec.FAST_MESSAGE_NAMES``): :meth:`pack`
+frames them with a few struct calls instead of pymavlink's generic ``_pack``, and a datagram that
+holds nothing but complete, CRC-valid frames of those types (signed exactly when signing is on)
+is decoded without pymavlink's byte-wise parser, into the message objects ``MAVLink.decode``
+builds (``codec.MessageFormat``). Everything else -- garbage, truncated or corrupted frames, other
+messages, MAVLink 1 -- takes the generic path, which counts it as before. Same bytes, messages,
+signature checks and counters either way (tests/test_mavlink_link.py compares the two paths);
+about 3x cheaper per frame.
 """
 from __future__ import annotations
 
@@ -41,7 +50,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional, Sequence, Union
 
-from interfaces import mavlink_dialect
+from interfaces import codec, mavlink_dialect
 
 #: ``hook(direction, frame, msg)`` with direction ``"tx"`` or ``"rx"`` and the raw frame bytes.
 FrameHook = Callable[[str, bytes, Any], None]
@@ -51,6 +60,9 @@ _SIGNING_EPOCH = 1420070400
 _SIGNING_NEW_STREAM_WINDOW = 6000 * 1000  # 1 minute, as pymavlink
 _MAX_DATAGRAM = 65535
 _LATE_DATAGRAMS = 256  # datagrams recv() still examines once its deadline has passed
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+_CRC = struct.Struct("<H")
+_SIGN_TS = struct.Struct("<BQ")           # link id, timestamp (the first 7 bytes are sent)
 
 
 class LinkError(OSError):
@@ -230,6 +242,8 @@ class MavlinkLink:
     def __init__(self, options: Optional[LinkOptions] = None, *, hooks: Iterable[FrameHook] = ()) -> None:
         self.options = opts = options if options is not None else LinkOptions()
         self.counters = LinkCounters()
+        #: wall seconds spent parsing received datagrams (``recv``), for per-phase accounting
+        self.parse_time_s = 0.0
         self._hooks: list[FrameHook] = list(hooks)
         self._queue: deque = deque()
         self._peer: Optional[tuple[str, int]] = opts.peer
@@ -249,6 +263,16 @@ class MavlinkLink:
         cls = _signed_mavlink_class(self._mod.MAVLink) if self.signing else self._mod.MAVLink
         self.mav = cls(None, srcSystem=opts.system_id, srcComponent=opts.component_id)
         self.mav.robust_parsing = True
+        # Fast paths for the messages of every control period (codec.FAST_MESSAGE_NAMES): framing
+        # (pack) and parsing (datagrams holding only well-formed frames of those types) without
+        # pymavlink's generic code; the same bytes, messages and counters. They need fastcrc
+        # (pymavlink's own CRC then is a C function too) and are off with MAV_IGNORE_CRC.
+        self._crc16 = getattr(self._mod, "mcrf4xx", None)
+        self._fast = self._crc16 is not None and not self._mod.MAVLINK_IGNORE_CRC
+        formats = codec.message_formats().values() if self._fast else ()
+        self._fast_tx = {f.cls: f for f in formats}
+        self._fast_rx = {f.msg_id: f for f in formats}
+        self._accepted = 0   # frames of the datagram being parsed that were accepted
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
@@ -299,9 +323,38 @@ class MavlinkLink:
             now = signing_timestamp_now()
             if now > mav.signing.timestamp:
                 mav.signing.timestamp = now
-        buf = msg.pack(mav)
+        fmt = self._fast_tx.get(type(msg)) if self._fast else None
+        buf = msg.pack(mav) if fmt is None else self._frame(msg, fmt)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
+
+    def _frame(self, msg: Any, fmt: Any) -> bytes:
+        """``msg.pack(self.mav)`` for a message of the fast set (codec.FAST_MESSAGE_NAMES): the
+        same bytes and the same attributes left on ``msg`` (``_header``, ``_payload``,
+        ``_msgbuf``, ``_crc``), built with one struct call per part instead of pymavlink's
+        generic ``_pack`` (~3 us instead of ~10 us). Steps, as ``MAVLink_message._pack``: payload
+        with trailing zero bytes stripped (at least one byte kept), the MAVLink 2 header, CRC-16/MCRF4XX
+        over header and payload plus the message's CRC extra, then the signature if signing."""
+        mav = self.mav
+        payload = fmt.payload(msg)
+        payload = payload.rstrip(b"\x00") or payload[:1]
+        sign = mav.signing.sign_outgoing
+        iflags = self._mod.MAVLINK_IFLAG_SIGNED if sign else 0
+        mid = fmt.msg_id
+        body = _HEADER_V2.pack(253, len(payload), iflags, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                               mid & 0xFFFF, mid >> 16) + payload
+        crc = self._crc16(fmt.crc_extra_byte, self._crc16(body[1:], 0xFFFF))
+        frame = body + _CRC.pack(crc)
+        if sign:  # MAVLink_message.sign_packet: link id, 48-bit timestamp, first 6 bytes of SHA-256(key + frame)
+            sg = mav.signing
+            frame += _SIGN_TS.pack(sg.link_id, sg.timestamp)[:7]
+            frame += hashlib.sha256(sg.secret_key + frame).digest()[:6]
+            sg.timestamp += 1
+        msg._header = self._mod.MAVLink_header(mid, iflags, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
+        msg._payload = payload
+        msg._msgbuf = bytearray(frame)
+        msg._crc = crc
+        return frame
 
     def send(self, msg: Any) -> bool:
         """Send one message in its own datagram; False (and counted) when it could not be sent."""
@@ -381,7 +434,9 @@ class MavlinkLink:
             except OSError:  # closed socket, ...: nothing more will come
                 self.counters.recv_errors += 1
                 return None
+            t_parse = time.perf_counter()
             self._handle_datagram(data, addr)
+            self.parse_time_s += time.perf_counter() - t_parse
             if self._queue:
                 return self._queue.popleft()
             if time.monotonic() >= deadline:
@@ -418,45 +473,132 @@ class MavlinkLink:
             c.empty += 1
             c.datagrams_dropped += 1
             return
+        frames = self._fast_frames(data) if self._fast else None
+        self._accepted = 0   # frames of this datagram accepted so far (counted by _accept)
+        try:
+            if frames is not None:
+                self._parse_fast(data, frames)
+            else:
+                self._parse_generic(data)
+        except self._mod.MAVError:
+            c.parse_errors += 1
+        except Exception:  # backstop: a parser bug must not take the link down
+            c.parse_exceptions += 1
+        if self._accepted:
+            c.datagrams_accepted += 1
+            if self.options.peer is None:
+                self._peer = addr
+        else:
+            c.datagrams_dropped += 1
+
+    def _accept(self, m: Any) -> None:
+        """Count, queue and hook one decoded message (or count why it is dropped)."""
+        c = self.counters
+        accept_systems = self.options.accept_systems
+        mid = m.get_msgId()
+        if mid == self._bad_data_id:
+            self._count_bad(m)
+        elif mid == self._unknown_id:
+            c.unknown += 1
+        elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
+            c.wrong_system += 1
+        else:
+            self._accepted += 1
+            c.frames_received += 1
+            self._queue.append(m)
+            if self._hooks:
+                frame = bytes(m.get_msgbuf())
+                for h in self._hooks:
+                    h("rx", frame, m)
+
+    def _parse_generic(self, data: bytes) -> None:
+        """pymavlink's robust parser on one datagram (any content: garbage, other messages)."""
         mav = self.mav
         # One datagram at a time: forget whatever the previous one left in the parser.
         mav.buf = bytearray()
         mav.buf_index = 0
         mav.expected_length = self._mod.HEADER_LEN_V1 + 2
         mav.have_prefix_error = False
-        accepted = 0
+        m = mav.parse_char(data)
+        while m is not None:
+            self._accept(m)
+            m = mav.parse_char(b"")
+        if mav.buf_len() > 0:
+            self.counters.truncated += 1
+
+    def _fast_frames(self, data: bytes) -> Optional[list]:
+        """The frames of a datagram that consists only of complete MAVLink 2 frames of the fast set
+        (codec.FAST_MESSAGE_NAMES) with a valid CRC, unsigned on a plain link and signed on a
+        signing one: ``[(format, start, crc offset, end, crc, header fields)]``. None for anything
+        else; the generic parser then handles the whole datagram and counts what is wrong with
+        it. Reads only, changes no state."""
+        n = len(data)
+        pos = 0
+        out = []
+        fast = self._fast_rx
+        crc16 = self._crc16
+        want_iflags = self._mod.MAVLINK_IFLAG_SIGNED if self.signing else 0
+        sig_len = self._mod.MAVLINK_SIGNATURE_BLOCK_LEN if self.signing else 0
+        while pos < n:
+            if n - pos < 12:
+                return None
+            hdr = _HEADER_V2.unpack_from(data, pos)  # magic, len, incompat, compat, seq, sys, comp, id
+            if hdr[0] != 0xFD or hdr[2] != want_iflags:
+                return None
+            crc_at = pos + 10 + hdr[1]
+            end = crc_at + 2 + sig_len
+            if end > n:
+                return None
+            fmt = fast.get(hdr[7] | hdr[8] << 16)
+            if fmt is None:
+                return None
+            crc = data[crc_at] | data[crc_at + 1] << 8
+            if crc16(fmt.crc_extra_byte, crc16(data[pos + 1:crc_at], 0xFFFF)) != crc:
+                return None
+            out.append((fmt, pos, crc_at, end, crc, hdr))
+            pos = end
+        return out
+
+    def _parse_fast(self, data: bytes, frames: list) -> None:
+        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode`` and
+        :meth:`_accept` would: signature check first (in order, so a replay is caught the same
+        way), then the system filter, then the same message object; pymavlink's counters too."""
+        mav = self.mav
+        c = self.counters
+        header = self._mod.MAVLink_header
         accept_systems = self.options.accept_systems
-        try:
-            m = mav.parse_char(data)
-            while m is not None:
-                mid = m.get_msgId()
-                if mid == self._bad_data_id:
-                    self._count_bad(m)
-                elif mid == self._unknown_id:
-                    c.unknown += 1
-                elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
-                    c.wrong_system += 1
-                else:
-                    accepted += 1
-                    c.frames_received += 1
-                    self._queue.append(m)
-                    if self._hooks:
-                        frame = bytes(m.get_msgbuf())
-                        for h in self._hooks:
-                            h("rx", frame, m)
-                m = mav.parse_char(b"")
-            if mav.buf_len() > 0:
-                c.truncated += 1
-        except self._mod.MAVError:
-            c.parse_errors += 1
-        except Exception:  # backstop: a parser bug must not take the link down
-            c.parse_exceptions += 1
-        if accepted:
-            c.datagrams_accepted += 1
-            if self.options.peer is None:
-                self._peer = addr
-        else:
-            c.datagrams_dropped += 1
+        hooks = self._hooks
+        mav.total_bytes_received += len(data)
+        for fmt, pos, crc_at, end, crc, hdr in frames:
+            _, mlen, iflags, cflags, seq, sysid, compid, _, _ = hdr
+            frame = bytes(data[pos:end])
+            msgbuf = bytearray(frame)
+            mav.total_packets_received += 1
+            if iflags:   # a signing link (else the frame took the generic path)
+                sg = mav.signing
+                sg.sig_count += 1
+                if not mav.check_signature(msgbuf, sysid, compid):
+                    sg.badsig_count += 1
+                    mav.total_receive_errors += 1
+                    self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
+                    continue
+                sg.goodsig_count += 1
+            if accept_systems is not None and sysid not in accept_systems:
+                c.wrong_system += 1
+                continue
+            if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
+                t = fmt.unpacker.unpack_from(data, pos + 10)
+            else:                  # trailing zeros were stripped by the sender: pad them back
+                t = fmt.unpacker.unpack(data[pos + 10:crc_at] + bytes(fmt.size - mlen))
+            signed = iflags != 0
+            m = fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
+                          signed, msgbuf[-13] if signed else None)
+            self._accepted += 1
+            c.frames_received += 1
+            self._queue.append(m)
+            if hooks:
+                for h in hooks:
+                    h("rx", frame, m)
 
     def _count_bad(self, m: Any) -> None:
         c = self.counters

@@ -7,9 +7,9 @@ MAVLink frame. The two low bits of the timestamp carry a link id (0..3) -- mavut
 resolution. This project uses the id as ``2 * link + direction`` with direction 0 = sent (tx) and
 1 = received (rx), link 0 or 1 (see :func:`link_direction_id`).
 
-The writer hands every record to the kernel with one ``os.write`` call on an unbuffered file
-descriptor, so a crash or a ``kill -9`` of the process never leaves half a record and loses
-nothing already written; ``sync_interval_s`` additionally ``fsync``s that often (power-loss
+The writer hands every record (or, with :meth:`TlogWriter.write_records`, every batch of whole
+records) to the kernel with one ``os.write`` call on an unbuffered file descriptor, so a crash or
+a ``kill -9`` of the process never leaves half a record and loses nothing already written; ``sync_interval_s`` additionally ``fsync``s that often (power-loss
 durability at the price of a possible multi-millisecond stall, hence off by default).
 """
 from __future__ import annotations
@@ -95,6 +95,31 @@ class TlogWriter:
             n += os.write(self._fd, record[n:])
         self.records_written += 1
         self.bytes_written += len(record)
+        if self.sync_interval_s is not None and time.monotonic() - self._last_sync >= self.sync_interval_s:
+            self.flush()
+
+    def write_records(self, records) -> None:
+        """Write several records ``(frame, link_id, t_usec)`` with one ``os.write``: the same bytes
+        as :meth:`write` for each in turn, one system call instead of one per record (the
+        orchestrator writes a period's frames this way). The batch reaches the file whole, or
+        (full disk, signal) up to some byte that the loop then finishes, as :meth:`write` does."""
+        if self._fd is None:
+            raise ValueError(f"tlog {self.path} is closed")
+        pack = _HEADER.pack
+        parts = []
+        for frame, link_id, t_usec in records:
+            if not 0 <= link_id <= 3:
+                raise ValueError(f"link_id: expected 0..3, got {link_id!r}")
+            parts.append(pack((int(t_usec) & ~3) | link_id))
+            parts.append(frame)
+        if not parts:
+            return
+        data = b"".join(parts)
+        n = os.write(self._fd, data)
+        while n < len(data):
+            n += os.write(self._fd, data[n:])
+        self.records_written += len(parts) // 2
+        self.bytes_written += len(data)
         if self.sync_interval_s is not None and time.monotonic() - self._last_sync >= self.sync_interval_s:
             self.flush()
 

@@ -69,6 +69,14 @@ PLANT_SYSTEM_ID = 1
 PLANT_COMPONENT_ID = 1
 #: Optional FMU outputs read when present (our FMU has them).
 OPTIONAL_OUTPUTS = ("constraint_residual_norm", "energy_J", "rotor_saturated")
+#: Phases of a lockstep period whose wall time the orchestrator accounts (RunResult.phase_s):
+#: encode the state, send it (pack, sendto, tlog hook), write the tlog records (and the per-period
+#: housekeeping), wait for the command (the controller's turnaround and the wake-up), decode
+#: (parse the datagrams, handle the messages), send the extras (pose, heartbeat), record the row
+#: and map the inputs, step the FMU.
+PHASES = ("encode", "send", "tlog", "wait", "decode", "extras", "record", "fmu")
+#: Signals held while the plant FMU steps (PlantFmu.step; POSIX only).
+_HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM}) if hasattr(signal, "pthread_sigmask") else None
 _LISTEN_RE = re.compile(r"listening on udp:([0-9.]+):(\d+)")
 _STATUS_RE = re.compile(r"^mrs controller: status (\{.*\})\s*$", re.M)
 
@@ -195,9 +203,10 @@ def bind_fmu(model_description: Any, fmu: str, variables: Optional[dict] = None,
 class PlantFmu:
     """A plant FMU hosted by fmpy's ``FMU2Slave``, driven by value references from a binding.
 
-    ``step(t, dt, z)`` sets the 16 inputs (contract.INPUTS order), does one step and reads the 38
-    state outputs and the optional extras; False on fmi2Discard (``messages`` says why). ``close``
-    terminates, frees and deletes the extracted folder (idempotent).
+    ``step(t, dt, z)`` sets the 16 inputs (contract.INPUTS order; a list is cheapest), does one
+    step and reads the 38 state outputs and the optional extras; False on fmi2Discard
+    (``messages`` says why). ``close`` terminates, frees and deletes the extracted folder
+    (idempotent).
     """
 
     def __init__(self, path: Path, md: Any, binding: FmuBinding, parameter_values: dict,
@@ -221,6 +230,8 @@ class PlantFmu:
             real_out = list(binding.states) + [binding.extras[n] for n in ("constraint_residual_norm", "energy_J")
                                                if n in binding.extras]
             self._extra_names = [n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras]
+            self._extra_index = tuple(contract.N_X + self._extra_names.index(n) if n in self._extra_names else None
+                                      for n in ("constraint_residual_norm", "energy_J"))
             self._out_vr = (vr * len(real_out))(*[v.valueReference for v in real_out])
             self._out_val = (ctypes.c_double * len(real_out))()
             self._out = np.ctypeslib.as_array(self._out_val)
@@ -293,16 +304,25 @@ class PlantFmu:
     def step(self, t: float, dt: float, z: np.ndarray) -> bool:
         comp = self._fmu.component
         self._in_val[:] = z
-        st = self._c_set_real(comp, self._in_vr, 16, self._in_val)
-        if st <= 1:
-            st = self._c_do_step(comp, t, dt, 1)
-        if st == 2:      # fmi2Discard: the FMU logged why, its state stays at t
-            return False
-        if st > 1:
-            raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
-                                 f"{self.last_message() or 'no message from the FMU'}")
-        self._read()
-        return True
+        # SIGINT/SIGTERM are held while the FMU runs: the slave is Python (pythonfmu), so a
+        # KeyboardInterrupt raised by the handler inside it would come back as fmi2Fatal and end the
+        # run with exit 1 instead of a clean interrupt (130). Held, it is delivered when the step
+        # has returned, a fraction of a millisecond later.
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) if _HELD_SIGNALS else None
+        try:
+            st = self._c_set_real(comp, self._in_vr, 16, self._in_val)
+            if st <= 1:
+                st = self._c_do_step(comp, t, dt, 1)
+            if st == 2:      # fmi2Discard: the FMU logged why, its state stays at t
+                return False
+            if st > 1:
+                raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
+                                     f"{self.last_message() or 'no message from the FMU'}")
+            self._read()
+            return True
+        finally:
+            if held is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
     @property
     def state(self) -> np.ndarray:
@@ -315,6 +335,14 @@ class PlantFmu:
         if name in self._extra_names:
             return float(self._out[contract.N_X + self._extra_names.index(name)])
         return math.nan
+
+    def extras(self) -> tuple:
+        """``(constraint_residual_norm, energy_J, rotor_saturated)`` after the last step (NaN where
+        the FMU lacks one): :meth:`extra` of each, in one call."""
+        out = self._out_val
+        i_res, i_en = self._extra_index
+        return (math.nan if i_res is None else out[i_res], math.nan if i_en is None else out[i_en],
+                float(self._sat_val[0]) if self._sat_vr is not None else math.nan)
 
     def close(self) -> None:
         release_fmu(self)
@@ -466,6 +494,9 @@ class RunResult:
     timesync_rtt_us: Optional[float] = None
     fmu_path: str = ""
     controller_address: str = ""
+    #: lockstep: wall seconds per phase (PHASES, plus "other": the rest of the loop), summed over
+    #: the stepping loop; not written to the outputs (benchmarks/hil_speed.py prints it per step)
+    phase_s: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -479,9 +510,14 @@ class OrchestratorOptions:
     realtime_guard_s: realtime: the command deadline is this long before the next period (time for
     the FMU step). on_step(k, orchestrator): called at the start of each period (tests, faults).
     progress(k, n): called every 50 periods. controller_args: extra ``serve`` arguments.
+    controller_spin_s: the spawned service's busy-poll after each reply (``serve --spin-us``; an
+    attached service keeps its own). 0 by default: on this 2-vCPU machine shared with other work,
+    a spinning controller competes for the CPU the lockstep loop needs (80 us law, loaded: 1.2-1.7
+    ms per step spinning 1 ms, 0.9-1.0 ms not spinning; quiet: 0.65-0.70 ms either way; docs/hil.md).
     """
 
     spin_s: float = 0.0
+    controller_spin_s: float = 0.0
     startup_timeout_s: float = 30.0
     handshake_timeout_s: float = 10.0
     failsafe_tail_s: float = 1.0
@@ -527,6 +563,9 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
+        from controller_service.closed_loop import plant_inputs
+
+        self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
 
     # ------------------------------------------------------------------ preparation
     def _parameter_values(self) -> dict:
@@ -606,6 +645,7 @@ class Orchestrator:
                     self._loop_lockstep()
             finally:
                 res.wall_s = time.monotonic() - t0
+                res.phase_s = self._phase_totals(res.wall_s)
         except RunError as exc:
             res.exit_code = exc.exit_code
             res.reason = str(exc)
@@ -657,7 +697,7 @@ class Orchestrator:
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
-                "--params", str(pfile)]
+                "--params", str(pfile), "--spin-us", f"{self.opts.controller_spin_s * 1e6:g}"]
         if self.scn.controller.signing_key:
             argv += ["--signing-key", str(self.scn.controller.signing_key)]
         argv += list(self.opts.controller_args)
@@ -732,12 +772,10 @@ class Orchestrator:
                 self.result.warnings.append(f"attached controller: {spec.id} = {got:g}, the scenario says {want:g}")
 
     def _flush_tlog(self) -> None:
-        """Write the frames sent and received since the last flush (one os.write per record)."""
+        """Write the frames sent and received since the last flush (one os.write for all of them)."""
         pending = self._tlog_pending
         if pending and self._tlog is not None:
-            w = self._tlog.write
-            for frame, lid, t in pending:
-                w(frame, lid, t)
+            self._tlog.write_records(pending)
         pending.clear()
 
     # ------------------------------------------------------------------ messages
@@ -845,14 +883,14 @@ class Orchestrator:
 
     def _apply(self, k: int, x: np.ndarray, failsafe: bool) -> None:
         """Record row k, map the command onto the FMU inputs, step the FMU by one period."""
-        from controller_service.closed_loop import plant_inputs
-
+        t_in = time.perf_counter()
         rec = self.result.record
         t = k * self.h
         w = self.disturbance.at(t, k)
         u = self._u
-        act, dist = plant_inputs(self.variant, u, w)
-        z = np.concatenate([act, dist])
+        act, dist = self._plant_inputs(self.variant, u, w)
+        z = np.concatenate((act, dist))
+        zl = z.tolist()
         rec.t[k] = t
         rec.x[k] = x
         rec.u[k] = u
@@ -863,7 +901,9 @@ class Orchestrator:
         rec.w[k] = w
         rec.failsafe[k] = failsafe
         rec.m = k + 1
-        if not np.all(np.isfinite(z)):
+        # a sum of floats is finite only if every term is (NaN and inf propagate): a cheap screen,
+        # the exact check only when it fails (an overflowing sum of finite inputs passes it)
+        if not math.isfinite(sum(zl)) and not np.isfinite(z).all():
             names = contract.ACTUATOR_NAMES + contract.DISTURBANCE_NAMES
             i = int(np.flatnonzero(~np.isfinite(z))[0])
             from_w = not np.isfinite(w).all() and (i >= 7 and not np.isfinite(w[i - 7]))
@@ -871,12 +911,26 @@ class Orchestrator:
                 "the failsafe command" if failsafe else f"the controller's command of step {self._cmd_step}")
             raise PlantInputError(f"non-finite plant input {names[i]} = {z[i]} at t = {t:.4f} s (step {k}), "
                                   f"from {source}; run stopped")
-        if not self.fmu.step(t, self.h, z):
+        tf = time.perf_counter()
+        ok = self.fmu.step(t, self.h, zl)
+        t_out = time.perf_counter()
+        ph = self._phase
+        ph["fmu"] += t_out - tf
+        ph["record"] += tf - t_in
+        if not ok:
             raise PlantStepError(f"plant FMU discarded the step at t = {t:.4f} s (step {k}): "
                                  f"{self.fmu.last_message() or 'no message'}; run stopped")
-        rec.residual[k] = self.fmu.extra("constraint_residual_norm")
-        rec.energy[k] = self.fmu.extra("energy_J")
-        rec.rotor_saturated[k] = self.fmu.extra("rotor_saturated")
+        rec.residual[k], rec.energy[k], rec.rotor_saturated[k] = self.fmu.extras()
+        ph["record"] += time.perf_counter() - t_out
+
+    def _phase_totals(self, wall_s: float) -> dict:
+        """The phase accounting of the loop: PHASES and "other" (loop wall time not in a phase)."""
+        ph = getattr(self, "_phase", None)
+        if not ph or self.mode != "lockstep":
+            return {}
+        out = {name: ph[name] for name in PHASES}
+        out["other"] = wall_s - sum(out.values())
+        return out
 
     def _init_loop(self) -> None:
         self._sent: dict = {}
@@ -894,6 +948,8 @@ class Orchestrator:
         self._delivered_this_period = False
         self._sent_now: list = []
         self._hb_every = max(1, int(round(self.scn.controller.rate_hz)))
+        # wall time per phase of the lockstep loop (seconds, summed over the run; _phase_totals)
+        self._phase = dict.fromkeys(PHASES, 0.0)
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
         """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""
@@ -968,14 +1024,19 @@ class Orchestrator:
         rec = self.result.record
         replied = self._replied
         slice_s = 0.05 if self.controller is not None else timeout
+        pc = time.perf_counter
+        ph = self._phase
         for k in range(n):
             self._k = k
             if on_step is not None:
                 on_step(k, self)
+            t0 = pc()
             x = self.fmu.state.copy()
             # -- critical path: the state of step k out
             self._sent_now.clear()
             msgs = codec.encode_state(k * h, k, x)
+            t1 = pc()
+            ph["encode"] += t1 - t0
             plan = faults.plan(k, "outgoing") if faults else None
             now = time.monotonic()
             if plan is None:
@@ -995,6 +1056,8 @@ class Orchestrator:
                 if copies > 1:
                     c["duplicated_outgoing"] += copies - 1
                 self._transmit(kk, mm, copies, time.monotonic())
+            t2 = pc()
+            ph["send"] += t2 - t1
             # -- while the controller computes: everything that is not on the critical path
             self._flush_tlog()
             if k % 64 == 0:
@@ -1004,6 +1067,10 @@ class Orchestrator:
             if progress is not None and k % 50 == 0:
                 progress(k, n)
             # -- wait for the replies to every state sent in this period
+            t3 = pc()
+            ph["tlog"] += t3 - t2
+            parse0 = link.parse_time_s
+            handle = 0.0
             awaiting = [s for s in self._sent_now if s not in replied]
             if awaiting:
                 deadline = time.monotonic() + timeout
@@ -1019,21 +1086,28 @@ class Orchestrator:
                         if self._controller_gone():
                             break
                         continue
+                    tm = pc()
                     self._on_message(msg, time.monotonic())
+                    handle += pc() - tm
                 for s in awaiting:
                     if s not in replied:
                         c["timeouts"] += 1
                         c["deadline_misses"] += 1
                         rec.late[s] = True
+            t4 = pc()
+            dec = link.parse_time_s - parse0 + handle
+            ph["decode"] += dec
+            ph["wait"] += t4 - t3 - dec
             # the controller has answered and is idle: pose / heartbeat now cost it nothing
             self._send_extras(k, x)
+            ph["extras"] += pc() - t4
             self._delivered_this_period = False
             self._deliver_due(k)
             why = self._check_silence(k)
             if why:
                 self._enter_failsafe(k, why)
                 self._run_tail(k, realtime=False, t0=0.0)
-            self._apply(k, x, failsafe=False)
+            self._apply(k, x, failsafe=False)   # accounts its own "record" and "fmu" time
         self._finish(n)
 
     def _finish(self, n: int) -> None:

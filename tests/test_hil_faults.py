@@ -140,6 +140,8 @@ def on_step(k, orch):
         state["orch"] = orch
         state["thread"] = threading.Thread(target=blast, args=(orch.link.peer, orch.link.address))
         state["thread"].start()
+    if k == 300:   # the flood must end inside the run (400 steps can take less than the flood's ~0.5 s)
+        state["thread"].join(60)
 
 o = run_scenario({scenario!r}, {out!r}, duration_s=2.0, overrides={{"plant.fmu": {fmu!r}, "output.plots": False,
                  "timing.timeout_s": 2.0}}, options=OrchestratorOptions(on_step=on_step))
@@ -184,6 +186,7 @@ def test_signing_rejects_unsigned_and_wrong_key_frames(tmp_path, fmu, clean):
     link.write_signing_key(wrong)
     svc = Service("--signing-key", str(key), log=tmp_path / "controller.log")
     sent = {"unsigned": 0, "wrong": 0}
+    out = tmp_path / "signed"
 
     def intruders():
         plain = link.MavlinkLink(link.LinkOptions(peer=svc.address, system_id=1, component_id=1))
@@ -192,20 +195,24 @@ def test_signing_rejects_unsigned_and_wrong_key_frames(tmp_path, fmu, clean):
         disarm = mod.MAVLink_command_long_message(1, 191, 400, 0, 0, 0, 0, 0, 0, 0, 0)
         x = np.array(contract.X0_DEFAULT)
         try:
-            time.sleep(0.8)
+            # while the run steps (its tlog has grown past the handshake; the 400 steps take well
+            # under a second on a fast HIL path, so no fixed start delay), and all before it ends
+            tlog = out / "telemetry.tlog"
+            deadline = time.monotonic() + 30
+            while not (tlog.exists() and tlog.stat().st_size > 20_000) and time.monotonic() < deadline:
+                time.sleep(0.002)
             for i in range(100):
                 for lk, name in ((plain, "unsigned"), (forger, "wrong")):
                     msg = disarm if i % 2 else codec.encode_state(0.0, 0, x)[0]
                     lk.send(msg)
                     sent[name] += 1
-                time.sleep(0.005)
+                time.sleep(0.0005)
         finally:
             plain.close()
             forger.close()
 
     th = threading.Thread(target=intruders)
     th.start()
-    out = tmp_path / "signed"
     try:
         p = mrs_run(SCENARIO, out, "output.plots=false", "timing.timeout_s=2.0", f"controller.address={svc.url}",
                     f"controller.signing_key={key}", duration=2.0, fmu=fmu)

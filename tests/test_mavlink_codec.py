@@ -343,3 +343,81 @@ def test_element_names_use_the_contract():
     assert codec.element_names("PLANT_STATE_A", "q", 15) == contract.STATE_NAMES[:15]
     assert codec.element_names("ACTUATOR_COMMAND", "u", 7) == contract.ACTUATOR_NAMES
     assert codec.element_names("ATTITUDE_QUATERNION", "repr_offset_q", 4)[0] == "repr_offset_q_0"
+
+
+# --- fast message objects (MessageFormat) -----------------------------------------------------------
+def random_fields(cls, rng, zeros=False):
+    """Constructor arguments for ``cls`` (fieldnames order): specials, zeros, random values."""
+    specials = [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 1e-40, 3.4e38]
+
+    def value(ftype):
+        if zeros:
+            return 0.0 if ftype in ("double", "float") else 0
+        if ftype in ("double", "float"):
+            return specials[rng.integers(len(specials))] if rng.random() < 0.3 else float(rng.normal() * 100)
+        bits_ = {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32, "uint8_t_mavlink_version": 8}[ftype]
+        return int(rng.integers(0, 2 ** bits_))
+
+    out = []
+    types = dict(zip(cls.fieldnames, cls.fieldtypes))
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    for name in cls.fieldnames:
+        n = lengths[name]
+        out.append([value(types[name]) for _ in range(n)] if n else value(types[name]))
+    return out
+
+
+def message_state(m):
+    """Every attribute of a message object, the header's too (NaN-safe through repr)."""
+    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
+    d["_header"] = repr(sorted(vars(m._header).items()))
+    return d
+
+
+@pytest.mark.parametrize("name", codec.FAST_MESSAGE_NAMES)
+def test_message_formats_build_what_pymavlink_builds(mod, name):
+    fmt = codec.message_formats()[name]
+    rng = np.random.default_rng(7)
+    for trial in range(100):
+        args = random_fields(fmt.cls, rng, zeros=trial < 3)
+        a, b = fmt.cls(*args), fmt.new(*args)
+        assert message_state(a) == message_state(b)
+        assert type(a) is type(b) and b.get_type() == name and b.get_msgId() == fmt.msg_id
+        # the payload pymavlink packs (it keeps it, zero-truncated, in _payload)
+        tx = mod.MAVLink(None, srcSystem=1, srcComponent=1)
+        frame = a.pack(tx)
+        stripped = fmt.payload(b).rstrip(b"\x00") or fmt.payload(b)[:1]
+        assert bytes(a._payload) == stripped
+        # the object decode() returns for that frame, from the unpacked payload
+        ref = mod.MAVLink(None).decode(bytearray(frame))
+        payload = frame[10:-2] + bytes(fmt.size - (len(frame) - 12))
+        got = fmt.build(fmt.unpacker.unpack(payload[:fmt.size]), ref._header, bytearray(frame), ref._crc, False, None)
+        assert message_state(got) == message_state(ref)
+
+
+def test_message_formats_refuse_char_fields(mod):
+    with pytest.raises(ValueError, match="char"):
+        codec.MessageFormat(mod.MAVLink_statustext_message, mod.MAVLink_header)
+
+
+def test_fast_encoders_equal_the_plain_pymavlink_objects(mod):
+    """encode_* build their messages through MessageFormat: the same objects as the constructors."""
+    rng = np.random.default_rng(11)
+    x = special_state(rng)
+    a, b = codec.encode_state(0.25, 50, x)
+    xl = x.tolist()
+    assert message_state(a) == message_state(mod.MAVLink_plant_state_a_message(0.25, 50, xl[0:15], xl[15:30]))
+    assert message_state(b) == message_state(mod.MAVLink_plant_state_b_message(0.25, 50, xl[30:38]))
+    u = rng.normal(size=7)
+    c = codec.encode_command(0.25, 50, u, status=64, cycle_time_us=1e39)
+    ref = mod.MAVLink_actuator_command_message(0.25, 50, u.tolist(), 64, codec._f32(1e39))
+    assert message_state(c) == message_state(ref) and c.cycle_time_us == math.inf
+    for vals in (rng.normal(size=15) * 1e3, np.array([1e39, -1e300, np.nan, 0.0, -0.0, 3.4028235e38, 1e-46] + [1.0] * 8)):
+        assert codec._f32_list(vals.tolist()) == pytest.approx(codec._f32(vals), nan_ok=True)
+        np.testing.assert_array_equal(bits(codec._f32_list(vals.tolist())), bits(codec._f32(vals)))
+    pose = codec.encode_pose(1.0, x)
+    ned = codec.uav_pose_ned(x)
+    q, w, p, v = (codec._f32(a_) for a_ in (ned.q_ned_frd, ned.omega_frd, ned.position_ned, ned.velocity_ned))
+    assert message_state(pose[0]) == message_state(
+        mod.MAVLink_attitude_quaternion_message(1000, *q, *w, [0.0] * 4))
+    assert message_state(pose[1]) == message_state(mod.MAVLink_local_position_ned_message(1000, *p, *v))

@@ -1,6 +1,7 @@
 """The UDP endpoint on a real loopback socket: garbage, timeouts, peers, signing."""
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -207,13 +208,23 @@ def test_a_parser_exception_is_contained(pair, monkeypatch):
     def boom(buf):
         raise RuntimeError("parser bug")
 
+    # pymavlink's parser (a message outside the fast set) and the link's fast path (a command)
     monkeypatch.setattr(rx.mav, "decode", boom)
+    monkeypatch.setattr(rx, "_parse_fast", boom)
+    tx.send(mod_command_long())
+    assert rx.recv(0.2) is None
     tx.send(command(1))
     assert rx.recv(0.2) is None
-    assert rx.counters.parse_exceptions == 1
+    assert rx.counters.parse_exceptions == 2
     monkeypatch.undo()
     tx.send(command(2))
     assert codec.decode_command(rx.recv(1.0)).step == 2
+    tx.send(mod_command_long())
+    assert rx.recv(1.0).get_type() == "COMMAND_LONG"
+
+
+def mod_command_long():
+    return mavlink_dialect.load().MAVLink_command_long_message(1, 191, 31011, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
 # --- signing -------------------------------------------------------------------------------------
@@ -303,3 +314,107 @@ def test_mavlink1_frames_are_unsigned_when_signing(tmp_path, mod):
     assert rx.recv(0.1) is None and rx.counters.unsigned == 1
     rx.close()
     tx.close()
+
+
+# --- fast paths: the same bytes, messages and counters as pymavlink's generic code -----------------
+def _random_fields(cls, rng, zeros=False):
+    """Constructor arguments for ``cls`` (as tests/test_mavlink_codec.py random_fields)."""
+    specials = [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 1e-40, 3.4e38]
+
+    def value(ftype):
+        if zeros:
+            return 0.0 if ftype in ("double", "float") else 0
+        if ftype in ("double", "float"):
+            return specials[rng.integers(len(specials))] if rng.random() < 0.3 else float(rng.normal() * 100)
+        return int(rng.integers(0, 2 ** {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32}[ftype]))
+
+    types = dict(zip(cls.fieldnames, cls.fieldtypes))
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    return [[value(types[n]) for _ in range(lengths[n])] if lengths[n] else value(types[n]) for n in cls.fieldnames]
+
+
+def _fast_messages(mod, rng):
+    """Messages of every fast type with random, special and all-zero field values."""
+    return [fmt.cls(*_random_fields(fmt.cls, rng, zeros=trial == 0))
+            for fmt in codec.message_formats().values() for trial in range(20)]
+
+
+def _state(m):
+    """Every attribute of a message object, the header's too (NaN-safe through repr)."""
+    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
+    d["_header"] = repr(sorted(vars(m._header).items()))
+    return d
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_fast_framing_matches_pymavlink(mod, signed):
+    key = bytes(range(32))
+    opts = link.LinkOptions(system_id=7, component_id=191, signing_key=key if signed else None, signing_link_id=1)
+    fast = link.MavlinkLink(opts)
+    twin = link.MavlinkLink(opts)
+    twin._fast = False            # pymavlink's own pack()
+    rng = np.random.default_rng(5)
+    msgs = _fast_messages(mod, rng)
+    assert fast._fast and all(type(m) in fast._fast_tx for m in msgs)
+    for m in msgs:
+        m2 = type(m).__new__(type(m))
+        m2.__dict__.update(vars(m))
+        # in the future, so that pack() keeps it (it moves an older one to now)
+        twin.mav.signing.timestamp = fast.mav.signing.timestamp = link.signing_timestamp_now() + 10**9
+        assert fast.pack(m) == twin.pack(m2), m.get_type()
+        assert _state(m) == _state(m2)             # _header, _payload, _msgbuf, _crc as pymavlink leaves them
+        assert fast.mav.seq == twin.mav.seq and fast.mav.signing.timestamp == twin.mav.signing.timestamp
+    fast.close()
+    twin.close()
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_fast_parsing_matches_pymavlink(mod, signed):
+    """Datagrams of fast-type frames (one or several, clean or damaged, signed or not, from
+    accepted and foreign systems, replayed) give the same messages and counters on both paths."""
+    key = bytes(range(32))
+    rng = np.random.default_rng(9)
+
+    def sender(sysid, k=key if signed else None):
+        return link.MavlinkLink(link.LinkOptions(system_id=sysid, signing_key=k, signing_link_id=1))
+
+    senders = [sender(1), sender(2), sender(1, k=None), sender(1, k=bytes(32))]
+    msgs = _fast_messages(mod, rng)
+    datagrams = []
+    for i, m in enumerate(msgs):
+        s = senders[0] if i % 5 else senders[rng.integers(len(senders))]
+        group = [m] + ([msgs[(i * 7) % len(msgs)]] if i % 3 == 0 else [])
+        data = b"".join(s.pack(g) for g in group)
+        datagrams.append(data)
+        if i % 11 == 0:
+            datagrams.append(data)                                   # replayed / duplicated
+        if i % 13 == 0:
+            datagrams.append(data[:-1])                              # truncated
+            bad = bytearray(data)
+            bad[len(bad) // 2] ^= 0x40
+            datagrams.append(bytes(bad))                             # corrupted (CRC)
+    opts = link.LinkOptions(system_id=9, accept_systems=frozenset({1}), signing_key=key if signed else None)
+    fast, generic = link.MavlinkLink(opts), link.MavlinkLink(opts)
+    generic._fast = False
+    generic.mav.signing.timestamp = fast.mav.signing.timestamp
+    seen = {"fast": [], "generic": []}
+    fast.add_hook(lambda d, f, m: seen["fast"].append((d, bytes(f), m.get_type())))
+    generic.add_hook(lambda d, f, m: seen["generic"].append((d, bytes(f), m.get_type())))
+    for d in datagrams:
+        for lk in (fast, generic):
+            lk._handle_datagram(d, ("127.0.0.1", 1234))
+        a, b = list(fast._queue), list(generic._queue)
+        assert [_state(m) for m in a] == [_state(m) for m in b]
+        fast._queue.clear()
+        generic._queue.clear()
+    assert fast.counters.as_dict() == generic.counters.as_dict()
+    assert fast.counters.frames_received > 50 and fast.counters.bad_crc > 0
+    if signed:
+        assert fast.counters.unsigned > 0 and fast.counters.bad_signature > 0 and fast.counters.replayed > 0
+    assert seen["fast"] == seen["generic"]
+    for attr in ("total_packets_received", "total_bytes_received", "total_receive_errors"):
+        assert getattr(fast.mav, attr) == getattr(generic.mav, attr), attr
+    for attr in ("sig_count", "goodsig_count", "badsig_count", "stream_timestamps", "timestamp"):
+        assert getattr(fast.mav.signing, attr) == getattr(generic.mav.signing, attr), attr
+    for lk in senders + [fast, generic]:
+        lk.close()

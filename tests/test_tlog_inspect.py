@@ -54,6 +54,30 @@ def test_records_round_trip_with_link_ids(tmp_path, mod):
     assert tlog.link_direction_id(1, "rx") == 3 and tlog.link_direction_id(0, "tx") == 0
 
 
+def test_batched_records_are_the_same_bytes(tmp_path, mod):
+    """write_records (one os.write per batch, the orchestrator's per-period flush) == write per record."""
+    mav = mod.MAVLink(None, 1, 1)
+    frames = []
+    for k in range(6):
+        for m in codec.encode_state(k * 0.005, k, np.full(contract.N_X, float(k))):
+            frames.append(m.pack(mav))
+            mav.seq = (mav.seq + 1) & 0xFF
+    records = [(f, i % 4, T0 + 1000 * i + 3) for i, f in enumerate(frames)]
+    one, batched = tmp_path / "one.tlog", tmp_path / "batched.tlog"
+    with tlog.TlogWriter(one) as w:
+        for r in records:
+            w.write(*r)
+    with tlog.TlogWriter(batched) as w:
+        w.write_records(records[:5])
+        assert batched.stat().st_size == w.bytes_written and w.records_written == 5
+        w.write_records([])
+        w.write_records(records[5:])
+        assert (w.records_written, w.bytes_written) == (len(records), one.stat().st_size)
+        with pytest.raises(ValueError, match="link_id"):
+            w.write_records([(frames[0], 4, T0)])
+    assert batched.read_bytes() == one.read_bytes()
+
+
 def test_reader_rejects_non_tlogs_and_truncation(tmp_path, mod):
     good = tmp_path / "g.tlog"
     with tlog.TlogWriter(good) as w:
