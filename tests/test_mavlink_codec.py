@@ -12,6 +12,8 @@ import pytest
 
 from interfaces import codec, contract, mavlink_dialect
 
+from mavlink_helpers import random_fields
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -346,27 +348,6 @@ def test_element_names_use_the_contract():
 
 
 # --- fast message objects (MessageFormat) -----------------------------------------------------------
-def random_fields(cls, rng, zeros=False):
-    """Constructor arguments for ``cls`` (fieldnames order): specials, zeros, random values."""
-    specials = [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 1e-40, 3.4e38]
-
-    def value(ftype):
-        if zeros:
-            return 0.0 if ftype in ("double", "float") else 0
-        if ftype in ("double", "float"):
-            return specials[rng.integers(len(specials))] if rng.random() < 0.3 else float(rng.normal() * 100)
-        bits_ = {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32, "uint8_t_mavlink_version": 8}[ftype]
-        return int(rng.integers(0, 2 ** bits_))
-
-    out = []
-    types = dict(zip(cls.fieldnames, cls.fieldtypes))
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
-    for name in cls.fieldnames:
-        n = lengths[name]
-        out.append([value(types[name]) for _ in range(n)] if n else value(types[name]))
-    return out
-
-
 def message_state(m):
     """Every attribute of a message object, the header's too (NaN-safe through repr)."""
     d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}

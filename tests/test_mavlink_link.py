@@ -1,7 +1,6 @@
 """The UDP endpoint on a real loopback socket: garbage, timeouts, peers, signing."""
 from __future__ import annotations
 
-import math
 import os
 import time
 
@@ -9,6 +8,8 @@ import numpy as np
 import pytest
 
 from interfaces import codec, contract, link, mavlink_dialect
+
+from mavlink_helpers import random_fields
 
 
 @pytest.fixture(scope="module")
@@ -317,25 +318,9 @@ def test_mavlink1_frames_are_unsigned_when_signing(tmp_path, mod):
 
 
 # --- fast paths: the same bytes, messages and counters as pymavlink's generic code -----------------
-def _random_fields(cls, rng, zeros=False):
-    """Constructor arguments for ``cls`` (as tests/test_mavlink_codec.py random_fields)."""
-    specials = [0.0, -0.0, math.inf, -math.inf, math.nan, 5e-324, 1e-40, 3.4e38]
-
-    def value(ftype):
-        if zeros:
-            return 0.0 if ftype in ("double", "float") else 0
-        if ftype in ("double", "float"):
-            return specials[rng.integers(len(specials))] if rng.random() < 0.3 else float(rng.normal() * 100)
-        return int(rng.integers(0, 2 ** {"uint8_t": 8, "uint16_t": 16, "uint32_t": 32}[ftype]))
-
-    types = dict(zip(cls.fieldnames, cls.fieldtypes))
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
-    return [[value(types[n]) for _ in range(lengths[n])] if lengths[n] else value(types[n]) for n in cls.fieldnames]
-
-
 def _fast_messages(mod, rng):
     """Messages of every fast type with random, special and all-zero field values."""
-    return [fmt.cls(*_random_fields(fmt.cls, rng, zeros=trial == 0))
+    return [fmt.cls(*random_fields(fmt.cls, rng, zeros=trial == 0))
             for fmt in codec.message_formats().values() for trial in range(20)]
 
 

@@ -31,13 +31,19 @@ def env_for_subprocess():
 
 
 # --- writer / reader ---------------------------------------------------------------------------
-def test_records_round_trip_with_link_ids(tmp_path, mod):
+def _state_frames(mod, n):
+    """The PLANT_STATE_A/B frames of n steps (state k filled with k), consecutive sequence numbers."""
     mav = mod.MAVLink(None, 1, 1)
     frames = []
-    for k in range(10):
+    for k in range(n):
         for m in codec.encode_state(k * 0.005, k, np.full(contract.N_X, float(k))):
             frames.append(m.pack(mav))
             mav.seq = (mav.seq + 1) & 0xFF
+    return frames
+
+
+def test_records_round_trip_with_link_ids(tmp_path, mod):
+    frames = _state_frames(mod, 10)
     path = tmp_path / "a.tlog"
     with tlog.TlogWriter(path) as w:
         for i, f in enumerate(frames):
@@ -56,12 +62,7 @@ def test_records_round_trip_with_link_ids(tmp_path, mod):
 
 def test_batched_records_are_the_same_bytes(tmp_path, mod):
     """write_records (one os.write per batch, the orchestrator's per-period flush) == write per record."""
-    mav = mod.MAVLink(None, 1, 1)
-    frames = []
-    for k in range(6):
-        for m in codec.encode_state(k * 0.005, k, np.full(contract.N_X, float(k))):
-            frames.append(m.pack(mav))
-            mav.seq = (mav.seq + 1) & 0xFF
+    frames = _state_frames(mod, 6)
     records = [(f, i % 4, T0 + 1000 * i + 3) for i, f in enumerate(frames)]
     one, batched = tmp_path / "one.tlog", tmp_path / "batched.tlog"
     with tlog.TlogWriter(one) as w:
