@@ -12,6 +12,7 @@ in :class:`ControllerState`; no sockets, no clocks.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
@@ -24,7 +25,8 @@ from dynamics.quaternion import qconj, qmul, skew, to_matrix
 from interfaces.contract import N_Q
 
 from . import _native
-from .rd2 import LoopGains, LoopModel, DesignError, loop_law, project_box, solve_s_W, constrained_inverse
+from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
+                  constrained_inverse)
 from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
                         body_rate_and_accel, limit_tilt, yaw_of)
 
@@ -39,6 +41,9 @@ FLAG_BOUND_EXCEEDED = 1 << 2
 FLAG_FROZEN = 1 << 3
 FLAG_TILT_LIMITED = 1 << 4
 FLAG_G_SCALED = 1 << 5
+
+#: spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= 1 for the loop's own gains (a design error beyond)
+HARD_SAMPLING_BOUND = 1.0
 
 
 @dataclass(frozen=True)
@@ -276,7 +281,21 @@ class AerialManipulatorLaw:
         MinvPhi, _ = constrained_inverse(np.linalg.inv(M), J)
         out = []
         for Jh, g in self._design_outputs():
-            out.append(solve_s_W(lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s), g, cw, self.h, self.p.sampling_bound))
+            A_h_W = lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s)
+            try:
+                out.append(solve_s_W(A_h_W, g, cw, self.h, self.p.sampling_bound))
+            except DesignError:
+                # the loop's own gains (and W's force blocks) already use the budget of the robust
+                # term: no torque blocks (s_W = 0; the run-time bound then removes G G^T). Gains
+                # beyond the hard rule h g <= 1 of spec 3.0 stay a design error.
+                hg0 = sampling_bound(A_h_W(0.0), g, cw, self.h)
+                if hg0 > HARD_SAMPLING_BOUND:
+                    raise DesignError(f"the sampling bound h c1 lambda_max = {hg0:.3g} exceeds {HARD_SAMPLING_BOUND} "
+                                      "(spec 3.0 rule 1) even without the robust term: lower C_R, K or c1, "
+                                      "or raise the control rate") from None
+                warnings.warn(f"h c1 lambda_max = {hg0:.3g} exceeds sampling_bound = {self.p.sampling_bound} without "
+                              "the robust term: s_W = 0 (no robust term)", stacklevel=3)
+                out.append(0.0)
         return min(out)
 
     def _design_outputs(self):

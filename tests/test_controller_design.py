@@ -4,6 +4,7 @@ import pytest
 
 from controller_service import rd2
 from controller_service.aerial import AerialManipulatorLaw, ControllerParams, desaturate
+from controller_service.rd2 import DesignError
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 from dynamics.quaternion import exp
@@ -118,3 +119,19 @@ def test_desaturation_keeps_torques_when_feasible():
     assert n == 1 and np.all((v >= 0) & (v <= 40))
     d = lambda a: a - a.mean()
     np.testing.assert_allclose(d(v), d(u))
+
+
+def test_gains_beyond_the_sampling_budget_leave_no_robust_term():
+    """The sampling bound (0.5) is the budget of the robust term: when the loop's own gains already
+    exceed it (C_R x2 of the Fig 6 sweep: h g = 0.573), s_W = 0 with a warning; beyond the hard
+    rule h g <= 1 of spec 3.0 the design is refused, naming the bound."""
+    import warnings
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        law = AerialManipulatorLaw(ControllerParams(C_R_scale=2.0))
+    assert law.s_W == 0.0 and any("s_W = 0" in str(x.message) for x in w)
+    x = law.asm.initial_state()
+    _, _, tel = law.step(0.0, x, law.initial_state())
+    assert 0.5 < tel.hg <= 1.0                       # the base gain alone; G G^T removed at run time
+    with pytest.raises(DesignError, match="sampling bound"):
+        AerialManipulatorLaw(ControllerParams(C_R_scale=8.0))
