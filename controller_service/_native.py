@@ -9,8 +9,6 @@ runs in Python.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -44,10 +42,7 @@ class ConfigStruct(ctypes.Structure):
 
 
 def library_name() -> str:
-    h = hashlib.sha256(_SRC.read_bytes())
-    h.update(" ".join(_dyn.CFLAGS).encode())
-    h.update(sys.platform.encode())
-    return f"_rd2_{h.hexdigest()[:16]}.so"
+    return f"_rd2_{_dyn.source_hash(_SRC)}.so"
 
 
 _LIB = None
@@ -148,7 +143,7 @@ class NativeLaw:
                       t.Hk_rows.ctypes.data, self._st.ctypes.data, self._so.ctypes.data, self._u.ctypes.data,
                       self._tel.ctypes.data)
         self._cp = ctypes.addressof(c)
-        self._xbuf = np.zeros(38)
+        self._xp = t._x.ctypes.data   # the element terms keep a contiguous copy of x: the law reads it there
 
     def step(self, t: float, x: np.ndarray, st):
         """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector): copies."""
@@ -165,10 +160,8 @@ class NativeLaw:
             s[S_RO:S_RO + 8] = st.ref_origin
             s[S_HASRO] = 1.0
         self._terms(x)
-        xb = self._xbuf
-        xb[:] = x
         M, H, J, Jd, Mk, Hk, sp, so, up, tp = self._ptrs
-        err = self._lib.rd2_step(self._cp, float(t), xb.ctypes.data, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
+        err = self._lib.rd2_step(self._cp, float(t), self._xp, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
         if err:
             raise np.linalg.LinAlgError(ERRORS.get(err, f"control law error {err}"))
         so = self._so

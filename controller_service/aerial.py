@@ -231,11 +231,9 @@ class AerialManipulatorLaw:
         self.s_W = float(params.s_W) if params.s_W is not None else self._design_s_W()
         self.W = am.paper_W(self.s_W)
         self._native = None
+        required = bool(native)
         if native is None:
-            native = None if os.environ.get("MRS_COSIM_PYTHON_LAW", "") == "1" else True
-            required = False
-        else:
-            required = native
+            native = os.environ.get("MRS_COSIM_PYTHON_LAW", "") != "1"
         if native:
             why = _native.supported(self)
             if not why:
@@ -341,7 +339,7 @@ class AerialManipulatorLaw:
         u, eI1, eI2, th, wd, u_prev, ro, tv = self._native.step(t, x, st)
         if self.p.variant == "underactuated":
             new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
-                                        qd_prev=x[N_Q:2 * N_Q].copy(), ref_origin=ro, k=st.k + 1)
+                                        ref_origin=ro, k=st.k + 1)
         else:
             new_state = replace(st, e_I1=eI1, theta_hat=th, ref_origin=ro, k=st.k + 1)
         tel = Telemetry(tv[0:3], tv[3:6], tv[6:9], tv[9:13].copy(), float(tv[13]), float(tv[14]), int(tv[15]),
@@ -481,8 +479,6 @@ class AerialManipulatorLaw:
         if ro is None:
             ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[30:34], ryaw[0])]])
         sig = blend_weights(t - ro[0], T)
-        if sig[0] == 1.0:
-            return rp, rj, ryaw, ro
         rp = blend(rp, ro[1:4], sig)
         rj = blend(rj, ro[4:7], sig)
         ryaw = blend(ryaw[:, None], ro[7:8], sig)[:, 0]
@@ -508,13 +504,14 @@ class AerialManipulatorLaw:
         (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, then projection onto the box.
         (theta_new, flags)."""
         p = self.p
-        td = self._deadzone(res) * td
+        e = float(np.linalg.norm(self.g1.K @ res.eps)) if p.adaptation_deadzone > 0 or p.leakage_e > 0 else 0.0
+        td = self._deadzone(e) * td
         if p.leakage_sigma > 0:
             td = td - p.leakage_sigma * (th - self.theta0)
         if p.leakage_e > 0:
             # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
             # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
-            td = td - (p.leakage_e * float(np.linalg.norm(self.g1.K @ res.eps))) * (th - self.theta0)
+            td = td - (p.leakage_e * e) * (th - self.theta0)
         th_new = th + self.h * td
         if p.adaptation == "projection":
             th_new, proj = project_box(th_new, self.bounds)
@@ -522,14 +519,13 @@ class AerialManipulatorLaw:
                 return th_new, FLAG_PROJECTED
         return th_new, 0
 
-    def _deadzone(self, res) -> float:
+    def _deadzone(self, n: float) -> float:
         """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
-        by max(0, 1 - d0 / ||K eps||), so errors inside the ball the disturbance alone sustains do
-        not drive the estimate."""
+        by max(0, 1 - d0 / ||K eps||) (``n`` = ||K eps||), so errors inside the ball the
+        disturbance alone sustains do not drive the estimate."""
         d0 = self.p.adaptation_deadzone
         if d0 <= 0:
             return 1.0
-        n = float(np.linalg.norm(self.g1.K @ res.eps))
         return max(0.0, 1.0 - d0 / n) if n > 0 else 0.0
 
     def _pd(self, m: LoopModel, res, eP, eD):

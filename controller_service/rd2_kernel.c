@@ -565,14 +565,12 @@ static double knorm(const Gains *g, const double *eps)
     return sqrt(s);
 }
 
-static int adapt(const Config *c, const double *th, const double *td_in, const double *eps1, double *th_new)
-{   /* dead zone, sigma- and e-modification toward theta_hat0, projection onto the box (aerial.py: _adapt) */
+static int adapt(const Config *c, const double *th, const double *td_in, double enorm, double *th_new)
+{   /* dead zone, sigma- and e-modification toward theta_hat0, projection onto the box (aerial.py: _adapt);
+     * enorm = ||K1 eps|| of the loop that drives the update */
     double scale = 1.0, td[NTH];
-    double enorm = c->leakage_e > 0 ? knorm(&c->g1, eps1) : 0.0;
-    if (c->deadzone > 0) {
-        double nrm = knorm(&c->g1, eps1);
-        scale = nrm > 0 ? (1.0 - c->deadzone / nrm > 0.0 ? 1.0 - c->deadzone / nrm : 0.0) : 0.0;
-    }
+    if (c->deadzone > 0)
+        scale = enorm > 0 ? (1.0 - c->deadzone / enorm > 0.0 ? 1.0 - c->deadzone / enorm : 0.0) : 0.0;
     for (int k = 0; k < NTH; k++) {
         td[k] = scale * td_in[k];
         if (c->leakage_sigma > 0) td[k] = td[k] - c->leakage_sigma * (th[k] - c->theta0[k]);
@@ -766,6 +764,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
         for (int i = 0; i < 7; i++) u[i] = r2.u_f[i] + lp[i];
     }
     int nsat = desaturate(u, c->thrust_min, c->thrust_max);
+    double enorm = knorm(&c->g1, r1.eps);   /* ||K1 eps||: the update (dead zone, e-modification) and telemetry */
     int flags = nsat ? FLAG_SATURATED : 0;
     /* ---------------- integrals and parameter update (outer loop only), frozen while saturated */
     memcpy(so, st, S_LEN * sizeof(double));
@@ -773,7 +772,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     if (nsat == 0 && !tilt_limited && c->law != 2) {
         for (int i = 0; i < 6; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP1[i];
         for (int i = 0; i < 7; i++) so[S_EI2 + i] = st[S_EI2 + i] + c->h * eP2[i];
-        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, r1.eps, so + S_TH);
+        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, so + S_TH);
     } else if (nsat || tilt_limited) {
         flags |= FLAG_FROZEN;
     }
@@ -790,7 +789,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     tel[13] = c->s_W; tel[14] = hg; tel[15] = flags;
     memcpy(tel + 16, xi_r, 4 * sizeof(double));
     memcpy(tel + 20, r1.u, 3 * sizeof(double));
-    tel[23] = knorm(&c->g1, r1.eps);
+    tel[23] = enorm;
     return 0;
 }
 
@@ -829,7 +828,8 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
         return err;
     memcpy(so, st, S_LEN * sizeof(double));
     int flags = 0;
-    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, r.eps, so + S_TH);
+    double enorm = knorm(&c->g1, r.eps);
+    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, so + S_TH);
     if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
     for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
     if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
@@ -839,7 +839,7 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
     tel[13] = c->s_W; tel[14] = r.hg; tel[15] = flags;
     memcpy(tel + 16, xi_r, 4 * sizeof(double));
     memcpy(tel + 20, r.u, 3 * sizeof(double));
-    tel[23] = knorm(&c->g1, r.eps);
+    tel[23] = enorm;
     return 0;
 }
 

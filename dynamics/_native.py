@@ -73,8 +73,9 @@ class LoadsStruct(ctypes.Structure):
     ]
 
 
-def source_hash() -> str:
-    h = hashlib.sha256(_SRC.read_bytes())
+def source_hash(src: Path = _SRC) -> str:
+    """Key of a compiled library: SHA-256 of the C source, the flags and the platform."""
+    h = hashlib.sha256(src.read_bytes())
     h.update(" ".join(CFLAGS).encode())
     h.update(sys.platform.encode())
     return h.hexdigest()[:16]
