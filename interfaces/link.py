@@ -561,18 +561,15 @@ class MavlinkLink:
 
     def _parse_fast(self, data: bytes, frames: list) -> None:
         """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode`` and
-        :meth:`_accept` would: signature check first (in order, so a replay is caught the same
-        way), then the system filter, then the same message object; pymavlink's counters too."""
+        would: signature check first (in order, so a replay is caught the same way), then the same
+        message object, handed to :meth:`_accept` (system filter, queue, hooks); pymavlink's
+        counters too."""
         mav = self.mav
-        c = self.counters
         header = self._mod.MAVLink_header
-        accept_systems = self.options.accept_systems
-        hooks = self._hooks
         mav.total_bytes_received += len(data)
         for fmt, pos, crc_at, end, crc, hdr in frames:
             _, mlen, iflags, cflags, seq, sysid, compid, _, _ = hdr
-            frame = bytes(data[pos:end])
-            msgbuf = bytearray(frame)
+            msgbuf = bytearray(data[pos:end])
             mav.total_packets_received += 1
             if iflags:   # a signing link (else the frame took the generic path)
                 sg = mav.signing
@@ -583,22 +580,13 @@ class MavlinkLink:
                     self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
                     continue
                 sg.goodsig_count += 1
-            if accept_systems is not None and sysid not in accept_systems:
-                c.wrong_system += 1
-                continue
             if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
                 t = fmt.unpacker.unpack_from(data, pos + 10)
             else:                  # trailing zeros were stripped by the sender: pad them back
                 t = fmt.unpacker.unpack(data[pos + 10:crc_at] + bytes(fmt.size - mlen))
             signed = iflags != 0
-            m = fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
-                          signed, msgbuf[-13] if signed else None)
-            self._accepted += 1
-            c.frames_received += 1
-            self._queue.append(m)
-            if hooks:
-                for h in hooks:
-                    h("rx", frame, m)
+            self._accept(fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
+                                   signed, msgbuf[-13] if signed else None))
 
     def _count_bad(self, m: Any) -> None:
         c = self.counters

@@ -84,19 +84,7 @@ class TlogWriter:
 
     def write(self, frame: Union[bytes, bytearray], link_id: int = 0, t_usec: Optional[int] = None) -> None:
         """Write one record: ``frame`` (a raw MAVLink frame) stamped ``t_usec`` (default: now), id ``link_id`` (0..3)."""
-        if self._fd is None:
-            raise ValueError(f"tlog {self.path} is closed")
-        if not 0 <= link_id <= 3:
-            raise ValueError(f"link_id: expected 0..3, got {link_id!r}")
-        t = now_usec() if t_usec is None else int(t_usec)
-        record = _HEADER.pack((t & ~3) | link_id) + bytes(frame)
-        n = os.write(self._fd, record)
-        while n < len(record):  # only on a full disk or a signal; finish the record
-            n += os.write(self._fd, record[n:])
-        self.records_written += 1
-        self.bytes_written += len(record)
-        if self.sync_interval_s is not None and time.monotonic() - self._last_sync >= self.sync_interval_s:
-            self.flush()
+        self.write_records(((frame, link_id, now_usec() if t_usec is None else t_usec),))
 
     def write_records(self, records) -> None:
         """Write several records ``(frame, link_id, t_usec)`` with one ``os.write``: the same bytes
@@ -116,7 +104,7 @@ class TlogWriter:
             return
         data = b"".join(parts)
         n = os.write(self._fd, data)
-        while n < len(data):
+        while n < len(data):  # only on a full disk or a signal; finish the batch
             n += os.write(self._fd, data[n:])
         self.records_written += len(parts) // 2
         self.bytes_written += len(data)

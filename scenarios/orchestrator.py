@@ -230,8 +230,6 @@ class PlantFmu:
             real_out = list(binding.states) + [binding.extras[n] for n in ("constraint_residual_norm", "energy_J")
                                                if n in binding.extras]
             self._extra_names = [n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras]
-            self._extra_index = tuple(contract.N_X + self._extra_names.index(n) if n in self._extra_names else None
-                                      for n in ("constraint_residual_norm", "energy_J"))
             self._out_vr = (vr * len(real_out))(*[v.valueReference for v in real_out])
             self._out_val = (ctypes.c_double * len(real_out))()
             self._out = np.ctypeslib.as_array(self._out_val)
@@ -337,12 +335,8 @@ class PlantFmu:
         return math.nan
 
     def extras(self) -> tuple:
-        """``(constraint_residual_norm, energy_J, rotor_saturated)`` after the last step (NaN where
-        the FMU lacks one): :meth:`extra` of each, in one call."""
-        out = self._out_val
-        i_res, i_en = self._extra_index
-        return (math.nan if i_res is None else out[i_res], math.nan if i_en is None else out[i_en],
-                float(self._sat_val[0]) if self._sat_vr is not None else math.nan)
+        """:meth:`extra` of each of OPTIONAL_OUTPUTS after the last step (NaN where the FMU lacks one)."""
+        return tuple(self.extra(n) for n in OPTIONAL_OUTPUTS)
 
     def close(self) -> None:
         release_fmu(self)
