@@ -26,7 +26,8 @@ D = ctypes.c_double
 
 class GainsStruct(ctypes.Structure):
     _fields_ = [("ny", ctypes.c_int), ("k", D * 5), ("c1", D), ("K", D * (NMAX * NMAX)), ("KK", D * (NMAX * NMAX)),
-                ("KKh", D * (NMAX * NMAX)), ("base_Rinv", D * (NMAX * NMAX)), ("l_base", D)]
+                ("KKh", D * (NMAX * NMAX)), ("base_Rinv", D * (NMAX * NMAX)), ("base_over", ctypes.c_int),
+                ("Dm", D * (NMAX * NMAX))]
 
 
 class ConfigStruct(ctypes.Structure):
@@ -37,7 +38,7 @@ class ConfigStruct(ctypes.Structure):
         ("W", D * NQ), ("Gamma_inv", D * NTH), ("lo", D * NTH), ("hi", D * NTH), ("theta0", D * NTH),
         ("leakage_sigma", D), ("deadzone", D), ("leakage_e", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
-        ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D),
+        ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
     ]
 
 
@@ -79,7 +80,7 @@ def supported(law) -> str:
     return ""
 
 
-def _fill_gains(gs: GainsStruct, g) -> None:
+def _fill_gains(gs: GainsStruct, g, bound: float, h: float) -> None:
     n = g.K.shape[0]
     gs.ny = n
     gs.k[:] = [float(v) for v in g.k]
@@ -88,7 +89,12 @@ def _fill_gains(gs: GainsStruct, g) -> None:
         buf = np.zeros(NMAX * NMAX)
         buf[: n * n] = np.asarray(A, float).reshape(-1)
         getattr(gs, name)[:] = buf.tolist()
-    gs.l_base = float(g.l_base)
+    Dm = g.bound_whitener(bound / (h * g.c1)) if bound > 0 else np.zeros((n, n))
+    gs.base_over = int(Dm is None)
+    buf = np.zeros(NMAX * NMAX)
+    if Dm is not None:
+        buf[: n * n] = Dm.reshape(-1)
+    gs.Dm[:] = buf.tolist()
 
 
 class NativeLaw:
@@ -106,9 +112,10 @@ class NativeLaw:
         c.enforce_bound = float(law.enforce or 0.0)
         c.h = float(law.h)
         c.c_w = float(law.cw)
-        _fill_gains(c.g1, law.g1)
+        bound = c.enforce_bound if c.enforce else 0.0
+        _fill_gains(c.g1, law.g1, bound, c.h)
         if law.g2 is not None:
-            _fill_gains(c.g2, law.g2)
+            _fill_gains(c.g2, law.g2, bound, c.h)
         c.W[:] = np.diag(law.W).tolist()
         c.Gamma_inv[:] = np.diag(law.Gamma_inv).tolist()
         c.lo[:] = law.bounds[:, 0].tolist()
@@ -129,6 +136,7 @@ class NativeLaw:
         c.s_W = float(law.s_W)
         c.d_ref = 1e-3   # reference.analytic_attitude_reference's default
         c.blend_T = max(0.0, float(p.reference_blend_s or 0.0))
+        c.lam_a_max = float(law.lam_a_max)
         self._cfg = c
         self._lib = lib()
         self._terms = law._terms

@@ -78,6 +78,7 @@ class ControllerParams:
     adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
     leakage_sigma: float = 0.2               # sigma-modification toward theta_hat0 (1/s; 0: off)
     leakage_e: float = 0.5                   # e-modification: leakage sigma_e ||K1 eps|| toward theta_hat0 (0: off)
+    adaptation_normalization: float = 0.0    # nu: update step / (1 + lam_a / lam_a_max), lam_a_max = nu g_min / h (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
@@ -220,6 +221,14 @@ class AerialManipulatorLaw:
         else:
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K_fa_diag)), s * params.C_R1_scale * np.eye(9), self.cw, params.c1)
             self.g2 = None
+        # normalized update (docs/controller.md): the sampled adaptation loop theta -> eps -> theta
+        # is stable while h^2 lam_a < h g_min (g_min the driving loop's slowest eps-loop gain)
+        Kb = self.g1.KKh @ self.g1.base_Rinv @ self.g1.KKh
+        self.g_min = float(params.c1 * np.linalg.eigvalsh(0.5 * (Kb + Kb.T))[0])
+        nu = float(params.adaptation_normalization or 0.0)
+        if nu < 0:
+            raise ValueError(f"controller.adaptation_normalization = {nu}: expected >= 0 (0: off)")
+        self.lam_a_max = nu * self.g_min / self.h if nu > 0 else 0.0
         # constant selectors
         nq = self.asm.nq
         self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
@@ -366,7 +375,7 @@ class AerialManipulatorLaw:
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
         res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce,
-                        p.update_regressor == "desired", p.update_error == "pd")
+                        p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
         u_vf = res1.u[0:3]
         # ---------------- attitude reference from the yaw reference and the thrust direction of
         # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
@@ -501,7 +510,7 @@ class AerialManipulatorLaw:
 
     def _adapt(self, th, td, res):
         """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
-        (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, then projection onto the box.
+        (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, normalization, then projection onto the box.
         (theta_new, flags)."""
         p = self.p
         e = float(np.linalg.norm(self.g1.K @ res.eps)) if p.adaptation_deadzone > 0 or p.leakage_e > 0 else 0.0
@@ -512,6 +521,10 @@ class AerialManipulatorLaw:
             # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
             # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
             td = td - (p.leakage_e * e) * (th - self.theta0)
+        if self.lam_a_max > 0:
+            # normalized update: the step shrinks where the adaptation loop's gain lam_a would break
+            # h^2 lam_a <= nu h g_min (docs/controller.md; Ioannou & Sun 1996, Sec. 4.6)
+            td = td / (1.0 + res.lam_a / self.lam_a_max)
         th_new = th + self.h * td
         if p.adaptation == "projection":
             th_new, proj = project_box(th_new, self.bounds)
@@ -555,7 +568,7 @@ class AerialManipulatorLaw:
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
         res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
-                       p.update_regressor == "desired", p.update_error == "pd")
+                       p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
         flags = 0
         th_new = th
         if p.adaptation != "off":

@@ -103,8 +103,22 @@ class LoopGains:
         object.__setattr__(self, "KKh", V @ np.diag(np.sqrt(w)) @ V.T)  # (K^T K)^1/2
         object.__setattr__(self, "base_Rinv", (self.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + self.C_R)
         object.__setattr__(self, "l_base", float(np.linalg.eigvalsh(self.KKh @ self.base_Rinv @ self.KKh)[-1]))
+        object.__setattr__(self, "_whiteners", {})
         if self.c1 < 2:
             warnings.warn(f"c1 = {self.c1} < 2: Theorem 2.1 / 3.1 need c1 >= 2", stacklevel=3)
+
+
+    def bound_whitener(self, room: float) -> Optional[np.ndarray]:
+        """D^-1/2 with D = room I - KKh base_Rinv KKh, or None when D is not positive definite
+        (the base gains alone reach the bound): lambda_max(KKh (s GG + base_Rinv) KKh) <= room
+        exactly when s lambda_max(D^-1/2 KKh GG KKh D^-1/2) <= 1."""
+        Dm = self._whiteners.get(room, False)
+        if Dm is False:
+            Kb = self.KKh @ self.base_Rinv @ self.KKh
+            w, V = np.linalg.eigh(room * np.eye(Kb.shape[0]) - 0.5 * (Kb + Kb.T))
+            Dm = None if w[0] <= 0 else V @ np.diag(w ** -0.5) @ V.T
+            self._whiteners[room] = Dm
+        return Dm
 
 
 def weighted_pinv(Lu: np.ndarray, O: Optional[np.ndarray]) -> np.ndarray:
@@ -151,6 +165,7 @@ class LoopResult:
     Kpsi: np.ndarray        # psi_PID = Kpsi @ [e_I, e_P, e_D]
     G_scale: float = 1.0    # < 1 when the run-time sampling bound scaled G G^T down
     A_h: Optional[np.ndarray] = None  # J_h M^-1 Phi_lambda
+    lam_a: float = 0.0      # lambda_max(Gamma^-1/2 R^T K^T K R Gamma^-1/2), R the update's regressor (when asked)
 
 
 def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
@@ -166,7 +181,7 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
 def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: np.ndarray,
              r_dd: np.ndarray, theta_hat: np.ndarray, Gamma_inv: np.ndarray, h: float,
              literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None,
-             desired_regressor: bool = False, pd_update: bool = False) -> LoopResult:
+             desired_regressor: bool = False, pd_update: bool = False, adaptation_gain: bool = False) -> LoopResult:
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
     c_w = g.c_w if c_w is None else c_w
@@ -182,14 +197,19 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
         G = c_w * (A_h @ m.W)                                       # Eq 50
         GG = G @ G.T
         if enforce_bound is not None:
-            # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time):
-            # Weyl's inequality bounds lambda_max(KKh (s GG + base) KKh) by s l_G + l_base
-            room = enforce_bound / (h * g.c1) - g.l_base
-            KGGK = g.KKh @ GG @ g.KKh
-            if np.trace(KGGK) > room:  # trace >= lambda_max for a PSD matrix: cheap common case
-                l_G = float(np.linalg.eigvalsh(KGGK)[-1])
-                if l_G > room:
-                    scale = max(room, 0.0) / l_G
+            # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
+            # the largest s in R^-1 = s GG + base: s <= 1 / lambda_max(D^-1/2 KKh GG KKh D^-1/2)
+            # (bound_whitener; exact, unlike Weyl's s l_G + l_base, which let the largest base gain of
+            # one output cut G G^T in outputs whose own gains were far from the bound: docs/controller.md)
+            Dm = g.bound_whitener(enforce_bound / (h * g.c1))
+            if Dm is None:
+                scale = 0.0
+            else:
+                S = Dm @ (g.KKh @ GG @ g.KKh) @ Dm
+                if np.trace(S) > 1.0:  # trace >= lambda_max for a PSD matrix: cheap common case
+                    l_G = float(np.linalg.eigvalsh(S)[-1])
+                    if l_G > 1.0:
+                        scale = 1.0 / l_G
         Rinv = scale * GG + g.base_Rinv                             # Eq 57
     else:
         Rinv = g.base_Rinv
@@ -218,12 +238,18 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
         # accelerations only, F of Eq 28d without L_1(psi_PID), so that the disturbance response in
         # eps does not correlate with its own regressor (docs/controller.md)
         F_ref = A_h @ (m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ sol[:, 0]).reshape(nth, -1).T)
-        theta_dot = Gamma_inv @ (F_ref.T @ (g.KK @ eps_a))
+        Reg = F_ref
     else:
-        theta_dot = Gamma_inv @ (FL.T @ (g.KK @ eps_a))              # Eq 61
+        Reg = FL
+    theta_dot = Gamma_inv @ (Reg.T @ (g.KK @ eps_a))                 # Eq 61
+    lam_a = 0.0
+    if adaptation_gain:
+        # gain of the adaptation loop theta -> eps -> theta (docs/controller.md, normalized update)
+        gs = np.sqrt(np.diag(Gamma_inv))
+        lam_a = float(np.linalg.eigvalsh(gs[:, None] * (Reg.T @ g.KK @ Reg) * gs[None, :])[-1])
     lam_max = float(np.linalg.eigvalsh(g.KKh @ Rinv @ g.KKh)[-1])  # spectrum of R^-1 K^T K
     Kpsi = np.hstack([ki * B, kp * B, B])
-    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h)
+    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h, lam_a)
 
 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:

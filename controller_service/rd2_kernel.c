@@ -43,7 +43,8 @@ typedef struct {
     double KK[NMAX * NMAX];         /* K^T K */
     double KKh[NMAX * NMAX];        /* (K^T K)^1/2 */
     double base_Rinv[NMAX * NMAX];  /* (k_p + 1/a3^2)(K^T K)^-1 + C_R (Eq 57 without G G^T) */
-    double l_base;                  /* lambda_max(KKh base_Rinv KKh) */
+    int base_over;                  /* the base gains alone reach the run-time bound */
+    double Dm[NMAX * NMAX];         /* (room I - KKh base_Rinv KKh)^-1/2, room = bound / (h c1) (rd2.bound_whitener) */
 } Gains;
 
 typedef struct {
@@ -69,6 +70,7 @@ typedef struct {
     double s_W;
     double d_ref;           /* half-width of the attitude-map differencing (reference.py: 1e-3) */
     double blend_T;         /* smooth start over blend_T s (0: the paper's reference from the first sample) */
+    double lam_a_max;       /* normalized update: step / (1 + lam_a / lam_a_max) (0: off; aerial.py _adapt) */
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -441,7 +443,7 @@ typedef struct {
 
 typedef struct {
     double u[NMAX], u_f[NMAX], psi[NMAX], psi2[NMAX], theta_dot[NTH], eps[NMAX];
-    double hg, G_scale;
+    double hg, G_scale, lam_a;       /* lam_a: gain of the adaptation loop (rd2.loop_law), when asked */
     double B[NMAX * NMAX];            /* psi_PID = B eps, B = -c1 R_eps^-1 K^T K; Kpsi = [k_i B, k_p B, B] */
     double Lud[NMAX * NMAX];
 } Loop;
@@ -478,15 +480,21 @@ static int loop_law(const Config *c, const Model *m, const Gains *g, const doubl
                 GG[i * ny + j] = s;
             }
         if (c->enforce) {
-            /* h c1 lambda_max(R^-1 K^T K) <= bound (spec 3.0 rule 1, at run time); Weyl's inequality */
-            double room = c->enforce_bound / (c->h * g->c1) - g->l_base;
-            double T1[NMAX * NMAX], KGGK[NMAX * NMAX], tr = 0.0;
-            matmul(ny, ny, ny, g->KKh, GG, T1);
-            matmul(ny, ny, ny, T1, g->KKh, KGGK);
-            for (int i = 0; i < ny; i++) tr += KGGK[i * ny + i];
-            if (tr > room) {
-                double l_G = sym_max_eig(ny, KGGK);
-                if (l_G > room) o->G_scale = (room > 0.0 ? room : 0.0) / l_G;
+            /* h c1 lambda_max(R^-1 K^T K) <= bound (spec 3.0 rule 1, at run time), exactly:
+               s <= 1 / lambda_max(Dm KKh GG KKh Dm) (rd2.loop_law) */
+            if (g->base_over) {
+                o->G_scale = 0.0;
+            } else {
+                double T1[NMAX * NMAX], T2[NMAX * NMAX], S[NMAX * NMAX], tr = 0.0;
+                matmul(ny, ny, ny, g->KKh, GG, T1);
+                matmul(ny, ny, ny, T1, g->KKh, T2);
+                matmul(ny, ny, ny, g->Dm, T2, T1);
+                matmul(ny, ny, ny, T1, g->Dm, S);
+                for (int i = 0; i < ny; i++) tr += S[i * ny + i];
+                if (tr > 1.0) {   /* trace >= lambda_max for a PSD matrix: cheap common case */
+                    double l_G = sym_max_eig(ny, S);
+                    if (l_G > 1.0) o->G_scale = 1.0 / l_G;
+                }
             }
         }
         for (int i = 0; i < ny * ny; i++) Rinv[i] = o->G_scale * GG[i] + g->base_Rinv[i];   /* Eq 57 */
@@ -536,19 +544,33 @@ static int loop_law(const Config *c, const Model *m, const Gains *g, const doubl
     double eps_a[NMAX], KKe[NMAX], td[NTH];
     for (int i = 0; i < ny; i++) eps_a[i] = pd_update ? kp * e_P[i] + e_D[i] : o->eps[i];
     matvec(ny, ny, g->KK, eps_a, KKe);
+    double Fr[NMAX * NTH];
+    const double *Reg = FL;
     if (desired) {
         /* desired-compensation form: the regressor on the reference accelerations only */
-        double Zr[NQ * NTH], Fr[NMAX * NTH];
+        double Zr[NQ * NTH];
         for (int k = 0; k < NTH; k++) {
             matvec(n, n, m->Mk + k * n * n, qref, mq);
             for (int i = 0; i < n; i++) Zr[i * NTH + k] = m->Hk[k * n + i] - mq[i];
         }
         matmul(ny, n, NTH, A_h, Zr, Fr);
-        matTvec(ny, NTH, Fr, KKe, td);
-    } else {
-        matTvec(ny, NTH, FL, KKe, td);                                 /* Eq 61 */
+        Reg = Fr;
     }
+    matTvec(ny, NTH, Reg, KKe, td);                                    /* Eq 61 */
     for (int k = 0; k < NTH; k++) o->theta_dot[k] = c->Gamma_inv[k] * td[k];
+    o->lam_a = 0.0;
+    if (c->lam_a_max > 0) {
+        /* lambda_max(Gamma^-1/2 Reg^T K^T K Reg Gamma^-1/2): the adaptation loop's gain */
+        double KR[NMAX * NTH], Q[NTH * NTH];
+        matmul(ny, ny, NTH, g->KK, Reg, KR);
+        for (int k = 0; k < NTH; k++)
+            for (int l = 0; l < NTH; l++) {
+                double v = 0.0;
+                for (int i = 0; i < ny; i++) v += Reg[i * NTH + k] * KR[i * NTH + l];
+                Q[k * NTH + l] = sqrt(c->Gamma_inv[k] * c->Gamma_inv[l]) * v;
+            }
+        o->lam_a = sym_max_eig(NTH, Q);
+    }
     double T1[NMAX * NMAX], S[NMAX * NMAX];
     matmul(ny, ny, ny, g->KKh, Rinv, T1);
     matmul(ny, ny, ny, T1, g->KKh, S);
@@ -565,7 +587,7 @@ static double knorm(const Gains *g, const double *eps)
     return sqrt(s);
 }
 
-static int adapt(const Config *c, const double *th, const double *td_in, double enorm, double *th_new)
+static int adapt(const Config *c, const double *th, const double *td_in, double enorm, double lam_a, double *th_new)
 {   /* dead zone, sigma- and e-modification toward theta_hat0, projection onto the box (aerial.py: _adapt);
      * enorm = ||K1 eps|| of the loop that drives the update */
     double scale = 1.0, td[NTH];
@@ -575,6 +597,7 @@ static int adapt(const Config *c, const double *th, const double *td_in, double 
         td[k] = scale * td_in[k];
         if (c->leakage_sigma > 0) td[k] = td[k] - c->leakage_sigma * (th[k] - c->theta0[k]);
         if (c->leakage_e > 0) td[k] = td[k] - (c->leakage_e * enorm) * (th[k] - c->theta0[k]);  /* e-modification */
+        if (c->lam_a_max > 0) td[k] = td[k] / (1.0 + lam_a / c->lam_a_max);                     /* normalized update */
         th_new[k] = th[k] + c->h * td[k];
     }
     if (c->adaptation == 0) {
@@ -772,7 +795,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     if (nsat == 0 && !tilt_limited && c->law != 2) {
         for (int i = 0; i < 6; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP1[i];
         for (int i = 0; i < 7; i++) so[S_EI2 + i] = st[S_EI2 + i] + c->h * eP2[i];
-        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, so + S_TH);
+        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, r1.lam_a, so + S_TH);
     } else if (nsat || tilt_limited) {
         flags |= FLAG_FROZEN;
     }
@@ -829,7 +852,7 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
     memcpy(so, st, S_LEN * sizeof(double));
     int flags = 0;
     double enorm = knorm(&c->g1, r.eps);
-    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, so + S_TH);
+    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, so + S_TH);
     if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
     for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
     if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }

@@ -295,6 +295,10 @@ class ControllerConfig(_Strict):
     leakage_e: Annotated[float, Field(ge=0)] = Field(0.5, description=(
         "e-modification of the update: leakage sigma_e ||K1 eps|| toward theta_hat0; 0 turns it off "
         "(docs/controller.md: without it 3 of 13 time shifts of the disturbance diverged) [choice]."))
+    adaptation_normalization: Annotated[float, Field(ge=0)] = Field(0.0, description=(
+        "nu of the normalized update: each step divided by 1 + lam_a / lam_a_max with lam_a_max = "
+        "nu g_min / h, keeping the sampled adaptation loop inside h^2 lam_a <= nu h g_min "
+        "(docs/controller.md; it slows the estimate and raised the joint errors, so 0: off) [study option]."))
     update_error: Literal["eps", "pd"] = Field("eps", description=(
         "Error driving the update: eps (Eq 61) or k_p e_P + e_D (study option)."))
     update_regressor: Literal["predicted", "desired", "measured"] = Field("predicted", description=(

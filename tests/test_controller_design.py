@@ -135,3 +135,34 @@ def test_gains_beyond_the_sampling_budget_leave_no_robust_term():
     assert 0.5 < tel.hg <= 1.0                       # the base gain alone; G G^T removed at run time
     with pytest.raises(DesignError, match="sampling bound"):
         AerialManipulatorLaw(ControllerParams(C_R_scale=8.0))
+
+
+def test_run_time_bound_keeps_the_largest_robust_term_within_the_bound(monkeypatch):
+    """Spec 3.0 rule 1 at run time: with G G^T scaled by s, h c1 lambda_max(R^-1 K^T K) never exceeds
+    the bound, and when the scaling engages it lands on the bound (the largest admissible s), in
+    both loops, at random states; lambda_max is recomputed here from R^-1 itself."""
+    import controller_service.aerial as A
+    bound = 0.5
+    law = AerialManipulatorLaw(ControllerParams(c_w=0.2, s_W=1.0, sampling_bound=bound, adaptation="off"),
+                               PlantParams(), native=False)
+    captured = []
+    orig = rd2.loop_law
+
+    def spy(m, g, *args, **kw):
+        r = orig(m, g, *args, **kw)
+        captured.append((g, r))
+        return r
+
+    monkeypatch.setattr(A, "loop_law", spy)
+    rng = np.random.default_rng(11)
+    scaled = 0
+    for _ in range(10):
+        law.step(0.37, _random_state(law.asm, rng), law.initial_state())
+    for g, r in captured:
+        lam = np.linalg.eigvals(r.Rinv @ g.KK).real.max()          # spectrum of R^-1 K^T K
+        hg = law.h * g.c1 * lam
+        assert hg <= bound * (1 + 1e-9)
+        if r.G_scale < 1.0:
+            scaled += 1
+            assert hg == pytest.approx(bound, rel=1e-9)
+    assert scaled >= 10          # s_W = 1 (the printed W) needs the scaling in most samples
