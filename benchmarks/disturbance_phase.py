@@ -6,8 +6,9 @@
 The paper scenario (in-process closed loop, true plant, spec 2.5 harmonic disturbance, paper
 reference, defaults of ``ControllerParams``) flown with the disturbance shifted in time,
 ``w(t + phi)`` for phi = 0, step, ..., (shifts - 1) step. Prints per shift whether the run finished,
-the RMS joint and position errors over the second half and the peak joint torque; then the number
-of diverged runs. ``--set leakage_e=0`` (any ControllerParams field; numbers or JSON) compares a
+the RMS joint and position errors over the second half and the peak joint torque; then the median
+and range of those over the finished runs (single-run differences below the spread between shifts
+say nothing: docs/controller.md), and the number of diverged runs. ``--set leakage_e=0`` (any ControllerParams field; numbers or JSON) compares a
 variant. The LAST line is ``phase_diverged: N of M``. Exit status 1 if any run diverged or a joint
 torque reached 2 N m.
 """
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
         ap.error(str(exc))
     phis = [round(i * a.step, 10) for i in range(a.shifts)]
     print(f"{len(phis)} shifts x {a.duration:g} s, overrides {over or 'none'}", flush=True)
-    diverged, tau_max = 0, 0.0
+    diverged, tau_max, rows = 0, 0.0, []
     with ProcessPoolExecutor(max(1, a.workers)) as ex:
         for phi, failed, m, tau in ex.map(_one, [(over, phi, a.duration) for phi in phis]):
             if failed:
@@ -74,8 +75,14 @@ def main(argv=None) -> int:
                 print(f"  phi {phi:5.2f} s: {failed}", flush=True)
             else:
                 tau_max = max(tau_max, tau)
+                rows.append((m["rms_joint_error_rad"], m["rms_position_error_m"], m["rms_attitude_error_rad"]))
                 print(f"  phi {phi:5.2f} s: joint RMS {m['rms_joint_error_rad']:.4f} rad, position RMS "
                       f"{m['rms_position_error_m']:.4f} m, peak |u_tau| {tau:.2f} N m", flush=True)
+    if rows:
+        r = np.array(rows)
+        for i, (name, unit) in enumerate((("joint", "rad"), ("position", "m"), ("attitude", "rad"))):
+            print(f"{name} RMS over {len(r)} shifts: median {np.median(r[:, i]):.4f} {unit}, "
+                  f"range {r[:, i].min():.4f} - {r[:, i].max():.4f}")
     print(f"peak joint torque over the finished runs: {tau_max:.2f} N m")
     print(f"phase_diverged: {diverged} of {len(phis)}", flush=True)
     return 0 if diverged == 0 and tau_max < 2.0 else 1
