@@ -706,8 +706,9 @@ def _claim_fig6(sw: dict) -> dict:
                            f"rows like c_w ~ {eq} with the paper's printed W; "
                            "the spec predicts the direction of Fig 6, not its magnitude (with the printed W, c_w = 0.1 "
                            "diverged within 1.2 s in the spec's prototype)")
-            reasons.append("one run per c_w cannot order them: over 13 time shifts of the disturbance the joint RMS of "
-                           "one c_w spans +-25% (benchmarks/cw_ensemble.py, docs/controller.md); with the exact model and "
+            reasons.append("one run per c_w cannot order them: over 13 time shifts of the disturbance the joint RMS "
+                           "of one c_w spans -16% to +40% of its median (benchmarks/cw_ensemble.py, docs/controller.md); "
+                           "with the exact model and "
                            "no adaptation the ensemble orders c_w as Fig 6 at every shift, with adaptation c_w = 0.2 "
                            "is worse at every shift")
             hg1, hg2 = _num(r1.get("hg_max")), _num(r2.get("hg_max"))
