@@ -1,7 +1,7 @@
 """The c_w study of Fig 6 over time shifts of the disturbance (docs/controller.md).
 
     python benchmarks/cw_ensemble.py [--c-w 0 0.1 0.2] [--duration 60] [--shifts 13] [--step 0.25]
-                                     [--workers 2] [--set KEY=VALUE ...]
+                                     [--workers 2] [--set KEY=VALUE ...] [--plot OUT.png]
 
 One run of the paper scenario (in-process closed loop, true plant, spec 2.5 disturbance) per c_w
 and time shift ``w(t + phi)``, phi = 0, step, ... The joint-error RMS of one run moves by -16% to
@@ -10,7 +10,8 @@ more than c_w changes it, so one run per c_w cannot order them. This prints per 
 the joint, position and attitude RMS (t >= duration / 2), the peak joint torque and the number of
 diverged runs, and for consecutive c_w the shifts at which the larger c_w gave the smaller joint
 error (a paired comparison). ``--set adaptation=off --set 'theta_hat0=[2,-0.0625,0.3125,7.8125e-4]'``
-flies the exact model without adaptation. The LAST line is
+flies the exact model without adaptation. ``--plot`` draws the joint RMS and the peak joint torque
+of every run against the shift, one line per c_w. The LAST line is
 ``cw_joint_rms_median_ratio: r x``: median joint RMS at the largest c_w over that at the second
 largest.
 """
@@ -38,6 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--step", type=float, default=0.25, help="spacing of the shifts in s (default 0.25)")
     ap.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ControllerParams field")
+    ap.add_argument("--plot", type=Path, default=None, metavar="OUT.png", help="write a figure of the runs")
     a = ap.parse_args(argv)
     if len(a.c_w) < 2:
         ap.error("--c-w needs at least two values")
@@ -58,6 +60,7 @@ def main(argv=None) -> int:
     print(f"c_w {a.c_w} x {len(phis)} shifts x {a.duration:g} s, overrides {over or 'none'}", flush=True)
     jobs = [(dict(over, c_w=cw), phi, a.duration) for cw in a.c_w for phi in phis]
     joint = {cw: np.full(len(phis), np.nan) for cw in a.c_w}
+    torque = {cw: np.full(len(phis), np.nan) for cw in a.c_w}
     with ProcessPoolExecutor(max(1, a.workers)) as ex:
         results = list(ex.map(_one, jobs))
     for i, cw in enumerate(a.c_w):
@@ -65,6 +68,7 @@ def main(argv=None) -> int:
         ok = [(j, r) for j, r in enumerate(res) if not r[1]]
         for j, r in ok:
             joint[cw][j] = r[2]["rms_joint_error_rad"]
+            torque[cw][j] = r[3]
         if not ok:
             print(f"c_w = {cw:g}: all {len(phis)} runs diverged", flush=True)
             continue
@@ -78,10 +82,35 @@ def main(argv=None) -> int:
         both = np.isfinite(joint[lo]) & np.isfinite(joint[hi])
         better = int(np.sum(joint[hi][both] < joint[lo][both]))
         print(f"c_w {lo:g} -> {hi:g}: smaller joint RMS at {better} of {int(both.sum())} shifts")
+    if a.plot is not None:
+        _plot(a.plot, phis, joint, torque, over)
     a1, a2 = joint[a.c_w[-2]], joint[a.c_w[-1]]
     ratio = float(np.nanmedian(a2) / np.nanmedian(a1)) if np.isfinite(a1).any() and np.isfinite(a2).any() else float("nan")
     print(f"cw_joint_rms_median_ratio: {ratio:.3f} x", flush=True)
     return 0
+
+
+def _plot(path: Path, phis, joint: dict, torque: dict, over: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for cw in joint:
+        ax[0].plot(phis, joint[cw], "o-", label=f"c_w = {cw:g}")
+        ax[1].semilogy(phis, torque[cw], "o-", label=f"c_w = {cw:g}")
+    ax[0].set_ylabel("joint-error RMS, t >= T/2 [rad]")
+    ax[1].axhline(2.0, color="k", lw=0.8, ls="--", label="2 N m (Fig 5)")
+    ax[1].set_ylabel("peak |u_tau| [N m]")
+    ax[1].set_xlabel("time shift phi of the disturbance [s]")
+    ax[0].legend()
+    ax[1].legend(fontsize=8)
+    ax[0].set_title("c_w over disturbance shifts" + (f" ({', '.join(f'{k}={v}' for k, v in over.items())})" if over else
+                                                      " (defaults)"), fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
