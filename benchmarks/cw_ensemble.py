@@ -6,9 +6,9 @@
 One run of the paper scenario (in-process closed loop, true plant, spec 2.5 disturbance) per c_w
 and time shift ``w(t + phi)``, phi = 0, step, ... The joint-error RMS of one run moves by -16% to
 +40% around its median with phi (the disturbance meets the reference in another configuration),
-more than c_w changes it, so one run per c_w cannot order them. This prints per c_w the median and range over the shifts of
-the joint, position and attitude RMS (t >= duration / 2), the peak joint torque and the number of
-diverged runs, and for consecutive c_w the shifts at which the larger c_w gave the smaller joint
+more than c_w changes it, so one run per c_w cannot order them. This prints per c_w the median
+and range over the shifts of the joint, position and attitude RMS (t >= duration / 2), the peak
+joint torque and the number of diverged runs, and for consecutive c_w the shifts at which the larger c_w gave the smaller joint
 error (a paired comparison). ``--set adaptation=off --set 'theta_hat0=[2,-0.0625,0.3125,7.8125e-4]'``
 flies the exact model without adaptation. ``--plot`` draws the joint RMS and the peak joint torque
 of every run against the shift, one line per c_w. The LAST line is
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from disturbance_phase import _one, _value  # noqa: E402
+from disturbance_phase import _one, parse_overrides  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -43,19 +43,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if len(a.c_w) < 2:
         ap.error("--c-w needs at least two values")
-    over = {}
-    for item in a.set:
-        if "=" not in item:
-            ap.error(f"--set {item!r}: expected KEY=VALUE")
-        k, v = item.split("=", 1)
-        over[k.strip()] = _value(v.strip())
+    over = parse_overrides(ap, a.set)
     if "c_w" in over:
         ap.error("give c_w with --c-w")
-    from controller_service.aerial import ControllerParams
-    try:
-        ControllerParams.from_dict(over)
-    except (TypeError, ValueError) as exc:
-        ap.error(str(exc))
     phis = [round(i * a.step, 10) for i in range(a.shifts)]
     print(f"c_w {a.c_w} x {len(phis)} shifts x {a.duration:g} s, overrides {over or 'none'}", flush=True)
     jobs = [(dict(over, c_w=cw), phi, a.duration) for cw in a.c_w for phi in phis]

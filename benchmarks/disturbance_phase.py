@@ -8,8 +8,8 @@ reference, defaults of ``ControllerParams``) flown with the disturbance shifted 
 ``w(t + phi)`` for phi = 0, step, ..., (shifts - 1) step. Prints per shift whether the run finished,
 the RMS joint and position errors over the second half and the peak joint torque; then the median
 and range of those over the finished runs (single-run differences below the spread between shifts
-say nothing: docs/controller.md), and the number of diverged runs. ``--set leakage_e=0`` (any ControllerParams field; numbers or JSON) compares a
-variant. The LAST line is ``phase_diverged: N of M``. Exit status 1 if any run diverged or a joint
+say nothing: docs/controller.md), and the number of diverged runs. ``--set leakage_e=0`` (any
+ControllerParams field; numbers or JSON) compares a variant. The LAST line is ``phase_diverged: N of M``. Exit status 1 if any run diverged or a joint
 torque reached 2 N m.
 """
 from __future__ import annotations
@@ -46,16 +46,10 @@ def _value(text: str):
     return tuple(tuple(e) if isinstance(e, list) else e for e in v) if isinstance(v, list) else v
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run (default 60)")
-    ap.add_argument("--shifts", type=int, default=13, help="number of time shifts (default 13)")
-    ap.add_argument("--step", type=float, default=0.25, help="spacing of the shifts in s (default 0.25)")
-    ap.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ControllerParams field")
-    a = ap.parse_args(argv)
+def parse_overrides(ap: argparse.ArgumentParser, items: list) -> dict:
+    """``--set KEY=VALUE`` items as ControllerParams overrides; a bad item or field ends in ap.error."""
     over = {}
-    for item in a.set:
+    for item in items:
         if "=" not in item:
             ap.error(f"--set {item!r}: expected KEY=VALUE")
         k, v = item.split("=", 1)
@@ -65,6 +59,18 @@ def main(argv=None) -> int:
         ControllerParams.from_dict(over)
     except (TypeError, ValueError) as exc:
         ap.error(str(exc))
+    return over
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run (default 60)")
+    ap.add_argument("--shifts", type=int, default=13, help="number of time shifts (default 13)")
+    ap.add_argument("--step", type=float, default=0.25, help="spacing of the shifts in s (default 0.25)")
+    ap.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ControllerParams field")
+    a = ap.parse_args(argv)
+    over = parse_overrides(ap, a.set)
     phis = [round(i * a.step, 10) for i in range(a.shifts)]
     print(f"{len(phis)} shifts x {a.duration:g} s, overrides {over or 'none'}", flush=True)
     diverged, tau_max, rows = 0, 0.0, []

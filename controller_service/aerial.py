@@ -223,12 +223,11 @@ class AerialManipulatorLaw:
             self.g2 = None
         # normalized update (docs/controller.md): the sampled adaptation loop theta -> eps -> theta
         # is stable while h^2 lam_a < h g_min (g_min the driving loop's slowest eps-loop gain)
-        Kb = self.g1.KKh @ self.g1.base_Rinv @ self.g1.KKh
-        self.g_min = float(params.c1 * np.linalg.eigvalsh(0.5 * (Kb + Kb.T))[0])
         nu = float(params.adaptation_normalization or 0.0)
         if nu < 0:
             raise ValueError(f"controller.adaptation_normalization = {nu}: expected >= 0 (0: off)")
-        self.lam_a_max = nu * self.g_min / self.h if nu > 0 else 0.0
+        g_min = params.c1 * float(np.linalg.eigvalsh(self.g1.base_KRK)[0])
+        self.lam_a_max = nu * g_min / self.h if nu > 0 else 0.0
         # constant selectors
         nq = self.asm.nq
         self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
@@ -447,6 +446,7 @@ class AerialManipulatorLaw:
         u[0:4] = u_f_sat
         flags = FLAG_SATURATED if nsat else 0
         # ---------------- integrals and parameter update (outer loop only), frozen while saturated
+        enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
@@ -459,7 +459,7 @@ class AerialManipulatorLaw:
                     td = np.zeros_like(th) if td is None else td
                 else:
                     td = res1.theta_dot
-                th_new, f = self._adapt(th, td, res1)
+                th_new, f = self._adapt(th, td, res1, enorm)
                 flags |= f
         elif nsat or tilt_limited:
             flags |= FLAG_FROZEN
@@ -471,8 +471,7 @@ class AerialManipulatorLaw:
         new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
                             reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
                             if p.update_regressor == "measured" else None, **new)
-        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf,
-                        float(np.linalg.norm(self.g1.K @ res1.eps)))
+        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf, enorm)
         return u, new_state, tel
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
@@ -508,12 +507,11 @@ class AerialManipulatorLaw:
         Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
         return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
 
-    def _adapt(self, th, td, res):
+    def _adapt(self, th, td, res, e: float):
         """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
         (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, normalization, then projection onto the box.
-        (theta_new, flags)."""
+        ``e`` = ||K1 eps|| of ``res``. (theta_new, flags)."""
         p = self.p
-        e = float(np.linalg.norm(self.g1.K @ res.eps)) if p.adaptation_deadzone > 0 or p.leakage_e > 0 else 0.0
         td = self._deadzone(e) * td
         if p.leakage_sigma > 0:
             td = td - p.leakage_sigma * (th - self.theta0)
@@ -571,14 +569,14 @@ class AerialManipulatorLaw:
                        p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
         flags = 0
         th_new = th
+        enorm = float(np.linalg.norm(self.g1.K @ res.eps))
         if p.adaptation != "off":
-            th_new, f = self._adapt(th, res.theta_dot, res)
+            th_new, f = self._adapt(th, res.theta_dot, res, enorm)
             flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin)
-        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3],
-                        float(np.linalg.norm(self.g1.K @ res.eps)))
+        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3], enorm)
         return res.u, new_state, tel
 
 

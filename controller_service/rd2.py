@@ -102,11 +102,11 @@ class LoopGains:
         w, V = np.linalg.eigh(KK)
         object.__setattr__(self, "KKh", V @ np.diag(np.sqrt(w)) @ V.T)  # (K^T K)^1/2
         object.__setattr__(self, "base_Rinv", (self.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + self.C_R)
-        object.__setattr__(self, "l_base", float(np.linalg.eigvalsh(self.KKh @ self.base_Rinv @ self.KKh)[-1]))
+        Kb = self.KKh @ self.base_Rinv @ self.KKh
+        object.__setattr__(self, "base_KRK", 0.5 * (Kb + Kb.T))  # KKh base_Rinv KKh: the base eps-loop gains / c1
         object.__setattr__(self, "_whiteners", {})
         if self.c1 < 2:
             warnings.warn(f"c1 = {self.c1} < 2: Theorem 2.1 / 3.1 need c1 >= 2", stacklevel=3)
-
 
     def bound_whitener(self, room: float) -> Optional[np.ndarray]:
         """D^-1/2 with D = room I - KKh base_Rinv KKh, or None when D is not positive definite
@@ -114,8 +114,7 @@ class LoopGains:
         exactly when s lambda_max(D^-1/2 KKh GG KKh D^-1/2) <= 1."""
         Dm = self._whiteners.get(room, False)
         if Dm is False:
-            Kb = self.KKh @ self.base_Rinv @ self.KKh
-            w, V = np.linalg.eigh(room * np.eye(Kb.shape[0]) - 0.5 * (Kb + Kb.T))
+            w, V = np.linalg.eigh(room * np.eye(self.base_KRK.shape[0]) - self.base_KRK)
             Dm = None if w[0] <= 0 else V @ np.diag(w ** -0.5) @ V.T
             self._whiteners[room] = Dm
         return Dm
@@ -199,8 +198,8 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
         if enforce_bound is not None:
             # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
             # the largest s in R^-1 = s GG + base: s <= 1 / lambda_max(D^-1/2 KKh GG KKh D^-1/2)
-            # (bound_whitener; exact, unlike Weyl's s l_G + l_base, which let the largest base gain of
-            # one output cut G G^T in outputs whose own gains were far from the bound: docs/controller.md)
+            # (bound_whitener; exact, unlike Weyl's sum of the two largest eigenvalues, which let the
+            # largest base gain of one output cut G G^T in outputs far from the bound: docs/controller.md)
             Dm = g.bound_whitener(enforce_bound / (h * g.c1))
             if Dm is None:
                 scale = 0.0

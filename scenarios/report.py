@@ -698,11 +698,13 @@ def _claim_fig6(sw: dict) -> dict:
                 if not _complete(r):
                     reasons.append(f"{lab}: {_failure_reason(r)}")
         elif not b:
+            from controller_service.aerial import ControllerParams
+            b_default = ControllerParams().sampling_bound
             sw_ = _num(r2.get("s_W"))
             eq = f"{0.2 * sw_:.3g}" if math.isfinite(sw_) else "0.2 s_W"
             reasons.append("modelling choice of the spec: W's torque blocks are scaled by "
                            f"{_sw_note(r2)} (spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= b at 200 Hz for "
-                           f"c_w = 0.2, b = controller.sampling_bound, 0.5 by default), so c_w = 0.2 acts on the joint "
+                           f"c_w = 0.2, b = controller.sampling_bound, {b_default:g} by default), so c_w = 0.2 acts on the joint "
                            f"rows like c_w ~ {eq} with the paper's printed W; "
                            "the spec predicts the direction of Fig 6, not its magnitude (with the printed W, c_w = 0.1 "
                            "diverged within 1.2 s in the spec's prototype)")
@@ -712,7 +714,7 @@ def _claim_fig6(sw: dict) -> dict:
                            "no adaptation the ensemble orders c_w as Fig 6 at every shift, with adaptation c_w = 0.2 "
                            "is worse at every shift")
             hg1, hg2 = _num(r1.get("hg_max")), _num(r2.get("hg_max"))
-            if math.isfinite(hg2) and hg2 >= 0.95 * 0.5:
+            if math.isfinite(hg2) and hg2 >= 0.95 * b_default:
                 reasons.append(
                     f"at c_w = 0.2 the loop gain h c1 lambda_max(R_eps^-1 K^T K) reaches {_f(hg2)} (c_w = 0.1: "
                     f"{_f(hg1)}), the limit s_W is designed for (spec 3.0 rule 1): G G^T grows with c_w^2, so doubling "
