@@ -80,6 +80,7 @@ class ControllerParams:
     leakage_e: float = 0.5                   # e-modification: leakage sigma_e ||K1 eps|| toward theta_hat0 (0: off)
     adaptation_normalization: float = 0.0    # nu: update step / (1 + lam_a / lam_a_max), lam_a_max = nu g_min / h (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
+    joint_rate_kappa: Optional[float] = 6.0  # inner z and joint rows at h g = 1 / kappa through C_R2 (None: C_R2 as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
@@ -217,7 +218,8 @@ class AerialManipulatorLaw:
         if params.variant == "underactuated":
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw, params.c1)
             self.K2_diag = self._separated_K2(s)
-            self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(self.K2_diag)), s * params.C_R2_scale * np.eye(7), self.cw, params.c1)
+            self.C_R2_diag = self._joint_rate_C_R2(s)
+            self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(self.K2_diag)), np.diag(self.C_R2_diag), self.cw, params.c1)
         else:
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K_fa_diag)), s * params.C_R1_scale * np.eye(9), self.cw, params.c1)
             self.g2 = None
@@ -274,6 +276,26 @@ class AerialManipulatorLaw:
         for i in (4, 5, 6):
             K2[i] = max(K2[i], kk_att)
         return tuple(K2)
+
+    def _joint_rate_C_R2(self, C_R_scale: float) -> np.ndarray:
+        """Diagonal of C_R2, with the entries of the z and joint rows raised, if needed, so that their
+        gain c1 lambda(R^-1 K^T K) (without G) is g_j = 1 / (h kappa), kappa = joint_rate_kappa.
+        Rule (docs/controller.md): the sampled fast pole of a row, eps_k+1 = (1 - h g kappa) eps_k on a
+        plant kappa times lighter than the model in that row, does not alternate in sign for
+        h g kappa <= 1, a gain margin of 2 to the zero-order-hold limit h g kappa < 2. Per row,
+        g = c1 (k_p + 1/a3^2 + C_R KK), so C_R_j = (g_j / c1 - (k_p + 1/a3^2)) / KK_j."""
+        p = self.p
+        c = np.full(7, C_R_scale * p.C_R2_scale)
+        kappa = p.joint_rate_kappa
+        if not kappa:
+            return c
+        if kappa < 1:
+            raise ValueError(f"controller.joint_rate_kappa = {kappa}: expected >= 1 (or null)")
+        base = p.k[1] + 1.0 / self.g1.a[2] ** 2
+        g_j = 1.0 / (self.h * kappa)
+        for i in (0, 1, 2, 3):   # z and the joints; the attitude rows have the time-scale rule
+            c[i] = max(c[i], (g_j / p.c1 - base) / self.K2_diag[i])
+        return c
 
     def _design_s_W(self) -> float:
         """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=

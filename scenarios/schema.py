@@ -289,6 +289,10 @@ class ControllerConfig(_Strict):
     time_scale_separation: Optional[PositiveFloat] = Field(5.0, description=(
         "Inner attitude gain at least this many times the outer position gain: K2's attitude "
         "entries are raised to meet it (docs/controller.md) [choice]. null: K2 as printed."))
+    joint_rate_kappa: Optional[Annotated[float, Field(ge=1)]] = Field(6.0, description=(
+        "Inner loop's z and joint rows: their C_R2 entries raised so that h * (row gain) = 1 / "
+        "joint_rate_kappa, a gain margin of 2 for a plant up to kappa times lighter than the model "
+        "in those rows (docs/controller.md) [choice]. null: C_R2 as printed."))
     leakage_sigma: Annotated[float, Field(ge=0)] = Field(0.2, description=(
         "sigma-modification rate of the update toward theta_hat0 (1/s); 0 turns it off "
         "(docs/controller.md: without it the estimate drifts under the disturbance) [choice]."))
