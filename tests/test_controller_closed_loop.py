@@ -44,7 +44,8 @@ def test_multiloop_thrusts_within_rotor_limits(adaptive_run):
 def test_paper_disturbed_scenario_60s():
     """Issue acceptance 3 (in-process, true plant, spec 2.5 disturbance, adaptation on, 60 s):
     errors and estimate bounded, thrusts in [0, 40] N, joint torques below 2 N m over the whole
-    run (Fig 5) with a margin (the prototype's peak was 1.84 N m)."""
+    run (Fig 5) with a margin (the prototype's peak was 1.84 N m), steady-state errors below the
+    prototype's (spec 3.0)."""
     from controller_service.closed_loop import harmonic_disturbance, steady_state_metrics
     tr = run_closed_loop(ControllerParams(), 60.0, P, disturbance=harmonic_disturbance)
     assert tr.failed is None
@@ -52,7 +53,8 @@ def test_paper_disturbed_scenario_60s():
     assert u[:, 0:4].min() >= P.thrust_min and u[:, 0:4].max() <= P.thrust_max
     assert np.abs(u[:, 4:7]).max() < 1.6
     m = steady_state_metrics(tr, 30.0)
-    assert m["rms_position_error_m"] < 0.05 and m["rms_joint_error_rad"] < 0.25 and m["rms_attitude_error_rad"] < 0.1
+    # spec 3.0's yardsticks (a prototype run): joint-error norm 0.19 rad RMS, position 0.027 m RMS
+    assert m["rms_position_error_m"] < 0.027 and m["rms_joint_error_rad"] < 0.19 and m["rms_attitude_error_rad"] < 0.1
     b = np.asarray(ControllerParams().theta_bounds)
     assert np.all(tr.theta_hat >= b[:, 0]) and np.all(tr.theta_hat <= b[:, 1])
     # bounded, not growing: the last 10 s no worse than the 10 s before

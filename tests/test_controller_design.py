@@ -137,6 +137,30 @@ def test_gains_beyond_the_sampling_budget_leave_no_robust_term():
         AerialManipulatorLaw(ControllerParams(C_R_scale=8.0))
 
 
+def test_joint_rate_rule_puts_the_inner_z_and_joint_rows_at_one_over_kappa():
+    """docs/controller.md, joint-rate rule: recomputed from Eq 57 without G (R^-1 = (k_p + 1/a3^2)
+    (K^T K)^-1 + C_R), the inner loop's z and joint rows have h c1 (R^-1 K^T K)_ii = 1/kappa; the
+    attitude rows keep the time-scale rule (5x the outer position gain); null restores Table 2."""
+    def row_hg(law):
+        g = law.g2
+        _, _, a = rd2.design_coefficients(g.k)
+        KK = g.K.T @ g.K
+        Rinv = (g.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + g.C_R
+        return law.h * g.c1 * np.diag(Rinv @ KK)
+    for kappa in (6.0, 4.0):
+        law = AerialManipulatorLaw(ControllerParams(joint_rate_kappa=kappa), native=False)
+        hg = row_hg(law)
+        np.testing.assert_allclose(hg[0:4], 1.0 / kappa, rtol=1e-12)
+        outer = law.h * law.g1.c1 * np.diag((law.g1.k[1] + 1.0 / law.g1.a[2] ** 2) * np.eye(6)
+                                             + law.g1.C_R @ (law.g1.K.T @ law.g1.K))
+        np.testing.assert_allclose(hg[4:7], 5.0 * outer[0], rtol=1e-12)
+    table2 = AerialManipulatorLaw(ControllerParams(joint_rate_kappa=None), native=False)
+    np.testing.assert_allclose(np.diag(table2.g2.C_R), 1.5)
+    assert row_hg(table2)[0:4].max() < 1.0 / 6.0      # the rule only raises
+    with pytest.raises(ValueError, match="joint_rate_kappa"):
+        AerialManipulatorLaw(ControllerParams(joint_rate_kappa=0.5), native=False)
+
+
 def test_run_time_bound_keeps_the_largest_robust_term_within_the_bound(monkeypatch):
     """Spec 3.0 rule 1 at run time: with G G^T scaled by s, h c1 lambda_max(R^-1 K^T K) never exceeds
     the bound, and when the scaling engages it lands on the bound (the largest admissible s), in
