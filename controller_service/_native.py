@@ -27,7 +27,7 @@ D = ctypes.c_double
 class GainsStruct(ctypes.Structure):
     _fields_ = [("ny", ctypes.c_int), ("k", D * 5), ("c1", D), ("K", D * (NMAX * NMAX)), ("KK", D * (NMAX * NMAX)),
                 ("KKh", D * (NMAX * NMAX)), ("base_Rinv", D * (NMAX * NMAX)), ("base_over", ctypes.c_int),
-                ("Dm", D * (NMAX * NMAX))]
+                ("Dm", D * (NMAX * NMAX)), ("Grow", D * NMAX)]
 
 
 class ConfigStruct(ctypes.Structure):
@@ -95,6 +95,9 @@ def _fill_gains(gs: GainsStruct, g, bound: float, h: float) -> None:
     if Dm is not None:
         buf[: n * n] = Dm.reshape(-1)
     gs.Dm[:] = buf.tolist()
+    rows = np.zeros(NMAX)
+    rows[:n] = 1.0 if g.robust_rows is None else np.asarray(g.robust_rows, float)
+    gs.Grow[:] = rows.tolist()
 
 
 class NativeLaw:

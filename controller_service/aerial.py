@@ -81,6 +81,7 @@ class ControllerParams:
     adaptation_normalization: float = 0.0    # nu: update step / (1 + lam_a / lam_a_max), lam_a_max = nu g_min / h (0: off)
     time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
     joint_rate_kappa: Optional[float] = 6.0  # inner z and joint rows at h g = 1 / kappa through C_R2 (None: C_R2 as printed)
+    outer_robust_rows: str = "position"     # rows of the outer loop's G: "position" (u_vf acts there) | "all" (as printed)
     s_W: Optional[float] = None             # override the computed scale
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
@@ -216,7 +217,13 @@ class AerialManipulatorLaw:
         self.m_nominal = sum(b.inertia[0] for mod in self.asm.modules for b in mod.bodies)
         s = params.C_R_scale
         if params.variant == "underactuated":
-            self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw, params.c1)
+            if params.outer_robust_rows not in ("position", "all"):
+                raise ValueError(f"controller.outer_robust_rows = {params.outer_robust_rows!r}: expected 'position' or 'all'")
+            # the outer loop applies only u_vf; its u_tau is discarded (the inner loop's torques are
+            # applied), so by default its robust term covers the position rows (docs/controller.md)
+            rows = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]) if params.outer_robust_rows == "position" else None
+            self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw,
+                                params.c1, robust_rows=rows)
             self.K2_diag = self._separated_K2(s)
             self.C_R2_diag = self._joint_rate_C_R2(s)
             self.g2 = LoopGains(tuple(params.k), np.diag(np.sqrt(self.K2_diag)), np.diag(self.C_R2_diag), self.cw, params.c1)

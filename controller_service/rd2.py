@@ -92,6 +92,7 @@ class LoopGains:
     c_w: float
     c1: float
     O: Optional[np.ndarray] = None  # n_u x n_u weighting of the pseudo-inverse (identity if None)
+    robust_rows: Optional[np.ndarray] = None  # n_y 0/1: the output rows G of Eq 50 covers (all if None)
 
     def __post_init__(self):
         _, _, a = design_coefficients(self.k)
@@ -194,6 +195,8 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     scale = 1.0
     if c_w > 0:
         G = c_w * (A_h @ m.W)                                       # Eq 50
+        if g.robust_rows is not None:
+            G = G * g.robust_rows[:, None]                          # rows the loop's applied input acts on
         GG = G @ G.T
         if enforce_bound is not None:
             # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
@@ -254,6 +257,8 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:
     """h c1 lambda_max(R_eps^-1 K^T K) for a given J_h M^-1 Phi W (spec 3.0 rule 1)."""
     G = c_w * A_h_W
+    if g.robust_rows is not None:
+        G = G * g.robust_rows[:, None]
     Rinv = G @ G.T + g.base_Rinv
     return h * g.c1 * float(np.max(np.real(np.linalg.eigvals(Rinv @ g.KK))))
 

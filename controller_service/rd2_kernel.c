@@ -45,6 +45,7 @@ typedef struct {
     double base_Rinv[NMAX * NMAX];  /* (k_p + 1/a3^2)(K^T K)^-1 + C_R (Eq 57 without G G^T) */
     int base_over;                  /* the base gains alone reach the run-time bound */
     double Dm[NMAX * NMAX];         /* (room I - KKh base_Rinv KKh)^-1/2, room = bound / (h c1) (rd2.bound_whitener) */
+    double Grow[NMAX];              /* 0/1: the output rows G of Eq 50 covers (LoopGains.robust_rows) */
 } Gains;
 
 typedef struct {
@@ -472,7 +473,7 @@ static int loop_law(const Config *c, const Model *m, const Gains *g, const doubl
     if (c->c_w > 0) {
         double G[NMAX * NQ], GG[NMAX * NMAX];
         for (int i = 0; i < ny; i++)
-            for (int j = 0; j < n; j++) G[i * n + j] = c->c_w * (A_h[i * n + j] * c->W[j]);   /* Eq 50 */
+            for (int j = 0; j < n; j++) G[i * n + j] = c->c_w * g->Grow[i] * (A_h[i * n + j] * c->W[j]);   /* Eq 50 */
         for (int i = 0; i < ny; i++)
             for (int j = 0; j < ny; j++) {
                 double s = 0.0;

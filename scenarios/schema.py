@@ -293,6 +293,10 @@ class ControllerConfig(_Strict):
         "Inner loop's z and joint rows: their C_R2 entries raised so that h * (row gain) = 1 / "
         "joint_rate_kappa, a gain margin of 2 for a plant up to kappa times lighter than the model "
         "in those rows (docs/controller.md) [choice]. null: C_R2 as printed."))
+    outer_robust_rows: Literal["position", "all"] = Field("position", description=(
+        "Output rows of the outer loop that its robust term G (Eq 50) covers: 'position' (the rows "
+        "its applied input u_vf acts on; its u_tau is discarded, the inner loop's torques are "
+        "applied) [choice], 'all' (both loops as printed; docs/controller.md)."))
     leakage_sigma: Annotated[float, Field(ge=0)] = Field(0.2, description=(
         "sigma-modification rate of the update toward theta_hat0 (1/s); 0 turns it off "
         "(docs/controller.md: without it the estimate drifts under the disturbance) [choice]."))

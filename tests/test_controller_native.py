@@ -28,6 +28,7 @@ CASES = {
     "desired_pd_deadzone": dataclasses.replace(BASE, update_regressor="desired", update_error="pd", adaptation_deadzone=0.05),
     "no_leakage": dataclasses.replace(BASE, leakage_sigma=0.0, leakage_e=0.0),
     "cw02": dataclasses.replace(BASE, c_w=0.2),
+    "cw02_outer_all_rows": dataclasses.replace(BASE, c_w=0.2, outer_robust_rows="all", joint_rate_kappa=None),
     "normalized": dataclasses.replace(BASE, adaptation_normalization=0.5),
     "fully_actuated": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0, leakage_e=0.0),
     "fully_actuated_normalized": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0,
