@@ -715,11 +715,11 @@ def _claim_fig6(sw: dict) -> dict:
                            f"rows like c_w ~ {eq} with the paper's printed W; "
                            "the spec predicts the direction of Fig 6, not its magnitude (with the printed W, c_w = 0.1 "
                            "diverged within 1.2 s in the spec's prototype)")
-            reasons.append("one run per c_w cannot order them: over 13 time shifts of the disturbance the joint RMS "
-                           "of one c_w spans -16% to +40% of its median (benchmarks/cw_ensemble.py, docs/controller.md); "
-                           "with the exact model and "
-                           "no adaptation the ensemble orders c_w as Fig 6 at every shift, with adaptation c_w = 0.2 "
-                           "is worse at every shift")
+            reasons.append("one run per c_w says little: over 13 time shifts of the disturbance the joint RMS of one "
+                           "c_w spans about -20% to +30% of its median (benchmarks/cw_ensemble.py, docs/controller.md); "
+                           "with the default controller the ensemble orders c_w as Fig 6 at every shift, but by a few "
+                           "percent per doubling with adaptation (-6% for 0.1 -> 0.2) and by -20% with the exact model "
+                           "and no adaptation, far from a great reduction")
             hg1, hg2 = _num(r1.get("hg_max")), _num(r2.get("hg_max"))
             if math.isfinite(hg2) and hg2 >= 0.95 * b_default:
                 reasons.append(

@@ -101,16 +101,18 @@ def test_hover_with_nominal_model_is_not_exact():
     assert np.max(np.abs(tr.position_error)) > 1e-3
 
 
-def test_robust_term_lowers_joint_error_with_the_exact_model():
-    """Fig 6's mechanism, paired over time shifts of the disturbance (a single run cannot order c_w:
-    docs/controller.md): with the exact model and no adaptation, c_w = 0 -> 0.1 -> 0.2 lowers the
-    joint-error RMS at every shift. Short version of benchmarks/cw_ensemble.py (3 shifts, 20 s)."""
+@pytest.mark.parametrize("model", ["exact", "adaptive"])
+def test_robust_term_lowers_joint_error(model):
+    """Fig 6's ordering, paired over time shifts of the disturbance (a single run cannot order c_w:
+    docs/controller.md): c_w = 0 -> 0.1 -> 0.2 lowers the joint-error RMS at every shift, with the
+    exact model and no adaptation, and with the default adaptive law (the outer loop's robust term
+    on its position rows). Short version of benchmarks/cw_ensemble.py (3 shifts, 20 s)."""
     from controller_service.closed_loop import harmonic_disturbance, steady_state_metrics
-    exact = dict(adaptation="off", theta_hat0=tuple(P.theta_true()))
+    over = dict(adaptation="off", theta_hat0=tuple(P.theta_true())) if model == "exact" else {}
     for phi in (0.0, 1.0, 2.0):
         rms = []
         for c_w in (0.0, 0.1, 0.2):
-            tr = run_closed_loop(ControllerParams(c_w=c_w, **exact), 20.0, P,
+            tr = run_closed_loop(ControllerParams(c_w=c_w, **over), 20.0, P,
                                  disturbance=lambda t: harmonic_disturbance(t + phi))
             assert tr.failed is None
             rms.append(steady_state_metrics(tr, 10.0)["rms_joint_error_rad"])
