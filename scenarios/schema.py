@@ -262,7 +262,8 @@ class ControllerConfig(_Strict):
     K2_diag: list[PositiveFloat] = _vec(7, "Inner loop K2 = diag(K2_diag)**0.5 [paper].",
                                         default=[2.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0])
     C_R1_scale: PositiveFloat = Field(1.5, description="C_R1 = C_R1_scale * C_R_scale * I6 [paper: 1.5].")
-    C_R2_scale: PositiveFloat = Field(1.5, description="C_R2 = C_R2_scale * C_R_scale * I7 [paper: 1.5].")
+    C_R2_scale: PositiveFloat = Field(1.5, description=(
+        "C_R2 = C_R2_scale * C_R_scale * I7 [paper: 1.5]; joint_rate_kappa raises its z and joint entries."))
     C_R_scale: PositiveFloat = Field(1.0, description="Common multiplier on C_R1 and C_R2 (sweeps, Fig 6) [choice].")
     Gamma_diag: list[NonNegFloat] = _vec(4, "Adaptation gain Gamma = diag(Gamma_diag) [paper: 0.5 diag(1e1, 1e2, 1e2, 1e5)].",
                                          default=[5.0, 50.0, 50.0, 50000.0])
