@@ -4,9 +4,10 @@
                                      [--workers 2] [--set KEY=VALUE ...] [--plot OUT.png]
 
 One run of the paper scenario (in-process closed loop, true plant, spec 2.5 disturbance) per c_w
-and time shift ``w(t + phi)``, phi = 0, step, ... The joint-error RMS of one run moves by -16% to
-+40% around its median with phi (the disturbance meets the reference in another configuration),
-more than c_w changes it, so one run per c_w cannot order them. This prints per c_w the median
+and time shift ``w(t + phi)``, phi = 0, step, ... The joint-error RMS of one run moves by about -20% to
++30% around its median with phi (the disturbance meets the reference in another configuration),
+more than c_w changes it (a few percent per doubling, docs/controller.md), so one run per c_w cannot
+order them. This prints per c_w the median
 and range over the shifts of the joint, position and attitude RMS (t >= duration / 2), the peak
 joint torque and the number of diverged runs, and for consecutive c_w the shifts at which the larger c_w gave the smaller joint
 error (a paired comparison). ``--set adaptation=off --set 'theta_hat0=[2,-0.0625,0.3125,7.8125e-4]'``
