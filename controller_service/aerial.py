@@ -275,7 +275,7 @@ class AerialManipulatorLaw:
         N = p.time_scale_separation
         if not N:
             return tuple(K2)
-        base = p.k[1] + 1.0 / self.g1.a[2] ** 2
+        base = self.g1.kp_a3
         cr1 = C_R_scale * p.C_R1_scale
         cr2 = C_R_scale * p.C_R2_scale
         g_outer = p.c1 * (base + cr1 * max(p.K1_diag[0:3]))
@@ -298,7 +298,7 @@ class AerialManipulatorLaw:
             return c
         if kappa < 1:
             raise ValueError(f"controller.joint_rate_kappa = {kappa}: expected >= 1 (or null)")
-        base = p.k[1] + 1.0 / self.g1.a[2] ** 2
+        base = self.g1.kp_a3
         g_j = 1.0 / (self.h * kappa)
         for i in (0, 1, 2, 3):   # z and the joints; the attitude rows have the time-scale rule
             c[i] = max(c[i], (g_j / p.c1 - base) / self.K2_diag[i])

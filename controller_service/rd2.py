@@ -102,12 +102,18 @@ class LoopGains:
         object.__setattr__(self, "KK_inv", np.linalg.inv(KK))
         w, V = np.linalg.eigh(KK)
         object.__setattr__(self, "KKh", V @ np.diag(np.sqrt(w)) @ V.T)  # (K^T K)^1/2
-        object.__setattr__(self, "base_Rinv", (self.k[1] + 1.0 / a[2] ** 2) * np.linalg.inv(KK) + self.C_R)
+        object.__setattr__(self, "kp_a3", self.k[1] + 1.0 / a[2] ** 2)   # k_p + 1/a3^2 of Eq 57
+        object.__setattr__(self, "base_Rinv", self.kp_a3 * np.linalg.inv(KK) + self.C_R)
         Kb = self.KKh @ self.base_Rinv @ self.KKh
         object.__setattr__(self, "base_KRK", 0.5 * (Kb + Kb.T))  # KKh base_Rinv KKh: the base eps-loop gains / c1
         object.__setattr__(self, "_whiteners", {})
         if self.c1 < 2:
             warnings.warn(f"c1 = {self.c1} < 2: Theorem 2.1 / 3.1 need c1 >= 2", stacklevel=3)
+
+    def robust_G(self, A_h_W: np.ndarray, c_w: float) -> np.ndarray:
+        """G of Eq 50, c_w J_h M^-1 Phi W, on the output rows the loop covers (robust_rows)."""
+        G = c_w * A_h_W
+        return G if self.robust_rows is None else G * self.robust_rows[:, None]
 
     def bound_whitener(self, room: float) -> Optional[np.ndarray]:
         """D^-1/2 with D = room I - KKh base_Rinv KKh, or None when D is not positive definite
@@ -194,9 +200,7 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
     eps = ki * e_I + kp * e_P + e_D                                 # Eq 48
     scale = 1.0
     if c_w > 0:
-        G = c_w * (A_h @ m.W)                                       # Eq 50
-        if g.robust_rows is not None:
-            G = G * g.robust_rows[:, None]                          # rows the loop's applied input acts on
+        G = g.robust_G(A_h @ m.W, c_w)                              # Eq 50
         GG = G @ G.T
         if enforce_bound is not None:
             # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
@@ -256,9 +260,7 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:
     """h c1 lambda_max(R_eps^-1 K^T K) for a given J_h M^-1 Phi W (spec 3.0 rule 1)."""
-    G = c_w * A_h_W
-    if g.robust_rows is not None:
-        G = G * g.robust_rows[:, None]
+    G = g.robust_G(A_h_W, c_w)
     Rinv = G @ G.T + g.base_Rinv
     return h * g.c1 * float(np.max(np.real(np.linalg.eigvals(Rinv @ g.KK))))
 
