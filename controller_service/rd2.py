@@ -42,6 +42,12 @@ def _inv(A: np.ndarray) -> np.ndarray:
     return _solve(A, np.eye(A.shape[0]))
 
 
+#: s_W is designed to put the bound exactly at its limit at the initial configuration, where
+#: lambda_max = 1 up to rounding: the run-time scaling acts only beyond that tie, so the Python
+#: and compiled laws (whose rounding differs) agree on when G G^T is scaled.
+BOUND_TIE_RTOL = 1e-9
+
+
 class DesignError(ValueError):
     """The gain coefficients admit no RACLF design (names the offending quantity)."""
 
@@ -214,7 +220,7 @@ def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: 
                 S = Dm @ (g.KKh @ GG @ g.KKh) @ Dm
                 if np.trace(S) > 1.0:  # trace >= lambda_max for a PSD matrix: cheap common case
                     l_G = float(np.linalg.eigvalsh(S)[-1])
-                    if l_G > 1.0:
+                    if l_G > 1.0 + BOUND_TIE_RTOL:
                         scale = 1.0 / l_G
         Rinv = scale * GG + g.base_Rinv                             # Eq 57
     else:

@@ -24,6 +24,7 @@
 #define NTH 4          /* uncertain parameters theta */
 #define NMAX 9         /* largest loop output / input dimension */
 #define NX 38
+#define BOUND_TIE_RTOL 1e-9   /* rd2.BOUND_TIE_RTOL: the run-time bound scales G G^T only beyond the design tie */
 
 #define FLAG_SATURATED (1 << 0)
 #define FLAG_PROJECTED (1 << 1)
@@ -494,7 +495,7 @@ static int loop_law(const Config *c, const Model *m, const Gains *g, const doubl
                 for (int i = 0; i < ny; i++) tr += S[i * ny + i];
                 if (tr > 1.0) {   /* trace >= lambda_max for a PSD matrix: cheap common case */
                     double l_G = sym_max_eig(ny, S);
-                    if (l_G > 1.0) o->G_scale = 1.0 / l_G;
+                    if (l_G > 1.0 + BOUND_TIE_RTOL) o->G_scale = 1.0 / l_G;   /* rd2.BOUND_TIE_RTOL */
                 }
             }
         }
