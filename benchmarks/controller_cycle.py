@@ -5,7 +5,7 @@
 
 Records ``--states`` (t, x, controller state) samples of a short in-process closed loop (true plant
 of spec 2, paper reference, adaptation on, undisturbed, 200 Hz; the same plant calls as
-``controller_service.closed_loop.run_closed_loop``), then times ``--calls`` calls of
+``cosim.closed_loop.run_closed_loop``), then times ``--calls`` calls of
 ``AerialManipulatorLaw(ControllerParams()).step(t, x, state)`` (the compiled law; ``--python``
 for the Python reference law) cycling through them (each call
 timed alone with ``perf_counter_ns``; one untimed warm-up pass). Prints median, p90, p99, max and
@@ -40,7 +40,7 @@ GOAL_P99_US = 200.0
 def record_states(params, n: int):
     """(t, x, state) at each of the first n samples of the in-process closed loop."""
     from controller_service.aerial import AerialManipulatorLaw
-    from controller_service.closed_loop import plant_inputs
+    from cosim.closed_loop import plant_inputs
     from dynamics import aerial_manipulator as am
     from dynamics.modules import PlantParams
 

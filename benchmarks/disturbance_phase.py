@@ -30,7 +30,7 @@ def _one(args):
     over, phi, duration = args
     import dataclasses
     from controller_service.aerial import ControllerParams
-    from controller_service.closed_loop import harmonic_disturbance, run_closed_loop, steady_state_metrics
+    from cosim.closed_loop import harmonic_disturbance, run_closed_loop, steady_state_metrics
     p = dataclasses.replace(ControllerParams(), **over)
     tr = run_closed_loop(p, duration, disturbance=lambda t: harmonic_disturbance(t + phi))
     m = steady_state_metrics(tr, duration / 2) if tr.failed is None else {}

@@ -5,7 +5,7 @@
 ``ControllerParams(variant="fully_actuated", rate_hz=2000, leakage_sigma=0, leakage_e=0)`` (adaptation with projection,
 theta_hat(0) = 0), the true plant of spec 2, w = 0, the paper reference, in process: the plant
 integrated by RK4 at 0.5 ms under zero-order-hold inputs. The loop is the one of
-``controller_service.closed_loop.run_closed_loop`` (same calls, same order) but keeps only running
+``cosim.closed_loop.run_closed_loop`` (same calls, same order) but keeps only running
 sums, so 600 s at 2000 Hz (1.2 M samples) needs no trace in memory; ``--verify S`` first checks
 that it reproduces ``run_closed_loop`` bit for bit over S seconds.
 
@@ -34,7 +34,7 @@ TOLERANCE = 0.05
 def run(params, duration: float, plant_step: float = 0.5e-3, progress_every_s: float = 10.0, trace: bool = False):
     """Same loop as run_closed_loop (w = 0); returns window statistics (and the estimates if trace)."""
     from controller_service.aerial import AerialManipulatorLaw
-    from controller_service.closed_loop import plant_inputs
+    from cosim.closed_loop import plant_inputs
     from dynamics import aerial_manipulator as am
     from dynamics.modules import PlantParams
 
@@ -89,11 +89,11 @@ def run(params, duration: float, plant_step: float = 0.5e-3, progress_every_s: f
 
 
 def verify(params, seconds: float) -> None:
-    from controller_service.closed_loop import run_closed_loop
+    from cosim.closed_loop import run_closed_loop
     ref = run_closed_loop(params, seconds)
     mine = run(params, seconds, progress_every_s=0, trace=True)
     if not np.array_equal(ref.theta_hat, mine["theta_hat"]):
-        raise SystemExit("this loop does not reproduce controller_service.closed_loop.run_closed_loop")
+        raise SystemExit("this loop does not reproduce cosim.closed_loop.run_closed_loop")
     print(f"verified: identical to run_closed_loop over {seconds} s ({len(ref.t)} samples)", flush=True)
 
 

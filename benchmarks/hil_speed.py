@@ -54,8 +54,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-in-process", action="store_true", help="skip the in-process reference run")
     args = ap.parse_args(argv)
 
-    from scenarios.orchestrator import OrchestratorOptions
-    from scenarios.runner import run_scenario
+    from cosim.orchestrator import OrchestratorOptions
+    from cosim.runner import run_scenario
     from scenarios.schema import parse_override
 
     overrides = dict(parse_override(s) for s in args.overrides)

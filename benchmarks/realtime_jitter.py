@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
     args = ap.parse_args(argv)
 
-    from scenarios.runner import run_scenario
+    from cosim.runner import run_scenario
     from scenarios.schema import parse_override
 
     overrides = dict(parse_override(s) for s in args.overrides)

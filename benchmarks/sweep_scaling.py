@@ -113,7 +113,7 @@ grid:
 
 
 def one(sweep_path: Path, out: Path, workers: int) -> dict:
-    from scenarios.sweep import run_sweep
+    from sweeps.sweep import run_sweep
 
     if out.exists():
         shutil.rmtree(out)

@@ -1,4 +1,4 @@
-"""``mrs controller serve``: the RD2 controller as its own process (registered by scenarios/cli.py).
+"""``mrs controller serve``: the RD2 controller as its own process (registered by mrs/cli.py).
 
     mrs controller serve --listen udp:127.0.0.1:PORT [--signing-key FILE] [--allow-remote]
                          [--params scenario.yaml|params.json] [--paced] [--armed] [--tlog FILE]

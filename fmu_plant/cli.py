@@ -1,9 +1,9 @@
-"""``mrs fmu build | describe`` (registered by scenarios/cli.py).
+"""``mrs fmu build | describe`` (registered by mrs/cli.py).
 
     mrs fmu build [--out build/AerialManipulator.fmu] [--no-smoke]
     mrs fmu describe [FMU] [--json]
 
-Library errors propagate to scenarios/cli.py, which prints one line and sets the exit code.
+Library errors propagate to mrs/cli.py, which prints one line and sets the exit code.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The aerial manipulator in the in-process closed loop (controller_service.closed_loop): short runs.
+"""The aerial manipulator in the in-process closed loop (cosim.closed_loop): short runs.
 
 The paper scenario's long checks (60 s, disturbed) belong to the scenario runner; these are the
 fast properties every change must keep.
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from controller_service.aerial import FLAG_SATURATED, ControllerParams
-from controller_service.closed_loop import run_closed_loop
+from cosim.closed_loop import run_closed_loop
 from dynamics.modules import PlantParams
 
 P = PlantParams()
@@ -46,7 +46,7 @@ def test_paper_disturbed_scenario_60s():
     errors and estimate bounded, thrusts in [0, 40] N, joint torques below 2 N m over the whole
     run (Fig 5) with a margin (the prototype's peak was 1.84 N m), steady-state errors below the
     prototype's (spec 3.0)."""
-    from controller_service.closed_loop import harmonic_disturbance, steady_state_metrics
+    from cosim.closed_loop import harmonic_disturbance, steady_state_metrics
     tr = run_closed_loop(ControllerParams(), 60.0, P, disturbance=harmonic_disturbance)
     assert tr.failed is None
     u = tr.u
@@ -107,7 +107,7 @@ def test_robust_term_lowers_joint_error(model):
     docs/controller.md): c_w = 0 -> 0.1 -> 0.2 lowers the joint-error RMS at every shift, with the
     exact model and no adaptation, and with the default adaptive law (the outer loop's robust term
     on its position rows). Short version of benchmarks/cw_ensemble.py (3 shifts, 20 s)."""
-    from controller_service.closed_loop import harmonic_disturbance, steady_state_metrics
+    from cosim.closed_loop import harmonic_disturbance, steady_state_metrics
     over = dict(adaptation="off", theta_hat0=tuple(P.theta_true())) if model == "exact" else {}
     for phi in (0.0, 1.0, 2.0):
         rms = []

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from controller_service.aerial import AerialManipulatorLaw, ControllerParams
-from controller_service.closed_loop import harmonic_disturbance, plant_inputs, run_closed_loop
+from cosim.closed_loop import harmonic_disturbance, plant_inputs, run_closed_loop
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
@@ -82,7 +82,7 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
 
 def test_closed_loops_agree():
     """Two seconds of the disturbed paper scenario, Python law vs compiled law: the same flight."""
-    from controller_service.closed_loop import harmonic_disturbance as w
+    from cosim.closed_loop import harmonic_disturbance as w
     import os
     traces = []
     for env in ("1", ""):

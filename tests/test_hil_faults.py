@@ -113,8 +113,8 @@ _GARBAGE_RUN = r'''
 import json, os, socket, sys, threading, time
 sys.path.insert(0, "tests")
 from test_hil_faults import make_garbage
-from scenarios.orchestrator import OrchestratorOptions
-from scenarios.runner import run_scenario
+from cosim.orchestrator import OrchestratorOptions
+from cosim.runner import run_scenario
 
 N_CTRL, N_ORCH = {n_ctrl}, {n_orch}
 state = {{}}
@@ -251,8 +251,8 @@ def test_signing_key_readable_by_others_is_refused(tmp_path):
 # ------------------------------------------------------------------------------------------ dead / silent controller
 _KILL_RUN = r'''
 import json, os, sys
-from scenarios.orchestrator import OrchestratorOptions
-from scenarios.runner import run_scenario
+from cosim.orchestrator import OrchestratorOptions
+from cosim.runner import run_scenario
 
 def on_step(k, orch):
     if k == {kill}:
@@ -299,7 +299,7 @@ def test_silent_controller_is_detected_and_run_ends_with_exit_3(tmp_path, fmu):
     periods, failsafe zero_torque_hover, exit 3, a one-line reason on stderr."""
     svc = Service(log=tmp_path / "controller.log")
     out = tmp_path / "silent"
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(SCENARIO), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "mrs.cli", "run", str(SCENARIO), "--out", str(out),
                              "--duration", "20", "--quiet", "--set", f"plant.fmu={fmu}", "--set", "output.plots=false",
                              "--set", f"controller.address={svc.url}", "--set", "timing.timeout_s=0.2",
                              "--set", "failsafe.action=zero_torque_hover"],
@@ -463,8 +463,8 @@ def test_nan_command_stops_the_run_with_one_line(tmp_path, fmu):
 _NAN_DISTURBANCE = r'''
 import json, os, sys
 import numpy as np
-from scenarios.orchestrator import OrchestratorOptions
-from scenarios.runner import run_scenario
+from cosim.orchestrator import OrchestratorOptions
+from cosim.runner import run_scenario
 
 def on_step(k, orch):
     if k == 10:
@@ -488,8 +488,8 @@ def test_nan_disturbance_input_is_named(tmp_path, fmu):
 
 _NOBODY = r'''
 import json, os, sys, time
-from scenarios.orchestrator import OrchestratorOptions
-from scenarios.runner import run_scenario
+from cosim.orchestrator import OrchestratorOptions
+from cosim.runner import run_scenario
 
 t0 = time.monotonic()
 o = run_scenario({scenario!r}, {out!r}, duration_s=1.0, overrides={{"plant.fmu": {fmu!r}, "output.plots": False,
@@ -512,7 +512,7 @@ def test_sigterm_stops_a_run_cleanly_with_every_output(tmp_path, fmu):
     """A supervisor (a sweep cancelling a run) sends SIGTERM: the service is stopped, the FMU freed,
     every output written, exit status 130."""
     out = tmp_path / "term"
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(SCENARIO), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "mrs.cli", "run", str(SCENARIO), "--out", str(out),
                              "--duration", "30", "--quiet", "--set", f"plant.fmu={fmu}", "--set", "output.plots=false"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     tlog = out / "telemetry.tlog"

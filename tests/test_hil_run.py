@@ -41,7 +41,7 @@ def test_lockstep_run_writes_every_output(runs):
               "theta_hat.png", "timing.csv", "controller.log", "fmu.log", "controller_params.json"):
         assert (d / f).is_file() and (d / f).stat().st_size > 0 or f == "fmu.log", f
     s = summary(d)
-    from scenarios.runner import SUMMARY_KEYS
+    from cosim.runner import SUMMARY_KEYS
 
     for key in SUMMARY_KEYS:
         assert key in s, key

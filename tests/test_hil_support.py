@@ -92,7 +92,7 @@ def mrs(*args, timeout: float = 180.0, env: dict | None = None) -> subprocess.Co
     """``mrs ARGS`` in a subprocess from the project root."""
     e = dict(os.environ)
     e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "scenarios.cli", *map(str, args)], cwd=ROOT, env=e,
+    return subprocess.run([sys.executable, "-m", "mrs.cli", *map(str, args)], cwd=ROOT, env=e,
                           capture_output=True, text=True, timeout=timeout)
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.report import RULES, evaluate_claims, find_sweeps, write_reproduction
-from scenarios.sweep import METRIC_KEYS, aggregate, read_results
+from sweeps.report import RULES, evaluate_claims, find_sweeps, write_reproduction
+from sweeps.sweep import METRIC_KEYS, aggregate, read_results
 
 THETA_TRUE = [2.0, -0.0625, 0.3125, 7.8125e-4]
 
@@ -156,7 +156,7 @@ def test_sweep_report_lists_failures(synthetic):
 
 
 def test_report_cli(synthetic, tmp_path, capsys):
-    from scenarios.cli import main
+    from mrs.cli import main
 
     out = tmp_path / "R.md"
     assert main(["report", "reproduction", "--runs", str(synthetic), "--out", str(out),

@@ -18,7 +18,7 @@ from scenarios.schema import (
     parse_override,
     parse_scenario,
 )
-from scenarios.sweep_schema import Sweep, load_sweep, parse_sweep
+from sweeps.schema import Sweep, load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = ROOT / "scenarios"

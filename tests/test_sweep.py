@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.sweep import (
+from sweeps.sweep import (
     STATUS_FILE,
     execute_run,
     montecarlo_sweep_text,
@@ -19,7 +19,7 @@ from scenarios.sweep import (
     read_results,
     run_sweep,
 )
-from scenarios.sweep_schema import load_sweep, parse_sweep
+from sweeps.schema import load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "paper_disturbed.yaml"
@@ -100,7 +100,7 @@ def test_failed_run_reported_with_reason_while_others_finish(swept):
 
 
 def test_resume_skips_finished_runs(swept, capsys):
-    from scenarios.cli import main
+    from mrs.cli import main
 
     path, out_dir, _, _ = swept
     before = {n: json.loads((out_dir / "runs" / n / STATUS_FILE).read_text()) for n in ("t_sweep_00", "t_sweep_01",
@@ -124,7 +124,7 @@ def test_resume_skips_finished_runs(swept, capsys):
 
 
 def test_resume_does_not_skip_a_changed_configuration(swept):
-    from scenarios.sweep import _resumable
+    from sweeps.sweep import _resumable
 
     path, out_dir, _, _ = swept
     same = plan_sweep(path, out_dir, in_process=True)
@@ -145,7 +145,7 @@ def test_plan_scales_a_fixed_window_with_duration(tmp_path):
 
 
 def test_invalid_sweep_runs_nothing(tmp_path, capsys):
-    from scenarios.cli import main
+    from mrs.cli import main
 
     p = tmp_path / "bad.yaml"
     p.write_text(f"name: bad\nbase: {tmp_path / 'missing.yaml'}\ngrid:\n  controller.c_w: [0]\n")

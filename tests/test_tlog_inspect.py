@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from interfaces import codec, contract, mavlink_dialect, tlog
-from scenarios import inspect as mrs_inspect
+from inspection import inspect as mrs_inspect
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000  # us, a multiple of 4
@@ -343,6 +343,6 @@ def test_inspect_bad_input_is_one_line(tmp_path, mod, capsys, content):
 def test_inspect_module_entry_point_has_no_traceback(tmp_path):
     path = tmp_path / "x.tlog"
     path.write_bytes(b"\x00" * 7)
-    r = subprocess.run([sys.executable, "-m", "scenarios.inspect", str(path)], cwd=ROOT, env=env_for_subprocess(),
+    r = subprocess.run([sys.executable, "-m", "inspection.inspect", str(path)], cwd=ROOT, env=env_for_subprocess(),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.count("\n") == 1

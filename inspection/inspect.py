@@ -20,7 +20,7 @@ thrusts and joint torques against simulation time (matplotlib, Agg backend): int
 argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
 (repeatable) keeps only records of those 2-bit link ids (e.g. one side of a log holding both).
 
-Run as ``python -m scenarios.inspect`` (or through ``mrs``), not by file path: by path,
+Run as ``python -m inspection.inspect`` (or through ``mrs``), not by file path: by path,
 ``scenarios/`` would come first on ``sys.path`` and this file would shadow the standard library's
 ``inspect``.
 
@@ -471,7 +471,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    """``python -m scenarios.inspect LOG.tlog ...`` (the same as ``mrs inspect``)."""
+    """``python -m inspection.inspect LOG.tlog ...`` (the same as ``mrs inspect``)."""
     p = argparse.ArgumentParser(prog="mrs inspect", description=__doc__.split("\n\n")[0])
     _add_arguments(p)
     return run(p.parse_args(argv))

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-SCENARIO = Path(__file__).resolve().parent / "paper_disturbed.yaml"
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper_disturbed.yaml"
 _SHOWN = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
           "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
           "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf")
@@ -37,8 +37,8 @@ def _format(v) -> str:
 
 
 def execute(args) -> tuple[int, bool]:
-    from scenarios.runner import run_scenario
-    from scenarios.runner_cli import _progress_bar
+    from cosim.runner import run_scenario
+    from cosim.run_cli import _progress_bar
     from scenarios.schema import load_scenario
 
     scn = load_scenario(args.scenario)

@@ -1,26 +1,26 @@
 """``mrs sweep SWEEP.yaml --out DIR``: scenario sweeps on Dask distributed.
 
-A sweep (``scenarios/sweep_*.yaml``, :mod:`scenarios.sweep_schema`) is a base scenario and the
+A sweep (``scenarios/sweep_*.yaml``, :mod:`sweeps.schema`) is a base scenario and the
 overrides of each run. A plain scenario file is accepted too (a sweep of one run). Each run is
 one task on a Dask cluster:
 
 * a ``LocalCluster`` of ``--workers N`` worker processes (one thread each) by default, or an
   existing cluster with ``--scheduler tcp://HOST:PORT`` (its workers must see the same
   filesystem and have this project installed);
-* HIL (default): the task starts ``python -m scenarios.cli run BASE --out RUN_DIR --set ...`` as
+* HIL (default): the task starts ``python -m mrs.cli run BASE --out RUN_DIR --set ...`` as
   a child process of the worker, so every run has its own process, its own plant FMU instance
   and its own controller service on its own loopback port (the orchestrator binds port 0);
-* ``--in-process``: the task calls :func:`scenarios.runner.run_scenario` with
+* ``--in-process``: the task calls :func:`cosim.runner.run_scenario` with
   ``in_process=True`` inside the worker process (no FMU, no socket; faster).
 
 Layout of ``DIR``::
 
     sweep.json            manifest: the sweep, every run's overrides and fingerprint, options, git
     SWEEP.yaml BASE.yaml  copies of the files the sweep was started from
-    runs/NAME/            one run: summary.json, timeseries.csv, plots (scenarios.runner) and
+    runs/NAME/            one run: summary.json, timeseries.csv, plots (cosim.runner) and
                           status.json (status, exit code, reason, metrics; written last)
     results.csv           one row per run: status, reason, the overrides, summary + derived metrics
-    report.md, *.png      tables and plots (scenarios.report.write_sweep_report)
+    report.md, *.png      tables and plots (sweeps.report.write_sweep_report)
 
 Failures never sink the sweep. A run is ``ok`` (exit 0), ``failed`` (the run finished early with
 its outputs written: plant diverged, controller lost), ``error`` (no result: an exception, a
@@ -82,7 +82,7 @@ RESULT_STATUSES = ("ok", "failed")  # statuses that carry a result (outputs writ
 THETA_ERR_FLOOR = (0.1, 0.01, 0.01, 1e-4)
 THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
 
-#: Scalars of summary.json copied into results.csv (scenarios.runner.SUMMARY_KEYS minus the lists).
+#: Scalars of summary.json copied into results.csv (cosim.runner.SUMMARY_KEYS minus the lists).
 SUMMARY_SCALARS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
                    "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "constraint_residual_max",
                    "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max",
@@ -160,7 +160,7 @@ def plan_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, in_process:
     would then lie beyond the end is scaled by the same factor as the duration (noted in the run).
     """
     from scenarios.schema import ScenarioError, load_scenario
-    from scenarios.sweep_schema import load_sweep
+    from sweeps.schema import load_sweep
 
     path = Path(path)
     out_dir = Path(out_dir)
@@ -272,7 +272,7 @@ def _tail(text: str, n: int = 3) -> str:
 
 def _run_hil_subprocess(task: dict, run_dir: Path) -> tuple[int, str]:
     """``mrs run`` in a child process (own FMU, own controller service); (exit code, reason)."""
-    cmd = [sys.executable, "-m", "scenarios.cli", "run", task["base"], "--out", str(run_dir), "--quiet"]
+    cmd = [sys.executable, "-m", "mrs.cli", "run", task["base"], "--out", str(run_dir), "--quiet"]
     for k, v in task["overrides"].items():
         cmd += ["--set", f"{k}={json.dumps(v)}"]
     log_path = run_dir / "run.log"
@@ -326,7 +326,7 @@ def _kill_group(proc: subprocess.Popen) -> None:
 
 
 def _run_in_worker(task: dict, run_dir: Path) -> tuple[int, str]:
-    from scenarios.runner import run_scenario
+    from cosim.runner import run_scenario
 
     timeout = task.get("timeout_s")
     t0 = time.monotonic()
@@ -515,7 +515,7 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     """
     from controller_service.service import params_from_scenario
     from interfaces import contract
-    from scenarios.runner import reference_errors
+    from cosim.runner import reference_errors
     from scenarios.schema import load_scenario
 
     scn = load_scenario(base, overrides)
@@ -716,7 +716,7 @@ def aggregate(out_dir: Union[str, Path], *, report: bool = True, queued=()) -> P
             w.writerow([_cell(r.get(c)) for c in cols])
     os.replace(tmp, out_dir / RESULTS_FILE)
     if report:
-        from scenarios.report import write_sweep_report
+        from sweeps.report import write_sweep_report
 
         try:
             write_sweep_report(out_dir)
@@ -979,7 +979,7 @@ def montecarlo_sweep_text(seeds: int = 20, *, mass_range=(0.1, 0.4), offset_rang
     lines = [
         f"# {name}.yaml: Monte Carlo over the payload (beyond the paper). GENERATED by",
         f"#   mrs sweep --write-montecarlo {name}.yaml --seeds {seeds} --duration {duration_s:g}{sets}",
-        f"# (scenarios/sweep.py, montecarlo_sweep_text; numpy PCG64 seed {master_seed}); do not edit by hand.",
+        f"# (sweeps/sweep.py, montecarlo_sweep_text; numpy PCG64 seed {master_seed}); do not edit by hand.",
         f"# {seeds} payloads: mass ~ U{tuple(mass_range)} kg, offset beyond the tip ~ U{tuple(offset_range)} m;",
         "# each flown by RD2 (c_w = 0.1), adaptive PID (c_w = 0) and the PD baseline, same disturbance.",
         f"name: {name}",
@@ -1042,7 +1042,7 @@ def run(args) -> int:
     if args.write_montecarlo is not None:
         base = "paper_disturbed.yaml"
         target = Path(args.write_montecarlo)
-        scen_dir = Path(__file__).resolve().parent
+        scen_dir = Path(__file__).resolve().parents[1] / "scenarios"
         if target.resolve().parent != scen_dir:
             base = os.path.relpath(scen_dir / "paper_disturbed.yaml", target.resolve().parent)
         try:
@@ -1093,7 +1093,7 @@ def run(args) -> int:
 
 
 def _main(argv: Optional[list] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m scenarios.sweep")
+    ap = argparse.ArgumentParser(prog="python -m sweeps.sweep")
     sub = ap.add_subparsers(dest="command")
     add_parser(sub)
     args = ap.parse_args(["sweep", *(argv if argv is not None else sys.argv[1:])])

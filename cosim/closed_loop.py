@@ -15,7 +15,7 @@ import numpy as np
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
-from .aerial import AerialManipulatorLaw, ControllerParams
+from controller_service.aerial import AerialManipulatorLaw, ControllerParams
 
 
 def plant_inputs(variant: str, u: np.ndarray, w: np.ndarray):

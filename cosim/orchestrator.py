@@ -24,7 +24,7 @@ arms it with COMMAND_LONG, then steps:
 
 Disturbances come from ``scenarios.disturbances`` (sampled at the start of each period, as the
 in-process loop does); commands map onto the FMU inputs through
-``controller_service.closed_loop.plant_inputs`` (the same function as in-process, so both paths
+``cosim.closed_loop.plant_inputs`` (the same function as in-process, so both paths
 compute the same numbers). Link faults (``scenarios.linkfaults``) are applied here: a dropped
 state is never sent, a dropped command is discarded on arrival (it is in the tlog: the log records
 the wire), delays hold a datagram for whole periods (lockstep) or seconds (realtime), duplicates
@@ -557,7 +557,7 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
-        from controller_service.closed_loop import plant_inputs
+        from cosim.closed_loop import plant_inputs
 
         self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
 

@@ -2,9 +2,9 @@
 
     mrs fmu build | describe FMU      plant FMU (fmu_plant.cli)
     mrs controller serve --listen ... the RD2 controller service (controller_service.cli)
-    mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (scenarios.runner)
-    mrs inspect LOG.tlog              MAVLink log inspection (scenarios.inspect)
-    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (scenarios.sweep)
+    mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (cosim.runner)
+    mrs inspect LOG.tlog              MAVLink log inspection (inspection.inspect)
+    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.sweep)
     mrs demo --out DIR                the paper's disturbed scenario end to end
 
 Library code raises; this module turns an error into one line on stderr and an exit code
@@ -20,11 +20,11 @@ import sys
 _COMMANDS = {
     "fmu": "fmu_plant.cli",
     "controller": "controller_service.cli",
-    "run": "scenarios.runner_cli",
-    "inspect": "scenarios.inspect",
-    "sweep": "scenarios.sweep",
-    "report": "scenarios.report",
-    "demo": "scenarios.demo",
+    "run": "cosim.run_cli",
+    "inspect": "inspection.inspect",
+    "sweep": "sweeps.sweep",
+    "report": "sweeps.report",
+    "demo": "cosim.demo",
 }
 
 

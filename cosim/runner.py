@@ -5,10 +5,10 @@
 
 Two paths, one set of outputs:
 
-* HIL (default): :class:`scenarios.orchestrator.Orchestrator` -- the plant FMU through fmpy and
+* HIL (default): :class:`cosim.orchestrator.Orchestrator` -- the plant FMU through fmpy and
   the controller service as a separate process over MAVLink (writes the tlog, ``controller.log``,
   ``fmu.log``, ``timing.csv``).
-* in-process (``in_process=True``): ``controller_service.closed_loop.run_closed_loop`` -- the
+* in-process (``in_process=True``): ``cosim.closed_loop.run_closed_loop`` -- the
   same plant model and controller in one process, no FMU, no socket, no tlog.
 
 Outputs are written in a ``finally``: a run that stops early (controller lost, NaN input, plant
@@ -59,12 +59,12 @@ class RunOutcome:
 # ------------------------------------------------------------------------------------------------
 def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
     """The scenario through ``run_closed_loop`` (no FMU, no socket), as a RunResult."""
-    from controller_service.closed_loop import plant_inputs, run_closed_loop
+    from cosim.closed_loop import plant_inputs, run_closed_loop
     from controller_service.service import params_from_scenario, status_bits
     from dynamics.modules import PlantParams
     from interfaces.codec import StatusFlag
     from scenarios.disturbances import Disturbance
-    from scenarios.orchestrator import RunRecord, RunResult
+    from cosim.orchestrator import RunRecord, RunResult
 
     params = params_from_scenario(scn.controller)
     plant = PlantParams.from_dict(scn.plant.parameter_values())
@@ -377,7 +377,7 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
     (the FMU is missing or does not provide the contract: nothing is run). Run-time failures are
     reported in the outcome (``exit_code``, ``reason``) with all outputs written.
     """
-    from scenarios.orchestrator import Orchestrator, OrchestratorOptions
+    from cosim.orchestrator import Orchestrator, OrchestratorOptions
     from scenarios.schema import load_scenario
 
     over = dict(overrides or {})

@@ -54,8 +54,8 @@ def _progress_bar(enabled: bool):
 
 def execute(args) -> tuple[int, bool]:
     """Run ``mrs run``; (exit status, whether an FMU was loaded in this process)."""
-    from scenarios.orchestrator import FmuMappingError, OrchestratorOptions
-    from scenarios.runner import run_scenario
+    from cosim.orchestrator import FmuMappingError, OrchestratorOptions
+    from cosim.runner import run_scenario
     from scenarios.schema import ScenarioError, parse_override
 
     try:
