@@ -54,7 +54,8 @@ def _progress_bar(enabled: bool):
 
 def execute(args) -> tuple[int, bool]:
     """Run ``mrs run``; (exit status, whether an FMU was loaded in this process)."""
-    from cosim.orchestrator import FmuMappingError, OrchestratorOptions
+    from cosim.errors import FmuMappingError
+    from cosim.orchestrator import OrchestratorOptions
     from cosim.runner import run_scenario
     from scenarios.schema import ScenarioError, parse_override
 

@@ -64,7 +64,7 @@ def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
     from dynamics.modules import PlantParams
     from interfaces.codec import StatusFlag
     from scenarios.disturbances import Disturbance
-    from cosim.orchestrator import RunRecord, RunResult
+    from cosim.record import RunRecord, RunResult
 
     params = params_from_scenario(scn.controller)
     plant = PlantParams.from_dict(scn.plant.parameter_values())

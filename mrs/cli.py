@@ -4,7 +4,7 @@
     mrs controller serve --listen ... the RD2 controller service (controller_service.cli)
     mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (cosim.runner)
     mrs inspect LOG.tlog              MAVLink log inspection (inspection.inspect)
-    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.sweep)
+    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.cli)
     mrs demo --out DIR                the paper's disturbed scenario end to end
 
 Library code raises; this module turns an error into one line on stderr and an exit code
@@ -22,8 +22,8 @@ _COMMANDS = {
     "controller": "controller_service.cli",
     "run": "cosim.run_cli",
     "inspect": "inspection.inspect",
-    "sweep": "sweeps.sweep",
-    "report": "sweeps.report",
+    "sweep": "sweeps.cli",
+    "report": "sweeps.report_cli",
     "demo": "cosim.demo",
 }
 

@@ -11,8 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from sweeps.report import RULES, evaluate_claims, find_sweeps, write_reproduction
-from sweeps.sweep import METRIC_KEYS, aggregate, read_results
+from sweeps.sweepdata import RULES, find_sweeps
+
+from sweeps.claims import evaluate_claims
+
+from sweeps.reproduction import write_reproduction
+from sweeps.metrics import METRIC_KEYS
+from sweeps.results import aggregate, read_results
 
 THETA_TRUE = [2.0, -0.0625, 0.3125, 7.8125e-4]
 

@@ -11,14 +11,17 @@ from pathlib import Path
 
 import pytest
 
-from sweeps.sweep import (
-    STATUS_FILE,
-    execute_run,
-    montecarlo_sweep_text,
-    plan_sweep,
-    read_results,
-    run_sweep,
-)
+from sweeps.files import STATUS_FILE
+
+from sweeps.execute import execute_run
+
+from sweeps.montecarlo import montecarlo_sweep_text
+
+from sweeps.plan import plan_sweep
+
+from sweeps.results import read_results
+
+from sweeps.sweep import run_sweep
 from sweeps.schema import load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,0 +1,96 @@
+"""The controller service as a child process of the run: started, watched, stopped."""
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+from .errors import ControllerLostError
+
+_LISTEN_RE = re.compile(r"listening on udp:([0-9.]+):(\d+)")
+_STATUS_RE = re.compile(r"^mrs controller: status (\{.*\})\s*$", re.M)
+
+
+def _set_pdeathsig() -> None:  # pragma: no cover - runs in the child
+    """Linux: the controller gets SIGTERM if the orchestrator dies (no orphaned services)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+class ControllerProcess:
+    """``python -m controller_service.cli serve`` as a child process, logging to ``log_path``."""
+
+    def __init__(self, argv: list[str], log_path: Path):
+        self.argv = argv
+        self.log_path = Path(log_path)
+        self.proc: Optional[subprocess.Popen] = None
+        self._log = None
+
+    def start(self, timeout_s: float) -> tuple[str, int]:
+        """Start it and wait (at most ``timeout_s``) for its ``listening on`` line; (host, port)."""
+        self._log = open(self.log_path, "wb")
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        # same process group as the orchestrator (Ctrl-C and a supervisor's killpg reach both; each
+        # stops cleanly), and PR_SET_PDEATHSIG in case the orchestrator dies without cleaning up
+        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=env, preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            text = self.log_text()
+            m = _LISTEN_RE.search(text)
+            if m:
+                return m.group(1), int(m.group(2))
+            if self.proc.poll() is not None:
+                tail = " | ".join(text.strip().splitlines()[-3:]) or "no output"
+                raise ControllerLostError(f"controller service exited with status {self.proc.returncode} at start: {tail}")
+            if time.monotonic() > deadline:
+                raise ControllerLostError(f"controller service did not report its port within {timeout_s:g} s "
+                                          f"(log: {self.log_path})")
+            time.sleep(0.01)
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    @property
+    def returncode(self) -> Optional[int]:
+        return None if self.proc is None else self.proc.poll()
+
+    def stop(self, timeout_s: float = 3.0) -> Optional[dict]:
+        """SIGTERM (then SIGKILL after ``timeout_s``); the status the service printed, if any."""
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                self.proc.terminate()
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+            except OSError:
+                pass
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        m = None
+        for m in _STATUS_RE.finditer(self.log_text()):
+            pass
+        if m is None:
+            return None
+        try:
+            return json.loads(m.group(1))
+        except json.JSONDecodeError:
+            return None
