@@ -23,6 +23,7 @@ from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import qconj, qmul, skew, to_matrix
 from interfaces.contract import N_Q
+from interfaces.controller_params import ControllerParams
 
 from . import _native
 from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
@@ -45,67 +46,6 @@ FLAG_G_SCALED = 1 << 5
 #: spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= 1 for the loop's own gains (a design error beyond)
 HARD_SAMPLING_BOUND = 1.0
 
-
-@dataclass(frozen=True)
-class ControllerParams:
-    """All options of the controller (defaults: Table 2 and spec section 3)."""
-
-    variant: str = "underactuated"          # "underactuated" (multi-loop) | "fully_actuated"
-    law: str = "rd2"                        # "rd2" | "adaptive_pid" (c_w = 0) | "pd" (Eq 10)
-    rate_hz: float = 200.0
-    c_w: float = 0.1
-    c1: float = 2.0
-    k: tuple = (0.1, 0.75, 0.05, 0.05, 0.25)
-    K1_diag: tuple = (2.0,) * 6
-    K2_diag: tuple = (2.0, 2.0, 2.0, 2.0, 3.0, 3.0, 3.0)
-    K_fa_diag: tuple = (2.0, 2.0, 2.0, 3.0, 3.0, 3.0, 2.0, 2.0, 2.0)
-    C_R1_scale: float = 1.5
-    C_R2_scale: float = 1.5
-    C_R_scale: float = 1.0
-    Gamma_diag: tuple = (5.0, 50.0, 50.0, 5.0e4)
-    theta_hat0: tuple = (0.0, 0.0, 0.0, 0.0)
-    adaptation: str = "projection"          # "projection" | "literal" | "off"
-    theta_bounds: tuple = ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
-    attitude_reference_derivative: str = "analytic"  # "analytic" | "filtered" | "raw"
-    filter_tau_s: float = 0.02
-    max_tilt_rad: float = 0.6                # attitude-reference tilt limit (choice, ~34 deg)
-    min_lift_fraction: float = 0.3           # f_z >= this * weight in the attitude reference
-    sampling_bound: float = 0.5              # h c1 lambda_max bound (design of s_W and run time; docs/controller.md)
-    c_w_design: float = 0.2
-    enforce_sampling_bound: bool = True      # scale G G^T down at run time when the bound would break
-    update_error: str = "eps"                # "eps": Eq 61; "pd": k_p e_P + e_D (no integral state in the update)
-    update_regressor: str = "predicted"      # "predicted": F + L_1(psi_PID) (Eq 61); "desired": F on the reference only
-    adaptation_deadzone: float = 0.0         # no update while ||K eps_outer|| < this (0: off)
-    leakage_sigma: float = 0.2               # sigma-modification toward theta_hat0 (1/s; 0: off)
-    leakage_e: float = 0.5                   # e-modification: leakage sigma_e ||K1 eps|| toward theta_hat0 (0: off)
-    adaptation_normalization: float = 0.0    # nu: update step / (1 + lam_a / lam_a_max), lam_a_max = nu g_min / h (0: off)
-    time_scale_separation: Optional[float] = 5.0  # inner attitude gain >= this x outer position gain (None: K2 as printed)
-    joint_rate_kappa: Optional[float] = 6.0  # inner z and joint rows at h g = 1 / kappa through C_R2 (None: C_R2 as printed)
-    outer_robust_rows: str = "position"     # rows of the outer loop's G: "position" (u_vf acts there) | "all" (as printed)
-    s_W: Optional[float] = None             # override the computed scale
-    a_A: tuple = (2.0, 0.5, 1.0)
-    omega_c: tuple = (0.5, 1.0, 1.5)
-    reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
-
-    @property
-    def h(self) -> float:
-        return 1.0 / self.rate_hz
-
-    def effective_c_w(self) -> float:
-        return 0.0 if self.law in ("adaptive_pid", "pd") else self.c_w
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ControllerParams":
-        names = set(cls.__dataclass_fields__)
-        bad = [k for k in d if k not in names]
-        if bad:
-            raise ValueError(f"unknown controller option(s): {', '.join(bad)}")
-        conv = {}
-        for k, v in d.items():
-            if isinstance(v, list):
-                v = tuple(tuple(e) if isinstance(e, list) else e for e in v)
-            conv[k] = v
-        return cls(**conv)
 
 
 @dataclass(frozen=True)

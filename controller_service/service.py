@@ -44,19 +44,15 @@ from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 
 from . import aerial
-from .aerial import AerialManipulatorLaw, ControllerParams
+from .aerial import AerialManipulatorLaw
+from interfaces.controller_params import (ControllerParams, params_from_scenario, params_to_jsonable,  # noqa: F401
+                                          write_params_file)
 
-#: Our ids: the controller is an onboard computer of the vehicle (system 1).
-CONTROLLER_SYSTEM_ID = 1
-CONTROLLER_COMPONENT_ID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
-#: Systems whose frames the service accepts by default: the plant (1) and a ground station (255).
-DEFAULT_ACCEPT_SYSTEMS = frozenset({1, 255})
-#: The COMMAND_LONG ids (common.xml) and what they do here.
-CMD_ARM_DISARM = 400      # MAV_CMD_COMPONENT_ARM_DISARM: param1 = 1 arm, 0 disarm
-CMD_RESET = 31010         # MAV_CMD_USER_1: reset integrators and theta_hat to theta_hat0
-CMD_STATUS = 31011        # MAV_CMD_USER_2: report the counters (STATUSTEXT + NAMED_VALUE_INT)
-CMD_SET_MODE = 176        # MAV_CMD_DO_SET_MODE: param2 = variant index (VARIANTS)
-VARIANTS = ("underactuated", "fully_actuated")
+from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_STATUS,  # noqa: F401 (the service's API)
+                                 CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, GCS_SYSTEM_ID, PLANT_SYSTEM_ID, VARIANTS)
+
+#: Systems whose frames the service accepts by default: the plant and a ground station.
+DEFAULT_ACCEPT_SYSTEMS = frozenset({PLANT_SYSTEM_ID, GCS_SYSTEM_ID})
 _PEER_TTL_S = 10.0
 _STATUSTEXT_LEN = 50
 
@@ -64,49 +60,6 @@ _STATUSTEXT_LEN = 50
 class ServiceError(ValueError):
     """The service cannot start with these options (bad params file, address, variant); says why."""
 
-
-# ------------------------------------------------------------------------------------------------
-# scenario -> ControllerParams (the one mapping)
-# ------------------------------------------------------------------------------------------------
-#: Scenario ``controller`` keys that are not options of the law.
-_NOT_LAW_KEYS = ("address", "signing_key")
-#: Scenario key paths whose ControllerParams name differs.
-_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c", ("reference", "blend_s"): "reference_blend_s"}
-
-
-def params_from_scenario(controller_config) -> ControllerParams:
-    """:class:`ControllerParams` of a scenario's ``controller`` section (``scenarios.schema.ControllerConfig``).
-
-    Names are equal except ``reference.a_A`` / ``reference.omega_c`` / ``reference.blend_s``
-    (-> ``a_A`` / ``omega_c`` / ``reference_blend_s``);
-    ``address`` and ``signing_key`` configure the link, not the law. Options the schema does not
-    expose keep the ControllerParams defaults.
-    """
-    d = controller_config.model_dump()
-    for k in _NOT_LAW_KEYS:
-        d.pop(k, None)
-    nested = {}
-    for (section, key), name in _RENAMED.items():
-        nested.setdefault(section, d.pop(section, {}) or {})
-        d[name] = nested[section][key]
-    return ControllerParams.from_dict(d)
-
-
-def params_to_jsonable(p: ControllerParams) -> dict:
-    """ControllerParams as plain JSON data (tuples as lists; floats keep every bit through json)."""
-    def plain(v):
-        if isinstance(v, tuple):
-            return [plain(e) for e in v]
-        return v
-    return {f.name: plain(getattr(p, f.name)) for f in fields(ControllerParams)}
-
-
-def write_params_file(path: Union[str, Path], params: ControllerParams, plant: Optional[dict] = None) -> Path:
-    """Write ``{"controller": ..., "plant": ...}`` for ``mrs controller serve --params FILE``."""
-    path = Path(path)
-    data = {"controller": params_to_jsonable(params), "plant": dict(plant or {})}
-    path.write_text(json.dumps(data, indent=1) + "\n")
-    return path
 
 
 def load_params_file(path: Union[str, Path]) -> tuple[ControllerParams, PlantParams]:

@@ -15,19 +15,9 @@ import numpy as np
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
-from controller_service.aerial import AerialManipulatorLaw, ControllerParams
-
-
-def plant_inputs(variant: str, u: np.ndarray, w: np.ndarray):
-    """Map a command onto the plant's contract inputs: (actuators (7), disturbance channels (9)).
-
-    The fully actuated variant's virtual force and torque share the input Jacobians of w_1f and
-    w_1tau (paper Sec. 4.2), so they are applied through those channels; its rotors are off."""
-    if variant == "fully_actuated":
-        act = np.concatenate([np.zeros(4), u[6:9]])
-        dist = w + np.concatenate([u[0:3], u[3:6], np.zeros(3)])
-        return act, dist
-    return np.asarray(u, float), np.asarray(w, float)
+from controller_service.aerial import AerialManipulatorLaw
+from interfaces.contract import plant_inputs
+from interfaces.controller_params import ControllerParams
 
 
 def harmonic_disturbance(t: float) -> np.ndarray:

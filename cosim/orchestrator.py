@@ -54,6 +54,8 @@ import numpy as np
 
 from interfaces import codec, contract, mavlink_dialect
 from interfaces.link import LinkError, LinkOptions, MavlinkLink, SigningKeyError
+from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_STATUS, CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID,
+                                 PLANT_COMPONENT_ID, PLANT_SYSTEM_ID)
 
 from .controller_process import ControllerProcess
 from .errors import (ControllerLostError, FmuMappingError, PlantInputError, PlantStepError, RunError,
@@ -61,9 +63,6 @@ from .errors import (ControllerLostError, FmuMappingError, PlantInputError, Plan
 from .fmu_host import FmuBinding, PlantFmu, bind_fmu
 from .record import PHASES, RunRecord, RunResult
 
-#: Our ids: the plant is the vehicle's autopilot component (system 1, component 1).
-PLANT_SYSTEM_ID = 1
-PLANT_COMPONENT_ID = 1
 
 
 @dataclass
@@ -104,7 +103,7 @@ class Orchestrator:
     """One HIL run of a validated scenario (see the module docstring)."""
 
     def __init__(self, scenario, out_dir: Path | str, options: Optional[OrchestratorOptions] = None):
-        from controller_service.service import params_from_scenario
+        from interfaces.controller_params import params_from_scenario
         from dynamics.modules import PlantParams
         from scenarios.disturbances import Disturbance
         from scenarios.linkfaults import LinkFaults
@@ -130,7 +129,7 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
-        from cosim.closed_loop import plant_inputs
+        from interfaces.contract import plant_inputs
 
         self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
 
@@ -252,7 +251,7 @@ class Orchestrator:
             self.link.add_hook(hook)
 
     def _start_controller(self) -> None:
-        from controller_service.service import write_params_file
+        from interfaces.controller_params import write_params_file
 
         addr = self.scn.controller.address
         if addr:
@@ -274,8 +273,6 @@ class Orchestrator:
         self.result.controller_address = f"udp:{host}:{port}"
 
     def _command_long(self, command: int, *params: float):
-        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID
-
         p = list(params) + [0.0] * (7 - len(params))
         return self._mod.MAVLink_command_long_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID, command, 0, *p)
 
@@ -299,8 +296,6 @@ class Orchestrator:
 
     def _handshake(self) -> None:
         """Reset and arm the controller (COMMAND_LONG -> COMMAND_ACK); measure one TIMESYNC."""
-        from controller_service.service import CMD_ARM_DISARM, CMD_RESET
-
         mod = self._mod
         self._acks: dict = {}
         self._named: dict = {}
@@ -328,7 +323,7 @@ class Orchestrator:
 
     def _compare_params(self) -> None:
         """Attached controller: warn where its parameters differ from the scenario's (float32)."""
-        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, PARAMS
+        from controller_service.service import PARAMS   # the parameter table (docs/architecture.md: the one crossing left)
 
         req = self._mod.MAVLink_param_request_list_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self._request(req, lambda: len(self._param_values) >= len(PARAMS), 2.0, retry_s=1.0)
@@ -763,8 +758,6 @@ class Orchestrator:
     # ------------------------------------------------------------------ shutdown
     def _shutdown(self, res: RunResult) -> None:
         """Disarm/status request (attached), stop the service, close FMU, link and logs. Never raises."""
-        from controller_service.service import CMD_ARM_DISARM, CMD_STATUS
-
         try:
             if self.link is not None and self._mod is not None and hasattr(self, "_acks"):
                 while self.link.recv(0.0) is not None:

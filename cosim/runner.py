@@ -60,7 +60,8 @@ class RunOutcome:
 def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
     """The scenario through ``run_closed_loop`` (no FMU, no socket), as a RunResult."""
     from cosim.closed_loop import plant_inputs, run_closed_loop
-    from controller_service.service import params_from_scenario, status_bits
+    from controller_service.service import status_bits
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
     from interfaces.codec import StatusFlag
     from scenarios.disturbances import Disturbance
@@ -144,7 +145,7 @@ def _pct(a: np.ndarray) -> dict:
 
 def summarize(scn, res) -> dict:
     """The summary.json of a run (keys of SUMMARY_KEYS first, then details)."""
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
     rec = res.record
@@ -298,7 +299,7 @@ def write_plots(out: Path, scn, res) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
     rec = res.record
@@ -415,7 +416,7 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
 
 
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
 
     params = params_from_scenario(scn.controller)
     files = [write_timeseries(out / "timeseries.csv", res.record, params, scn.output.csv_decimation)]

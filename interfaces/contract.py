@@ -185,6 +185,34 @@ def state_slice(prefix: str) -> slice:
     return slice(idx[0], idx[-1] + 1)
 
 
+#: The fully actuated variant's command (paper Sec. 4.2): a virtual force at the UAV COM, a virtual
+#: body torque (sharing the input Jacobians of w_1f and w_1tau) and the joint torques; its rotors are off.
+FULLY_ACTUATED_COMMAND_NAMES: tuple[str, ...] = tuple(_xyz("u_vf") + _xyz("u_vtau") + [f"u_tau{i}" for i in (1, 2, 3)])
+#: The command vector of each controller variant, by name.
+COMMAND_NAMES: dict[str, tuple[str, ...]] = {"underactuated": ACTUATOR_NAMES, "fully_actuated": FULLY_ACTUATED_COMMAND_NAMES}
+
+_FA = {n: i for i, n in enumerate(FULLY_ACTUATED_COMMAND_NAMES)}
+_FA_WRENCH = slice(_FA["u_vf_x"], _FA["u_vtau_z"] + 1)     # u_vf, u_vtau: onto w_1f, w_1tau
+_FA_JOINTS = slice(_FA["u_tau1"], _FA["u_tau3"] + 1)
+_N_ROTORS = sum(1 for n in ACTUATOR_NAMES if n.startswith("u_f"))
+_N_JOINT_DIST = sum(1 for n in DISTURBANCE_NAMES if n.startswith("w_2tau"))
+
+
+def plant_inputs(variant: str, u, w):
+    """Map a command onto the plant's contract inputs: (actuators (7, ACTUATOR_NAMES), disturbance
+    channels (9, DISTURBANCE_NAMES)).
+
+    The fully actuated variant's virtual force and torque share the input Jacobians of w_1f and
+    w_1tau (paper Sec. 4.2), so they are applied through those channels; its rotors are off."""
+    import numpy as np
+
+    if variant == "fully_actuated":
+        act = np.concatenate([np.zeros(_N_ROTORS), u[_FA_JOINTS]])
+        dist = w + np.concatenate([u[_FA_WRENCH], np.zeros(_N_JOINT_DIST)])
+        return act, dist
+    return np.asarray(u, float), np.asarray(w, float)
+
+
 def table() -> list[dict]:
     """The contract as a list of plain dicts (for docs, `mrs fmu describe --json`)."""
     return [

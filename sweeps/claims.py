@@ -186,7 +186,7 @@ def _claim_fig6(sw: dict) -> dict:
                 if not _complete(r):
                     reasons.append(f"{lab}: {_failure_reason(r)}")
         elif not b:
-            from controller_service.aerial import ControllerParams
+            from interfaces.controller_params import ControllerParams
             b_default = ControllerParams().sampling_bound
             sw_ = _num(r2.get("s_W"))
             eq = f"{0.2 * sw_:.3g}" if math.isfinite(sw_) else "0.2 s_W"

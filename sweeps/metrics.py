@@ -120,7 +120,7 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     (``_final``), and the RMS over the second half of the window over that of the first half
     (``_trend``; < 1: converging).
     """
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from interfaces import contract
     from cosim.runner import reference_errors
     from scenarios.schema import load_scenario

@@ -17,9 +17,10 @@ import pytest
 
 from controller_service import arm as A
 from controller_service import rd2
-from controller_service.arm import (ArmLaw, ArmParams, arm_initial_state, arm_theta_true,
+from controller_service.arm import (ArmLaw, ArmParams, arm_initial_state,
                                     fixed_arm_assembly, gravity_stiffness, predicted_decay_rate,
-                                    run_arm_closed_loop, set_point_Rinv, zoh_error_matrix)
+                                    set_point_Rinv, zoh_error_matrix)
+from cosim.arm_loop import arm_theta_true, run_arm_closed_loop
 from dynamics.modules import PlantParams
 
 P = PlantParams()

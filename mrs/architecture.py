@@ -1,0 +1,156 @@
+"""The rules of the house: which package may import which (docs/architecture.md).
+
+Layers, lowest first; a package imports only packages listed for it in :data:`ALLOWED`:
+
+    dynamics            rigid-body modules, assembly, kernels (the ground floor)
+    interfaces          the contract: variables, controller options, protocol ids, dialect, codec, link, tlog
+    scenarios           scenario schema and files, disturbances, link faults (descriptions, no running)
+    controller_service  the control laws and the MAVLink service (no plant, no truth model, no orchestration)
+    fmu_plant           the plant as an FMU
+    cosim               the orchestrator (HIL) and the in-process loops
+    sweeps, inspection  sweeps and reports on Dask; MAVLink log inspection
+    mrs                 the command line
+
+Orchestration reaches the controller only through the link, or through a law's public step in the
+in-process loops (:data:`LAW_USERS`). The controller never touches the truth model
+(:data:`TRUTH_NAMES`). ``python -m mrs.architecture`` prints the package graph as Graphviz DOT.
+"""
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+from typing import Iterator
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: package -> the project packages it may import
+ALLOWED: dict[str, frozenset] = {
+    "dynamics": frozenset(),
+    "interfaces": frozenset(),
+    "scenarios": frozenset({"interfaces"}),
+    "controller_service": frozenset({"dynamics", "interfaces", "scenarios"}),
+    "fmu_plant": frozenset({"dynamics", "interfaces"}),
+    "cosim": frozenset({"dynamics", "interfaces", "scenarios", "fmu_plant", "controller_service"}),
+    "sweeps": frozenset({"dynamics", "interfaces", "scenarios", "fmu_plant", "cosim"}),
+    "inspection": frozenset({"interfaces"}),
+    "mrs": frozenset({"dynamics", "interfaces", "scenarios", "controller_service", "fmu_plant", "cosim", "sweeps",
+                      "inspection"}),
+}
+PACKAGES = tuple(ALLOWED)
+
+#: The orchestration modules that may import the controller, and what: the in-process loops step a
+#: law directly (its public step, and the service's mapping of its flags onto the status bits).
+LAW_USERS: dict[str, frozenset] = {
+    "cosim/closed_loop.py": frozenset({"controller_service.aerial"}),
+    "cosim/arm_loop.py": frozenset({"controller_service.arm"}),
+    "cosim/runner.py": frozenset({"controller_service.service", "controller_service.reference"}),
+}
+#: Crossings that are known and owed (module -> imported module), each with its reason. Empty is the goal.
+KNOWN_CROSSINGS: dict[tuple[str, str], str] = {
+    ("cosim/orchestrator.py", "controller_service.service"):
+        "the attached-controller check compares against the service's parameter table (PARAMS); the table "
+        "moves to interfaces with its ranges",
+}
+#: Names of the truth model that the controller package must not use.
+TRUTH_NAMES = frozenset({"true_assembly", "theta_true"})
+
+
+def module_files(package: str) -> list[Path]:
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+def imports_of(path: Path) -> Iterator[tuple[str, int]]:
+    """Every project module ``path`` imports (module level or inside functions): (dotted name, line)."""
+    tree = ast.parse(path.read_text(), str(path))
+    pkg = path.relative_to(ROOT).parts[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-node.level])
+                mod = f"{base}.{node.module}" if node.module else base
+            else:
+                mod = node.module or ""
+            if mod == pkg or (node.level and not node.module):
+                for a in node.names:        # from . import x / from pkg import module
+                    yield f"{mod}.{a.name}", node.lineno
+            else:
+                yield mod, node.lineno
+
+
+def violations() -> list[str]:
+    """Every import that breaks a rule, as 'file:line: what' (empty when the house is in order)."""
+    out: list[str] = []
+    for pkg in PACKAGES:
+        for f in module_files(pkg):
+            rel = f.relative_to(ROOT).as_posix()
+            for mod, line in imports_of(f):
+                top = mod.split(".")[0]
+                if top not in ALLOWED or top == pkg:
+                    continue
+                if top not in ALLOWED[pkg]:
+                    out.append(f"{rel}:{line}: {pkg} may not import {mod}")
+                elif top == "controller_service" and pkg in ("cosim", "sweeps") and \
+                        mod not in LAW_USERS.get(rel, ()) and (rel, mod) not in KNOWN_CROSSINGS:
+                    out.append(f"{rel}:{line}: orchestration reaches the controller only through the link or a "
+                               f"law's public step in the in-process loops, not {mod}")
+    out += _truth_uses()
+    return out
+
+
+def _truth_uses() -> list[str]:
+    out = []
+    for f in module_files("controller_service"):
+        tree = ast.parse(f.read_text(), str(f))
+        for node in ast.walk(tree):
+            name = node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else \
+                node.name if isinstance(node, ast.alias) else None
+            if name in TRUTH_NAMES:
+                out.append(f"{f.relative_to(ROOT).as_posix()}:{node.lineno}: the controller uses the truth model ({name})")
+            if isinstance(node, ast.keyword) and node.arg == "truth" and \
+                    isinstance(node.value, ast.Constant) and node.value.value is True:
+                out.append(f"{f.relative_to(ROOT).as_posix()}:{node.lineno}: the controller builds the truth model (truth=True)")
+    return out
+
+
+def package_graph() -> dict[str, set]:
+    """package -> the project packages it imports (as the code is)."""
+    g: dict[str, set] = {p: set() for p in PACKAGES}
+    for pkg in PACKAGES:
+        for f in module_files(pkg):
+            for mod, _ in imports_of(f):
+                top = mod.split(".")[0]
+                if top in g and top != pkg:
+                    g[pkg].add(top)
+    return g
+
+
+def cycles(g: dict[str, set]) -> list[list[str]]:
+    """Elementary cycles found by a depth-first search (each reported once by its smallest node)."""
+    found = []
+
+    def dfs(start, node, path):
+        for nxt in sorted(g[node]):
+            if nxt == start:
+                found.append(path + [start])
+            elif nxt > start and nxt not in path:
+                dfs(start, nxt, path + [nxt])
+    for s in sorted(g):
+        dfs(s, s, [s])
+    return found
+
+
+def dot() -> str:
+    g = package_graph()
+    lines = ["digraph mrs_cosim {", "  rankdir=BT; node [shape=box, fontname=Helvetica];"]
+    for p in PACKAGES:
+        for q in sorted(g[p]):
+            lines.append(f'  "{p}" -> "{q}";')
+    return "\n".join(lines + ["}"]) + "\n"
+
+
+if __name__ == "__main__":   # pragma: no cover
+    sys.stdout.write(dot())

@@ -1,0 +1,43 @@
+"""The dependency rules of docs/architecture.md, over the real import graph of the source tree."""
+from __future__ import annotations
+
+import re
+
+from mrs import architecture as A
+
+
+def test_no_import_breaks_the_layer_rules():
+    bad = A.violations()
+    assert not bad, "imports breaking the rules of mrs/architecture.py:\n" + "\n".join(bad)
+
+
+def test_no_package_cycles():
+    assert A.cycles(A.package_graph()) == []
+
+
+def test_every_package_is_in_the_rules():
+    tops = {p.parent.name for p in A.ROOT.glob("*/__init__.py")}
+    assert tops - {"tests", "benchmarks"} <= set(A.PACKAGES), tops - set(A.PACKAGES)
+
+
+def test_known_crossings_still_exist():
+    """An owed crossing that the code no longer has is removed from the list (no stale excuses)."""
+    for (rel, mod) in A.KNOWN_CROSSINGS:
+        assert any(m == mod for m, _ in A.imports_of(A.ROOT / rel)), (rel, mod)
+
+
+def test_the_checker_sees_a_forbidden_import(tmp_path, monkeypatch):
+    """The rule check itself: a controller module importing the orchestrator is reported."""
+    pkg = tmp_path / "controller_service"
+    pkg.mkdir()
+    (pkg / "bad.py").write_text("def f():\n    from cosim.orchestrator import Orchestrator\n    return true_assembly\n")
+    monkeypatch.setattr(A, "ROOT", tmp_path)
+    bad = A.violations()
+    assert any(re.search(r"bad\.py:2: controller_service may not import cosim\.orchestrator", b) for b in bad), bad
+    assert any("truth model (true_assembly)" in b for b in bad), bad
+
+
+def test_the_dot_graph_matches_the_rules():
+    g = A.package_graph()
+    for p, deps in g.items():
+        assert deps <= A.ALLOWED[p], (p, deps - A.ALLOWED[p])
