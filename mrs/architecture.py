@@ -152,5 +152,47 @@ def dot() -> str:
     return "\n".join(lines + ["}"]) + "\n"
 
 
+#: Drawing rows of :func:`plot`, lowest layer first.
+LAYERS = (("dynamics",), ("interfaces",), ("scenarios", "fmu_plant"), ("controller_service",), ("cosim",),
+          ("sweeps", "inspection"))
+_X = {"dynamics": 0.5, "interfaces": 0.5, "scenarios": 0.2, "fmu_plant": 0.8, "controller_service": 0.35, "cosim": 0.6,
+      "sweeps": 0.45, "inspection": 0.85}
+
+
+def plot(path: Path) -> Path:
+    """The package graph as the code is, drawn in :data:`LAYERS` (docs/figures/architecture.png)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pos = {p: (_X[p], i) for i, row in enumerate(LAYERS) for p in row}
+    g = package_graph()
+    g.pop("mrs", None)     # the command line imports every package's subcommand (by name)
+    fig, ax = plt.subplots(figsize=(8, 7))
+    for p, deps in g.items():
+        for q in deps:
+            (x0, y0), (x1, y1) = pos[p], pos[q]
+            bend = 0.0 if abs(x1 - x0) > 0.05 else 0.4   # a straight drop would run through the boxes between
+            ax.annotate("", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
+                        arrowprops=dict(arrowstyle="->", color="0.55", lw=0.8, shrinkA=2, shrinkB=2,
+                                        connectionstyle=f"arc3,rad={bend}"))
+    for p, (x, y) in pos.items():
+        ax.text(x, y, p, ha="center", va="center", fontsize=11,
+                bbox=dict(boxstyle="round,pad=0.4", fc="#e8eef7", ec="#3b5b8c"))
+    ax.set_xlim(-0.05, 1.05)
+    ax.set_ylim(-0.6, len(LAYERS) - 0.4)
+    ax.axis("off")
+    ax.set_title("mrs-cosim packages: an arrow is 'imports' (from the code: python -m mrs.architecture --png);\n"
+                 "mrs, the command line, sits above and imports each package's subcommand",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 if __name__ == "__main__":   # pragma: no cover
-    sys.stdout.write(dot())
+    if sys.argv[1:2] == ["--png"]:
+        print(plot(Path(sys.argv[2])))
+    else:
+        sys.stdout.write(dot())
