@@ -17,7 +17,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from fmu_plant.host import release_fmu
+from fmu_plant.host import fmi2_callbacks, release_fmu
 from interfaces import contract
 
 from .errors import FmuMappingError, PlantStepError
@@ -164,25 +164,14 @@ class PlantFmu:
             raise
 
     def _make_callbacks(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-
-        def logger(_env, _instance, status, category, message):
-            text = (message or b"").decode("utf-8", "replace")
+        def logger(status, _category, text):
             self.messages.append(text)
             if len(self.messages) > 200:
                 del self.messages[:100]
             if self._log is not None:
-                self._log(f"[fmu status {int(status)}] {text}")
+                self._log(f"[fmu status {status}] {text}")
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        self._logger_fn = logger
+        cb, self._logger_fn = fmi2_callbacks(logger)   # keep the ctypes callable alive
         return cb
 
     def _call(self, what: str, fn, *args):

@@ -45,6 +45,27 @@ def release_fmu(host) -> None:
             shutil.rmtree(d, ignore_errors=True)
 
 
+def fmi2_callbacks(on_log: Callable[[int, str, str], None]):
+    """fmi2CallbackFunctions for fmpy's FMU2Slave whose logger calls ``on_log(status, category,
+    message)`` (decoded text), with fmpy's allocator. Returns (callbacks, keepalive): hold both
+    as long as the FMU instance lives (the C side keeps pointers to them)."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+
+    def log(_env, _instance, status, category, message):
+        on_log(int(status), (category or b"").decode("utf-8", "replace"), (message or b"").decode("utf-8", "replace"))
+
+    cb = fmi2CallbackFunctions()
+    keep = fmi2CallbackLoggerTYPE(log)
+    cb.logger = keep
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(ctypes.byref(cb))
+    return cb, (keep, log)
+
+
 class PlantFMUError(RuntimeError):
     """An FMI call of the plant failed (error or fatal); the message carries the FMU's log."""
 
@@ -111,23 +132,13 @@ class PlantFMU:
 
     # ------------------------------------------------------------------ plumbing
     def _make_callbacks(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-
-        def log(_env, _instance, status, category, message):
-            entry = (int(status), (category or b"").decode("utf-8", "replace"), (message or b"").decode("utf-8", "replace"))
+        def log(status, category, message):
+            entry = (status, category, message)
             self.messages.append(entry)
             if self._logger is not None:
                 self._logger(*entry)
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        self._log_fn = log  # keep the Python callable alive
+        cb, self._log_fn = fmi2_callbacks(log)   # keep the ctypes callable alive
         return cb
 
     def _call(self, what: str, fn, *args):
