@@ -3,8 +3,9 @@
 docs/model.md describes the plant, the controller and their numbers in numbered sections (1, 2,
 2.1 ... 2.5, 3, 3.0, 3.1, 3.2, 4). Code and docs cite them as ``docs/model.md §2.5``, ``model §2.5``,
 ``§2.5`` or the short ``spec 2.5`` / ``spec section 4`` / ``spec 3.0 rule 1`` (the forms are listed
-in the page's introduction). These tests check, over ``docs/*.md``, ``README.md`` and the
-repository's ``*/*.py``, ``*/*.yaml`` and ``*/*.c`` files:
+in the page's introduction). These tests check, over ``docs/*.md``, ``docs/*.json`` (the
+exported scenario schema), ``README.md`` and the repository's ``*/*.py``, ``*/*.yaml`` and
+``*/*.c`` files:
 
 * every such citation names a section heading of docs/model.md (and, for "rule N" / "item N",
   a numbered rule of that section);
@@ -39,7 +40,7 @@ FORBIDDEN_RE = re.compile(r"model[-_ ]?spec" + "|" + r"/work/" + "shared" + "|" 
 
 
 def _scanned_files() -> list[Path]:
-    files = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
+    files = sorted((ROOT / "docs").glob("*.md")) + sorted((ROOT / "docs").glob("*.json")) + [ROOT / "README.md"]
     for pattern in ("*/*.py", "*/*.yaml", "*/*.c"):
         files += sorted(p for p in ROOT.glob(pattern)
                         if not any(part.startswith(".") for part in p.relative_to(ROOT).parts))
