@@ -9,7 +9,8 @@ exported scenario schema), ``README.md`` and the repository's ``*/*.py``, ``*/*.
 
 * every such citation names a section heading of docs/model.md (and, for "rule N" / "item N",
   a numbered rule of that section);
-* no file names the former design-notes file or a path outside the repository;
+* no file names the former design-notes file or a path outside the repository, nor mentions
+  "the spec" without a section;
 * every table row of docs/model.md that names a code field (``PlantParams.m_uav``, ...) states
   the field's current default.
 """
@@ -45,6 +46,10 @@ def _scanned_files() -> list[Path]:
         files += sorted(p for p in ROOT.glob(pattern)
                         if not any(part.startswith(".") for part in p.relative_to(ROOT).parts))
     return [p for p in files if p.is_file() and p.resolve() != THIS]
+
+
+def _around(line: str, m: re.Match, width: int = 40) -> str:
+    return line[max(0, m.start() - width):m.end() + width].strip()
 
 
 def _model_sections() -> dict[str, set[int]]:
@@ -115,9 +120,31 @@ def test_no_file_names_the_old_design_notes_or_paths_outside_the_repository():
         for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
             m = FORBIDDEN_RE.search(line)
             if m:
-                bad.append(f"{path.relative_to(ROOT)}:{lineno}: '{m.group(0)}' ({line.strip()[:100]})")
+                bad.append(f"{path.relative_to(ROOT)}:{lineno}: '{m.group(0)}' in '...{_around(line, m)}...'")
     assert not bad, ("these lines name a file outside the repository; cite docs/model.md instead:\n"
                      + "\n".join(bad))
+
+
+# "the spec's 0.95", "the spec values": a mention of the specification without a section to look up
+BARE_RE = re.compile(r"\bspec's\b(?!\s+section\s+\d)|\bthe\s+spec\b(?!'s|\s+section\s+\d|\s+\d)", re.IGNORECASE)
+
+
+# Fails until scenarios/report.py, scenarios/schema.py and controller_service/arm.py say which section
+# they mean (and docs/REPRODUCTION.md, docs/scenario.schema.json are regenerated); then this mark
+# turns the pass into a failure, as a reminder to delete it. See the list with --runxfail.
+@pytest.mark.xfail(strict=True, reason="bare 'the spec' in report.py, schema.py, arm.py and the files "
+                                       "generated from them; run with --runxfail for the list")
+def test_no_mention_of_the_spec_without_a_section():
+    """"the spec" alone names no place to read; say what is meant: "docs/model.md §3.0 rule 1",
+    "the prototype of docs/model.md §3.0", "the defaults of docs/model.md §2"."""
+    bad = []
+    for path in _scanned_files():
+        for lineno, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+            m = BARE_RE.search(line)
+            if m:
+                bad.append(f"{path.relative_to(ROOT)}:{lineno}: '{m.group(0)}' in '...{_around(line, m)}...'")
+    assert not bad, ("these lines mention the spec without a section of docs/model.md (generated files: "
+                     "fix their generator):\n" + "\n".join(bad))
 
 
 # ----------------------------------------------------------------------------- the numbers
