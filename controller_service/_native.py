@@ -68,6 +68,8 @@ def supported(law) -> str:
     p = law.p
     if p.attitude_reference_derivative != "analytic" and p.variant == "underactuated":
         return f"attitude_reference_derivative = {p.attitude_reference_derivative!r}"
+    if p.adaptation == "composite":
+        return "adaptation = 'composite' (the Python law runs it)"
     if p.update_regressor not in ("predicted", "desired"):
         return f"update_regressor = {p.update_regressor!r}"
     if law.asm.nq != NQ or law.asm.nlam != NL or len(law.elements) != NTH:

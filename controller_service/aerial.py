@@ -25,6 +25,7 @@ from dynamics.quaternion import qconj, qmul, skew, to_matrix
 from interfaces.contract import N_Q
 
 from . import _native
+from . import composite as _comp
 from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
                   constrained_inverse)
 from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
@@ -64,7 +65,7 @@ class ControllerParams:
     C_R_scale: float = 1.0
     Gamma_diag: tuple = (5.0, 50.0, 50.0, 5.0e4)
     theta_hat0: tuple = (0.0, 0.0, 0.0, 0.0)
-    adaptation: str = "projection"          # "projection" | "literal" | "off"
+    adaptation: str = "projection"          # "projection" | "literal" | "off" | "composite" (Eq 61 + prediction term)
     theta_bounds: tuple = ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
     attitude_reference_derivative: str = "analytic"  # "analytic" | "filtered" | "raw"
     filter_tau_s: float = 0.02
@@ -86,6 +87,9 @@ class ControllerParams:
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
     reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
+    composite_filter_rad_s: float = 2.0      # composite: bandwidth lambda_f of the filter lambda_f / (s + lambda_f) (rad/s)
+    composite_gain: float = 2.0              # composite: rate of the prediction term's estimate (1/s)
+    composite_memory_s: float = 4 * np.pi    # composite: forgetting time of the least-squares information (s)
 
     @property
     def h(self) -> float:
@@ -124,6 +128,7 @@ class ControllerState:
     qd_prev: Optional[np.ndarray] = None
     reg_prev: Optional[tuple] = None
     ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
+    composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
     k: int = 0
 
 
@@ -200,8 +205,9 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.variant = {params.variant!r}: expected 'underactuated' or 'fully_actuated'")
         if params.law not in ("rd2", "adaptive_pid", "pd"):
             raise ValueError(f"controller.law = {params.law!r}: expected 'rd2', 'adaptive_pid' or 'pd'")
-        if params.adaptation not in ("projection", "literal", "off"):
-            raise ValueError(f"controller.adaptation = {params.adaptation!r}: expected 'projection', 'literal' or 'off'")
+        if params.adaptation not in ("projection", "literal", "off", "composite"):
+            raise ValueError(f"controller.adaptation = {params.adaptation!r}: expected 'projection', 'literal', 'off' "
+                             "or 'composite'")
         if params.attitude_reference_derivative not in ("analytic", "filtered", "raw"):
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
         self.asm = am.nominal_assembly(self.plant, projection=False)
@@ -215,6 +221,7 @@ class AerialManipulatorLaw:
         self.bounds = np.asarray(params.theta_bounds, float)
         self.theta0 = np.asarray(params.theta_hat0, float)
         self.m_nominal = sum(b.inertia[0] for mod in self.asm.modules for b in mod.bodies)
+        self.comp = self._composite_gains() if params.adaptation == "composite" else None
         s = params.C_R_scale
         if params.variant == "underactuated":
             if params.outer_robust_rows not in ("position", "all"):
@@ -304,6 +311,27 @@ class AerialManipulatorLaw:
             c[i] = max(c[i], (g_j / p.c1 - base) / self.K2_diag[i])
         return c
 
+    def _composite_gains(self) -> "_comp.CompositeGains":
+        """The prediction term's constants (docs/controller.md, composite adaptation): the prediction
+        error whitened by the controller's disturbance model, the printed W of Sec. 4.1 on the free
+        rows (1 N, 0.5 N m, 0.05 N m: weighted least squares with that noise scale), and the
+        parameters scaled by their projection box."""
+        p = self.p
+        for name in ("composite_filter_rad_s", "composite_gain", "composite_memory_s"):
+            v = getattr(p, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"controller.{name} = {v}: expected > 0")
+        if p.composite_gain * self.h > 1.0:
+            raise ValueError(f"controller.composite_gain = {p.composite_gain}: h * gain must be <= 1 "
+                             f"(h = {self.h} s), or the sampled update overshoots")
+        w = np.diag(am.paper_W(1.0))[_comp.I_FREE]
+        D = np.diff(self.bounds, axis=1)[:, 0]
+        if np.any(D <= 0):
+            raise ValueError("controller.theta_bounds: composite adaptation needs every box of positive width")
+        # damping coefficients scaled by the same disturbance scale per unit velocity (1 s)
+        D_damp = np.array([w[rows[0]] for rows in _comp.DAMPING_GROUPS])
+        return _comp.CompositeGains(p.composite_filter_rad_s, p.composite_gain, p.composite_memory_s, 1.0 / w, D, D_damp)
+
     def _design_s_W(self) -> float:
         """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=
         sampling_bound at the initial configuration for c_w_design (the largest c_w of the study)."""
@@ -345,7 +373,7 @@ class AerialManipulatorLaw:
     def _model(self, x, theta):
         """M, H (at theta for certainty equivalence, nominal for the literal form), J, Jd, r; and regressor."""
         M0, H0, J, Jd, r, Mk, Hk = self._terms(x)
-        self._Mk, self._Hk = Mk, Hk
+        self._Mk, self._Hk, self._M0, self._H0 = Mk, Hk, M0, H0
         if self.p.adaptation != "literal":
             M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
             H = H0 + Hk @ theta
@@ -477,6 +505,10 @@ class AerialManipulatorLaw:
         # ---------------- integrals and parameter update (outer loop only), frozen while saturated
         enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
+        td_pred, comp_state = None, st.composite
+        if self.comp is not None:
+            td_pred, comp_state, N = self._composite_term(st, J, m2.JuT, qd, th)
+            comp_state = _comp.with_command(comp_state, N, m2.JuT, u)
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
         if nsat == 0 and not tilt_limited and p.law != "pd":
@@ -488,16 +520,22 @@ class AerialManipulatorLaw:
                     td = np.zeros_like(th) if td is None else td
                 else:
                     td = res1.theta_dot
-                th_new, f = self._adapt(th, td, res1, enorm)
+                th_new, f = self._adapt(th, td, res1, enorm, td_pred)
                 flags |= f
         elif nsat or tilt_limited:
             flags |= FLAG_FROZEN
+            if td_pred is not None and p.law != "pd":
+                # the tracking term is frozen (conditional integration); the prediction term uses
+                # the command actually applied, which saturation does not invalidate
+                th_new, f = self._adapt(th, np.zeros_like(th), res1, enorm, td_pred)
+                flags |= f
         hg = max(res1.hg, res2.hg)
         if min(res1.G_scale, res2.G_scale) < 1.0:
             flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
+                            composite=comp_state,
                             reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
                             if p.update_regressor == "measured" else None, **new)
         tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf, enorm)
@@ -536,15 +574,18 @@ class AerialManipulatorLaw:
         Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
         return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
 
-    def _adapt(self, th, td, res, e: float):
+    def _adapt(self, th, td, res, e: float, td_pred=None):
         """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
         (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, normalization, then projection onto the box.
-        ``e`` = ||K1 eps|| of ``res``. (theta_new, flags)."""
+        ``e`` = ||K1 eps|| of ``res``; ``td_pred``: the prediction term of composite adaptation,
+        added after those (which act on the tracking term; under composite no leakage: the
+        prediction term is the robustness, docs/controller.md). (theta_new, flags)."""
         p = self.p
         td = self._deadzone(e) * td
-        if p.leakage_sigma > 0:
+        leak = self.comp is None
+        if leak and p.leakage_sigma > 0:
             td = td - p.leakage_sigma * (th - self.theta0)
-        if p.leakage_e > 0:
+        if leak and p.leakage_e > 0:
             # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
             # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
             td = td - (p.leakage_e * e) * (th - self.theta0)
@@ -552,12 +593,23 @@ class AerialManipulatorLaw:
             # normalized update: the step shrinks where the adaptation loop's gain lam_a would break
             # h^2 lam_a <= nu h g_min (docs/controller.md; Ioannou & Sun 1996, Sec. 4.6)
             td = td / (1.0 + res.lam_a / self.lam_a_max)
+        if td_pred is not None:
+            td = td + td_pred
         th_new = th + self.h * td
-        if p.adaptation == "projection":
+        if p.adaptation in ("projection", "composite"):
             th_new, proj = project_box(th_new, self.bounds)
             if proj:
                 return th_new, FLAG_PROJECTED
         return th_new, 0
+
+    def _composite_term(self, st: ControllerState, J, JuT, qd, th):
+        """(theta_dot of the prediction term, FilterState) at this sample, before this sample's
+        command is known (controller_service/composite.py; ``JuT``: J_u^T of the applied command)."""
+        fs = st.composite if st.composite is not None else _comp.initial_filter(len(th))
+        N = _comp.free_basis(J)
+        fs = _comp.filter_step(fs, N, self._M0, self._H0, self._Mk, self._Hk, JuT, qd, self.h, self.comp.lam_f)
+        td, _, fs = _comp.prediction_update(fs, th, self.comp, self.h)
+        return td, fs, N
 
     def _deadzone(self, n: float) -> float:
         """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
@@ -599,12 +651,17 @@ class AerialManipulatorLaw:
         flags = 0
         th_new = th
         enorm = float(np.linalg.norm(self.g1.K @ res.eps))
+        td_pred, comp_state = None, st.composite
+        if self.comp is not None:
+            td_pred, comp_state, N = self._composite_term(st, J, self.JuT_fa, qd, th)
+            comp_state = _comp.with_command(comp_state, N, self.JuT_fa, res.u)
         if p.adaptation != "off":
-            th_new, f = self._adapt(th, res.theta_dot, res, enorm)
+            th_new, f = self._adapt(th, res.theta_dot, res, enorm, td_pred)
             flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin)
+        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin,
+                            composite=comp_state)
         tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3], enorm)
         return res.u, new_state, tel
 

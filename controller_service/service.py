@@ -200,7 +200,7 @@ def _param_table() -> tuple[ParamSpec, ...]:
     out: list[ParamSpec] = []
     out.append(ParamSpec("VARIANT", "variant", kind="enum", choices=VARIANTS))
     out.append(ParamSpec("LAW", "law", kind="enum", choices=("rd2", "adaptive_pid", "pd")))
-    out.append(ParamSpec("ADAPTATION", "adaptation", kind="enum", choices=("projection", "literal", "off")))
+    out.append(ParamSpec("ADAPTATION", "adaptation", kind="enum", choices=("projection", "literal", "off", "composite")))
     out.append(ParamSpec("ATT_REF_DERIV", "attitude_reference_derivative", kind="enum",
                          choices=("analytic", "filtered", "raw")))
     out.append(ParamSpec("RATE_HZ", "rate_hz", read_only=True))

@@ -267,9 +267,11 @@ class ControllerConfig(_Strict):
     C_R_scale: PositiveFloat = Field(1.0, description="Common multiplier on C_R1 and C_R2 (sweeps, Fig 6) [choice].")
     Gamma_diag: list[NonNegFloat] = _vec(4, "Adaptation gain Gamma = diag(Gamma_diag) [paper: 0.5 diag(1e1, 1e2, 1e2, 1e5)].",
                                          default=[5.0, 50.0, 50.0, 50000.0])
-    adaptation: Literal["projection", "literal", "off"] = Field("projection", description=(
+    adaptation: Literal["projection", "literal", "off", "composite"] = Field("projection", description=(
         "projection: Eq 61 with projection onto theta_bounds (spec 3.0 rule 3) [choice]. "
-        "literal: Eq 61 as printed. off: theta_hat stays theta_hat0."))
+        "literal: Eq 61 as printed. off: theta_hat stays theta_hat0. composite: Eq 61 plus the "
+        "prediction error of the filtered constraint-free model (Slotine & Li 1989), projection, "
+        "no leakage (docs/controller.md)."))
     theta_bounds: list[BoundPair] = _vec(4, (
         "Projection box [[lo, hi]] for [theta_M (kg), theta_m1 (kg), theta_m2 (kg), theta_i (kg m^2)] "
         "(spec 3.0: keeps the model mass matrix positive definite) [choice]."),
@@ -304,6 +306,15 @@ class ControllerConfig(_Strict):
     leakage_e: Annotated[float, Field(ge=0)] = Field(0.5, description=(
         "e-modification of the update: leakage sigma_e ||K1 eps|| toward theta_hat0; 0 turns it off "
         "(docs/controller.md: without it 3 of 13 time shifts of the disturbance diverged) [choice]."))
+    composite_filter_rad_s: PositiveFloat = Field(2.0, description=(
+        "adaptation composite: bandwidth of the filter lambda_f / (s + lambda_f) on both sides of "
+        "the model, between the reference (<= 1.5 rad/s) and the disturbance (>= 5 rad/s) [choice]."))
+    composite_gain: PositiveFloat = Field(2.0, description=(
+        "adaptation composite: rate (1/s) at which the least-squares prediction term moves the "
+        "estimate in an identified direction; h * gain <= 1 [choice]."))
+    composite_memory_s: PositiveFloat = Field(12.566370614359172, description=(
+        "adaptation composite: forgetting time of the least-squares information (s); default one "
+        "reference period, 4 pi s [choice]."))
     adaptation_normalization: Annotated[float, Field(ge=0)] = Field(0.0, description=(
         "nu of the normalized update: each step divided by 1 + lam_a / lam_a_max with lam_a_max = "
         "nu g_min / h, keeping the sampled adaptation loop inside h^2 lam_a <= nu h g_min "
@@ -345,7 +356,7 @@ class ControllerConfig(_Strict):
     @classmethod
     def _theta_hat0_in_box(cls, v: list[float], info: ValidationInfo) -> list[float]:
         bounds = info.data.get("theta_bounds")
-        if info.data.get("adaptation") == "projection" and bounds is not None:
+        if info.data.get("adaptation") in ("projection", "composite") and bounds is not None:
             for i, (x, (lo, hi)) in enumerate(zip(v, bounds)):
                 if not lo <= x <= hi:
                     raise _check("theta_hat0[{i}] = {x} is outside theta_bounds[{i}] = [{lo}, {hi}]",
