@@ -17,8 +17,19 @@ from dynamics import _native as _dyn
 
 _SRC = Path(__file__).with_name("rd2_kernel.c")
 NQ, NL, NTH, NMAX = 15, 6, 4, 9
-S_LEN, T_LEN = 40, 24
+NF, ND = 9, 3            # composite: free velocities, damping groups (composite.py)
+NE = NTH + ND
 S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP, S_RO, S_HASRO = 0, 9, 16, 20, 23, 30, 31, 39
+#: the composite FilterState from S_CP on (rd2_kernel.c): (name, size) in order
+S_CP = 40
+_CP_LAYOUT = (("has", 1), ("A0", NF * NQ), ("Ak", NTH * NF * NQ), ("b0", NF), ("bk", NF * NTH), ("qd", NQ),
+              ("C", NF * ND), ("u_held", 9), ("Yf", NF * NE), ("yf", NF), ("Q", NE * NE), ("b_hat", ND), ("wsum", 1))
+_CP_OFF = {}
+_o = 0
+for _n, _k in _CP_LAYOUT:
+    _CP_OFF[_n] = (S_CP + _o, S_CP + _o + _k)
+    _o += _k
+S_LEN, T_LEN = S_CP + _o, 24
 ERRORS = {1: "the model's mass matrix is not positive definite", 2: "singular matrix in the control law"}
 
 D = ctypes.c_double
@@ -39,6 +50,8 @@ class ConfigStruct(ctypes.Structure):
         ("leakage_sigma", D), ("deadzone", D), ("leakage_e", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
+        ("cp_a_f", D), ("cp_a_m", D), ("cp_gain", D), ("cp_w_inv", D * NF), ("cp_D", D * NTH), ("cp_D_damp", D * ND),
+        ("cp_floor", D),
     ]
 
 
@@ -68,8 +81,6 @@ def supported(law) -> str:
     p = law.p
     if p.attitude_reference_derivative != "analytic" and p.variant == "underactuated":
         return f"attitude_reference_derivative = {p.attitude_reference_derivative!r}"
-    if p.adaptation == "composite":
-        return "adaptation = 'composite' (the Python law runs it)"
     if p.update_regressor not in ("predicted", "desired"):
         return f"update_regressor = {p.update_regressor!r}"
     if law.asm.nq != NQ or law.asm.nlam != NL or len(law.elements) != NTH:
@@ -110,7 +121,7 @@ class NativeLaw:
         c = ConfigStruct()
         c.variant = 0 if p.variant == "underactuated" else 1
         c.law = {"rd2": 0, "adaptive_pid": 1, "pd": 2}[p.law]
-        c.adaptation = {"projection": 0, "literal": 1, "off": 2}[p.adaptation]
+        c.adaptation = {"projection": 0, "literal": 1, "off": 2, "composite": 3}[p.adaptation]
         c.desired_regressor = int(p.update_regressor == "desired")
         c.pd_update = int(p.update_error == "pd")
         c.enforce = int(law.enforce is not None)
@@ -142,6 +153,16 @@ class NativeLaw:
         c.d_ref = 1e-3   # reference.analytic_attitude_reference's default
         c.blend_T = max(0.0, float(p.reference_blend_s or 0.0))
         c.lam_a_max = float(law.lam_a_max)
+        if law.comp is not None:
+            k = law.comp
+            c.cp_a_f = float(1.0 - np.exp(-k.lam_f * law.h))   # the expressions of composite.py
+            c.cp_a_m = float(1.0 - np.exp(-law.h / k.memory_s))
+            c.cp_gain = float(k.gain)
+            c.cp_w_inv[:] = [float(v) for v in k.w_inv]
+            c.cp_D[:] = [float(v) for v in k.D]
+            c.cp_D_damp[:] = [float(v) for v in k.D_damp]
+            c.cp_floor = float(k.floor)
+        self._composite = law.comp is not None
         self._cfg = c
         self._lib = lib()
         self._terms = law._terms
@@ -159,7 +180,8 @@ class NativeLaw:
         self._xp = t._x.ctypes.data   # the element terms keep a contiguous copy of x: the law reads it there
 
     def step(self, t: float, x: np.ndarray, st):
-        """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector): copies."""
+        """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector, composite
+        FilterState or None): copies."""
         s = self._st
         s[:] = 0.0
         s[S_EI1:S_EI1 + self.n1] = st.e_I1
@@ -172,6 +194,8 @@ class NativeLaw:
         if st.ref_origin is not None:
             s[S_RO:S_RO + 8] = st.ref_origin
             s[S_HASRO] = 1.0
+        if self._composite and st.composite is not None:
+            _pack_filter(st.composite, s)
         self._terms(x)
         M, H, J, Jd, Mk, Hk, sp, so, up, tp = self._ptrs
         err = self._lib.rd2_step(self._cp, float(t), self._xp, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
@@ -180,4 +204,36 @@ class NativeLaw:
         so = self._so
         return (self._u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
                 so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(),
-                so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, self._tel.copy())
+                so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, self._tel.copy(),
+                _unpack_filter(so, self.nu) if self._composite else None)
+
+
+def _seg(s: np.ndarray, name: str) -> np.ndarray:
+    a, b = _CP_OFF[name]
+    return s[a:b]
+
+
+def _pack_filter(fs, s: np.ndarray) -> None:
+    """composite.FilterState -> the state vector's composite block (layout of rd2_kernel.c)."""
+    if fs.rows is not None:
+        r = fs.rows
+        _seg(s, "has")[0] = 1.0
+        for name, v in (("A0", r.A0), ("Ak", r.Ak), ("b0", r.b0), ("bk", r.bk), ("qd", r.qd), ("C", r.C)):
+            _seg(s, name)[:] = np.asarray(v).reshape(-1)
+        uh = _seg(s, "u_held")
+        uh[:len(fs.u_held)] = fs.u_held
+    for name, v in (("Yf", fs.Yf), ("yf", fs.yf), ("Q", fs.Q), ("b_hat", fs.b_hat)):
+        _seg(s, name)[:] = np.asarray(v).reshape(-1)
+    _seg(s, "wsum")[0] = fs.wsum
+
+
+def _unpack_filter(s: np.ndarray, nu: int):
+    from .composite import FilterState, PeriodRows
+    rows = None
+    if _seg(s, "has")[0] != 0.0:
+        rows = PeriodRows(_seg(s, "A0").reshape(NF, NQ).copy(), _seg(s, "Ak").reshape(NTH, NF, NQ).copy(),
+                          _seg(s, "b0").copy(), _seg(s, "bk").reshape(NF, NTH).copy(), _seg(s, "qd").copy(),
+                          _seg(s, "C").reshape(NF, ND).copy())
+    u_held = _seg(s, "u_held")[:nu].copy() if rows is not None else None
+    return FilterState(rows, u_held, _seg(s, "Yf").reshape(NF, NE).copy(), _seg(s, "yf").copy(),
+                       _seg(s, "Q").reshape(NE, NE).copy(), _seg(s, "b_hat").copy(), float(_seg(s, "wsum")[0]))

@@ -7,7 +7,7 @@
  * dynamics kernels beforehand and passed in; everything after that happens here.
  *
  * Supported options (the Python wrapper falls back to the Python law for the others): both
- * variants; laws rd2 / adaptive_pid / pd; adaptation projection / literal / off; the analytic
+ * variants; laws rd2 / adaptive_pid / pd; adaptation projection / literal / off / composite; the analytic
  * attitude-reference derivative; update_regressor predicted / desired; update_error eps / pd;
  * dead zone; leakage. Matrices are row-major. Compiled with -ffp-contract=off (no fused
  * multiply-add) so that every process computes bit-identical numbers.
@@ -24,6 +24,9 @@
 #define NTH 4          /* uncertain parameters theta */
 #define NMAX 9         /* largest loop output / input dimension */
 #define NX 38
+#define NF 9           /* free velocities of the constrained assembly (composite.py: I_FREE) */
+#define ND 3           /* damping groups: nuisance parameters of the prediction (composite.py) */
+#define NE (NTH + ND)  /* columns of the prediction regressor [Y, C] */
 
 #define FLAG_SATURATED (1 << 0)
 #define FLAG_PROJECTED (1 << 1)
@@ -72,6 +75,9 @@ typedef struct {
     double d_ref;           /* half-width of the attitude-map differencing (reference.py: 1e-3) */
     double blend_T;         /* smooth start over blend_T s (0: the paper's reference from the first sample) */
     double lam_a_max;       /* normalized update: step / (1 + lam_a / lam_a_max) (0: off; aerial.py _adapt) */
+    /* adaptation composite (controller_service/composite.py): a_f = 1 - exp(-lambda_f h),
+     * a_m = 1 - exp(-h / memory_s), gain, whitening w_inv (free rows), scales D (theta), D_damp, floor */
+    double cp_a_f, cp_a_m, cp_gain, cp_w_inv[NF], cp_D[NTH], cp_D_damp[ND], cp_floor;
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -84,7 +90,25 @@ typedef struct {
 #define S_HASUP 30
 #define S_RO 31
 #define S_HASRO 39
-#define S_LEN 40
+/* adaptation composite: the FilterState of composite.py from S_CP on: has_rows, then the rows of
+ * the last sample A0[NF*NQ] Ak[NTH*NF*NQ] b0[NF] bk[NF*NTH] qd[NQ] C[NF*ND], u_held[9], Yf[NF*NE],
+ * yf[NF], Q[NE*NE], b_hat[ND], wsum */
+#define S_CP 40
+#define C_HAS 0
+#define C_A0 1
+#define C_AK (C_A0 + NF * NQ)
+#define C_B0 (C_AK + NTH * NF * NQ)
+#define C_BK (C_B0 + NF)
+#define C_QD (C_BK + NF * NTH)
+#define C_C (C_QD + NQ)
+#define C_UH (C_C + NF * ND)
+#define C_YF (C_UH + 9)
+#define C_YFV (C_YF + NF * NE)
+#define C_Q (C_YFV + NF)
+#define C_BH (C_Q + NE * NE)
+#define C_WS (C_BH + ND)
+#define C_LEN (C_WS + 1)
+#define S_LEN (S_CP + C_LEN)
 /* telemetry layout: pos_err[3] joint_err[3] att_err[3] theta[4] s_W hg flags xi_ref[4] u_vf[3] eps_norm */
 #define T_LEN 24
 
@@ -588,20 +612,24 @@ static double knorm(const Gains *g, const double *eps)
     return sqrt(s);
 }
 
-static int adapt(const Config *c, const double *th, const double *td_in, double enorm, double lam_a, double *th_new)
+static int adapt(const Config *c, const double *th, const double *td_in, double enorm, double lam_a,
+                 const double *td_pred, double *th_new)
 {   /* dead zone, sigma- and e-modification toward theta_hat0, projection onto the box (aerial.py: _adapt);
-     * enorm = ||K1 eps|| of the loop that drives the update */
+     * enorm = ||K1 eps|| of the loop that drives the update; td_pred: the composite prediction term
+     * (NULL otherwise; under composite no leakage) */
     double scale = 1.0, td[NTH];
+    const int leak = c->adaptation != 3;
     if (c->deadzone > 0)
         scale = enorm > 0 ? (1.0 - c->deadzone / enorm > 0.0 ? 1.0 - c->deadzone / enorm : 0.0) : 0.0;
     for (int k = 0; k < NTH; k++) {
         td[k] = scale * td_in[k];
-        if (c->leakage_sigma > 0) td[k] = td[k] - c->leakage_sigma * (th[k] - c->theta0[k]);
-        if (c->leakage_e > 0) td[k] = td[k] - (c->leakage_e * enorm) * (th[k] - c->theta0[k]);  /* e-modification */
+        if (leak && c->leakage_sigma > 0) td[k] = td[k] - c->leakage_sigma * (th[k] - c->theta0[k]);
+        if (leak && c->leakage_e > 0) td[k] = td[k] - (c->leakage_e * enorm) * (th[k] - c->theta0[k]);  /* e-modification */
         if (c->lam_a_max > 0) td[k] = td[k] / (1.0 + lam_a / c->lam_a_max);                     /* normalized update */
+        if (td_pred) td[k] = td[k] + td_pred[k];
         th_new[k] = th[k] + c->h * td[k];
     }
-    if (c->adaptation == 0) {
+    if (c->adaptation == 0 || c->adaptation == 3) {
         int proj = 0;
         for (int k = 0; k < NTH; k++) {
             double v = th_new[k] < c->lo[k] ? c->lo[k] : (th_new[k] > c->hi[k] ? c->hi[k] : th_new[k]);
@@ -611,6 +639,136 @@ static int adapt(const Config *c, const double *th, const double *td_in, double 
         if (proj) return FLAG_PROJECTED;
     }
     return 0;
+}
+
+/* ------------------------------------------------------------------ composite adaptation (composite.py) */
+static const int I_FREE[NF] = {0, 1, 2, 3, 4, 5, 12, 13, 14};
+
+static int free_basis(const double *J, double *N)
+{   /* N (NQ x NF), J N = 0, N = identity on the free rows, -J_c^-1 J_nu on the arm base (composite.free_basis) */
+    double Jc[NL * NL], R[NL * NF];
+    for (int i = 0; i < NL; i++) {
+        for (int j = 0; j < NL; j++) Jc[i * NL + j] = J[i * NQ + 6 + j];
+        for (int j = 0; j < NF; j++) R[i * NF + j] = J[i * NQ + I_FREE[j]];
+    }
+    int err = lu_solve(NL, Jc, NF, R);
+    if (err) return err;
+    memset(N, 0, sizeof(double) * NQ * NF);
+    for (int j = 0; j < NF; j++) N[I_FREE[j] * NF + j] = 1.0;
+    for (int i = 0; i < NL; i++)
+        for (int j = 0; j < NF; j++) N[(6 + i) * NF + j] = -R[i * NF + j];
+    return 0;
+}
+
+static void damping_columns(const double *qd, double *C)
+{   /* N^T S_g q_dot per damping group (composite.damping_columns): NF x ND */
+    memset(C, 0, sizeof(double) * NF * ND);
+    for (int g = 0; g < ND; g++)
+        for (int r = 3 * g; r < 3 * g + 3; r++) C[r * ND + g] = qd[I_FREE[r]];
+}
+
+static int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
+                          const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
+                          const double *cs, double *co, double *td_pred, double *N)
+{   /* composite.filter_step then composite.prediction_update: theta_dot of the prediction term in
+     * td_pred, the new filter state in co (rows without this sample's command: composite_command) */
+    int err = free_basis(J, N);
+    if (err) return err;
+    double A0[NF * NQ], Ak[NTH * NF * NQ], h0[NF], bk[NF * NTH], C[NF * ND];
+    for (int i = 0; i < NF; i++) {
+        for (int j = 0; j < NQ; j++) {
+            double s = 0.0;
+            for (int r = 0; r < NQ; r++) s += N[r * NF + i] * M0[r * NQ + j];
+            A0[i * NQ + j] = s;
+            for (int k = 0; k < NTH; k++) {
+                double sk = 0.0;
+                for (int r = 0; r < NQ; r++) sk += N[r * NF + i] * Mk[(k * NQ + r) * NQ + j];
+                Ak[(k * NF + i) * NQ + j] = sk;
+            }
+        }
+        double s = 0.0;
+        for (int r = 0; r < NQ; r++) s += N[r * NF + i] * H0[r];
+        h0[i] = s;
+        for (int k = 0; k < NTH; k++) {
+            double sk = 0.0;
+            for (int r = 0; r < NQ; r++) sk += N[r * NF + i] * Hk[k * NQ + r];
+            bk[i * NTH + k] = sk;
+        }
+    }
+    damping_columns(qd, C);
+    memcpy(co, cs, sizeof(double) * C_LEN);
+    double *Yf = co + C_YF, *yf = co + C_YFV;
+    if (cs[C_HAS] != 0.0) {
+        double dqd[NQ], tau[NQ], b_end[NF];
+        for (int j = 0; j < NQ; j++) dqd[j] = (qd[j] - cs[C_QD + j]) / c->h;
+        matvec(NQ, nu, JuT, cs + C_UH, tau);
+        for (int j = 0; j < NQ; j++) tau[j] = H0[j] + tau[j];
+        matTvec(NQ, NF, N, tau, b_end);
+        for (int i = 0; i < NF; i++) {
+            double Y[NE], y;
+            for (int k = 0; k < NTH; k++) {
+                double s = 0.0;
+                for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_AK + (k * NF + i) * NQ + j] + Ak[(k * NF + i) * NQ + j])) * dqd[j];
+                Y[k] = s - 0.5 * (cs[C_BK + i * NTH + k] + bk[i * NTH + k]);
+            }
+            for (int g = 0; g < ND; g++) Y[NTH + g] = 0.5 * (cs[C_C + i * ND + g] + C[i * ND + g]);
+            double s = 0.0;
+            for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_A0 + i * NQ + j] + A0[i * NQ + j])) * dqd[j];
+            y = 0.5 * (cs[C_B0 + i] + b_end[i]) - s;
+            for (int e = 0; e < NE; e++) Yf[i * NE + e] = Yf[i * NE + e] + c->cp_a_f * (Y[e] - Yf[i * NE + e]);
+            yf[i] = yf[i] + c->cp_a_f * (y - yf[i]);
+        }
+    }
+    co[C_HAS] = 1.0;
+    memcpy(co + C_A0, A0, sizeof(A0));
+    memcpy(co + C_AK, Ak, sizeof(Ak));
+    memcpy(co + C_B0, h0, sizeof(h0));
+    memcpy(co + C_BK, bk, sizeof(bk));
+    memcpy(co + C_QD, qd, sizeof(double) * NQ);
+    memcpy(co + C_C, C, sizeof(C));
+    /* the least-squares prediction term (composite.prediction_update) */
+    double scale[NE], B[NF * NE], ew[NF], par[NE];
+    for (int k = 0; k < NTH; k++) { scale[k] = c->cp_D[k]; par[k] = th[k]; }
+    for (int g = 0; g < ND; g++) { scale[NTH + g] = c->cp_D_damp[g]; par[NTH + g] = cs[C_BH + g]; }
+    for (int i = 0; i < NF; i++) {
+        double s = 0.0;
+        for (int e = 0; e < NE; e++) {
+            B[i * NE + e] = (c->cp_w_inv[i] * Yf[i * NE + e]) * scale[e];
+            s += Yf[i * NE + e] * par[e];
+        }
+        ew[i] = c->cp_w_inv[i] * (s - yf[i]);
+    }
+    double wsum = cs[C_WS] + c->cp_a_m * (1.0 - cs[C_WS]);
+    double *Q = co + C_Q, tr = 0.0;
+    for (int a = 0; a < NE; a++)
+        for (int b = 0; b < NE; b++) {
+            double s = 0.0;
+            for (int i = 0; i < NF; i++) s += B[i * NE + a] * B[i * NE + b];
+            Q[a * NE + b] = cs[C_Q + a * NE + b] + (c->cp_a_m / wsum) * (s - cs[C_Q + a * NE + b]);
+        }
+    co[C_WS] = wsum;
+    for (int a = 0; a < NE; a++) tr += Q[a * NE + a];
+    for (int k = 0; k < NTH; k++) td_pred[k] = 0.0;
+    if (tr <= 0.0) return 0;
+    double A[NE * NE], rhs[NE];
+    memcpy(A, Q, sizeof(A));
+    for (int a = 0; a < NE; a++) A[a * NE + a] += c->cp_floor * tr;
+    matTvec(NF, NE, B, ew, rhs);
+    if ((err = lu_solve(NE, A, 1, rhs))) return err;
+    for (int e = 0; e < NE; e++) rhs[e] = -c->cp_gain * scale[e] * rhs[e];
+    for (int k = 0; k < NTH; k++) td_pred[k] = rhs[k];
+    for (int g = 0; g < ND; g++) co[C_BH + g] = cs[C_BH + g] + c->h * rhs[NTH + g];
+    return 0;
+}
+
+static void composite_command(const double *N, const double *JuT, int nu, const double *u, double *co)
+{   /* hold this sample's command over the next period (composite.with_command) */
+    double tau[NQ], add[NF];
+    matvec(NQ, nu, JuT, u, tau);
+    matTvec(NQ, NF, N, tau, add);
+    for (int i = 0; i < NF; i++) co[C_B0 + i] = co[C_B0 + i] + add[i];
+    memset(co + C_UH, 0, 9 * sizeof(double));
+    memcpy(co + C_UH, u, nu * sizeof(double));
 }
 
 /* rotor thrusts within [lo, hi] keeping the body torques when possible (aerial.py: desaturate) */
@@ -683,7 +841,8 @@ static int constrained_inverse(const double *Minv, const double *J, double *Minv
 }
 
 /* ------------------------------------------------------------------ the multi-loop law (aerial.py: _step_ua) */
-static int step_ua(const Config *c, double t, const double *x, const double *Minv, const double *H,
+static int step_ua(const Config *c, double t, const double *x, const double *M0, const double *H0,
+                   const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
                    const double *MinvPhi, const double *X, const double *st, double *so, double *u, double *tel)
 {
@@ -792,13 +951,24 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
     int flags = nsat ? FLAG_SATURATED : 0;
     /* ---------------- integrals and parameter update (outer loop only), frozen while saturated */
     memcpy(so, st, S_LEN * sizeof(double));
+    double td_pred[NTH], Nb[NQ * NF];
+    const double *tdp = NULL;
+    if (c->adaptation == 3) {
+        if ((err = composite_term(c, J, M0, H0, Mk, Hk, JuT2, 7, qd, th, st + S_CP, so + S_CP, td_pred, Nb))) return err;
+        composite_command(Nb, JuT2, 7, u, so + S_CP);
+        tdp = td_pred;
+    }
     if (tilt_limited) flags |= FLAG_TILT_LIMITED;
     if (nsat == 0 && !tilt_limited && c->law != 2) {
         for (int i = 0; i < 6; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP1[i];
         for (int i = 0; i < 7; i++) so[S_EI2 + i] = st[S_EI2 + i] + c->h * eP2[i];
-        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, r1.lam_a, so + S_TH);
+        if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, r1.lam_a, tdp, so + S_TH);
     } else if (nsat || tilt_limited) {
         flags |= FLAG_FROZEN;
+        if (tdp && c->law != 2) {   /* the tracking term frozen, the prediction term not (aerial.py) */
+            static const double z[NTH] = {0};
+            flags |= adapt(c, th, z, enorm, r1.lam_a, tdp, so + S_TH);
+        }
     }
     double hg = r1.hg > r2.hg ? r1.hg : r2.hg;
     if ((r1.G_scale < r2.G_scale ? r1.G_scale : r2.G_scale) < 1.0) flags |= FLAG_G_SCALED;
@@ -818,7 +988,8 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
 }
 
 /* ------------------------------------------------------------------ fully actuated (aerial.py: _step_fa) */
-static int step_fa(const Config *c, double t, const double *x, const double *Minv, const double *H,
+static int step_fa(const Config *c, double t, const double *x, const double *M0, const double *H0,
+                   const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
                    const double *MinvPhi, const double *X, const double *st, double *so, double *u, double *tel)
 {
@@ -853,7 +1024,14 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
     memcpy(so, st, S_LEN * sizeof(double));
     int flags = 0;
     double enorm = knorm(&c->g1, r.eps);
-    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, so + S_TH);
+    double td_pred[NTH], Nb[NQ * NF];
+    const double *tdp = NULL;
+    if (c->adaptation == 3) {
+        if ((err = composite_term(c, J, M0, H0, Mk, Hk, JuT, 9, qd, th, st + S_CP, so + S_CP, td_pred, Nb))) return err;
+        composite_command(Nb, JuT, 9, r.u, so + S_CP);
+        tdp = td_pred;
+    }
+    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, tdp, so + S_TH);
     if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
     for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
     if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
@@ -880,6 +1058,6 @@ int rd2_step(const Config *c, double t, const double *x, const double *M0, const
     model_at(c, M0, H0, Mk, Hk, st + S_TH, M, H);
     if ((err = inv_spd(NQ, M, Minv))) return err;
     if ((err = constrained_inverse(Minv, J, MinvPhi, X))) return err;
-    if (c->variant == 0) return step_ua(c, t, x, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
-    return step_fa(c, t, x, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
+    if (c->variant == 0) return step_ua(c, t, x, M0, H0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
+    return step_fa(c, t, x, M0, H0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
 }

@@ -93,12 +93,11 @@ def test_filtered_sampled_prediction_is_exact_to_the_trapezoid_rule():
     assert worst < 1e-3, worst
 
 
-def test_compiled_law_declines_composite_clearly():
+def test_compiled_law_implements_composite():
+    """The compiled law runs composite by default (agreement: tests/test_controller_native.py)."""
     law = AerialManipulatorLaw(COMPOSITE)
-    assert "composite" in _native.supported(law)
-    assert law.backend == "python"
-    with pytest.raises(ValueError, match="composite"):
-        AerialManipulatorLaw(COMPOSITE, native=True)
+    assert _native.supported(law) == ""
+    assert law.backend == "native"
 
 
 def test_composite_options_are_checked():

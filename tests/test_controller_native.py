@@ -33,6 +33,9 @@ CASES = {
     "fully_actuated": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0, leakage_e=0.0),
     "fully_actuated_normalized": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0,
                                                      leakage_e=0.0, adaptation_normalization=0.5),
+    "composite": dataclasses.replace(BASE, adaptation="composite"),
+    "composite_pd": dataclasses.replace(BASE, adaptation="composite", law="pd"),
+    "fully_actuated_composite": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, adaptation="composite"),
 }
 
 
@@ -64,6 +67,13 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
                  "att": (tp.attitude_error, tn.attitude_error), "eps": ([tp.eps_norm], [tn.eps_norm]),
                  "wd_ref": (sp.wd_ref_prev, sn.wd_ref_prev),
                  "ref_origin": (sp.ref_origin, sn.ref_origin)}
+        if sp.composite is not None:   # the composite filters, information and damping estimates
+            for key in ("Yf", "yf", "Q", "b_hat"):
+                pairs[key] = (getattr(sp.composite, key), getattr(sn.composite, key))
+            # the stored rows (the start of the next period) with the scale of their mass-matrix part
+            # (b0 itself is ~0 at hover: the weight balanced by the thrust)
+            pairs["rows"] = (np.concatenate([sp.composite.rows.A0.ravel(), sp.composite.rows.b0]),
+                             np.concatenate([sn.composite.rows.A0.ravel(), sn.composite.rows.b0]))
         for key, (a, b) in pairs.items():
             worst[key] = max(worst.get(key, 0.0), _rel(a, b))
         assert tp.flags == tn.flags, f"flags differ at step {k}: {tp.flags} vs {tn.flags}"
