@@ -119,11 +119,11 @@ def _plot(d: Path, res, laws, th, plant) -> None:
     for key, title in ((None, "undisturbed"), (0.0, "disturbed")):
         fig, ax = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
         for lab, col in zip(laws, ("tab:orange", "tab:blue")):
-            r = [r for r in res if r[0] == lab and r[1] == key]
-            if not r or r[7] is None:
+            run = [r for r in res if r[0] == lab and r[1] == key]
+            if not run or run[0][7] is None:
                 continue
             for i in range(4):
-                ax[i].plot(r[0][7], r[0][8][:, i], color=col, lw=0.8, label=lab)
+                ax[i].plot(run[0][7], run[0][8][:, i], color=col, lw=0.8, label=lab)
         for i, n in enumerate(NAMES):
             ax[i].axhline(th[i], color="k", lw=1.0, ls="--", label="theta_true")
             ax[i].axhspan(bounds[i, 0], bounds[i, 1], color="0.9", zorder=0)

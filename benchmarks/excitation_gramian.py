@@ -11,14 +11,16 @@ smooth start) integrates, from the plant's own accelerations at each sample,
   tracking regressor ``J_h M^-1 Phi_lambda [H_k - M_k q_ddot]`` weighted by the loop's ``K^T K``
   (what the loop's outputs carry about theta; ``J_h`` at the design outputs of the loop), and
 * the Gramian of the constraint-free prediction regressor of composite adaptation,
-  ``N^T [M_k q_ddot - H_k]`` (controller_service/composite.py),
+  ``N^T [M_k q_ddot - H_k]`` (controller_service/composite.py), unweighted and as the composite
+  update uses it: rows whitened by the printed W, with the three damping columns, and theta's
+  information net of them (the Schur complement),
 
 all in the scaled parameters ``phi = theta / width`` (width: the projection box of each element),
 divided by T. Prints per Gramian its eigenvalues (largest first), each eigenvector's components and
 the condition number. A direction is identified in one period when its eigenvalue is within
 ``1e-6`` of the largest (the prediction term's rate along it is then at most 1e-6 of the fastest).
 The LAST line is ``excitation_condition_prediction_ua: c``: the condition number of the
-prediction Gramian on the paper's trajectory (under-actuated).
+prediction Gramian as used, on the paper's trajectory (under-actuated).
 """
 from __future__ import annotations
 
@@ -41,7 +43,8 @@ def gramians(params, start: float, periods: int = 1) -> dict:
     """{name: scaled Gramian / T} for the loops of ``params`` and the prediction regressor."""
     from controller_service.aerial import AerialManipulatorLaw
     from controller_service.closed_loop import plant_inputs, run_closed_loop
-    from controller_service.composite import exact_regressor, free_basis
+    from dataclasses import replace
+    from controller_service.composite import damping_columns, exact_regressor, free_basis
     from controller_service.rd2 import constrained_inverse
     from dynamics import aerial_manipulator as am
     from dynamics.modules import PlantParams
@@ -58,7 +61,11 @@ def gramians(params, start: float, periods: int = 1) -> dict:
     th = plant.theta_true()
     loops = law._design_outputs()
     names = ["outer", "inner"] if params.variant == "underactuated" else ["fully actuated"]
-    G = {n: np.zeros((4, 4)) for n in names + ["prediction (forces)", "prediction (accelerations)"]}
+    G = {n: np.zeros((4, 4)) for n in names + ["prediction, unweighted forces"]}
+    law_c = AerialManipulatorLaw(replace(params, adaptation="composite"), plant, native=False)
+    cg = law_c.comp
+    scale = np.concatenate([cg.D, cg.D_damp])
+    Qc = np.zeros((len(scale), len(scale)))
     sel = np.nonzero((tr.t >= start) & (tr.t < T_end))[0]
     for i in sel:
         x = tr.x[i]
@@ -75,9 +82,14 @@ def gramians(params, start: float, periods: int = 1) -> dict:
         N = free_basis(J)
         Y, _ = exact_regressor(N, M0, H0, Mk, Hk, np.zeros(len(H0)), qdd)  # Y needs no tau
         R = Y @ D
-        G["prediction (forces)"] += R.T @ R
-        R = np.linalg.solve(N.T @ M @ N, Y) @ D
-        G["prediction (accelerations)"] += R.T @ R
+        G["prediction, unweighted forces"] += R.T @ R
+        B = cg.w_inv[:, None] * np.hstack([Y, damping_columns(x[15:30])]) * scale[None, :]
+        Qc += B.T @ B
+    # what composite adaptation uses: whitened rows, with the damping nuisance columns; theta's
+    # information net of the damping estimates is the Schur complement
+    n_th = len(th)
+    A, Bq, Cq = Qc[:n_th, :n_th], Qc[:n_th, n_th:], Qc[n_th:, n_th:]
+    G["prediction as used (whitened, net of damping)"] = A - Bq @ np.linalg.solve(Cq, Bq.T)
     n = max(len(sel), 1)
     return {k: v / n for k, v in G.items()}
 
@@ -112,7 +124,7 @@ def main(argv=None) -> int:
     print(f"one reference period T = 4 pi s from t = {a.start:g} s, w = 0, phi = theta / box width")
     c_ua = report("under-actuated (paper scenario, defaults)", gramians(ua, a.start, a.periods))
     report("fully actuated (Fig 8 setup: 2000 Hz, no leakage)", gramians(fa, a.start, a.periods))
-    print(f"excitation_condition_prediction_ua: {c_ua['prediction']:.4g}")
+    print(f"excitation_condition_prediction_ua: {c_ua['prediction as used (whitened, net of damping)']:.4g}")
     return 0
 
 

@@ -1,13 +1,15 @@
 """Fully actuated aerial manipulator (Fig 8): how close the estimate gets (issue 3, acceptance 5).
 
     python benchmarks/fully_actuated_estimate.py [--duration 600] [--rate 2000] [--verify 0.5]
+                                                 [--set KEY=VALUE ...]
 
 ``ControllerParams(variant="fully_actuated", rate_hz=2000, leakage_sigma=0, leakage_e=0)`` (adaptation with projection,
 theta_hat(0) = 0), the true plant of spec 2, w = 0, the paper reference, in process: the plant
 integrated by RK4 at 0.5 ms under zero-order-hold inputs. The loop is the one of
 ``controller_service.closed_loop.run_closed_loop`` (same calls, same order) but keeps only running
 sums, so 600 s at 2000 Hz (1.2 M samples) needs no trace in memory; ``--verify S`` first checks
-that it reproduces ``run_closed_loop`` bit for bit over S seconds.
+that it reproduces ``run_closed_loop`` bit for bit over S seconds. ``--set`` overrides ControllerParams fields (e.g.
+``--set adaptation=composite``; ``--set 'omega_c=[0.5,2.0,1.5]'`` another reference).
 
 Prints progress, then for t in [T/2, T]: the mean of each estimate, its mean error
 ``mean(theta_hat - theta)`` per component and relative to the true value, the mean absolute
@@ -103,14 +105,19 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=2000.0, help="control rate, Hz (default 2000)")
     ap.add_argument("--progress", type=float, default=10.0, help="progress line every N simulated seconds")
     ap.add_argument("--verify", type=float, default=0.5, help="first check against run_closed_loop over N s (0: skip)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a ControllerParams field")
     a = ap.parse_args(argv)
 
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from disturbance_phase import parse_overrides
     from controller_service.aerial import ControllerParams
 
-    params = ControllerParams(variant="fully_actuated", rate_hz=a.rate, leakage_sigma=0.0, leakage_e=0.0)  # as scenarios/fully_actuated.yaml
+    params = ControllerParams(**{**dict(variant="fully_actuated", rate_hz=a.rate, leakage_sigma=0.0, leakage_e=0.0),
+                                 **parse_overrides(ap, a.set)})  # as scenarios/fully_actuated.yaml
     if a.verify > 0:
         verify(params, a.verify)
-    print(f"fully actuated, {a.rate:g} Hz, w = 0, {a.duration:g} s (window [{a.duration / 2:g}, {a.duration:g}] s)", flush=True)
+    print(f"fully actuated, {a.rate:g} Hz, w = 0, {a.duration:g} s (window [{a.duration / 2:g}, {a.duration:g}] s), "
+          f"adaptation {params.adaptation}", flush=True)
     r = run(params, a.duration, progress_every_s=a.progress)
     if r["failed"]:
         print(r["failed"])
