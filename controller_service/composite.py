@@ -34,8 +34,9 @@ translation and rotation and on the joints, ``-b_g q_dot_g``). It is linear in i
 the prediction carries three nuisance parameters ``b`` with the columns ``N^T S_g q_dot``
 (:func:`damping_columns`): ``[Y, C] [theta; b] = y``. They are estimated with theta and not used
 by the control law (robot identification practice: friction terms in the identification model,
-Khalil & Dombre, *Modeling, Identification and Control of Robots*, 2002, ch. 12). Without them the
-joint friction, ~10x the torque of theta_i on the paper's trajectory, biases theta_i.
+Khalil & Dombre, *Modeling, Identification and Control of Robots*, 2002, ch. 12). By magnitude
+(0.005 N m s/rad at ~1.5 rad/s against 7.8e-4 kg m^2 at ~1 rad/s^2) the joint friction is about ten
+times the torque of theta_i on the paper's trajectory, so it would bias theta_i.
 """
 from __future__ import annotations
 

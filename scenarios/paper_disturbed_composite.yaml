@@ -2,7 +2,9 @@
 # The paper's update (Eq 61) plus the prediction error of the filtered constraint-free model
 # (Slotine & Li, Automatica 25(4), 1989; docs/controller.md, "Composite adaptation"): the estimate
 # converges to the payload's theta_M and theta_m2 where the paper's update with leakage stays near
-# theta_hat0 = 0 (benchmarks/composite_estimate.py). Everything else as paper_disturbed.yaml.
+# theta_hat0 = 0 (benchmarks/composite_estimate.py). Reproduces: the disturbed estimate of Fig 7
+# with composite adaptation (side by side with paper_disturbed.yaml). Everything else as
+# paper_disturbed.yaml.
 name: paper_disturbed_composite
 description: Under-actuated aerial manipulator, RD2 with composite adaptation, spec 2.5 disturbance, 60 s.
 duration_s: 60

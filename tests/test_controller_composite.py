@@ -15,7 +15,7 @@ import pytest
 from controller_service import _native
 from controller_service import composite as comp
 from controller_service.aerial import AerialManipulatorLaw, ControllerParams
-from controller_service.closed_loop import plant_inputs, run_closed_loop
+from controller_service.closed_loop import harmonic_disturbance, plant_inputs, run_closed_loop
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import from_euler_zyx
@@ -115,8 +115,8 @@ def _payloads(n: int, seed: int):
                         theta_M=float(rng.uniform(1.0, 4.0))) for _ in range(n)]
 
 
-def _window_errors(plant: PlantParams, duration: float):
-    tr = run_closed_loop(COMPOSITE, duration, plant=plant)
+def _window_errors(plant: PlantParams, duration: float, disturbance=None):
+    tr = run_closed_loop(COMPOSITE, duration, plant=plant, disturbance=disturbance)
     assert tr.failed is None, tr.failed
     th = plant.theta_true()
     mean = tr.theta_hat[tr.t >= duration / 2].mean(0)
@@ -133,6 +133,9 @@ def test_composite_estimate_converges_for_random_payloads(plant):
 @pytest.mark.slow
 @pytest.mark.parametrize("plant", _payloads(6, seed=7), ids=lambda p: f"m{p.payload_mass:.3f}")
 def test_composite_estimate_converges_for_random_payloads_60s(plant):
-    """The acceptance horizon: 60 s, window t >= 30 s."""
+    """The acceptance horizon: 60 s, window t >= 30 s; undisturbed theta_M within 10 % and
+    theta_m2 within 20 %, under the spec 2.5 disturbance theta_M within 20 % (no divergence)."""
     eM, em2 = _window_errors(plant, 60.0)
     assert eM <= 0.10 and em2 <= 0.20, (eM, em2)
+    eM, _ = _window_errors(plant, 60.0, harmonic_disturbance)
+    assert eM <= 0.20, eM
