@@ -174,7 +174,7 @@ def prediction_update(fs: FilterState, theta_hat: np.ndarray, c: CompositeGains,
 
     e = F[[Y, C]] [theta_hat; b_hat] - F[y]; in the scaled parameters phi = [theta / D; b / D_damp]
     and with the whitened rows B = diag(w_inv) F[[Y, C]] diag(D, D_damp), e_w = diag(w_inv) e, the
-    least-squares gain with exponential forgetting (Slotine & Li 1989, Sec. 4; Ioannou & Sun 1996,
+    least-squares gain with exponential forgetting (Slotine & Li 1989; Ioannou & Sun 1996,
     Sec. 4.3.6): phi_dot = -gain (Q + floor tr(Q) I)^-1 B^T e_w, Q the forgotten mean of B^T B.
     In every direction with information well above the floor the estimate error decays at
     ``gain`` (1/s). The damping estimates b_hat advance here (Euler); theta's rate is returned."""
