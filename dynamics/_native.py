@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 _SRC = Path(__file__).with_name("kernels.c")
+_EXTRA = [Path(__file__).with_name(n) for n in ("reduced.c", "aba.c", "comm_step.c")]
 CFLAGS = ["-O2", "-shared", "-fPIC", "-std=c99", "-fno-fast-math", "-ffp-contract=off"]
 
 MB, MM, MC, MQ, ML = 8, 4, 4, 48, 24
@@ -76,6 +77,9 @@ class LoadsStruct(ctypes.Structure):
 def source_hash(src: Path = _SRC) -> str:
     """Key of a compiled library: SHA-256 of the C source, the flags and the platform."""
     h = hashlib.sha256(src.read_bytes())
+    if src == _SRC:
+        for e in _EXTRA + [src.with_name("kernels.h"), src.with_name("spatial.h")]:
+            h.update(e.read_bytes())
     h.update(" ".join(CFLAGS).encode())
     h.update(sys.platform.encode())
     return h.hexdigest()[:16]
@@ -112,7 +116,7 @@ def compile_source(src: Path, directory: Path, name: str) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=directory)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(src), "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(src), *(map(str, _EXTRA) if src == _SRC else ()), "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise NativeBuildError(f"compiling {src} failed: {proc.stderr.strip()}")
         os.replace(tmp, target)
@@ -164,6 +168,10 @@ def lib() -> ctypes.CDLL:
         L.am_terms_elements.argtypes = [ap, vp, ctypes.c_int, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
         L.am_set_crba.argtypes = [ctypes.c_int]
         L.am_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, dp]
+        L.am_tree_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, dp]
+        L.am_tree_accel.argtypes = [ap, lp, dp, dp, dp]
+        L.am_tree_applies.argtypes = [ap, dp]
+        L.am_comm_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, ctypes.c_double, dp, dp, dp, dp, dp]
         if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct):
             raise NativeBuildError("kernel struct layout does not match dynamics/_native.py")
         _LIB = L

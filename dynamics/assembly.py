@@ -7,7 +7,9 @@ over the compiled kernels (``kernels.c``) and return numpy arrays in the paper's
   with the paper's sign ``M q_ddot = H + J_u^T u + J_lambda^T lambda``), ``J_lambda`` (nlam x nq),
   ``Jdot_lambda q_dot`` (nlam), ``r_lambda`` (nlam).
 * ``accel(x, loads)`` -> ``q_ddot, lambda`` solving Eq 5-6 (with Baumgarte terms as ``r_lambda_ddot``).
-* ``step(x, loads, h, nsub)`` -> RK4 with unit quaternions and coordinate projection.
+* ``step(x, loads, h, nsub)`` -> RK4; on the constraint manifold of a tree of fixtures on the
+  minimal coordinates (``accel_tree``), else ``step_reference``: RK4 with unit quaternions and
+  coordinate projection.
 * ``element_terms(k, x)`` -> ``M_k, H_k`` of a unit inertial element (Eq 21-22 regressor columns).
 
 The state is ``x = [q (nq), q_dot (nq), xi (4 per floating module)]``.
@@ -254,11 +256,35 @@ class Assembly:
 
     def step(self, x: np.ndarray, loads: Loads, h: float, nsub: int = 1) -> Optional[np.ndarray]:
         """Advance ``x`` in place by ``nsub`` RK4 steps of ``h``; return lambda at the end, or None if
-        the step failed (singular or non-finite; ``x`` then holds the last good state)."""
+        the step failed (singular or non-finite; ``x`` then holds the last good state).
+
+        Where the assembly is one tree of fixtures and ``x`` is on the constraint manifold, the
+        step runs on the tree's minimal coordinates (the fast path, ``reduced.c``); elsewhere it is
+        :meth:`step_reference`. Both integrate the same equations (docs/dynamics.md)."""
+        return self._step(self._lib.am_tree_step, x, loads, h, nsub)
+
+    def step_reference(self, x: np.ndarray, loads: Loads, h: float, nsub: int = 1) -> Optional[np.ndarray]:
+        """:meth:`step` by the Lagrange-multiplier form (Eq 5-6) with Baumgarte terms and projection."""
+        return self._step(self._lib.am_step, x, loads, h, nsub)
+
+    def _step(self, fn, x, loads, h, nsub):
         if x.dtype != np.float64 or not x.flags.c_contiguous or x.shape != (self.nx,):
             raise ValueError(f"x must be a C-contiguous float64 array of shape ({self.nx},)")
-        ok = self._lib.am_step(self._sp, ctypes.byref(loads._s), _native.ptr(x), float(h), int(nsub), _native.ptr(self._lam))
+        ok = fn(self._sp, ctypes.byref(loads._s), _native.ptr(x), float(h), int(nsub), _native.ptr(self._lam))
         return self._lam[: self.nlam].copy() if ok else None
+
+    def tree_applies(self, x) -> bool:
+        """True if :meth:`step` takes the fast path at ``x`` (one tree of fixtures, x on the manifold)."""
+        return bool(self._lib.am_tree_applies(self._sp, _native.ptr(self._x(x))))
+
+    def accel_tree(self, x, loads: Loads):
+        """(q_ddot, lambda) by the fast path (articulated-body algorithm on the minimal coordinates,
+        multipliers from the accelerations); the same values as :meth:`accel` on the manifold."""
+        x = self._x(x)
+        qdd = np.zeros(self.nq); lam = np.zeros(max(self.nlam, 1))
+        if not self._lib.am_tree_accel(self._sp, ctypes.byref(loads._s), _native.ptr(x), _native.ptr(qdd), _native.ptr(lam)):
+            raise ValueError("the fast path does not apply: not one tree of fixtures, or x off the manifold")
+        return qdd, lam[: self.nlam]
 
     # ------------------------------------------------------------------ paper terms (numpy)
     def Jxi(self, x) -> np.ndarray:

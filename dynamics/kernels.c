@@ -25,84 +25,9 @@
 #include <math.h>
 #include <string.h>
 
-#define MB 8   /* bodies per module */
-#define MM 4   /* modules per assembly */
-#define MC 4   /* constraints per assembly (6 rows each) */
-#define MQ 48  /* generalised coordinates per assembly */
-#define ML 24  /* constraint rows */
+#include "kernels.h"
+#include "spatial.h"
 
-typedef struct {
-    int floating;               /* 1: floating base (6 dof + joints), 0: fixed base */
-    int nb;                     /* bodies, body 0 = base */
-    int parent[MB];             /* parent body of body i (i >= 1) */
-    double Rp[MB][9];           /* joint frame orientation in the parent frame at zero angle */
-    double pp[MB][3];           /* joint frame origin in the parent frame */
-    double axis[MB][3];         /* revolute axis in the body (joint) frame */
-    double inertia[MB][10];     /* m, hx, hy, hz (= m c), Ixx, Iyy, Izz, Ixy, Ixz, Iyz about the body origin */
-    double base_R[9];           /* fixed base: base orientation in the world */
-    double base_p[3];           /* fixed base: base origin in the world */
-} Module;
-
-typedef struct {
-    int nmod, ncons;
-    Module mod[MM];
-    int ctype[MC];              /* 0: base of module a fixed to base of module b (Eq 69); 1: base of a fixed to the world */
-    int ca[MC], cb[MC];
-    double ct_p[MC][3];         /* world fixture: target position */
-    double ct_q[MC][4];         /* world fixture: target quaternion */
-    double gravity[3];
-    double alpha, beta;         /* Baumgarte gains */
-    int project;                /* coordinate projection after each step */
-    /* layout, filled by am_layout */
-    int nq, nxi, nlam, qoff[MM], nv[MM], xioff[MM];
-} Assembly;
-
-typedef struct {
-    double base_wrench_body[MM][6]; /* torque (3), force (3) on the base, base body frame */
-    double base_force_world[MM][3]; /* force on the base origin, world frame */
-    double gen_force[MQ];           /* generalised forces added directly (joint torques) */
-    double damping[MQ];             /* viscous: Q -= damping .* q_dot */
-} Loads;
-
-/* ------------------------------------------------------------------ small linear algebra */
-static void m3v(const double *R, const double *v, double *o) {
-    o[0] = R[0] * v[0] + R[1] * v[1] + R[2] * v[2];
-    o[1] = R[3] * v[0] + R[4] * v[1] + R[5] * v[2];
-    o[2] = R[6] * v[0] + R[7] * v[1] + R[8] * v[2];
-}
-static void m3tv(const double *R, const double *v, double *o) {
-    o[0] = R[0] * v[0] + R[3] * v[1] + R[6] * v[2];
-    o[1] = R[1] * v[0] + R[4] * v[1] + R[7] * v[2];
-    o[2] = R[2] * v[0] + R[5] * v[1] + R[8] * v[2];
-}
-static void m3m(const double *A, const double *B, double *C) {
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++)
-            C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
-}
-static void cross(const double *a, const double *b, double *o) {
-    double t0 = a[1] * b[2] - a[2] * b[1], t1 = a[2] * b[0] - a[0] * b[2], t2 = a[0] * b[1] - a[1] * b[0];
-    o[0] = t0; o[1] = t1; o[2] = t2;
-}
-static void quat_to_R(const double *q, double *R) {
-    double w = q[0], x = q[1], y = q[2], z = q[3];
-    R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - w * z);     R[2] = 2 * (x * z + w * y);
-    R[3] = 2 * (x * y + w * z);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - w * x);
-    R[6] = 2 * (x * z - w * y);     R[7] = 2 * (y * z + w * x);     R[8] = 1 - 2 * (x * x + y * y);
-}
-static void qmul(const double *a, const double *b, double *o) {
-    double w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
-    double x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
-    double y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
-    double z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
-    o[0] = w; o[1] = x; o[2] = y; o[3] = z;
-}
-static void axis_angle_R(const double *u, double th, double *R) {
-    double c = cos(th), s = sin(th), v = 1 - c, x = u[0], y = u[1], z = u[2];
-    R[0] = c + x * x * v;     R[1] = x * y * v - z * s; R[2] = x * z * v + y * s;
-    R[3] = y * x * v + z * s; R[4] = c + y * y * v;     R[5] = y * z * v - x * s;
-    R[6] = z * x * v - y * s; R[7] = z * y * v + x * s; R[8] = c + z * z * v;
-}
 /* Cholesky of the n x n symmetric matrix A (leading dimension ld) in place; returns 0 if not PD. */
 static int chol(double *A, int n, int ld) {
     for (int j = 0; j < n; j++) {
@@ -151,98 +76,6 @@ int am_layout(Assembly *A) {
     return 1;
 }
 
-/* ------------------------------------------------------------------ module kinematics + RNEA */
-typedef struct {
-    double R[MB][9];    /* body orientation in the world */
-    double p[MB][3];    /* body origin in the world */
-    double E[MB][9];    /* rotation parent -> body coordinates (R_pb^T) */
-    double r[MB][3];    /* body origin in parent coordinates */
-} Kin;
-
-/* Base pose of module m from the state x. */
-static void base_pose(const Assembly *A, int m, const double *x, double *R, double *p, const double **xi_out) {
-    const Module *M = &A->mod[m];
-    if (M->floating) {
-        const double *q = x + A->qoff[m];
-        const double *xi = x + 2 * A->nq + A->xioff[m];
-        quat_to_R(xi, R);
-        p[0] = q[0]; p[1] = q[1]; p[2] = q[2];
-        if (xi_out) *xi_out = xi;
-    } else {
-        memcpy(R, M->base_R, sizeof(double) * 9);
-        memcpy(p, M->base_p, sizeof(double) * 3);
-        if (xi_out) *xi_out = 0;
-    }
-}
-
-static void kinematics(const Assembly *A, int m, const double *x, Kin *K) {
-    const Module *M = &A->mod[m];
-    base_pose(A, m, x, K->R[0], K->p[0], 0);
-    const double *delta = x + A->qoff[m] + (M->floating ? 6 : 0);
-    for (int i = 1; i < M->nb; i++) {
-        double Rj[9], Rpb[9];
-        axis_angle_R(M->axis[i], delta[i - 1], Rj);
-        m3m(M->Rp[i], Rj, Rpb);
-        for (int a = 0; a < 3; a++)
-            for (int b = 0; b < 3; b++) K->E[i][3 * a + b] = Rpb[3 * b + a];
-        memcpy(K->r[i], M->pp[i], sizeof(double) * 3);
-        int pa = M->parent[i];
-        m3m(K->R[pa], Rpb, K->R[i]);
-        double t[3];
-        m3v(K->R[pa], M->pp[i], t);
-        for (int a = 0; a < 3; a++) K->p[i][a] = K->p[pa][a] + t[a];
-    }
-}
-
-/* Spatial inertia times motion vector, inertia params in[10] about the body origin. */
-static void inertia_mul(const double *in, const double *v, double *f) {
-    double m = in[0];
-    const double *h = in + 1;
-    double w0 = v[0], w1 = v[1], w2 = v[2];
-    double Iw0 = in[4] * w0 + in[7] * w1 + in[8] * w2;
-    double Iw1 = in[7] * w0 + in[5] * w1 + in[9] * w2;
-    double Iw2 = in[8] * w0 + in[9] * w1 + in[6] * w2;
-    double hxv[3], hxw[3];
-    cross(h, v + 3, hxv);
-    cross(h, v, hxw);
-    f[0] = Iw0 + hxv[0]; f[1] = Iw1 + hxv[1]; f[2] = Iw2 + hxv[2];
-    f[3] = m * v[3] - hxw[0]; f[4] = m * v[4] - hxw[1]; f[5] = m * v[5] - hxw[2];
-}
-/* motion cross motion: v x u */
-static void crm(const double *v, const double *u, double *o) {
-    double a[3], b[3], c[3];
-    cross(v, u, a);
-    cross(v, u + 3, b);
-    cross(v + 3, u, c);
-    o[0] = a[0]; o[1] = a[1]; o[2] = a[2];
-    o[3] = b[0] + c[0]; o[4] = b[1] + c[1]; o[5] = b[2] + c[2];
-}
-/* motion cross force: v x* f */
-static void crf(const double *v, const double *f, double *o) {
-    double a[3], b[3], c[3];
-    cross(v, f, a);
-    cross(v + 3, f + 3, b);
-    cross(v, f + 3, c);
-    o[0] = a[0] + b[0]; o[1] = a[1] + b[1]; o[2] = a[2] + b[2];
-    o[3] = c[0]; o[4] = c[1]; o[5] = c[2];
-}
-/* parent -> child motion transform */
-static void xmot(const double *E, const double *r, const double *vp, double *vc) {
-    double t[3];
-    cross(vp, r, t); /* omega x r */
-    double lin[3] = {vp[3] + t[0], vp[4] + t[1], vp[5] + t[2]};
-    m3v(E, vp, vc);
-    m3v(E, lin, vc + 3);
-}
-/* child -> parent force transform (X^T) */
-static void xfrc(const double *E, const double *r, const double *fc, double *fp) {
-    double n[3], f[3], t[3];
-    m3tv(E, fc, n);
-    m3tv(E, fc + 3, f);
-    cross(r, f, t);
-    fp[0] = n[0] + t[0]; fp[1] = n[1] + t[1]; fp[2] = n[2] + t[2];
-    fp[3] = f[0]; fp[4] = f[1]; fp[5] = f[2];
-}
 
 /*
  * RNEA of module m: tau (nv) = M a + C(v) v - G  for the module's own coordinates.
@@ -568,6 +401,8 @@ static void gen_forces(const Assembly *A, const Loads *L, const double *x, doubl
     }
 }
 
+void am_gen_forces(const Assembly *A, const Loads *L, const double *x, double *Q) { gen_forces(A, L, x, Q); }
+
 /* Cholesky factor of each module's block of M (in place, block diagonal, Eq 3). */
 static int factor_blocks(const Assembly *A, double *M) {
     for (int m = 0; m < A->nmod; m++) {
@@ -657,14 +492,7 @@ int am_deriv(const Assembly *A, const Loads *L, const double *x, double *xd, dou
     int nq = A->nq;
     memcpy(xd, x + nq, sizeof(double) * nq);
     if (!am_accel(A, L, x, xd + nq, lam)) return 0;
-    for (int m = 0; m < A->nmod; m++) {
-        if (!A->mod[m].floating) continue;
-        const double *xi = x + 2 * nq + A->xioff[m];
-        const double *w = x + nq + A->qoff[m] + 3;
-        double pw[4] = {0, w[0], w[1], w[2]}, d[4];
-        qmul(xi, pw, d);
-        for (int k = 0; k < 4; k++) xd[2 * nq + A->xioff[m] + k] = 0.5 * d[k];
-    }
+    quat_rates(A, x, xd);
     return 1;
 }
 
@@ -755,27 +583,34 @@ static void normalise_quats(const Assembly *A, double *x) {
  * Returns 1 on success, 0 on a singular system or a non-finite state (x then holds the last good state).
  */
 int am_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, double *lam) {
+    if (!am_rk4(A, L, x, h, nsub, am_deriv)) return 0;
+    if (lam) {
+        double xd[2 * MQ + 4 * MM];
+        if (!am_deriv(A, L, x, xd, lam)) return 0;
+    }
+    return 1;
+}
+
+/* nsub classical RK4 steps of x_dot = f(x) (unit quaternions after each, projection after the last
+ * if A->project). Returns 0 on a failed evaluation or a non-finite state (x: the last good state). */
+int am_rk4(const Assembly *A, const Loads *L, double *x, double h, int nsub, am_deriv_fn f) {
     int n = 2 * A->nq + A->nxi;
     double k1[2 * MQ + 4 * MM], k2[2 * MQ + 4 * MM], k3[2 * MQ + 4 * MM], k4[2 * MQ + 4 * MM], xt[2 * MQ + 4 * MM], x0[2 * MQ + 4 * MM];
     for (int s = 0; s < nsub; s++) {
         memcpy(x0, x, sizeof(double) * n);
-        if (!am_deriv(A, L, x, k1, 0)) return 0;
+        if (!f(A, L, x, k1, 0)) return 0;
         for (int i = 0; i < n; i++) xt[i] = x[i] + 0.5 * h * k1[i];
-        if (!am_deriv(A, L, xt, k2, 0)) return 0;
+        if (!f(A, L, xt, k2, 0)) return 0;
         for (int i = 0; i < n; i++) xt[i] = x[i] + 0.5 * h * k2[i];
-        if (!am_deriv(A, L, xt, k3, 0)) return 0;
+        if (!f(A, L, xt, k3, 0)) return 0;
         for (int i = 0; i < n; i++) xt[i] = x[i] + h * k3[i];
-        if (!am_deriv(A, L, xt, k4, 0)) return 0;
+        if (!f(A, L, xt, k4, 0)) return 0;
         for (int i = 0; i < n; i++) xt[i] = x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
         normalise_quats(A, xt);
         if (A->project && s == nsub - 1 && !project(A, xt)) return 0;
         for (int i = 0; i < n; i++)
             if (!isfinite(xt[i])) { memcpy(x, x0, sizeof(double) * n); return 0; }
         memcpy(x, xt, sizeof(double) * n);
-    }
-    if (lam) {
-        double xd[2 * MQ + 4 * MM];
-        if (!am_deriv(A, L, x, xd, lam)) return 0;
     }
     return 1;
 }

@@ -69,7 +69,7 @@ class _Kernel:
     wrappers pay two to five times per call. Same C entry points, same arguments, so the results
     are identical (tests/test_fmu_physics.py checks it against the public API)."""
 
-    def __init__(self, asm, loads, x: np.ndarray, lam: np.ndarray, r: np.ndarray):
+    def __init__(self, asm, loads, x: np.ndarray, lam: np.ndarray, r: np.ndarray, r_norm: np.ndarray, energy: np.ndarray):
         P = ctypes.POINTER(ctypes.c_double)
         self._lib = _native.lib()
         self._a = asm._sp                    # byref(AssemblyStruct), kept alive by asm
@@ -77,10 +77,21 @@ class _Kernel:
         self._x = x.ctypes.data_as(P)
         self._lam = lam.ctypes.data_as(P)
         self._r = r.ctypes.data_as(P)
-        self._keep = (asm, loads, x, lam, r)
+        self._r_norm = r_norm.ctypes.data_as(P)
+        self._energy = energy.ctypes.data_as(P)
+        self.x_max = np.zeros(1)
+        self._x_max = self.x_max.ctypes.data_as(P)
+        self._keep = (asm, loads, x, lam, r, r_norm, energy)
+        self.comm_step_fn = self._lib.am_comm_step
 
     def step(self, h: float, nsub: int) -> bool:
-        return bool(self._lib.am_step(self._a, self._l, self._x, h, nsub, self._lam))
+        return bool(self._lib.am_tree_step(self._a, self._l, self._x, h, nsub, self._lam))
+
+    def comm_step(self, h: float, nsub: int, limit: float) -> int:
+        """``step``, divergence check and outputs in one call (``comm_step.c``): 1 done, 0 the
+        integration failed, -1 max |x| (``x_max``) > limit (x restored on failure)."""
+        return self.comm_step_fn(self._a, self._l, self._x, h, nsub, limit, self._lam, self._r, self._r_norm,
+                                 self._energy, self._x_max)
 
     def residual(self) -> None:
         self._lib.am_terms(self._a, self._x, None, None, None, None, self._r)
@@ -369,9 +380,9 @@ class AerialManipulator(Fmi2Slave):
         self._x = self._out[0:n_x]
         self._r = self._out[r0:r0 + 6]
         self._lam = self._out[l0:l0 + 6]
-        self._x_prev = np.empty(n_x)
         self._x[:] = x0
-        self._k = _Kernel(asm, loads, self._x, self._lam, self._r)
+        i_n, i_e = self._i_norm, self._i_energy
+        self._k = _Kernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
         self._nsat = 0
         inputs = self._v[0:self._n_in]
         if all(map(math.isfinite, inputs)):
@@ -435,23 +446,24 @@ class AerialManipulator(Fmi2Slave):
                     self._error(f"do_step at t={t}: input {name} = {val} is not finite; step discarded", Fmi2Status.discard)
                     return False
         nsat = self._apply_inputs(z)
-        x = self._x
-        self._x_prev[:] = x
-        if not self._k.step(self._h, nsub):
-            x[:] = self._x_prev  # the outputs (self._v) still hold the values at t
+        done = self._k.comm_step(self._h, nsub, self._limit)  # the outputs (self._v) still hold t's on failure
+        if done != 1:
+            return self._step_failed(t, done)
+        self._nsat = nsat
+        o = self._out0
+        self._v[o:o + self._n_out_real] = self._out.tolist()
+        self._v[self._vr_rotor_saturated] = nsat
+        return True
+
+    def _step_failed(self, t: float, code: int) -> bool:
+        if code == 0:
             self._error(f"do_step at t={t}: integration failed (singular mass or constraint matrix, or a "
                         f"non-finite state); step discarded, state kept at t={t}", Fmi2Status.discard)
-            return False
-        xl = x.tolist()
-        m = max(max(xl), -min(xl))
-        if not m <= self._limit:
-            x[:] = self._x_prev
+        else:
+            m = float(self._k.x_max[0])
             self._error(f"do_step at t={t}: state diverged (max |x| = {m:.6g} > divergence_limit = {self._limit:g}); "
                         f"step discarded, state kept at t={t}", Fmi2Status.discard)
-            return False
-        self._nsat = nsat
-        self._update_outputs()
-        return True
+        return False
 
     def _substeps(self, t: float, dt: float):
         if not self._initialised:
