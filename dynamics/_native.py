@@ -19,7 +19,7 @@ from pathlib import Path
 
 _SRC = Path(__file__).with_name("kernels.c")
 _EXTRA = [Path(__file__).with_name(n) for n in ("reduced.c", "aba.c", "comm_step.c")]
-CFLAGS = ["-O2", "-shared", "-fPIC", "-std=c99", "-fno-fast-math", "-ffp-contract=off"]
+CFLAGS = ["-O3", "-shared", "-fPIC", "-std=c99", "-fno-fast-math", "-ffp-contract=off"]
 
 MB, MM, MC, MQ, ML = 8, 4, 4, 48, 24
 

@@ -145,6 +145,30 @@ static void xfrc(const double *E, const double *r, const double *fc, double *fp)
     fp[3] = f[0]; fp[4] = f[1]; fp[5] = f[2];
 }
 
+/* Inertia parameters (about the child origin, child coords) expressed about the parent origin in
+ * parent coords: h' = R h + m r, I' = R I R^T - [r]x[Rh]x - [Rh]x[r]x - m [r]x[r]x, R = E^T. */
+static void inertia_to_parent(const double *E, const double *r, const double *in, double *out) {
+    double m = in[0], h[3], Rh[3];
+    h[0] = in[1]; h[1] = in[2]; h[2] = in[3];
+    m3tv(E, h, Rh);
+    double I[9] = {in[4], in[7], in[8], in[7], in[5], in[9], in[8], in[9], in[6]}, T[9], RI[9];
+    /* R I R^T with R = E^T: T = E^T I, then T E */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            T[3 * i + j] = E[i] * I[j] + E[3 + i] * I[3 + j] + E[6 + i] * I[6 + j];
+    m3m(T, E, RI);
+    /* -[a]x[b]x = (a.b) I - b a^T */
+    double rb = r[0] * Rh[0] + r[1] * Rh[1] + r[2] * Rh[2], rr = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double d = (i == j);
+            RI[3 * i + j] += (rb * d - Rh[i] * r[j]) + (rb * d - r[i] * Rh[j]) + m * (rr * d - r[i] * r[j]);
+        }
+    out[0] = m;
+    out[1] = Rh[0] + m * r[0]; out[2] = Rh[1] + m * r[1]; out[3] = Rh[2] + m * r[2];
+    out[4] = RI[0]; out[5] = RI[4]; out[6] = RI[8]; out[7] = RI[1]; out[8] = RI[2]; out[9] = RI[5];
+}
+
 /* Quaternion rates xi_dot = 0.5 xi (x) [0, omega] of every floating base (Eq 2 / 67) into xd. */
 static void quat_rates(const Assembly *A, const double *x, double *xd) {
     int nq = A->nq;
