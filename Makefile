@@ -4,8 +4,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo venv clean fmu bench
+.PHONY: test demo venv clean fmu bench native
 
+NATIVE_SRC := setup.py dynamics/native_build.py $(wildcard dynamics/*.c dynamics/*.h controller_service/*.c)
+
+# pip install -e . builds the native libraries (setup.py); a C file edited later is rebuilt by
+# make native (and by make test, which depends on it).
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
@@ -14,10 +18,13 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+native: $(STAMP) $(NATIVE_SRC)
+	$(BIN)/python setup.py --quiet build_ext --inplace
+
 fmu: $(STAMP)
 	$(BIN)/mrs fmu build
 
-test: $(STAMP)
+test: $(STAMP) native
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)

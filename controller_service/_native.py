@@ -2,9 +2,8 @@
 
 The C file is a port of ``AerialManipulatorLaw._step_ua`` / ``_step_fa`` and ``rd2.loop_law``;
 the Python law stays the reference (``tests/test_controller_native.py`` checks that both agree).
-It is compiled on first use like the dynamics kernels (same flags, same cache, keyed by the
-source's hash). :func:`supported` says which option sets it implements; for the others the law
-runs in Python.
+It is built at install like the dynamics kernels (``setup.py``, ``dynamics/native_build.py``).
+:func:`supported` says which option sets it implements; for the others the law runs in Python.
 """
 from __future__ import annotations
 
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from dynamics import _native as _dyn
+from dynamics.native_build import RD2
 
 _SRC = Path(__file__).with_name("rd2_kernel.c")
 NQ, NL, NTH, NMAX = 15, 6, 4, 9
@@ -42,8 +42,8 @@ class ConfigStruct(ctypes.Structure):
     ]
 
 
-def library_name() -> str:
-    return f"_rd2_{_dyn.source_hash(_SRC)}.so"
+def library_path() -> Path:
+    return _dyn.library_path(RD2, _SRC.parent)
 
 
 _LIB = None
@@ -52,7 +52,7 @@ _LIB = None
 def lib() -> ctypes.CDLL:
     global _LIB
     if _LIB is None:
-        L = ctypes.CDLL(str(_dyn.find_or_build(_SRC, library_name())))
+        L = _dyn.load_library(RD2, _SRC.parent)
         vp = ctypes.c_void_p
         L.rd2_step.argtypes = [vp, D, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
         L.rd2_step.restype = ctypes.c_int

@@ -1,31 +1,26 @@
-"""Build and load the compiled kernels (``kernels.c``) through ctypes.
+"""Load the compiled kernels (``kernels.c`` and the fast path) through ctypes.
 
-The C source ships with the package (and inside the FMU). On first use it is compiled with the
-system C compiler into a cache directory keyed by the SHA-256 of the source and the flags, so every
-copy of the same source (the installed package, an extracted FMU) shares one library. A library
-already sitting beside the source under the hashed name (as ``mrs fmu build`` puts it into the
-FMU) is used without compiling.
+The libraries are built at install by setuptools (``setup.py``; the table of sources is
+:mod:`dynamics.native_build`): ``pip install .`` or ``pip install -e .`` (``make venv``), or
+``make native`` after editing a C file. Nothing is compiled at run time. A library is found beside
+its package's sources under any of the interpreter's extension suffixes (so also as the plain
+``_kernels.so`` that an FMU carries), and it must have been built from the sources beside it
+(``mrs_source_hash``), or loading fails with a message saying how to rebuild.
 """
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import sys
-import tempfile
+import importlib.machinery
 from pathlib import Path
 
-_SRC = Path(__file__).with_name("kernels.c")
-_EXTRA = [Path(__file__).with_name(n) for n in ("reduced.c", "aba.c", "comm_step.c")]
-CFLAGS = ["-O3", "-shared", "-fPIC", "-std=c99", "-fno-fast-math", "-ffp-contract=off"]
+from . import native_build
+from .native_build import NativeLib
 
 MB, MM, MC, MQ, ML = 8, 4, 4, 48, 24
 
 
 class NativeBuildError(RuntimeError):
-    """The C kernels could not be compiled or loaded."""
+    """A native library is not built, was built from other sources, or does not match its ctypes layout."""
 
 
 class ModuleStruct(ctypes.Structure):
@@ -74,85 +69,42 @@ class LoadsStruct(ctypes.Structure):
     ]
 
 
-def source_hash(src: Path = _SRC) -> str:
-    """Key of a compiled library: SHA-256 of the C source, the flags and the platform."""
-    h = hashlib.sha256(src.read_bytes())
-    if src == _SRC:
-        for e in _EXTRA + [src.with_name("kernels.h"), src.with_name("spatial.h")]:
-            h.update(e.read_bytes())
-    h.update(" ".join(CFLAGS).encode())
-    h.update(sys.platform.encode())
-    return h.hexdigest()[:16]
+def library_path(spec: NativeLib = native_build.KERNELS, folder: Path | None = None) -> Path:
+    """The built library of ``spec`` in ``folder`` (default: this package's folder, where the kernels
+    live); NativeBuildError if absent."""
+    folder = Path(folder) if folder is not None else Path(__file__).resolve().parent
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = folder / f"{spec.stem}{suffix}"
+        if path.is_file():
+            return path
+    raise NativeBuildError(f"the native library {spec.name} is not built in {folder}: it is compiled at install "
+                           "(pip install -e . or make venv; needs a C compiler)")
 
 
-def library_name() -> str:
-    return f"_kernels_{source_hash()}.so"
-
-
-def _cache_dir() -> Path:
-    env = os.environ.get("MRS_COSIM_CACHE")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg) if xdg else Path.home() / ".cache"
-    return base / "mrs-cosim"
-
-
-def compile_to(directory: Path) -> Path:
-    """Compile the kernels into ``directory`` (atomically) and return the library path."""
-    return compile_source(_SRC, directory, library_name())
-
-
-def compile_source(src: Path, directory: Path, name: str) -> Path:
-    """Compile the C file ``src`` with CFLAGS into ``directory / name`` (atomically: a partial
-    library is never visible under that name) unless it is already there; return its path."""
-    directory.mkdir(parents=True, exist_ok=True)
-    target = directory / name
-    if target.exists():
-        return target
-    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-    if not cc:
-        raise NativeBuildError(f"no C compiler found (need gcc or cc on PATH) to build {src.name}")
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=directory)
-    os.close(fd)
+def load_library(spec: NativeLib, folder: Path | None = None) -> ctypes.CDLL:
+    """Load ``spec``'s library with ctypes and check that it was built from the sources beside it."""
+    path = library_path(spec, folder)
+    L = ctypes.CDLL(str(path))
+    L.mrs_source_hash.restype = ctypes.c_char_p
+    built = L.mrs_source_hash().decode()
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp, str(src), *(map(str, _EXTRA) if src == _SRC else ()), "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise NativeBuildError(f"compiling {src} failed: {proc.stderr.strip()}")
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
-
-
-def find_or_build(src: Path, name: str) -> Path:
-    """The library ``name`` built from ``src``: beside the source if shipped there, else in the
-    user cache (or a per-user temporary folder), compiling it on first use."""
-    beside = src.with_name(name)
-    if beside.exists():
-        return beside
-    for d in (_cache_dir(), Path(tempfile.gettempdir()) / f"mrs-cosim-{os.getuid()}"):
-        try:
-            return compile_source(src, d, name)
-        except OSError:
-            continue
-    raise NativeBuildError(f"no writable cache directory for the compiled {src.name} (set MRS_COSIM_CACHE)")
-
-
-def _find_or_build() -> Path:
-    return find_or_build(_SRC, library_name())
+        here = native_build.source_hash(spec, path.parent)
+    except FileNotFoundError:
+        here = built  # sources not shipped beside the library: nothing to compare
+    if built != here:
+        raise NativeBuildError(f"{path} was built from other sources than those in {path.parent} "
+                               f"(hash {built}, sources {here}): rebuild with make native (or pip install -e .)")
+    return L
 
 
 _LIB = None
 
 
 def lib() -> ctypes.CDLL:
-    """The loaded kernel library (built on first call)."""
+    """The loaded kernel library."""
     global _LIB
     if _LIB is None:
-        path = _find_or_build()
-        L = ctypes.CDLL(str(path))
+        L = load_library(native_build.KERNELS)
         dp = ctypes.POINTER(ctypes.c_double)
         ap = ctypes.POINTER(AssemblyStruct)
         lp = ctypes.POINTER(LoadsStruct)

@@ -13,39 +13,39 @@
 #include "kernels.h"
 
 /* ------------------------------------------------------------------ small linear algebra */
-static void m3v(const double *R, const double *v, double *o) {
+static inline void m3v(const double *R, const double *v, double *o) {
     o[0] = R[0] * v[0] + R[1] * v[1] + R[2] * v[2];
     o[1] = R[3] * v[0] + R[4] * v[1] + R[5] * v[2];
     o[2] = R[6] * v[0] + R[7] * v[1] + R[8] * v[2];
 }
-static void m3tv(const double *R, const double *v, double *o) {
+static inline void m3tv(const double *R, const double *v, double *o) {
     o[0] = R[0] * v[0] + R[3] * v[1] + R[6] * v[2];
     o[1] = R[1] * v[0] + R[4] * v[1] + R[7] * v[2];
     o[2] = R[2] * v[0] + R[5] * v[1] + R[8] * v[2];
 }
-static void m3m(const double *A, const double *B, double *C) {
+static inline void m3m(const double *A, const double *B, double *C) {
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++)
             C[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
 }
-static void cross(const double *a, const double *b, double *o) {
+static inline void cross(const double *a, const double *b, double *o) {
     double t0 = a[1] * b[2] - a[2] * b[1], t1 = a[2] * b[0] - a[0] * b[2], t2 = a[0] * b[1] - a[1] * b[0];
     o[0] = t0; o[1] = t1; o[2] = t2;
 }
-static void quat_to_R(const double *q, double *R) {
+static inline void quat_to_R(const double *q, double *R) {
     double w = q[0], x = q[1], y = q[2], z = q[3];
     R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - w * z);     R[2] = 2 * (x * z + w * y);
     R[3] = 2 * (x * y + w * z);     R[4] = 1 - 2 * (x * x + z * z); R[5] = 2 * (y * z - w * x);
     R[6] = 2 * (x * z - w * y);     R[7] = 2 * (y * z + w * x);     R[8] = 1 - 2 * (x * x + y * y);
 }
-static void qmul(const double *a, const double *b, double *o) {
+static inline void qmul(const double *a, const double *b, double *o) {
     double w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
     double x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
     double y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
     double z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
     o[0] = w; o[1] = x; o[2] = y; o[3] = z;
 }
-static void axis_angle_R(const double *u, double th, double *R) {
+static inline void axis_angle_R(const double *u, double th, double *R) {
     double c = cos(th), s = sin(th), v = 1 - c, x = u[0], y = u[1], z = u[2];
     R[0] = c + x * x * v;     R[1] = x * y * v - z * s; R[2] = x * z * v + y * s;
     R[3] = y * x * v + z * s; R[4] = c + y * y * v;     R[5] = y * z * v - x * s;
@@ -61,7 +61,7 @@ typedef struct {
 } Kin;
 
 /* Base pose of module m from the state x. */
-static void base_pose(const Assembly *A, int m, const double *x, double *R, double *p, const double **xi_out) {
+static inline void base_pose(const Assembly *A, int m, const double *x, double *R, double *p, const double **xi_out) {
     const Module *M = &A->mod[m];
     if (M->floating) {
         const double *q = x + A->qoff[m];
@@ -76,7 +76,7 @@ static void base_pose(const Assembly *A, int m, const double *x, double *R, doub
     }
 }
 
-static void kinematics(const Assembly *A, int m, const double *x, Kin *K) {
+static inline void kinematics(const Assembly *A, int m, const double *x, Kin *K) {
     const Module *M = &A->mod[m];
     base_pose(A, m, x, K->R[0], K->p[0], 0);
     const double *delta = x + A->qoff[m] + (M->floating ? 6 : 0);
@@ -96,7 +96,7 @@ static void kinematics(const Assembly *A, int m, const double *x, Kin *K) {
 }
 
 /* Spatial inertia times motion vector, inertia params in[10] about the body origin. */
-static void inertia_mul(const double *in, const double *v, double *f) {
+static inline void inertia_mul(const double *in, const double *v, double *f) {
     double m = in[0];
     const double *h = in + 1;
     double w0 = v[0], w1 = v[1], w2 = v[2];
@@ -110,7 +110,7 @@ static void inertia_mul(const double *in, const double *v, double *f) {
     f[3] = m * v[3] - hxw[0]; f[4] = m * v[4] - hxw[1]; f[5] = m * v[5] - hxw[2];
 }
 /* motion cross motion: v x u */
-static void crm(const double *v, const double *u, double *o) {
+static inline void crm(const double *v, const double *u, double *o) {
     double a[3], b[3], c[3];
     cross(v, u, a);
     cross(v, u + 3, b);
@@ -119,7 +119,7 @@ static void crm(const double *v, const double *u, double *o) {
     o[3] = b[0] + c[0]; o[4] = b[1] + c[1]; o[5] = b[2] + c[2];
 }
 /* motion cross force: v x* f */
-static void crf(const double *v, const double *f, double *o) {
+static inline void crf(const double *v, const double *f, double *o) {
     double a[3], b[3], c[3];
     cross(v, f, a);
     cross(v + 3, f + 3, b);
@@ -128,7 +128,7 @@ static void crf(const double *v, const double *f, double *o) {
     o[3] = c[0]; o[4] = c[1]; o[5] = c[2];
 }
 /* parent -> child motion transform */
-static void xmot(const double *E, const double *r, const double *vp, double *vc) {
+static inline void xmot(const double *E, const double *r, const double *vp, double *vc) {
     double t[3];
     cross(vp, r, t); /* omega x r */
     double lin[3] = {vp[3] + t[0], vp[4] + t[1], vp[5] + t[2]};
@@ -136,7 +136,7 @@ static void xmot(const double *E, const double *r, const double *vp, double *vc)
     m3v(E, lin, vc + 3);
 }
 /* child -> parent force transform (X^T) */
-static void xfrc(const double *E, const double *r, const double *fc, double *fp) {
+static inline void xfrc(const double *E, const double *r, const double *fc, double *fp) {
     double n[3], f[3], t[3];
     m3tv(E, fc, n);
     m3tv(E, fc + 3, f);
@@ -147,7 +147,7 @@ static void xfrc(const double *E, const double *r, const double *fc, double *fp)
 
 /* Inertia parameters (about the child origin, child coords) expressed about the parent origin in
  * parent coords: h' = R h + m r, I' = R I R^T - [r]x[Rh]x - [Rh]x[r]x - m [r]x[r]x, R = E^T. */
-static void inertia_to_parent(const double *E, const double *r, const double *in, double *out) {
+static inline void inertia_to_parent(const double *E, const double *r, const double *in, double *out) {
     double m = in[0], h[3], Rh[3];
     h[0] = in[1]; h[1] = in[2]; h[2] = in[3];
     m3tv(E, h, Rh);
@@ -170,7 +170,7 @@ static void inertia_to_parent(const double *E, const double *r, const double *in
 }
 
 /* Quaternion rates xi_dot = 0.5 xi (x) [0, omega] of every floating base (Eq 2 / 67) into xd. */
-static void quat_rates(const Assembly *A, const double *x, double *xd) {
+static inline void quat_rates(const Assembly *A, const double *x, double *xd) {
     int nq = A->nq;
     for (int m = 0; m < A->nmod; m++) {
         if (!A->mod[m].floating) continue;
