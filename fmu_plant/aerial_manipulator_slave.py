@@ -17,15 +17,19 @@ logs and returns False (fmi2Discard); the state stays at the last good communica
 
 Speed: pythonfmu calls ``get_real``/``set_real`` with lists of value references; this class keeps
 every value in one list indexed by value reference and caches a slice or ``itemgetter`` per
-reference list, and binds the kernels' ctypes handles once (``_Kernel``). The module is copied into
-the FMU as ``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes).
+reference list, and binds the kernels' ctypes handles once (``_Kernel``); a doStep is one compiled
+call (``dynamics/comm_step.c``). The module is copied into the FMU as
+``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes), beside the bundle of
+the packages it imports (``fmu_plant/bundle.py``): inside an FMU it imports its own copies.
 """
 from __future__ import annotations
 
 import ctypes
+import importlib
 import math
 import traceback
 from operator import itemgetter
+from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -33,10 +37,21 @@ from pythonfmu import Fmi2Slave, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
-from dynamics import _native
-from dynamics.aerial_manipulator import true_assembly
-from dynamics.modules import PlantParams
-from interfaces import contract
+BUNDLE_MARKER = "mrs_plant_bundle.txt"  # fmu_plant/bundle.py: names the package the FMU carries
+
+
+def _bundle_prefix() -> str:
+    """``"<bundle>."`` inside a built FMU (the marker file beside this script names the package that
+    holds its own dynamics and interfaces), ``""`` in the source tree."""
+    marker = Path(__file__).with_name(BUNDLE_MARKER)
+    return marker.read_text().strip() + "." if marker.is_file() else ""
+
+
+_PKG = _bundle_prefix()
+_native = importlib.import_module(_PKG + "dynamics._native")
+true_assembly = importlib.import_module(_PKG + "dynamics.aerial_manipulator").true_assembly
+PlantParams = importlib.import_module(_PKG + "dynamics.modules").PlantParams
+contract = importlib.import_module(_PKG + "interfaces.contract")
 
 TOOL = "mrs-cosim"  # name of the per-variable <Annotations><Tool> carrying frame and state index
 STEP_TOLERANCE = 1e-9  # relative: dt must be nsub * step_size within this

@@ -1,10 +1,10 @@
 """Build the plant FMU with pythonfmu and check it.
 
 ``build_fmu(out)`` stages the slave script (as ``mrs_aerial_manipulator_slave.py``, a module name
-no other FMU uses), the ``dynamics`` and ``interfaces`` folders and a compiled copy of the kernels
-(``dynamics/_native.compile_to``, beside ``kernels.c`` so that the FMU needs no compiler where it
-runs, and can still rebuild from ``kernels.c`` on a platform with another library name), runs
-``pythonfmu build -f SCRIPT -d DEST dynamics interfaces`` in a subprocess (so that the build's
+no other FMU uses) and the bundle of the packages it runs (``fmu_plant/bundle.py``: ``dynamics``
+with the kernels built at install, ``interfaces.contract``, under the package name
+``mrs_plant_<hash>``, so the FMU needs no compiler and runs its own code in any process), runs
+``pythonfmu build -f SCRIPT -d DEST BUNDLE MARKER`` in a subprocess (so that the build's
 imports never leak into the caller's process), then checks the result with :func:`check_fmu`
 and, unless ``smoke=False``, runs it once with the source tree off ``sys.path``
 (:mod:`fmu_plant.smoke`). The FMU is moved into place only when everything passed.
@@ -27,7 +27,7 @@ from xml.etree import ElementTree
 
 import dynamics
 import interfaces
-from dynamics import _native
+from .bundle import BUNDLE_MARKER, kernel_path, stage_bundle
 
 HERE = Path(__file__).resolve().parent
 SLAVE_SOURCE = HERE / "aerial_manipulator_slave.py"
@@ -35,7 +35,6 @@ SLAVE_MODULE = "mrs_aerial_manipulator_slave"
 MODEL_IDENTIFIER = "AerialManipulator"
 DEFAULT_OUT = Path("build") / f"{MODEL_IDENTIFIER}.fmu"
 PACKAGES = (Path(dynamics.__file__).resolve().parent, Path(interfaces.__file__).resolve().parent)
-_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.dll", "*.dylib", ".*")
 
 
 class FmuBuildError(RuntimeError):
@@ -70,11 +69,7 @@ def build_fmu(out: Path | str = DEFAULT_OUT, smoke: bool = True, packages=PACKAG
         stage.mkdir()
         script = stage / f"{SLAVE_MODULE}.py"
         shutil.copy2(SLAVE_SOURCE, script)
-        folders = []
-        for pkg in packages:
-            shutil.copytree(pkg, stage / pkg.name, ignore=_IGNORE)
-            folders.append(stage / pkg.name)
-        lib = _native.compile_to(stage / "dynamics") if (stage / "dynamics").is_dir() else Path("-")
+        bundle, folders = stage_bundle(stage, packages)
         built = Path(tmp) / f"{MODEL_IDENTIFIER}.fmu"
         env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP")}
         env["PYTHONDONTWRITEBYTECODE"] = "1"
@@ -84,7 +79,7 @@ def build_fmu(out: Path | str = DEFAULT_OUT, smoke: bool = True, packages=PACKAG
         if proc.returncode != 0 or not built.exists():
             raise FmuBuildError([f"pythonfmu build exited with {proc.returncode}"],
                                 log=(proc.stdout + proc.stderr).strip())
-        kernel = f"resources/dynamics/{lib.name}"
+        kernel = kernel_path(bundle)
         problems = check_fmu(built, kernel=kernel) if check else []
         if problems:
             raise FmuBuildError(problems)
@@ -112,8 +107,8 @@ def _scalar_variables(fmu: Path) -> list[ElementTree.Element]:
 def check_fmu(fmu: Path | str, kernel: str | None = None) -> list[str]:
     """Every problem of a built FMU (empty if none): ``fmpy.validation.validate_fmu``, unique value
     references (fmpy checks that only for FMI 3), InitialUnknowns present, the slave script and
-    the project packages in resources, and the compiled kernel (``kernel``: its path in the zip;
-    default: any ``resources/dynamics/_kernels_*``)."""
+    the bundled packages in resources, and the compiled kernel (``kernel``: its path in the zip;
+    default: the bundle's ``dynamics/_kernels.so``)."""
     from fmpy.validation import validate_fmu
 
     fmu = Path(fmu)
@@ -134,16 +129,26 @@ def check_fmu(fmu: Path | str, kernel: str | None = None) -> list[str]:
         problems.append("ModelStructure/InitialUnknowns is missing")
     with zipfile.ZipFile(fmu) as z:
         names = set(z.namelist())
-    for need in (f"resources/{SLAVE_MODULE}.py", "resources/dynamics/__init__.py", "resources/dynamics/kernels.c",
-                 "resources/interfaces/contract.py", "resources/slavemodule.txt"):
+    bundle = _bundle_name(fmu)
+    if bundle is None:
+        return problems + [f"resources/{BUNDLE_MARKER} (the name of the bundled packages) is missing from the FMU"]
+    for need in (f"resources/{SLAVE_MODULE}.py", "resources/slavemodule.txt", f"resources/{bundle}/__init__.py",
+                 f"resources/{bundle}/dynamics/__init__.py", f"resources/{bundle}/dynamics/kernels.c",
+                 f"resources/{bundle}/interfaces/contract.py"):
         if need not in names:
             problems.append(f"{need} is missing from the FMU")
-    if kernel is not None:
-        if kernel not in names:
-            problems.append(f"compiled kernel {kernel} is missing from the FMU")
-    elif not any(n.startswith("resources/dynamics/_kernels_") for n in names):
-        problems.append("no compiled kernel resources/dynamics/_kernels_* in the FMU")
+    kernel = kernel or kernel_path(bundle)
+    if kernel not in names:
+        problems.append(f"compiled kernel {kernel} is missing from the FMU")
     return problems
+
+
+def _bundle_name(fmu: Path) -> str | None:
+    with zipfile.ZipFile(fmu) as z:
+        try:
+            return z.read(f"resources/{BUNDLE_MARKER}").decode().strip()
+        except KeyError:
+            return None
 
 
 def isolated_python_argv() -> list[str]:
@@ -169,19 +174,12 @@ def run_smoke(fmu: Path | str, steps: int = 20, timeout: float = 120.0, extra: d
     job.update(extra or {})
     with tempfile.TemporaryDirectory(prefix="mrs-fmu-smoke-") as cwd:
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
-        env["MRS_COSIM_CACHE"] = str(Path(cwd) / "cache")  # a kernel compile here would show
         try:
             proc = subprocess.run([*isolated_python_argv(), str(HERE / "smoke.py"), json.dumps(job)],
                                   cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
         except subprocess.TimeoutExpired:
             return {"ok": False, "error": f"smoke run timed out after {timeout} s"}
-        compiled = (Path(cwd) / "cache").exists()
     line = next((ln for ln in reversed(proc.stdout.splitlines()) if ln.startswith("{")), None)
     if line is None:
         return {"ok": False, "error": f"no report (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}"}
-    report = json.loads(line)
-    report["kernel_compiled_at_run_time"] = compiled
-    if compiled and report.get("ok"):
-        report["ok"] = False
-        report["error"] = "the FMU compiled its kernel at run time: the bundled library was not used"
-    return report
+    return json.loads(line)

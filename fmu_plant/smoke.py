@@ -5,7 +5,8 @@ working directory: no site processing, so the editable install's finder never ru
 the bare site-packages folders to append (for numpy and fmpy) and the folders that must stay
 invisible (the source tree). It asserts that ``dynamics`` and ``interfaces`` cannot be imported,
 loads the FMU with fmpy, steps it at hover thrust and reports, as one JSON line on stdout, where the
-FMU's ``dynamics`` came from and the final outputs. Then ``os._exit`` (pythonfmu's exit hook can
+FMU's bundled ``dynamics`` came from (``fmu_plant/bundle.py``), that no top-level ``dynamics`` or
+``interfaces`` was imported, and the final outputs. Then ``os._exit`` (pythonfmu's exit hook can
 abort a process at exit, toolchain notes). Only the standard library, numpy and fmpy are used.
 """
 import json
@@ -59,12 +60,16 @@ def main(job: dict) -> dict:
         slave.terminate()
     finally:
         slave.freeInstance()
-    mods = {name: getattr(sys.modules.get(name), "__file__", None) for name in ("dynamics", "interfaces", "dynamics._native")}
-    from_fmu = all(f is not None and inside(f, os.path.realpath(unzipdir)) for f in mods.values())
-    native = sys.modules.get("dynamics._native")
+    with open(os.path.join(unzipdir, "resources", "mrs_plant_bundle.txt")) as f:
+        bundle = f.read().strip()
+    names = [f"{bundle}.{n}" for n in ("dynamics", "interfaces", "dynamics._native")]
+    mods = {name: getattr(sys.modules.get(name), "__file__", None) for name in names}
+    host = [n for n in ("dynamics", "interfaces") if n in sys.modules]
+    from_fmu = all(f is not None and inside(f, os.path.realpath(unzipdir)) for f in mods.values()) and not host
+    native = sys.modules.get(f"{bundle}.dynamics._native")
     lib = getattr(getattr(native, "_LIB", None), "_name", None)
-    return {"ok": from_fmu, "error": None if from_fmu else f"modules not loaded from the FMU: {mods}",
-            "modules": mods, "kernel_library": lib, "unzipdir": unzipdir, "t": t,
+    return {"ok": from_fmu, "error": None if from_fmu else f"modules not loaded from the FMU: {mods}, top-level: {host}",
+            "modules": mods, "bundle": bundle, "kernel_library": lib, "unzipdir": unzipdir, "t": t,
             "outputs": dict(zip(outputs, y)), "messages": MESSAGES}
 
 

@@ -52,10 +52,13 @@ def inputs_at(t: float) -> list:
 
 
 # ---------------------------------------------------------------------------------------- workers
-def run_worker(job: str, timeout: float = 300.0, **kw) -> dict:
-    """Run ``job`` in a fresh Python and return its JSON report (asserting it produced one)."""
+def run_worker(job: str, timeout: float = 300.0, tree: Path | None = None, **kw) -> dict:
+    """Run ``job`` in a fresh Python and return its JSON report (asserting it produced one).
+    ``tree``: the source tree the worker imports the project from (default: this checkout)."""
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)
+    if tree is not None:
+        env["MRS_TEST_TREE"] = str(tree)
     proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), job, json.dumps(kw)],
                           cwd=str(ROOT), env=env, capture_output=True, text=True, timeout=timeout)
     line = next((ln for ln in reversed(proc.stdout.splitlines()) if ln.startswith("{")), None)
@@ -153,8 +156,26 @@ def _job_libcosim_sanity(fmu: str) -> dict:
     return _job_libcosim_run(fmu, 2, 0.005)
 
 
+def _job_changed_tree_run(fmu: str, steps: int, dt: float) -> dict:
+    """fmpy_run in a process whose ``dynamics`` is a changed source tree (imported first, as an
+    orchestrator would), with where each side's modules came from."""
+    import dynamics.aerial_manipulator as host_am
+
+    try:
+        host_am.true_assembly(None)
+        changed = False
+    except RuntimeError:
+        changed = True
+    out = _job_fmpy_run(fmu, steps, dt)
+    out["host_tree_changed"] = changed
+    out["host_dynamics"] = host_am.__file__
+    out["fmu_dynamics"] = {n: getattr(m, "__file__", None) for n, m in sys.modules.items()
+                           if n.startswith("mrs_plant_") and n.endswith(".aerial_manipulator")}
+    return out
+
+
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, os.environ.get("MRS_TEST_TREE", str(ROOT)))
     try:
         result = globals()[f"_job_{sys.argv[1]}"](**json.loads(sys.argv[2]))
     except BaseException:  # noqa: BLE001 - report, then exit hard

@@ -76,12 +76,18 @@ def test_model_description_carries_the_contract(fmu):
 
 def test_fmu_carries_packages_and_compiled_kernel(fmu):
     from dynamics import _native
+    from fmu_plant import bundle as BU
 
     with zipfile.ZipFile(fmu) as z:
         names = set(z.namelist())
         slave = z.read(f"resources/{B.SLAVE_MODULE}.py").decode()
-    assert f"resources/dynamics/{_native.library_name()}" in names
-    assert "resources/dynamics/kernels.c" in names and "resources/interfaces/contract.py" in names
+        pkg = z.read(f"resources/{BU.BUNDLE_MARKER}").decode().strip()
+        kernel = z.read(BU.kernel_path(pkg))
+    assert pkg.startswith("mrs_plant_") and H.build_result().kernel == BU.kernel_path(pkg)
+    assert kernel == _native.library_path().read_bytes(), "the FMU carries the library built at install"
+    assert f"resources/{pkg}/dynamics/kernels.c" in names and f"resources/{pkg}/interfaces/contract.py" in names
+    assert not any(n.startswith(("resources/dynamics/", "resources/interfaces/")) for n in names)
+    assert f"resources/{pkg}/interfaces/link.py" not in names  # only the contract of interfaces
     assert not any("__pycache__" in n for n in names)
     assert "\nclass AerialManipulator(Fmi2Slave):" in slave  # pythonfmu finds the class by this line
     assert H.build_result().smoke["ok"] is True
@@ -105,7 +111,6 @@ def test_runs_from_anywhere_with_the_source_tree_off_sys_path(fmu):
     for name, path in rep["modules"].items():
         assert os.path.realpath(path).startswith(unzip + os.sep), (name, path)
     assert os.path.realpath(rep["kernel_library"]).startswith(unzip + os.sep)
-    assert rep["kernel_compiled_at_run_time"] is False
     # and it computes what the source tree computes
     p = PlantParams()
     asm = true_assembly(p)
@@ -120,13 +125,13 @@ def test_runs_from_anywhere_with_the_source_tree_off_sys_path(fmu):
 
 
 def test_isolation_check_catches_a_missing_package(tmp_path):
-    """Negative control: an FMU built without ``dynamics`` fails the same isolated run (in the
-    test process it would import the source tree's copy and pass)."""
+    """Negative control: a bundle without ``dynamics`` cannot even be built. The slave imports its
+    bundle's own ``dynamics`` (fmu_plant/bundle.py), never the source tree's, although the build's
+    Python could import the source tree."""
     broken = tmp_path / "NoDynamics.fmu"
-    B.build_fmu(broken, smoke=False, check=False, packages=(B.PACKAGES[1],))
-    rep = B.run_smoke(broken, steps=1)
-    assert rep["ok"] is False
-    assert any("No module named 'dynamics'" in m for _, m in rep["messages"]), rep
+    with pytest.raises(B.FmuBuildError, match=r"No module named 'mrs_plant_[0-9a-f]+\.dynamics'"):
+        B.build_fmu(broken, smoke=False, check=False, packages=(B.PACKAGES[1],))
+    assert not broken.exists()
 
 
 # ------------------------------------------------------------------------------ describe

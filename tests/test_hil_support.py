@@ -69,7 +69,7 @@ def build_external_fmu(dest: Path) -> Path:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", ".*")
     for pkg in ("dynamics", "interfaces", "fmu_plant"):
         shutil.copytree(ROOT / pkg, stage / pkg, ignore=ignore)
-    _native.compile_to(stage / "dynamics")
+    shutil.copy2(_native.library_path(), stage / "dynamics" / "_kernels.so")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(dest),
                            str(stage / "dynamics"), str(stage / "interfaces"), str(stage / "fmu_plant")],
