@@ -14,10 +14,10 @@ step). Prints:
 
 * us per doStep, setReal and getReal (medians of per-call timings), for PlantFMU and for fmpy's
   plain ``FMU2Slave.setReal/getReal`` (which build ctypes arrays on every call);
-* the in-process costs: ``Assembly.step(nsub=10)``, the slave's ``do_step`` called directly (no
-  FMI), and us per dynamics evaluation = (Assembly.step with nsub=20 minus nsub=10) / 40, i.e.
-  the slope per RK4 derivative evaluation, without the projection, the final lambda evaluation
-  and the call overhead, which happen once per call;
+* the in-process costs: ``Assembly.step(nsub=10)`` (the fast path, docs/dynamics.md Sec. 7) and
+  ``Assembly.step_reference`` (the Lagrange-multiplier form), the slave's ``do_step`` called
+  directly (no FMI), and us per dynamics evaluation = (step with nsub=20 minus nsub=10) / 40, i.e.
+  the slope per RK4 derivative evaluation, without what happens once per call;
 * ``plant_rtf`` = simulated / wall time, median of the repeats, and ``plant_rtf_median_step`` =
   5 ms / the median time of one ``PlantFMU.step`` (robust to the preemptions of a shared machine,
   which put a few steps at milliseconds and dominate a wall-time mean);
@@ -79,11 +79,13 @@ def in_process_costs() -> dict:
 
     x0 = x.copy()
 
-    def step(nsub):
+    def step(nsub, fn=asm.step):
         x[:] = x0
-        asm.step(x, L, 5e-4, nsub)
+        fn(x, L, 5e-4, nsub)
 
     t10, t20 = per_call(lambda: step(10), reps=15), per_call(lambda: step(20), reps=15)
+    r10 = per_call(lambda: step(10, asm.step_reference), reps=15)
+    r20 = per_call(lambda: step(20, asm.step_reference), reps=15)
     t_loads = per_call(lambda: set_plant_loads(L, asm, p, u, np.zeros(9)), n=100)
     s = AerialManipulator(instance_name="bench")
     s.setup_experiment(0.0)
@@ -101,6 +103,7 @@ def in_process_costs() -> dict:
     t_slave = per_call(slave_step)
     t_kernel = per_call(lambda: (s._x.__setitem__(slice(None), x_start), s._k.step(5e-4, 10)))
     return {"assembly_step_nsub10_us": t10 * 1e6, "per_eval_us": (t20 - t10) / 40 * 1e6,
+            "reference_step_nsub10_us": r10 * 1e6, "reference_per_eval_us": (r20 - r10) / 40 * 1e6,
             "fixed_per_call_us": (t10 - 40 * (t20 - t10) / 40) * 1e6,
             "set_plant_loads_us": t_loads * 1e6, "slave_do_step_us": t_slave * 1e6,
             "slave_kernel_us": t_kernel * 1e6}
@@ -302,9 +305,11 @@ def main() -> int:
 
     print("load average before: %.2f %.2f %.2f (a 2-core machine shared with other jobs slows the kernel)" % os.getloadavg())
     ip = in_process_costs()
-    print(f"in-process: Assembly.step(nsub=10) {ip['assembly_step_nsub10_us']:.1f} us "
+    print(f"in-process: Assembly.step(nsub=10) (fast path) {ip['assembly_step_nsub10_us']:.1f} us "
           f"= {ip['per_eval_us']:.2f} us per derivative evaluation x 40 "
-          f"+ {ip['fixed_per_call_us']:.1f} us per call (projection, final lambda evaluation, ctypes)")
+          f"+ {ip['fixed_per_call_us']:.1f} us per call (final lambda, state mapping, ctypes)")
+    print(f"in-process: Assembly.step_reference(nsub=10) (Lagrange multipliers) {ip['reference_step_nsub10_us']:.1f} us, "
+          f"{ip['reference_per_eval_us']:.2f} us per derivative evaluation")
     print(f"in-process: slave do_step (no FMI) {ip['slave_do_step_us']:.1f} us, of which kernel "
           f"{ip['slave_kernel_us']:.1f} us; the slave's input mapping replaces set_plant_loads, which costs {ip['set_plant_loads_us']:.1f} us")
 
@@ -344,7 +349,7 @@ def main() -> int:
           f"doStep ~ kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
           f"(in-process medians, measured earlier) + FMI bridge and drift {ds - ip['slave_do_step_us']:.1f}")
     print("load average after: %.2f %.2f %.2f" % os.getloadavg())
-    print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the 40 RK4 evaluations + projection alone)")
+    print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the slave's kernel call alone)")
     print(f"plant_rtf (wall, median of the repeats): {rtf:.1f} x ({per_step:.1f} us per 5 ms step)")
     med = statistics.median(r["rtf_median"] for r in runs)
     if ratios:

@@ -46,10 +46,12 @@ def _random_loads(asm: Assembly, rng):
     return L
 
 
-def _close(a, b, what):
+def _close(a, b, what) -> float:
+    """Max |a - b| relative to max(1, max |b|), asserted <= TOL; returned for the printout."""
     scale = max(1.0, float(np.max(np.abs(b))))
     err = float(np.max(np.abs(a - b)))
     assert err <= TOL * scale, f"{what}: max error {err:.3g} (scale {scale:.3g})"
+    return err / scale
 
 
 def _three_module_assembly(p: PlantParams) -> Assembly:
@@ -65,27 +67,31 @@ def test_fast_path_matches_lagrange_multipliers_at_random_states(flip):
     p = PlantParams()
     asm = true_assembly(p)
     rng = np.random.default_rng(11)
+    eq, el = 0.0, 0.0
     for _ in range(200):
         x = _on_manifold_state(asm, rng, flip)
         L = _random_loads(asm, rng)
         assert asm.tree_applies(x)
         qdd_ref, lam_ref = asm.accel(x, L)
         qdd, lam = asm.accel_tree(x, L)
-        _close(qdd, qdd_ref, "q_ddot")
-        _close(lam, lam_ref, "lambda")
+        eq = max(eq, _close(qdd, qdd_ref, "q_ddot"))
+        el = max(el, _close(lam, lam_ref, "lambda"))
+    print(f"\nfast path vs Lagrange multipliers, 200 random states (flip={flip}): q_ddot {eq:.2g}, lambda {el:.2g} (relative)")
 
 
 def test_fast_path_matches_on_a_tree_of_two_fixtures():
     p = PlantParams()
     asm = _three_module_assembly(p)
     rng = np.random.default_rng(12)
+    eq, el = 0.0, 0.0
     for _ in range(100):
         x = _on_manifold_state(asm, rng)
         L = _random_loads(asm, rng)
         qdd_ref, lam_ref = asm.accel(x, L)
         qdd, lam = asm.accel_tree(x, L)
-        _close(qdd, qdd_ref, "q_ddot")
-        _close(lam, lam_ref, "lambda")
+        eq = max(eq, _close(qdd, qdd_ref, "q_ddot"))
+        el = max(el, _close(lam, lam_ref, "lambda"))
+    print(f"\nfast path vs Lagrange multipliers, UAV + two arms, 100 states: q_ddot {eq:.2g}, lambda {el:.2g} (relative)")
 
 
 def test_step_follows_the_reference_trajectory():
@@ -106,8 +112,9 @@ def test_step_follows_the_reference_trajectory():
         lam_ref = asm.step_reference(x_ref, L, 5e-4, 10)
         assert lam_fast is not None and lam_ref is not None
     assert asm.tree_applies(x_fast)
-    _close(x_fast, x_ref, "x after 1 s")
-    _close(lam_fast, lam_ref, "lambda after 1 s")
+    ex, el = _close(x_fast, x_ref, "x after 1 s"), _close(lam_fast, lam_ref, "lambda after 1 s")
+    print(f"\nstep vs step_reference after 1 s: x {ex:.2g}, lambda {el:.2g} (relative), "
+          f"residual {asm.residual_norm(x_fast):.2g} vs {asm.residual_norm(x_ref):.2g}")
     assert asm.residual_norm(x_fast) <= 1e-15    # the bases coincide by construction (round-off only)
 
 
