@@ -6,8 +6,8 @@
  * Every spatial quantity is expressed in base coordinates (the base body frame, origin at the
  * base origin). The algorithm's relations are coordinate-free, and the forward dynamics is an
  * instantaneous computation, so one frame serves all bodies: no transforms between bodies, each
- * body's inertia is expressed in the base frame once (spatial.h inertia_to_parent), and the
- * recursions only add. Gravity enters as a fictitious base acceleration (a'_i = a_i - a_g, as in
+ * body's inertia is expressed in the base frame once (body_inertia, the parallel-axis rule), and
+ * the recursions only add. Articulated inertias are kept as their 21 distinct numbers (SymI). Gravity enters as a fictitious base acceleration (a'_i = a_i - a_g, as in
  * the RNEA of kernels.c), so the external forces are the loads only. With S_i the joint axis
  * [z_i; o_i x z_i] (z_i its direction, o_i the joint origin, base coordinates), I_i the body
  * inertia and f_0 the load on the base (docs/dynamics.md, Eq A1-A7):
@@ -23,40 +23,87 @@
  */
 #include "spatial.h"
 
-/* 6 x 6 symmetric spatial inertia of the 10 parameters in[] (about the frame's origin). */
-static void spatial_inertia(const double *in, double I[6][6]) {
-    const double m = in[0], hx = in[1], hy = in[2], hz = in[3];
-    const double v[6][6] = {
-        {in[4], in[7], in[8], 0, -hz, hy},
-        {in[7], in[5], in[9], hz, 0, -hx},
-        {in[8], in[9], in[6], -hy, hx, 0},
-        {0, hz, -hy, m, 0, 0},
-        {-hz, 0, hx, 0, m, 0},
-        {hy, -hx, 0, 0, 0, m},
-    };
-    memcpy(I, v, sizeof(v));
+/* A symmetric spatial inertia [[A, B], [B^T, C]] about the base origin in base coordinates:
+ * A, C symmetric as (xx, yy, zz, xy, xz, yz) (the order of the 10 inertial parameters), B 3x3
+ * row-major. 21 numbers instead of 36. */
+typedef struct { double A[6], B[9], C[6]; } SymI;
+
+static void sym3_mul(const double *S, const double *w, double *o) {
+    o[0] = S[0] * w[0] + S[3] * w[1] + S[4] * w[2];
+    o[1] = S[3] * w[0] + S[1] * w[1] + S[5] * w[2];
+    o[2] = S[4] * w[0] + S[5] * w[1] + S[2] * w[2];
 }
 
-static void mul6(const double I[6][6], const double *v, double *f) {
-    for (int r = 0; r < 6; r++)
-        f[r] = I[r][0] * v[0] + I[r][1] * v[1] + I[r][2] * v[2] + I[r][3] * v[3] + I[r][4] * v[4] + I[r][5] * v[5];
+/* f = I v */
+static void symi_mul(const SymI *I, const double *v, double *f) {
+    double a[3], c[3];
+    const double *B = I->B;
+    sym3_mul(I->A, v, a);
+    sym3_mul(I->C, v + 3, c);
+    f[0] = a[0] + B[0] * v[3] + B[1] * v[4] + B[2] * v[5];
+    f[1] = a[1] + B[3] * v[3] + B[4] * v[4] + B[5] * v[5];
+    f[2] = a[2] + B[6] * v[3] + B[7] * v[4] + B[8] * v[5];
+    f[3] = c[0] + B[0] * v[0] + B[3] * v[1] + B[6] * v[2];
+    f[4] = c[1] + B[1] * v[0] + B[4] * v[1] + B[7] * v[2];
+    f[5] = c[2] + B[2] * v[0] + B[5] * v[1] + B[8] * v[2];
+}
+
+/* The rigid-body inertia of the 10 parameters in[] (about the body origin, body coordinates)
+ * about the base origin in base coordinates, for the body at orientation Rb and origin o in the
+ * base: h' = Rb h + m o, I' = Rb I Rb^T - [o]x[Rb h]x - [Rb h]x[o]x - m [o]x[o]x (the parallel-axis
+ * rule, as spatial.h inertia_to_parent), C = m 1, B = [h']x. */
+static void body_inertia(const double *Rb, const double *o, const double *in, SymI *I) {
+    const double m = in[0];
+    double Rh[3], T[9], hp[3];
+    m3v(Rb, in + 1, Rh);
+    const double *J = in + 4; /* xx yy zz xy xz yz */
+    for (int r = 0; r < 3; r++) { /* T = Rb J */
+        const double *R = Rb + 3 * r;
+        T[3 * r + 0] = R[0] * J[0] + R[1] * J[3] + R[2] * J[4];
+        T[3 * r + 1] = R[0] * J[3] + R[1] * J[1] + R[2] * J[5];
+        T[3 * r + 2] = R[0] * J[4] + R[1] * J[5] + R[2] * J[2];
+    }
+    const double rb = o[0] * Rh[0] + o[1] * Rh[1] + o[2] * Rh[2], rr = o[0] * o[0] + o[1] * o[1] + o[2] * o[2];
+    const double dg = 2 * rb, md = m * rr;
+#define TRT(j, k) (T[3 * (j)] * Rb[3 * (k)] + T[3 * (j) + 1] * Rb[3 * (k) + 1] + T[3 * (j) + 2] * Rb[3 * (k) + 2])
+#define SHIFT(j, k) (-Rh[j] * o[k] - o[j] * Rh[k] - m * (o[j] * o[k]))
+    I->A[0] = TRT(0, 0) + (dg + SHIFT(0, 0)) + md;
+    I->A[1] = TRT(1, 1) + (dg + SHIFT(1, 1)) + md;
+    I->A[2] = TRT(2, 2) + (dg + SHIFT(2, 2)) + md;
+    I->A[3] = TRT(0, 1) + SHIFT(0, 1);
+    I->A[4] = TRT(0, 2) + SHIFT(0, 2);
+    I->A[5] = TRT(1, 2) + SHIFT(1, 2);
+#undef TRT
+#undef SHIFT
+    for (int k = 0; k < 3; k++) hp[k] = Rh[k] + m * o[k];
+    const double B[9] = {0, -hp[2], hp[1], hp[2], 0, -hp[0], -hp[1], hp[0], 0};
+    memcpy(I->B, B, sizeof(B));
+    I->C[0] = I->C[1] = I->C[2] = m;
+    I->C[3] = I->C[4] = I->C[5] = 0;
 }
 
 static double dot6(const double *a, const double *b) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
 }
 
-/* Solve the 6 x 6 SPD system I y = b (Cholesky). Returns 0 if I is not positive definite. */
-static int solve6(const double I[6][6], const double *b, double *y) {
-    double L[6][6];
+/* Solve I y = b for the 6 x 6 SPD I (Cholesky). Returns 0 if I is not positive definite. */
+static int symi_solve(const SymI *I, const double *b, double *y) {
+    static const int s3[3][3] = {{0, 3, 4}, {3, 1, 5}, {4, 5, 2}};
+    double M[6][6], L[6][6];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            M[i][j] = I->A[s3[i][j]];
+            M[3 + i][3 + j] = I->C[s3[i][j]];
+            M[i][3 + j] = M[3 + j][i] = I->B[3 * i + j];
+        }
     for (int j = 0; j < 6; j++) {
-        double d = I[j][j];
+        double d = M[j][j];
         for (int k = 0; k < j; k++) d -= L[j][k] * L[j][k];
         if (!(d > 0)) return 0;
         d = sqrt(d);
         L[j][j] = d;
         for (int i = j + 1; i < 6; i++) {
-            double s = I[i][j];
+            double s = M[i][j];
             for (int k = 0; k < j; k++) s -= L[i][k] * L[j][k];
             L[i][j] = s / d;
         }
@@ -74,30 +121,32 @@ static int solve6(const double I[6][6], const double *b, double *y) {
     return 1;
 }
 
-/* Joint axes S_i and body inertias I_i (10 parameters in10 and 6 x 6 I), base coordinates. */
-static void tree_geometry(const Module *M, const double *delta, double S[MB][6], double in10[MB][10], double I[MB][6][6]) {
+static int is_identity(const double *R) {
+    return R[0] == 1 && R[4] == 1 && R[8] == 1 && R[1] == 0 && R[2] == 0 && R[3] == 0 && R[5] == 0 && R[6] == 0 && R[7] == 0;
+}
+
+/* Joint axes S_i and body inertias I_i in base coordinates (body 0 is the base). */
+static void tree_geometry(const Module *M, const double *delta, double S[MB][6], SymI I[MB]) {
     double B[MB][9], o[MB][3]; /* body orientation and origin in base coordinates */
-    static const double Id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    static const double Id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, zero[3] = {0, 0, 0};
     memcpy(B[0], Id, sizeof(Id));
     memset(o[0], 0, sizeof(o[0]));
-    memcpy(in10[0], M->inertia[0], sizeof(in10[0]));
-    spatial_inertia(in10[0], I[0]);
+    body_inertia(Id, zero, M->inertia[0], &I[0]);
     for (int i = 1; i < M->nb; i++) {
         int pa = M->parent[i];
-        double Rj[9], Rpb[9], t[3], z[3], E[9];
+        double Rj[9], Rpb[9], t[3], z[3];
         axis_angle_R(M->axis[i], delta[i - 1], Rj);
-        m3m(M->Rp[i], Rj, Rpb);
-        m3m(B[pa], Rpb, B[i]);
+        if (is_identity(M->Rp[i])) memcpy(Rpb, Rj, sizeof(Rj));
+        else m3m(M->Rp[i], Rj, Rpb);
+        if (pa == 0) memcpy(B[i], Rpb, sizeof(Rpb));
+        else m3m(B[pa], Rpb, B[i]);
         m3v(B[pa], M->pp[i], t);
         for (int k = 0; k < 3; k++) o[i][k] = o[pa][k] + t[k];
         m3v(B[i], M->axis[i], z);
         cross(o[i], z, t);
         S[i][0] = z[0]; S[i][1] = z[1]; S[i][2] = z[2];
         S[i][3] = t[0]; S[i][4] = t[1]; S[i][5] = t[2];
-        for (int a = 0; a < 3; a++)
-            for (int b = 0; b < 3; b++) E[3 * a + b] = B[i][3 * b + a];
-        inertia_to_parent(E, o[i], M->inertia[i], in10[i]);
-        spatial_inertia(in10[i], I[i]);
+        body_inertia(B[i], o[i], M->inertia[i], &I[i]);
     }
 }
 
@@ -106,10 +155,11 @@ static int aba(const Assembly *R, const Loads *L, const double *xr, double *qdd)
     const Module *M = &R->mod[0];
     int nq = R->nq, nb = M->nb;
     const double *qd = xr + nq;
-    double Q[MQ], S[MB][6], in10[MB][10], IA[MB][6][6], V[MB][6], c[MB][6], p[MB][6], U[MB][6], Dinv[MB], u[MB], a[MB][6];
+    double Q[MQ], S[MB][6], V[MB][6], c[MB][6], p[MB][6], U[MB][6], Dinv[MB], u[MB], a[MB][6];
+    SymI IA[MB];
     double R0[9], vl[3];
     quat_to_R(xr + 2 * nq + R->xioff[0], R0);
-    tree_geometry(M, xr + 6, S, in10, IA);
+    tree_geometry(M, xr + 6, S, IA);
     am_gen_forces(R, L, xr, Q);
     m3tv(R0, qd, vl);
     V[0][0] = qd[3]; V[0][1] = qd[4]; V[0][2] = qd[5];
@@ -121,30 +171,36 @@ static int aba(const Assembly *R, const Loads *L, const double *xr, double *qdd)
     }
     for (int i = 0; i < nb; i++) { /* A2 */
         double Iv[6];
-        inertia_mul(in10[i], V[i], Iv);
+        symi_mul(&IA[i], V[i], Iv);
         crf(V[i], Iv, p[i]);
     }
     double fl[3];
     m3tv(R0, Q, fl);
     for (int k = 0; k < 3; k++) { p[0][k] -= Q[3 + k]; p[0][3 + k] -= fl[k]; }
     for (int i = nb - 1; i >= 1; i--) { /* A3, A4 */
-        double (*I)[6] = IA[i], (*P)[6] = IA[M->parent[i]], W[6], Ic[6];
-        mul6(I, S[i], U[i]);
+        SymI *I = &IA[i], *P = &IA[M->parent[i]];
+        double W[6], Ic[6];
+        symi_mul(I, S[i], U[i]);
         double D = dot6(S[i], U[i]);
         if (!(D > 0)) return 0;
         Dinv[i] = 1.0 / D;
         u[i] = Q[6 + i - 1] - dot6(S[i], p[i]);
         for (int k = 0; k < 6; k++) W[k] = U[i][k] * Dinv[i];
-        for (int r = 0; r < 6; r++)
-            for (int k = 0; k < 6; k++) I[r][k] -= W[r] * U[i][k];
-        mul6(I, c[i], Ic);
-        for (int r = 0; r < 6; r++)
-            for (int k = 0; k < 6; k++) P[r][k] += I[r][k];
+        const double *Ui = U[i];
+        I->A[0] -= W[0] * Ui[0]; I->A[1] -= W[1] * Ui[1]; I->A[2] -= W[2] * Ui[2];
+        I->A[3] -= W[0] * Ui[1]; I->A[4] -= W[0] * Ui[2]; I->A[5] -= W[1] * Ui[2];
+        I->C[0] -= W[3] * Ui[3]; I->C[1] -= W[4] * Ui[4]; I->C[2] -= W[5] * Ui[5];
+        I->C[3] -= W[3] * Ui[4]; I->C[4] -= W[3] * Ui[5]; I->C[5] -= W[4] * Ui[5];
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 3; k++) I->B[3 * r + k] -= W[r] * U[i][3 + k];
+        symi_mul(I, c[i], Ic);
+        for (int e = 0; e < 6; e++) { P->A[e] += I->A[e]; P->C[e] += I->C[e]; }
+        for (int k = 0; k < 9; k++) P->B[k] += I->B[k];
         double *pp = p[M->parent[i]];
         for (int k = 0; k < 6; k++) pp[k] += p[i][k] + Ic[k] + W[k] * u[i];
     }
     double mp[6] = {-p[0][0], -p[0][1], -p[0][2], -p[0][3], -p[0][4], -p[0][5]};
-    if (!solve6(IA[0], mp, a[0])) return 0; /* A5 */
+    if (!symi_solve(&IA[0], mp, a[0])) return 0; /* A5 */
     for (int i = 1; i < nb; i++) { /* A6 */
         const double *ap = a[M->parent[i]];
         for (int k = 0; k < 6; k++) a[i][k] = ap[k] + c[i][k];
