@@ -17,14 +17,13 @@ logs and returns False (fmi2Discard); the state stays at the last good communica
 
 Speed: pythonfmu calls ``get_real``/``set_real`` with lists of value references; this class keeps
 every value in one list indexed by value reference and caches a slice or ``itemgetter`` per
-reference list, and binds the kernels' ctypes handles once (``_Kernel``); a doStep is one compiled
-call (``dynamics/comm_step.c``). The module is copied into the FMU as
+reference list, and binds the kernels' ctypes handles once (``dynamics.comm_step.BoundKernel``);
+a doStep is one compiled call (``dynamics/comm_step.c``). The module is copied into the FMU as
 ``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes), beside the bundle of
 the packages it imports (``fmu_plant/bundle.py``): inside an FMU it imports its own copies.
 """
 from __future__ import annotations
 
-import ctypes
 import importlib
 import math
 import traceback
@@ -48,7 +47,7 @@ def _bundle_prefix() -> str:
 
 
 _PKG = _bundle_prefix()
-_native = importlib.import_module(_PKG + "dynamics._native")
+BoundKernel = importlib.import_module(_PKG + "dynamics.comm_step").BoundKernel
 true_assembly = importlib.import_module(_PKG + "dynamics.aerial_manipulator").true_assembly
 PlantParams = importlib.import_module(_PKG + "dynamics.modules").PlantParams
 contract = importlib.import_module(_PKG + "interfaces.contract")
@@ -76,48 +75,6 @@ def variable_description(v: contract.Variable) -> str:
     if v.index is not None:
         extra += f", x[{v.index}]"
     return f"{v.description} ({extra})"
-
-
-class _Kernel:
-    """``Assembly.step``, ``terms(x)[4]`` and ``energy`` on fixed buffers, with the ctypes
-    pointers made once: ``ndarray.ctypes.data_as`` costs ~6 us a call, which the public
-    wrappers pay two to five times per call. Same C entry points, same arguments, so the results
-    are identical (tests/test_fmu_physics.py checks it against the public API)."""
-
-    def __init__(self, asm, loads, x: np.ndarray, lam: np.ndarray, r: np.ndarray, r_norm: np.ndarray, energy: np.ndarray):
-        P = ctypes.POINTER(ctypes.c_double)
-        self._lib = _native.lib()
-        self._a = asm._sp                    # byref(AssemblyStruct), kept alive by asm
-        self._l = ctypes.byref(loads._s)     # kept alive by loads
-        self._x = x.ctypes.data_as(P)
-        self._lam = lam.ctypes.data_as(P)
-        self._r = r.ctypes.data_as(P)
-        self._r_norm = r_norm.ctypes.data_as(P)
-        self._energy = energy.ctypes.data_as(P)
-        self.x_max = np.zeros(1)
-        self._x_max = self.x_max.ctypes.data_as(P)
-        self._keep = (asm, loads, x, lam, r, r_norm, energy)
-        self.comm_step_fn = self._lib.am_comm_step
-
-    def step(self, h: float, nsub: int) -> bool:
-        return bool(self._lib.am_tree_step(self._a, self._l, self._x, h, nsub, self._lam))
-
-    def comm_step(self, h: float, nsub: int, limit: float) -> int:
-        """``step``, divergence check and outputs in one call (``comm_step.c``): 1 done, 0 the
-        integration failed, -1 max |x| (``x_max``) > limit (x restored on failure)."""
-        return self.comm_step_fn(self._a, self._l, self._x, h, nsub, limit, self._lam, self._r, self._r_norm,
-                                 self._energy, self._x_max)
-
-    def residual(self) -> None:
-        self._lib.am_terms(self._a, self._x, None, None, None, None, self._r)
-
-    def energy(self) -> float:
-        return self._lib.am_energy(self._a, self._x)
-
-    def lam_now(self) -> bool:
-        """lambda at the current x and loads (one derivative evaluation), into the lambda buffer."""
-        xd = np.zeros(len(self._keep[2]))
-        return bool(self._lib.am_deriv(self._a, self._l, self._x, _native.ptr(xd), self._lam))
 
 
 class AerialManipulator(Fmi2Slave):
@@ -397,7 +354,7 @@ class AerialManipulator(Fmi2Slave):
         self._lam = self._out[l0:l0 + 6]
         self._x[:] = x0
         i_n, i_e = self._i_norm, self._i_energy
-        self._k = _Kernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
+        self._k = BoundKernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
         self._nsat = 0
         inputs = self._v[0:self._n_in]
         if all(map(math.isfinite, inputs)):

@@ -1,0 +1,52 @@
+"""The kernels of one plant on fixed buffers, for a caller that steps it every few microseconds
+(the FMU slave): ``Assembly.step``, ``terms(x)[4]``, ``energy`` and the one-call communication step
+of ``comm_step.c``, with the ctypes pointers made once."""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from . import _native
+
+
+class BoundKernel:
+    """``Assembly.step``, ``terms(x)[4]`` and ``energy`` on fixed buffers, with the ctypes
+    pointers made once: ``ndarray.ctypes.data_as`` costs ~6 us a call, which the public
+    wrappers pay two to five times per call. Same C entry points, same arguments, so the results
+    are identical (tests/test_fmu_physics.py checks it against the public API)."""
+
+    def __init__(self, asm, loads, x: np.ndarray, lam: np.ndarray, r: np.ndarray, r_norm: np.ndarray, energy: np.ndarray):
+        P = ctypes.POINTER(ctypes.c_double)
+        self._lib = _native.lib()
+        self._a = asm._sp                    # byref(AssemblyStruct), kept alive by asm
+        self._l = ctypes.byref(loads._s)     # kept alive by loads
+        self._x = x.ctypes.data_as(P)
+        self._lam = lam.ctypes.data_as(P)
+        self._r = r.ctypes.data_as(P)
+        self._r_norm = r_norm.ctypes.data_as(P)
+        self._energy = energy.ctypes.data_as(P)
+        self.x_max = np.zeros(1)
+        self._x_max = self.x_max.ctypes.data_as(P)
+        self._keep = (asm, loads, x, lam, r, r_norm, energy)
+        self.comm_step_fn = self._lib.am_comm_step
+
+    def step(self, h: float, nsub: int) -> bool:
+        return bool(self._lib.am_tree_step(self._a, self._l, self._x, h, nsub, self._lam))
+
+    def comm_step(self, h: float, nsub: int, limit: float) -> int:
+        """``step``, divergence check and outputs in one call (``comm_step.c``): 1 done, 0 the
+        integration failed, -1 max |x| (``x_max``) > limit (x restored on failure)."""
+        return self.comm_step_fn(self._a, self._l, self._x, h, nsub, limit, self._lam, self._r, self._r_norm,
+                                 self._energy, self._x_max)
+
+    def residual(self) -> None:
+        self._lib.am_terms(self._a, self._x, None, None, None, None, self._r)
+
+    def energy(self) -> float:
+        return self._lib.am_energy(self._a, self._x)
+
+    def lam_now(self) -> bool:
+        """lambda at the current x and loads (one derivative evaluation), into the lambda buffer."""
+        xd = np.zeros(len(self._keep[2]))
+        return bool(self._lib.am_deriv(self._a, self._l, self._x, _native.ptr(xd), self._lam))
