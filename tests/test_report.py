@@ -11,8 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.report import RULES, evaluate_claims, find_sweeps, write_reproduction
-from scenarios.sweep import METRIC_KEYS, aggregate, read_results
+from sweeps.sweepdata import RULES, find_sweeps
+
+from sweeps.claims import evaluate_claims
+
+from sweeps.reproduction import write_reproduction
+from sweeps.metrics import METRIC_KEYS
+from sweeps.results import aggregate, read_results
 
 THETA_TRUE = [2.0, -0.0625, 0.3125, 7.8125e-4]
 
@@ -156,7 +161,7 @@ def test_sweep_report_lists_failures(synthetic):
 
 
 def test_report_cli(synthetic, tmp_path, capsys):
-    from scenarios.cli import main
+    from mrs.cli import main
 
     out = tmp_path / "R.md"
     assert main(["report", "reproduction", "--runs", str(synthetic), "--out", str(out),
