@@ -7,8 +7,9 @@ references are 0..15 inputs, 16..68 outputs, 69.. parameters) onto ``dynamics``:
 * ``exit_initialization_mode``: ``PlantParams`` from the parameters (validated), the true assembly
   (``dynamics.aerial_manipulator.true_assembly``), ``x`` from the ``x0_*`` parameters.
 * ``do_step(t, dt)``: loads from the inputs (zero-order hold, ``set_plant_loads`` semantics), then
-  ``nsub = dt / step_size`` RK4 steps of ``step_size`` with projection after the last
-  (``Assembly.step``), then the outputs: x, r_lambda, its max-norm, lambda, energy, rotor clips.
+  ``nsub = dt / step_size`` RK4 steps of ``step_size`` (``Assembly.step``: on the constraint
+  manifold the fast path on the tree's minimal coordinates, else the reference with projection
+  after the last), then the outputs: x, r_lambda, its max-norm, lambda, energy, rotor clips.
 
 Error behaviour (docs/fmu.md): a bad parameter or an exception logs a message (with traceback)
 through ``self.log`` and fails the call (fmi2Fatal, pythonfmu's only way). Recoverable trouble in
