@@ -21,13 +21,13 @@ venv: $(STAMP)
 native: $(STAMP) $(NATIVE_SRC)
 	$(BIN)/python setup.py --quiet build_ext --inplace
 
-fmu: $(STAMP)
+fmu: $(STAMP) native
 	$(BIN)/mrs fmu build
 
 test: $(STAMP) native
 	$(BIN)/python -m pytest -q
 
-demo: $(STAMP)
+demo: $(STAMP) native
 	$(BIN)/mrs demo --out runs/demo
 
 bench: $(STAMP)
