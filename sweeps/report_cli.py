@@ -6,7 +6,8 @@ from pathlib import Path
 
 from .sweepdata import find_sweeps
 from .claims import evaluate_claims
-from .reproduction import run_paper_sweeps, write_reproduction
+from .reproduce import run_paper_sweeps
+from .reproduction import write_reproduction
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -21,11 +21,10 @@ import sys
 from pathlib import Path
 from typing import Optional, Union
 import numpy as np
-from sweeps.files import RUNS_SUBDIR
 from sweeps.metrics import THETA_ERR_FLOOR, THETA_NAMES
 
 from .format import ROOT, _f, _md_table, _num, _plt
-from .report import _error_norm_series, _plot_boxes
+from .report import _plot_boxes
 from .sweepdata import PAPER_SWEEPS, QUICK_DURATIONS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
 
@@ -34,9 +33,7 @@ from .claims import evaluate_claims
 # figures of the reproduction
 # ------------------------------------------------------------------------------------------------
 def _series_of(d: Optional[SweepData], r: Optional[dict]) -> Optional[dict]:
-    if d is None or r is None:
-        return None
-    return _error_norm_series(d.path / RUNS_SUBDIR / str(r["run"]))
+    return d.series(r) if d is not None else None
 
 
 def _figures(sweeps: dict, fig_dir: Path) -> dict:
@@ -338,7 +335,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
-    used = {nm for nm, _, _ in PAPER_SWEEPS} & set(sweeps)
+    used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",
           _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started",
                      "code (commit+sha1 of the uncommitted diff)"],
@@ -350,7 +347,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
           *([f"Other sweep outputs under `{runs_root}` (not used here): "
              + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
           "Missing sweeps are produced by `mrs report reproduction --runs ROOT --run` "
-          "(which runs, or resumes, each of: " + ", ".join(f"`{f or nm + ' (generated)'}`" for nm, _, f in PAPER_SWEEPS)
+          "(which runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
           + ").", ""]
     if figs:
         inside = Path(fig_dir).resolve().is_relative_to(runs_root.resolve())
@@ -375,31 +372,3 @@ def _count(rows: list) -> dict:
     for r in rows:
         c[r.get("status") or "?"] = c.get(r.get("status") or "?", 0) + 1
     return c
-
-
-def run_paper_sweeps(runs_root: Path, *, in_process: bool, workers: Optional[int], quick: bool,
-                     seeds: int = 20, log=print) -> dict:
-    """Run (or resume) every sweep of PAPER_SWEEPS into ``runs_root/FOLDER``; name -> exit code."""
-    from sweeps.montecarlo import montecarlo_sweep_text
-    from sweeps.sweep import run_sweep
-
-    codes = {}
-    runs_root.mkdir(parents=True, exist_ok=True)
-    for name, folder, f in PAPER_SWEEPS:
-        if f is None:
-            dur = QUICK_DURATIONS["montecarlo"] if quick else 20.0
-            path = runs_root / f"{name}.yaml"
-            over = {"disturbance.harmonic.enabled": False} if name.endswith("_nominal") else None
-            path.write_text(montecarlo_sweep_text(seeds, base=os.path.relpath(ROOT / "scenarios" / "paper_disturbed.yaml",
-                                                                              runs_root.resolve()), duration_s=dur,
-                                                  name=name, overrides=over))
-            duration = None
-        else:
-            path = ROOT / f
-            duration = (QUICK_DURATIONS.get(name, QUICK_DURATIONS["default"]) if quick else None)
-        log(f"== {name}: {path} -> {runs_root / folder}")
-        out = run_sweep(path, runs_root / folder, workers=workers, in_process=in_process, resume=True,
-                        duration_s=duration, log=log, command=["mrs", "report", "reproduction", "--run"])
-        codes[name] = out.exit_code
-        log(f"== {name}: " + ", ".join(f"{v} {k}" for k, v in sorted(out.counts.items())))
-    return codes

@@ -11,6 +11,7 @@ from typing import Any, Optional, Union
 
 from .files import MANIFEST_FILE, RESULTS_FILE, RUNS_SUBDIR, STATUS_FILE, SUMMARY_SCALARS, _read_json
 from .metrics import METRIC_KEYS
+from .provenance import code_label
 
 
 def _cell(v: Any) -> str:
@@ -64,8 +65,7 @@ def _results_rows(manifest: dict, out_dir: Path, queued: frozenset = frozenset()
         for k in METRIC_KEYS:
             row[k] = mets.get(k)
         code = st.get("code") or {}
-        row["code"] = (f"{code.get('commit')}" + (f"+{code.get('diff_sha1')}" if code.get("diff_sha1") else "")
-                       if code.get("commit") else None)
+        row["code"] = code_label(code.get("commit"), code.get("diff_sha1")) if code.get("commit") else None
         row["path"] = st.get("path", manifest.get("path"))
         row["run_wall_s"] = st.get("wall_s")
         row["resumed"] = bool(r.get("resumed"))

@@ -42,12 +42,10 @@ Python API::
     outcome.exit_code, outcome.counts, outcome.results_csv
 """
 from __future__ import annotations
-import hashlib
 import math
 import os
 import platform
 import shutil
-import subprocess
 import time
 import uuid
 from dataclasses import dataclass
@@ -56,6 +54,7 @@ from typing import Any, Callable, Optional, Union
 
 from .files import MANIFEST_FILE, RESULT_STATUSES, RUNS_SUBDIR, STATUS_FILE, _now, _read_json, _write_json_atomic
 from .plan import PlannedRun, plan_sweep
+from .provenance import git_info as _git_info, versions as _versions
 from .execute import ClusterError, _status_skeleton, execute_run
 from .results import aggregate
 
@@ -71,19 +70,6 @@ class SweepOutcome:
     elapsed_s: float = 0.0
     runs_elapsed_s: float = 0.0   # first submission to last result (no cluster start-up, no aggregation)
     startup_s: float = 0.0        # cluster start-up
-
-
-def _git_info(cwd: Path) -> dict:
-    def git(*a):
-        try:
-            return subprocess.run(["git", *a], cwd=cwd, capture_output=True, text=True, timeout=10).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return ""
-    head = git("rev-parse", "HEAD")
-    dirty = [ln[3:] for ln in git("status", "--porcelain").splitlines() if ln.strip()]
-    diff = git("diff", "HEAD")
-    return {"commit": head, "dirty_files": dirty,
-            "diff_sha1": hashlib.sha1(diff.encode()).hexdigest()[:12] if diff else None}
 
 
 def _resumable(pr: PlannedRun, rerun_failed: bool) -> Optional[dict]:
@@ -121,11 +107,13 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
               scheduler: Optional[str] = None, in_process: bool = False, resume: bool = False,
               rerun_failed: bool = False, duration_s: Optional[float] = None, overrides: Optional[dict] = None,
               timeout_s: Optional[float] = None, only: Optional[list] = None, report: bool = True,
-              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None) -> SweepOutcome:
+              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None,
+              name: Optional[str] = None) -> SweepOutcome:
     """Plan, run (Dask) and aggregate a sweep; see the module docstring.
 
     Raises ScenarioError for an invalid sweep or base scenario (nothing is run).
-    ``only``: run names to (re-)run; the other runs are left as they are.
+    ``only``: run names to (re-)run; the other runs are left as they are. ``name``: the sweep's name in
+    the manifest instead of the file's (a variant of a sweep file, e.g. with ``overrides``).
     """
     log = log or (lambda s: None)
     t_start = time.monotonic()
@@ -141,15 +129,15 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
     workers = workers or default_workers(in_process)
     git_info = _git_info(Path.cwd())
     code_version = {"commit": git_info["commit"][:12], "dirty_files": len(git_info["dirty_files"]),
-                    "diff_sha1": git_info["diff_sha1"]}
+                    "diff_sha1": git_info["diff_sha1"], "dirty": bool(git_info["dirty_files"])}
     manifest = {
-        "sweep": plan.name, "description": plan.description, "kind": plan.kind,
+        "sweep": name or plan.name, "description": plan.description, "kind": plan.kind,
         "source": str(Path(plan.source).resolve()), "base": str(Path(plan.base).resolve()),
         "varied_keys": plan.varied_keys, "path": "in-process" if in_process else "hil",
         "options": {"workers": workers, "scheduler": scheduler, "in_process": in_process, "resume": resume,
                     "rerun_failed": rerun_failed, "duration_s": duration_s, "overrides": overrides or {},
                     "timeout_s": timeout_s, "only": only},
-        "command": command, "cwd": os.getcwd(), "git": git_info, "host": platform.node(),
+        "command": command, "cwd": os.getcwd(), "git": git_info, "versions": _versions(), "host": platform.node(),
         "cpu_count": os.cpu_count(), "loadavg_start": _loadavg(), "started": _now(), "finished": None,
         "runs": [{"index": r.index, "name": r.name, "label": r.label, "overrides": r.overrides, "varied": r.varied,
                   "fingerprint": r.fingerprint, "problems": r.problems, "notes": r.notes} for r in plan.runs],

@@ -2,24 +2,36 @@
 from __future__ import annotations
 import math
 from pathlib import Path
-from typing import Any, Optional, Union
-from sweeps.files import MANIFEST_FILE, RESULTS_FILE
+from typing import Any, NamedTuple, Optional, Union
+from sweeps.files import MANIFEST_FILE, RESULTS_FILE, RUNS_SUBDIR
 from sweeps.results import read_results
 
+from .evidence import DATA_MANIFEST, TRACES_SUBDIR, decimate, read_run_trace, read_trace
 from .format import _f, _num, _read_json
 from .report import _is_num
 
 
-#: Sweeps the reproduction needs: (sweep name in sweep.json, folder under ROOT, file, needs runs of the paper's length)
+class PaperSweep(NamedTuple):
+    """One sweep the reproduction needs. A variant of a sweep file (e.g. another adaptive law beside the
+    paper's) is one more line: the same ``file`` with its own ``name``, ``folder`` and ``overrides``."""
+    name: str                        # the sweep's name in sweep.json and in the report
+    folder: str                      # its folder under the runs root and under docs/reproduction/data
+    file: Optional[str]              # the sweep file; None: generated (mrs sweep --write-montecarlo)
+    overrides: Optional[dict] = None  # applied to every run (mrs sweep --set)
+    traces: bool = True              # export the down-sampled traces of every run (the figures need them)
+
+
+#: Sweeps the reproduction needs.
 PAPER_SWEEPS = (
-    ("sweep_fig4", "fig4", "scenarios/sweep_fig4.yaml"),
-    ("sweep_cw", "cw", "scenarios/sweep_cw.yaml"),
-    ("sweep_cr", "cr", "scenarios/sweep_cr.yaml"),
-    ("fully_actuated", "fig8", "scenarios/fully_actuated.yaml"),
-    ("montecarlo", "montecarlo", None),  # generated: mrs sweep --write-montecarlo
-    ("montecarlo_nominal", "montecarlo_nominal", None),  # generated, w = 0
-    ("sweep_attref", "attref", "scenarios/sweep_attref.yaml"),
-    ("sweep_attref_nominal", "attref_nominal", "scenarios/sweep_attref_nominal.yaml"),
+    PaperSweep("sweep_fig4", "fig4", "scenarios/sweep_fig4.yaml"),
+    PaperSweep("sweep_cw", "cw", "scenarios/sweep_cw.yaml"),
+    PaperSweep("sweep_cr", "cr", "scenarios/sweep_cr.yaml"),
+    PaperSweep("fully_actuated", "fig8", "scenarios/fully_actuated.yaml"),
+    PaperSweep("montecarlo", "montecarlo", None, traces=False),  # generated: mrs sweep --write-montecarlo
+    PaperSweep("montecarlo_nominal", "montecarlo_nominal", None, {"disturbance.harmonic.enabled": False},
+               traces=False),
+    PaperSweep("sweep_attref", "attref", "scenarios/sweep_attref.yaml"),
+    PaperSweep("sweep_attref_nominal", "attref_nominal", "scenarios/sweep_attref_nominal.yaml"),
 )
 #: --quick durations (s): the under-actuated sweeps, the fully actuated run, the Monte Carlo runs
 QUICK_DURATIONS = {"default": 20.0, "fully_actuated": 60.0, "montecarlo": 10.0}
@@ -69,12 +81,14 @@ PAPER_QUOTES = {
 
 
 class SweepData:
-    """One sweep output folder: manifest + results rows."""
+    """One sweep: a sweep output folder (sweep.json, results.csv, runs/) or its committed compact data
+    (manifest.json, results.csv, traces/; :mod:`sweeps.evidence`)."""
 
     def __init__(self, path: Path):
-        self.path = path
-        self.manifest = _read_json(path / MANIFEST_FILE) or {}
-        self.rows = read_results(path / RESULTS_FILE) if (path / RESULTS_FILE).is_file() else []
+        self.path = Path(path)
+        self.is_data = not (self.path / MANIFEST_FILE).is_file() and (self.path / DATA_MANIFEST).is_file()
+        self.manifest = _read_json(self.path / (DATA_MANIFEST if self.is_data else MANIFEST_FILE)) or {}
+        self.rows = read_results(self.path / RESULTS_FILE) if (self.path / RESULTS_FILE).is_file() else []
         self.name = self.manifest.get("sweep")
 
     def select(self, **match) -> Optional[dict]:
@@ -87,25 +101,41 @@ class SweepData:
     def path_kind(self) -> str:
         return self.manifest.get("path", "?")
 
-    def scenario(self, row: Optional[dict]):
-        """The resolved scenario of a run (base + its overrides), or None."""
+    def series(self, row: Optional[dict]) -> Optional[dict]:
+        """The down-sampled trace of a run (:func:`sweeps.evidence.read_trace`), or None."""
         if row is None:
             return None
+        if self.is_data:
+            return read_trace(self.path / TRACES_SUBDIR / f"{row['run']}.csv.gz")
+        tr = read_run_trace(self.path / RUNS_SUBDIR / str(row["run"]))
+        return decimate(tr) if tr is not None else None
+
+    def scenario(self, row: Optional[dict]) -> Optional[dict]:
+        """The resolved scenario of a run (a dict, as recorded in the data or loaded from base + overrides)."""
+        if row is None:
+            return None
+        run = next((r for r in self.manifest.get("runs", []) if r["name"] == row.get("run")), None)
+        if run is None:
+            return None
+        if self.is_data:
+            return run.get("scenario")
         try:
             from scenarios.schema import load_scenario
 
-            ov = next(r["overrides"] for r in self.manifest.get("runs", []) if r["name"] == row.get("run"))
-            return load_scenario(self.manifest["base"], ov)
+            return load_scenario(self.manifest["base"], run["overrides"]).model_dump(mode="json")
         except Exception:  # noqa: BLE001 - provenance only; the report must not fail on it
             return None
+
+    def controller(self, row: Optional[dict]) -> dict:
+        return (self.scenario(row) or {}).get("controller") or {}
 
 
 def _leakage_note(d: Optional[SweepData], r: Optional[dict]) -> Optional[str]:
     """Why an estimate cannot converge exactly, if the controller leaks it toward theta_hat0."""
-    scn = d.scenario(r) if d is not None else None
-    sigma = getattr(getattr(scn, "controller", None), "leakage_sigma", 0) or 0
+    ctl = d.controller(r) if d is not None else {}
+    sigma = ctl.get("leakage_sigma") or 0
     if sigma > 0:
-        th0 = list(getattr(scn.controller, "theta_hat0", []))
+        th0 = list(ctl.get("theta_hat0") or [])
         return (f"the update has sigma-modification (controller.leakage_sigma = {sigma:g} 1/s toward theta_hat0 = "
                 f"{th0}; a controller choice, docs/controller.md): it keeps the estimate bounded under the "
                 "disturbance at the price of a bias toward theta_hat0, so exact convergence is not expected")
@@ -119,11 +149,13 @@ def _same(a: Any, b: Any) -> bool:
 
 
 def find_sweeps(root: Union[str, Path]) -> dict:
-    """Sweep name -> SweepData for every ``sweep.json`` under ``root`` (two levels; the newest wins)."""
+    """Sweep name -> SweepData for every ``sweep.json`` (or committed ``manifest.json``) under ``root``
+    (two levels; the newest wins)."""
     root = Path(root)
     found: dict[str, SweepData] = {}
-    for man in sorted(list(root.glob(MANIFEST_FILE)) + list(root.glob(f"*/{MANIFEST_FILE}"))
-                      + list(root.glob(f"*/*/{MANIFEST_FILE}"))):
+    mans = [m for f in (MANIFEST_FILE, DATA_MANIFEST) for m in
+            (list(root.glob(f)) + list(root.glob(f"*/{f}")) + list(root.glob(f"*/*/{f}")))]
+    for man in sorted(mans):
         d = SweepData(man.parent)
         if not d.name or not d.rows:
             continue

@@ -1,0 +1,93 @@
+"""``make reproduce`` (= ``mrs report reproduction --run``): every sweep of the report, its committed data, the report.
+
+1. Refuses a dirty work tree (:mod:`sweeps.provenance`) unless ``allow_dirty``; then every run and
+   the report carry ``COMMIT+DIRTY-DIFFSHA1``.
+2. Runs, or resumes, every sweep of :data:`PAPER_SWEEPS` on Dask (one progress line per finished run)
+   into ``runs/reproduce/CODE`` (CODE = commit, or commit+DIRTY-diff hash): a resumed run is always one
+   of the same code.
+3. Exports each sweep's compact results to ``docs/reproduction/data`` (:mod:`sweeps.evidence`).
+4. Writes docs/REPRODUCTION.md and its figures from that data alone (as ``--from-data`` does).
+"""
+from __future__ import annotations
+import datetime as _dt
+import os
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from .evidence import DATA_DIR, export_data
+from .format import ROOT
+from .provenance import code_label, git_info, versions
+from .sweepdata import PAPER_SWEEPS, QUICK_DURATIONS, find_sweeps
+
+#: Durations of the full runs of the generated Monte Carlo sweeps (s); the sweep files carry their own.
+MONTECARLO_DURATION_S = 20.0
+
+
+class DirtyTree(Exception):
+    """The work tree has uncommitted changes and ``--allow-dirty`` was not given."""
+
+
+def check_tree(allow_dirty: bool) -> dict:
+    """The tree's git info; raises DirtyTree for a dirty tree unless ``allow_dirty``."""
+    g = git_info(ROOT)
+    if g["dirty_files"] and not allow_dirty:
+        files = ", ".join(g["dirty_files"][:5]) + (" ..." if len(g["dirty_files"]) > 5 else "")
+        raise DirtyTree(f"the work tree has {len(g['dirty_files'])} uncommitted change(s) ({files}): commit them, "
+                        "or pass --allow-dirty to stamp the runs and the report DIRTY with the diff's hash")
+    return g
+
+
+def _sweep_file(ps, runs_root: Path, quick: bool, seeds: int) -> tuple[Path, Optional[float]]:
+    """(sweep file, --duration) of one PaperSweep; a generated Monte Carlo file is written into runs_root."""
+    from sweeps.montecarlo import montecarlo_sweep_text
+
+    if ps.file is not None:
+        return ROOT / ps.file, (QUICK_DURATIONS.get(ps.name, QUICK_DURATIONS["default"]) if quick else None)
+    path = runs_root / f"{ps.name}.yaml"
+    base = os.path.relpath(ROOT / "scenarios" / "paper_disturbed.yaml", runs_root.resolve())
+    dur = QUICK_DURATIONS["montecarlo"] if quick else MONTECARLO_DURATION_S
+    path.write_text(montecarlo_sweep_text(seeds, base=base, duration_s=dur, name=ps.name))
+    return path, None
+
+
+def run_paper_sweeps(runs_root: Path, *, in_process: bool, workers: Optional[int], quick: bool,
+                     seeds: int = 20, log: Callable[[str], None] = print) -> dict:
+    """Run (or resume) every sweep of PAPER_SWEEPS into ``runs_root/FOLDER``; name -> exit code."""
+    from sweeps.sweep import run_sweep
+
+    codes = {}
+    runs_root.mkdir(parents=True, exist_ok=True)
+    for ps in PAPER_SWEEPS:
+        path, duration = _sweep_file(ps, runs_root, quick, seeds)
+        log(f"== {ps.name}: {os.path.relpath(path, ROOT)} -> {runs_root / ps.folder}")
+        out = run_sweep(path, runs_root / ps.folder, workers=workers, in_process=in_process, resume=True,
+                        duration_s=duration, overrides=ps.overrides, log=log, name=ps.name,
+                        command=["make", "reproduce"])
+        codes[ps.name] = out.exit_code
+        log(f"== {ps.name}: " + ", ".join(f"{v} {k}" for k, v in sorted(out.counts.items())))
+    return codes
+
+
+def reproduce(*, runs_root: Optional[Path] = None, data_dir: Path = DATA_DIR, out: Path = ROOT / "docs" / "REPRODUCTION.md",
+              figures: Path = ROOT / "docs" / "reproduction", in_process: bool = False, workers: Optional[int] = None,
+              quick: bool = False, seeds: int = 20, allow_dirty: bool = False,
+              log: Callable[[str], None] = print) -> dict:
+    """Steps 1-4 of the module docstring; returns sweep name -> exit code. Raises DirtyTree."""
+    from .reproduction import write_reproduction
+
+    g = check_tree(allow_dirty)
+    code = code_label(g["commit"], g["diff_sha1"])
+    runs_root = Path(runs_root) if runs_root else ROOT / "runs" / "reproduce" / code
+    t0, started = time.monotonic(), _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    codes = run_paper_sweeps(runs_root, in_process=in_process, workers=workers, quick=quick, seeds=seeds, log=log)
+    wall = time.monotonic() - t0
+    meta = {"command": "make reproduce", "code": code, "quick": quick, "durations_s": dict(QUICK_DURATIONS) if quick
+            else None, "in_process": in_process, "seeds": seeds, "workers": workers, "cpu_count": os.cpu_count(),
+            "started": started, "sweeps_wall_s": round(wall, 1), "exit_codes": codes, "versions": versions()}
+    export_data(find_sweeps(runs_root), data_dir, reproduce=meta)
+    log(f"make reproduce: exported the data of {len(codes)} sweep(s) to {os.path.relpath(data_dir, ROOT)}")
+    write_reproduction(data_dir, out, figures=figures)
+    log(f"make reproduce: wrote {os.path.relpath(out, ROOT)}; the sweeps took {wall:.0f} s wall "
+        f"({os.cpu_count()} cores)")
+    return codes
