@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo venv clean fmu bench
+.PHONY: test demo venv clean fmu bench reproduce
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -25,6 +25,13 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	@fail=0; for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || fail=1; done; exit $$fail
+
+# every sweep of docs/REPRODUCTION.md (run or resumed on Dask), its data in docs/reproduction/data, the report
+# and its figures rebuilt from that data. Refuses a dirty tree. Options: REPRODUCE="--quick --in-process
+# --workers 2 --allow-dirty" (mrs report reproduction --help).
+REPRODUCE ?=
+reproduce: $(STAMP)
+	$(BIN)/mrs report reproduction --run $(REPRODUCE)
 
 clean:
 	rm -rf build runs .pytest_cache

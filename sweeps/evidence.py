@@ -13,7 +13,6 @@ from the full-rate timeseries in the worker; the traces only feed the figures), 
 ``mrs report reproduction --from-data`` rebuilds the report and its figures without the run folders.
 """
 from __future__ import annotations
-import csv
 import gzip
 import io
 import json
@@ -35,16 +34,16 @@ TRACE_POINTS = 1500
 
 #: Exported trace signals: group -> column names in the trace file.
 TRACE_GROUPS = {
-    "pos": ("e_rho1_x", "e_rho1_y", "e_rho1_z"),
-    "joint": ("e_delta_1", "e_delta_2", "e_delta_3"),
+    "pos": ("e_paper_rho1_x", "e_paper_rho1_y", "e_paper_rho1_z"),
+    "joint": ("e_paper_delta_1", "e_paper_delta_2", "e_paper_delta_3"),
     "att": ("e_att_x", "e_att_y", "e_att_z"),
     "theta": tuple(f"{n}_hat" for n in THETA_NAMES),
     "uf": ("u_f1", "u_f2", "u_f3", "u_f4"),
     "tau": ("u_tau1", "u_tau2", "u_tau3"),
 }
-_ERROR_GROUPS = ("pos", "joint", "att")
-#: Error columns of timeseries.csv, preferred first: (prefix replacing "e_", what they measure against).
-ERROR_SOURCES = (("e_paper_", "the paper's reference r"), ("e_", "the blended reference the controller tracks"))
+#: What the error signals of a trace measure (stated in each trace file and under the figures).
+ERROR_REFERENCE = ("position and joint errors against the paper's reference r; attitude error the controller's "
+                   "(against its attitude reference)")
 #: Manifest keys that describe the machine, not the sweep (left out of the committed manifest).
 _MACHINE_KEYS = ("cwd", "host")
 
@@ -59,33 +58,43 @@ def _rel(p: Optional[str]) -> Optional[str]:
         return Path(p).name
 
 
-def read_run_trace(run_dir: Path) -> Optional[dict]:
-    """The trace signals of one run folder's timeseries.csv at full rate: {"t", group: (n, k) array,
-    "error_reference": text}; None without a readable timeseries."""
+def read_run_trace(run_dir: Path, base: str, overrides: dict, n: int = TRACE_POINTS) -> Optional[dict]:
+    """The trace signals of one run folder's timeseries.csv, down-sampled (:func:`decimate_index`):
+    {"t", group: (m, k) array, "error_reference": text}; None without a readable timeseries.
+
+    Position and joint errors are recomputed from the state against the paper's reference r
+    (:func:`cosim.runner.reference_errors`, as the metrics and summary.json do), not taken from the
+    e_* columns (the blended reference the controller tracks); the attitude error is the controller's."""
+    from controller_service.service import params_from_scenario
+    from cosim.runner import reference_errors
+    from interfaces import contract
+    from scenarios.schema import load_scenario
+
     p = Path(run_dir) / "timeseries.csv"
     if not p.is_file():
         return None
-    with open(p) as f:
-        names = [h.rsplit(" [", 1)[0] for h in f.readline().strip().split(",")]
-    prefix, what = next(((pre, w) for pre, w in ERROR_SOURCES if f"{pre}rho1_x" in names), ERROR_SOURCES[-1])
-    cols = {g: tuple(prefix + c[2:] if g in _ERROR_GROUPS else c for c in cs) for g, cs in TRACE_GROUPS.items()}
+    state = list(contract.STATE_NAMES)
+    direct = {g: cs for g, cs in TRACE_GROUPS.items() if g not in ("pos", "joint")}
     try:
-        ts = read_timeseries(p, ["t", *(c for cs in cols.values() for c in cs)])
-    except (KeyError, ValueError, OSError):
+        ts = read_timeseries(p, ["t", *state, *(c for cs in direct.values() for c in cs)])
+        params = params_from_scenario(load_scenario(base, overrides).controller)
+    except Exception:  # noqa: BLE001 - a run without a usable trace has no figure line, the report goes on
         return None
-    out = {"t": ts["t"], **{g: np.column_stack([ts[c] for c in cs]) for g, cs in cols.items()}}
-    out["error_reference"] = what
+    idx = decimate_index(len(ts["t"]), n)
+    t = ts["t"][idx]
+    pe, je = reference_errors(params, t, np.column_stack([ts[c][idx] for c in state]))
+    out = {"t": t, "pos": pe, "joint": je, **{g: np.column_stack([ts[c][idx] for c in cs]) for g, cs in direct.items()}}
+    out["error_reference"] = ERROR_REFERENCE
     return out
 
 
-def decimate(tr: dict, n: int = TRACE_POINTS) -> dict:
-    """Every k-th sample (k = ceil(len / n)), the last sample kept: at most n + 1 samples."""
-    m = len(tr["t"])
+def decimate_index(m: int, n: int = TRACE_POINTS) -> np.ndarray:
+    """Every k-th sample index (k = ceil(m / n)) and the last one: at most n + 1 of m samples."""
     k = max(1, -(-m // n))
     idx = np.arange(0, m, k)
     if m and idx[-1] != m - 1:
         idx = np.append(idx, m - 1)
-    return {key: (v[idx] if isinstance(v, np.ndarray) else v) for key, v in tr.items()}
+    return idx
 
 
 def write_trace(tr: dict, path: Path) -> None:
@@ -141,8 +150,6 @@ def _compact_manifest(d) -> dict:
 
 def export_sweep(d, dest: Path, *, traces: bool = True) -> list:
     """Write one sweep's compact data into ``dest`` (replacing what was there); the files written."""
-    from .files import RUNS_SUBDIR
-
     if dest.exists():
         shutil.rmtree(dest)
     dest.mkdir(parents=True)
@@ -152,10 +159,10 @@ def export_sweep(d, dest: Path, *, traces: bool = True) -> list:
     written.append(dest / "results.csv")
     if traces:
         for r in d.rows:
-            tr = read_run_trace(d.path / RUNS_SUBDIR / str(r["run"]))
+            tr = d.series(r)
             if tr is not None and len(tr["t"]):
                 p = dest / TRACES_SUBDIR / f"{r['run']}.csv.gz"
-                write_trace(decimate(tr), p)
+                write_trace(tr, p)
                 written.append(p)
     return written
 
@@ -174,8 +181,3 @@ def export_data(sweeps: dict, data_dir: Union[str, Path], *, reproduce: Optional
         (data_dir / REPRODUCE_FILE).write_text(json.dumps(reproduce, indent=1, sort_keys=True) + "\n")
         written.append(data_dir / REPRODUCE_FILE)
     return written
-
-
-def read_csv_rows(path: Path) -> list:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))

@@ -6,7 +6,9 @@ from pathlib import Path
 
 from .sweepdata import find_sweeps
 from .claims import evaluate_claims
-from .reproduce import run_paper_sweeps
+from .evidence import DATA_DIR
+from .format import ROOT
+from .reproduce import DirtyTree, reproduce
 from .reproduction import write_reproduction
 
 
@@ -17,10 +19,20 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="rewrite DIR/results.csv and DIR/report.md of a sweep output folder")
     s.add_argument("dir", type=Path, help="a folder written by mrs sweep")
     r = sub.add_parser("reproduction", help="docs/REPRODUCTION.md: every claim of spec section 4 against our runs")
-    r.add_argument("--runs", type=Path, default=Path("runs/paper"), help="folder holding the sweep outputs (default runs/paper)")
-    r.add_argument("--out", type=Path, default=Path("docs/REPRODUCTION.md"), help="the markdown file to write")
-    r.add_argument("--figures", type=Path, default=None, help="folder for the figures (default RUNS/reproduction_figures)")
-    r.add_argument("--run", action="store_true", help="first run (or resume) every sweep the report needs into --runs")
+    r.add_argument("--from-data", type=Path, nargs="?", const=DATA_DIR, default=None, metavar="DIR",
+                   help="rebuild the report and its figures from the committed data alone (default "
+                        "docs/reproduction/data)")
+    r.add_argument("--runs", type=Path, default=None,
+                   help="folder holding the sweep outputs (with --run: where they go; default runs/reproduce/CODE)")
+    r.add_argument("--out", type=Path, default=ROOT / "docs" / "REPRODUCTION.md", help="the markdown file to write")
+    r.add_argument("--figures", type=Path, default=None,
+                   help="folder for the figures (default docs/reproduction with --from-data and --run, else "
+                        "RUNS/reproduction_figures)")
+    r.add_argument("--run", action="store_true",
+                   help="make reproduce: run (or resume) every sweep the report needs, export its data to "
+                        "docs/reproduction/data, and write the report from that data")
+    r.add_argument("--allow-dirty", action="store_true",
+                   help="with --run: run from a tree with uncommitted changes; the runs and the report say DIRTY")
     r.add_argument("--in-process", action="store_true", help="with --run: the in-process path instead of HIL")
     r.add_argument("--quick", action="store_true",
                    help="with --run: short runs (20 s under-actuated, 60 s fully actuated, 10 s Monte Carlo); "
@@ -39,14 +51,33 @@ def run(args) -> int:
         print(f"mrs report: wrote {path} and {Path(args.dir) / 'report.md'}")
         return 0
     if cmd == "reproduction":
-        if args.run:
-            run_paper_sweeps(args.runs, in_process=args.in_process, workers=args.workers, quick=args.quick,
-                             seeds=args.seeds)
-        command = "mrs report reproduction --runs " + str(args.runs) + " --out " + str(args.out) + (
-            f" --figures {args.figures}" if args.figures else "")
-        out = write_reproduction(args.runs, args.out, figures=args.figures, command=command)
-        claims = evaluate_claims(find_sweeps(args.runs))
-        print(f"mrs report: wrote {out}: " + "; ".join(f"{c['figure']} {c['verdict']}" for c in claims.values()))
-        return 0
+        return _reproduction(args)
     print("mrs report: say what to report: `mrs report sweep DIR` or `mrs report reproduction`", file=sys.stderr)
     return 2
+
+
+def _reproduction(args) -> int:
+    """``mrs report reproduction``: --run (make reproduce), --from-data, or --runs ROOT."""
+    figures = args.figures or (ROOT / "docs" / "reproduction" if (args.run or args.from_data) else None)
+    if args.run:
+        try:
+            reproduce(runs_root=args.runs, out=args.out, figures=figures, in_process=args.in_process,
+                      workers=args.workers, quick=args.quick, seeds=args.seeds, allow_dirty=args.allow_dirty,
+                      log=lambda m: print(m, flush=True))
+        except DirtyTree as exc:
+            print(f"make reproduce: error: {exc}", file=sys.stderr)
+            return 2
+        src = DATA_DIR
+    elif args.from_data is not None or args.runs is not None:
+        src = args.from_data if args.from_data is not None else args.runs
+        if not Path(src).is_dir():
+            print(f"mrs report: error: {src}: no such folder", file=sys.stderr)
+            return 2
+        write_reproduction(src, args.out, figures=figures)
+    else:
+        print("usage: mrs report reproduction (--from-data [DIR] | --runs ROOT | --run [--quick] [--in-process] "
+              "[--allow-dirty]) [--out FILE] [--figures DIR]", file=sys.stderr)
+        return 2
+    claims = evaluate_claims(find_sweeps(src))
+    print(f"mrs report: wrote {args.out}: " + "; ".join(f"{c['figure']} {c['verdict']}" for c in claims.values()))
+    return 0

@@ -51,15 +51,33 @@ def _sweep_file(ps, runs_root: Path, quick: bool, seeds: int) -> tuple[Path, Opt
     return path, None
 
 
+def _file_duration(path: Path) -> Optional[float]:
+    """The duration (s) of the first run of a sweep file, as the file sets it (no --duration)."""
+    from scenarios.schema import ScenarioError
+    from sweeps.plan import plan_sweep
+
+    from scenarios.schema import load_scenario
+
+    try:
+        plan = plan_sweep(path, ROOT / "runs")
+        return load_scenario(plan.base, plan.runs[0].overrides).duration_s
+    except (ScenarioError, IndexError, OSError):
+        return None
+
+
 def run_paper_sweeps(runs_root: Path, *, in_process: bool, workers: Optional[int], quick: bool,
-                     seeds: int = 20, log: Callable[[str], None] = print) -> dict:
-    """Run (or resume) every sweep of PAPER_SWEEPS into ``runs_root/FOLDER``; name -> exit code."""
+                     seeds: int = 20, log: Callable[[str], None] = print, durations: Optional[dict] = None) -> dict:
+    """Run (or resume) every sweep of PAPER_SWEEPS into ``runs_root/FOLDER``; name -> exit code.
+    ``durations`` (if given) receives name -> {"run": s, "full": s} (the run's duration and the file's)."""
+    durations = {} if durations is None else durations
     from sweeps.sweep import run_sweep
 
     codes = {}
     runs_root.mkdir(parents=True, exist_ok=True)
     for ps in PAPER_SWEEPS:
         path, duration = _sweep_file(ps, runs_root, quick, seeds)
+        full = MONTECARLO_DURATION_S if ps.file is None else _file_duration(path)
+        durations[ps.name] = {"run": duration or _file_duration(path), "full": full}
         log(f"== {ps.name}: {os.path.relpath(path, ROOT)} -> {runs_root / ps.folder}")
         out = run_sweep(path, runs_root / ps.folder, workers=workers, in_process=in_process, resume=True,
                         duration_s=duration, overrides=ps.overrides, log=log, name=ps.name,
@@ -80,11 +98,17 @@ def reproduce(*, runs_root: Optional[Path] = None, data_dir: Path = DATA_DIR, ou
     code = code_label(g["commit"], g["diff_sha1"])
     runs_root = Path(runs_root) if runs_root else ROOT / "runs" / "reproduce" / code
     t0, started = time.monotonic(), _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    codes = run_paper_sweeps(runs_root, in_process=in_process, workers=workers, quick=quick, seeds=seeds, log=log)
+    durations: dict = {}
+    codes = run_paper_sweeps(runs_root, in_process=in_process, workers=workers, quick=quick, seeds=seeds, log=log,
+                             durations=durations)
     wall = time.monotonic() - t0
-    meta = {"command": "make reproduce", "code": code, "quick": quick, "durations_s": dict(QUICK_DURATIONS) if quick
-            else None, "in_process": in_process, "seeds": seeds, "workers": workers, "cpu_count": os.cpu_count(),
-            "started": started, "sweeps_wall_s": round(wall, 1), "exit_codes": codes, "versions": versions()}
+    opts = " ".join(o for o, on in (("--quick", quick), ("--in-process", in_process),
+                                     (f"--workers {workers}", workers), (f"--seeds {seeds}", seeds != 20),
+                                     ("--allow-dirty", bool(g["dirty_files"]))) if on)
+    meta = {"command": "make reproduce" + (f" REPRODUCE='{opts}'" if opts else ""), "code": code, "quick": quick, "durations_s": durations, "in_process": in_process, "seeds": seeds, "workers": workers, "cpu_count": os.cpu_count(),
+            "started": started, "sweeps_wall_s": round(wall, 1),
+            "runs_resumed": sum(d.manifest.get("runs") and sum(1 for r in d.rows if r.get("resumed")) or 0
+                                for d in find_sweeps(runs_root).values()), "exit_codes": codes, "versions": versions()}
     export_data(find_sweeps(runs_root), data_dir, reproduce=meta)
     log(f"make reproduce: exported the data of {len(codes)} sweep(s) to {os.path.relpath(data_dir, ROOT)}")
     write_reproduction(data_dir, out, figures=figures)

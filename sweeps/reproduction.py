@@ -13,19 +13,19 @@ it records the command, the commit and the runs it was made from. ``--run`` firs
 resumes) every sweep it needs into ROOT (:data:`PAPER_SWEEPS`).
 """
 from __future__ import annotations
-import datetime as _dt
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 from typing import Optional, Union
 import numpy as np
 from sweeps.metrics import THETA_ERR_FLOOR, THETA_NAMES
 
-from .format import ROOT, _f, _md_table, _num, _plt
+from .evidence import REPRODUCE_FILE
+from .format import ROOT, _f, _md_table, _num, _plt, _read_json
+from .provenance import code_label
 from .report import _plot_boxes
-from .sweepdata import PAPER_SWEEPS, QUICK_DURATIONS, RULES, SweepData, _complete, _short, find_sweeps
+from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
 
 
@@ -182,7 +182,7 @@ def _pct(vals: list) -> str:
 def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
     L = ["### Monte Carlo over the payload: RD2 vs adaptive PID vs PD", ""]
     found = False
-    for nm, lab in (("montecarlo_nominal", "w = 0"), ("montecarlo", "disturbed (spec 2.5)")):
+    for nm, lab in (("montecarlo_nominal", "w = 0"), ("montecarlo", "disturbed")):
         mc = sweeps.get(nm)
         if not mc or not mc.rows:
             continue
@@ -195,8 +195,8 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
               f"{_f(min(offs))}-{_f(max(offs))} m beyond the tip), each flown by every law; "
               f"{_f(mc.rows[0].get('steps_planned') and _num(mc.rows[0].get('steps_planned')) / _num(mc.rows[0].get('rate_hz')), 4)}"
               f" s runs, {mc.path_kind}. Median [10th, 90th percentile] over the runs that finished; `theta err` is "
-              "the normalised estimate error RMS over the window (dominated by the small theta_m1 and theta_i of "
-              "short offsets), `bias` the window mean of theta_hat minus the true value.", ""]
+              "the normalised estimate error RMS over the window, `bias` the window mean of theta_hat minus the true "
+              "value.", ""]
         rows = []
         for law in laws:
             rs = [r for r in mc.rows if r.get("controller.law") == law]
@@ -229,10 +229,14 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
 
 
 def _attref_section(sweeps: dict, figs: dict, rel) -> list:
+    tau = next((d.controller(r).get("filter_tau_s") for nm in ("sweep_attref_nominal", "sweep_attref")
+                if (d := sweeps.get(nm)) for r in d.rows
+                if r.get("controller.attitude_reference_derivative") == "filtered"), None)
     L = ["### Attitude-reference derivative: analytic vs the paper's numerical differentiation", "",
          "The paper names the non-smooth attitude reference from numerical differentiation as a possible cause "
          "of the Fig 4 oscillation. `analytic` is this project's default (differentiating the force law), "
-         "`raw` the paper's double differencing, `filtered` the spec's 20 ms filter on the differences.", ""]
+         "`raw` the paper's double differencing, `filtered` the differences through a first-order filter"
+         + (f" of {_f(1000 * tau)} ms (`controller.filter_tau_s` of the run)" if tau else "") + ".", ""]
     any_ = False
     for nm, key, lab in (("sweep_attref_nominal", "attref_nominal", "w = 0"), ("sweep_attref", "attref", "disturbed")):
         d = sweeps.get(nm)
@@ -256,19 +260,66 @@ def _attref_section(sweeps: dict, figs: dict, rel) -> list:
 # ------------------------------------------------------------------------------------------------
 # the document
 # ------------------------------------------------------------------------------------------------
-def _git(*a) -> str:
-    try:
-        return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
+def _shown(p: Path) -> str:
+    """A path as the report shows it: relative to the repository when inside it."""
+    rp = Path(p).resolve()
+    return os.path.relpath(rp, ROOT) if rp.is_relative_to(ROOT) else str(p)
 
 
-def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, figures: Optional[Union[str, Path]] = None,
-                       command: Optional[str] = None) -> Path:
-    """Evaluate every claim from the sweeps under ``runs_root`` and write ``out`` (markdown)."""
+def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
+    """The header paragraphs: what the report was made from, the code of the runs, quick / DIRTY stamps."""
+    meta = _read_json(root / REPRODUCE_FILE) or {}
+    used = [sweeps[ps.name] for ps in PAPER_SWEEPS if ps.name in sweeps]
+    codes = sorted({str(r.get("code")) for d in used for r in d.rows if r.get("code")})
+    src = (f"the committed data in `{_shown(root)}` (per sweep: `manifest.json`, `results.csv` with every run's "
+           "metrics, `traces/` for the figures)" if from_data else f"the sweep outputs under `{_shown(root)}`")
+    L = [f"Generated by `mrs report reproduction {'--from-data' if from_data else '--runs ' + _shown(root)}` from "
+         f"{src}; `make reproduce` runs the sweeps, exports that data and regenerates this file and its figures. "
+         "For each claim of the spec's section 4 (the paper's Section 4.2): the paper's statement, our measured "
+         "numbers, and whether we agree, part by part. Where we do not, the reason is given as far as the "
+         "measurements show it; a statement these runs do not measure is marked *Cited* with the section of "
+         "docs/controller.md and the command that measures it.", ""]
+    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in codes) or "`?`")
+    if meta:
+        runs_line += (f" by `{meta.get('command')}` on the {'in-process' if meta.get('in_process') else 'HIL'} path, "
+                      f"started {meta.get('started')} on {meta.get('cpu_count')} cores; the sweeps took "
+                      f"{_f(meta.get('sweeps_wall_s'), 4)} s wall"
+                      + (f" ({meta['runs_resumed']} run(s) resumed from an earlier invocation)"
+                         if meta.get("runs_resumed") else ""))
+    L += [runs_line + ".", ""]
+    if meta.get("quick"):
+        durs = meta.get("durations_s") or {}
+        L += ["**Quick runs.** These runs are shorter than the paper's (`--quick`): "
+              + ", ".join(f"`{nm}` {_f(v.get('run'), 4)} s instead of {_f(v.get('full'), 4)} s" for nm, v in durs.items())
+              + ". Every verdict below is about these quick runs.", ""]
+    elif any((d.manifest.get("options") or {}).get("duration_s") for d in used):
+        L += ["**Shortened runs.** Some sweeps ran with `--duration` (the `sim [s]` column of \"Runs used\").", ""]
+    if any("+DIRTY-" in c for c in codes):
+        L += ["**DIRTY.** Some runs were made from a work tree with uncommitted changes (`make reproduce "
+              "--allow-dirty`); `+DIRTY-` is followed by the hash of that diff. These numbers cannot be regenerated "
+              "from a commit.", ""]
+    return L
+
+
+def _parts_table(claims: dict) -> str:
+    rows = [[c["figure"], p["part"], p["measured"], _part_verdict(p["ok"])]
+            for c in claims.values() for p in c["part_rows"]]
+    return _md_table(["claim", "part", "measured", "verdict"], rows)
+
+
+def _part_verdict(ok) -> str:
+    return "not measured" if ok is None else ("agree" if ok else "disagree")
+
+
+def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
+                       figures: Optional[Union[str, Path]] = None) -> Path:
+    """Evaluate every claim from the sweeps under ``runs_root`` (run folders or the committed data of
+    :mod:`sweeps.evidence`) and write ``out`` (markdown) and its figures. Deterministic: the same data
+    give the same bytes (no time stamp of its own)."""
     runs_root = Path(runs_root)
     out = Path(out)
     sweeps = find_sweeps(runs_root)
+    from_data = any(d.is_data for d in sweeps.values())
     fig_dir = Path(figures) if figures else runs_root / "reproduction_figures"
     try:
         figs = _figures(sweeps, fig_dir)
@@ -280,30 +331,24 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
         return os.path.relpath(Path(p).resolve(), out.resolve().parent)
 
     claims = evaluate_claims(sweeps)
-    head = _git("rev-parse", "HEAD")[:12]
-    dirty = [ln[3:] for ln in _git("status", "--porcelain").splitlines() if ln.strip()]
     L = ["# Reproduction of the paper's Section 4", "",
-         "<!-- GENERATED FILE: do not edit by hand. Regenerate with the command below; change the rules in "
-         "sweeps/sweepdata.py and sweeps/claims.py. -->", "",
-         f"Generated by `{command or 'mrs report reproduction'}` on "
-         f"{_dt.datetime.now().astimezone().isoformat(timespec='seconds')} from the sweep outputs under "
-         f"`{runs_root}`; code at commit `{head or '?'}`"
-         + (f" with {len(dirty)} uncommitted file(s) in the tree" if dirty else "") + ". "
-         "For each claim of the spec's section 4 (the paper's Section 4.2): the paper's statement, our measured "
-         "number, and whether we agree. Where we do not, the reason is given as far as the measurements show it.",
-         ""]
+         "<!-- GENERATED FILE: do not edit by hand. Regenerate with `mrs report reproduction --from-data`; change "
+         "the rules in sweeps/sweepdata.py and sweeps/claims.py. -->", ""]
+    L += _provenance(sweeps, runs_root, from_data)
     if not sweeps:
-        L += [f"**No sweep outputs were found under `{runs_root}`**: every claim is *not measured*. Run "
-              f"`mrs report reproduction --runs {runs_root} --run` (or the sweeps of the table at the end).", ""]
+        L += [f"**No sweep outputs were found under `{_shown(runs_root)}`**: every claim is *not measured*. Run "
+              "`make reproduce`.", ""]
     L += ["## Summary", "",
           _md_table(["claim", "the paper (spec section 4)", "measured (headline)", "verdict"],
                     [[c["figure"], c["statement"], c.get("headline") or "-", f"**{c['verdict']}**"]
                      for c in claims.values()]), ""]
+    L += ["## Verdicts per part", "",
+          "A claim is *agree* only when every part agrees, *disagree* when none does, *partly* otherwise.", "",
+          _parts_table(claims), ""]
     L += ["## How the verdicts are decided", "",
           "Metrics are computed from each run's `timeseries.csv` over its steady-state window "
           "(`metrics.steady_state_start_s`, default the second half of the run); definitions in `docs/sweeps.md`. "
-          "A claim with several parts is *agree* when every part agrees, *partly* when some do, *disagree* when "
-          "none does, *not measured* when its runs are missing. A run that stopped early counts against "
+          "A claim is *not measured* when its runs are missing; a run that stopped early counts against "
           "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
           _md_table(["rule", "value", "meaning"], [
               ["bounded_growth", RULES["bounded_growth"], "max error norm over the last third of the window / first third"],
@@ -332,30 +377,47 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
             L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
         if fig_for[cid] in figs:
             L += [f"![{c['figure']}]({rel(figs[fig_for[cid]])})", ""]
+            if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
+                L += [f"Errors in the figure: {ref}.", ""]
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
     used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",
-          _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started",
-                     "code (commit+sha1 of the uncommitted diff)"],
-                    [[nm, f"`{d.path}`", d.path_kind, len(d.rows),
+          _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started", "code"],
+                    [[nm, f"`{_shown(d.path)}`", d.path_kind, len(d.rows),
                       ", ".join(f"{v} {k}" for k, v in sorted(_count(d.rows).items())),
                       "/".join(sorted({_f(r.get('sim_s'), 4) for r in d.rows if r.get('sim_s') is not None})) or "-",
                       d.manifest.get("started"), _code_versions(d)]
                      for nm, d in sorted(sweeps.items()) if nm in used]) if used else "(none)", "",
-          *([f"Other sweep outputs under `{runs_root}` (not used here): "
+          _versions_line(sweeps, used),
+          "",
+          *([f"Other sweep outputs under `{_shown(runs_root)}` (not used here): "
              + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
-          "Missing sweeps are produced by `mrs report reproduction --runs ROOT --run` "
-          "(which runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
-          + ").", ""]
+          "`make reproduce` runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
+          + ".", ""]
     if figs:
-        inside = Path(fig_dir).resolve().is_relative_to(runs_root.resolve())
-        L += [f"Figures: `{fig_dir}`, written by this command"
-              + (" next to the runs (not in the repository; `--figures` puts them elsewhere)." if inside else "."), ""]
+        L += [f"Figures: `{_shown(fig_dir)}`, drawn by this command from the down-sampled traces.", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(L) + "\n")
     return out
+
+
+def _error_reference(sweeps: dict) -> Optional[str]:
+    """What the error traces measure against, as the traces say (None without traces)."""
+    for nm in ("sweep_fig4", "sweep_cw", "sweep_cr"):
+        d = sweeps.get(nm)
+        tr = d.series(d.rows[0]) if d and d.rows else None
+        if tr is not None:
+            return tr.get("error_reference")
+    return None
+
+
+def _versions_line(sweeps: dict, used: set) -> str:
+    """The package versions the runs recorded (one line per distinct set)."""
+    sets = sorted({", ".join(f"{k} {v}" for k, v in sorted((sweeps[nm].manifest.get("versions") or {}).items()))
+                   for nm in used} - {""})
+    return ("Package versions of the runs: " + "; ".join(sets) + ".") if sets else "Package versions: not recorded."
 
 
 def _code_versions(d: SweepData) -> str:
@@ -363,7 +425,7 @@ def _code_versions(d: SweepData) -> str:
     vs = sorted({str(r.get("code")) for r in d.rows if r.get("code")})
     if not vs:
         g = d.manifest.get("git", {})
-        return ((g.get("commit") or "?")[:12] + ("+" + g["diff_sha1"] if g.get("diff_sha1") else "")) if g else "?"
+        return code_label(g.get("commit"), g.get("diff_sha1")) if g else "?"
     return ", ".join(f"`{v}`" for v in vs)
 
 

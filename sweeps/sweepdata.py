@@ -6,7 +6,7 @@ from typing import Any, NamedTuple, Optional, Union
 from sweeps.files import MANIFEST_FILE, RESULTS_FILE, RUNS_SUBDIR
 from sweeps.results import read_results
 
-from .evidence import DATA_MANIFEST, TRACES_SUBDIR, decimate, read_run_trace, read_trace
+from .evidence import DATA_MANIFEST, TRACES_SUBDIR, read_run_trace, read_trace
 from .format import _f, _num, _read_json
 from .report import _is_num
 
@@ -90,6 +90,7 @@ class SweepData:
         self.manifest = _read_json(self.path / (DATA_MANIFEST if self.is_data else MANIFEST_FILE)) or {}
         self.rows = read_results(self.path / RESULTS_FILE) if (self.path / RESULTS_FILE).is_file() else []
         self.name = self.manifest.get("sweep")
+        self._series: dict = {}
 
     def select(self, **match) -> Optional[dict]:
         for r in self.rows:
@@ -105,10 +106,17 @@ class SweepData:
         """The down-sampled trace of a run (:func:`sweeps.evidence.read_trace`), or None."""
         if row is None:
             return None
+        if row["run"] not in self._series:
+            self._series[row["run"]] = self._read_series(row)
+        return self._series[row["run"]]
+
+    def _read_series(self, row: dict) -> Optional[dict]:
         if self.is_data:
             return read_trace(self.path / TRACES_SUBDIR / f"{row['run']}.csv.gz")
-        tr = read_run_trace(self.path / RUNS_SUBDIR / str(row["run"]))
-        return decimate(tr) if tr is not None else None
+        run = next((m for m in self.manifest.get("runs", []) if m["name"] == row.get("run")), None)
+        if run is None or not self.manifest.get("base"):
+            return None
+        return read_run_trace(self.path / RUNS_SUBDIR / str(row["run"]), self.manifest["base"], run["overrides"])
 
     def scenario(self, row: Optional[dict]) -> Optional[dict]:
         """The resolved scenario of a run (a dict, as recorded in the data or loaded from base + overrides)."""
@@ -193,15 +201,18 @@ def _hl(r: Optional[dict], text: str) -> str:
 
 
 def _verdict(parts: list) -> str:
-    """Combine sub-verdicts (True agree, False disagree, None undetermined)."""
+    """Combine the parts' verdicts (True agree, False disagree, None not measured), strictly: *agree* only when
+    every part agrees, *disagree* when none does, *partly* otherwise; unmeasured parts are counted."""
     det = [p for p in parts if p is not None]
     if not det:
         return "not measured"
-    if all(det):
-        return "agree" if len(det) == len(parts) else "partly (some parts not measured)"
+    miss = len(parts) - len(det)
+    tail = f" ({miss} of {len(parts)} parts not measured)" if miss else ""
+    if all(det) and not miss:
+        return "agree"
     if not any(det):
-        return "disagree"
-    return "partly"
+        return "disagree" + tail
+    return "partly" + tail
 
 
 def _sw_note(r: Optional[dict]) -> str:

@@ -115,11 +115,13 @@ def test_claim_verdicts_follow_the_numbers(synthetic):
     assert set(claims) == {"fig4", "fig5", "fig6", "fig7", "fig8"}
     assert claims["fig4"]["verdict"] == "agree"
     assert claims["fig5"]["verdict"] == "agree"  # 2.4 N m is a transient outside the window
-    assert any("transient" in r for r in claims["fig5"]["reasons"])
+    assert any("lies before the steady-state window" in r for r in claims["fig5"]["reasons"])
     # c_w = 0 peaks above 0.5 rad (agree), 0.1 -> 0.2 is only 0.91x (disagree), C_R: position and quaternion
     # oscillation decrease (agree, agree)
     assert claims["fig6"]["parts"] == [True, False, True, True] and claims["fig6"]["verdict"] == "partly"
-    assert any("s_W = 0.127" in r and "spec 3.0 rule 1" in r for r in claims["fig6"]["reasons"])
+    assert any("s_W = 0.127" in r and "c_w = 0.0255" in r for r in claims["fig6"]["reasons"])
+    assert any(r.startswith("Cited") and "Sampling-rate rule" in r for r in claims["fig6"]["reasons"])
+    assert [p["ok"] for p in claims["fig6"]["part_rows"]] == claims["fig6"]["parts"]
     assert claims["fig7"]["verdict"] == "agree"
     assert claims["fig8"]["verdict"] == "disagree"
     assert any("plant diverged at t = 12.000 s" in r for r in claims["fig8"]["reasons"])
@@ -128,9 +130,9 @@ def test_claim_verdicts_follow_the_numbers(synthetic):
 
 def test_reproduction_document(synthetic, tmp_path):
     out = tmp_path / "docs" / "REPRODUCTION.md"
-    write_reproduction(synthetic, out, command="mrs report reproduction --runs X")
+    write_reproduction(synthetic, out)
     text = out.read_text()
-    assert "GENERATED FILE" in text and "mrs report reproduction --runs X" in text
+    assert "GENERATED FILE" in text and f"mrs report reproduction --runs {synthetic}" in text
     for fig in ("Fig 4", "Fig 5", "Fig 6", "Fig 7", "Fig 8"):
         assert f"## {fig}: " in text
         assert f"| {fig} |" in text  # in the summary table
