@@ -333,7 +333,8 @@ def _claim_fig7(sw: dict) -> dict:
                     + (f", on its projection bound {_f(100 * _num(r.get(f'{n}_bound_frac_ss')))} % of the window"
                        if _num(r.get(f"{n}_bound_frac_ss")) > 0.01 else "") + ")" for n in far)
                     )
-                c_ad = cite("adaptation", "how the update and its projection move the estimate under the disturbance")
+                c_ad = cite("adaptation", "how the update, its projection and its leakage move the estimate under "
+                                          "the disturbance (the leakage keeps it bounded at the price of a bias)")
                 if c_ad not in reasons:
                     reasons.append(c_ad)
             if converged:

@@ -1,16 +1,14 @@
-"""Reports from sweep outputs: ``DIR/report.md`` of one sweep, and ``docs/REPRODUCTION.md``.
+"""docs/REPRODUCTION.md and its figures from the sweeps of :data:`PAPER_SWEEPS`.
 
-    mrs report sweep DIR                    # rewrite DIR/results.csv and DIR/report.md (+ PNGs)
-    mrs report reproduction --runs ROOT     # docs/REPRODUCTION.md from the sweeps under ROOT
-           [--out docs/REPRODUCTION.md] [--figures DIR] [--run [--in-process] [--quick] [--workers N]]
+    mrs report reproduction --from-data [docs/reproduction/data]   # from the committed data (sweeps.evidence)
+    mrs report reproduction --runs ROOT                            # from sweep output folders
+    make reproduce                                                 # run them, export the data, then --from-data
 
-``reproduction`` finds the sweep output folders under ROOT by the sweep name in their
-``sweep.json`` (sweep_fig4, sweep_cw, sweep_cr, fully_actuated, montecarlo, sweep_attref,
-sweep_attref_nominal), evaluates every claim of spec section 4 against the measured numbers with
-the rules in :data:`RULES` and writes, per claim, the paper's statement, our number, agree /
-partly / disagree / not measured, and the reason. The file is generated, never written by hand:
-it records the command, the commit and the runs it was made from. ``--run`` first runs (or
-resumes) every sweep it needs into ROOT (:data:`PAPER_SWEEPS`).
+Every claim of spec section 4 is evaluated part by part against the measured numbers with the rules in
+:data:`RULES` (sweeps/claims.py); the file states, per claim, the paper's statement, our numbers, a
+verdict per part and for the claim, and the reasons, each formatted from the data or cited (a section
+of docs/controller.md and the command that measures it). The output depends on the data only (no time
+stamp), so the committed file can be checked against its generator.
 """
 from __future__ import annotations
 import math
@@ -80,8 +78,9 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
         fig.savefig(out["fig5"], dpi=80)
         plt.close(fig)
     cw, cr = sweeps.get("sweep_cw"), sweeps.get("sweep_cr")
-    if cw or cr:
+    if any(_series_of(d, r) is not None for d in (cw, cr) if d for r in d.rows):
         fig, ax = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+        start = math.nan
         for row, (d, key, vals, lab) in enumerate(((cw, "controller.c_w", (0, 0.1, 0.2), "c_w"),
                                                    (cr, "controller.C_R_scale", (0.5, 1, 2), "C_R x"))):
             for v in vals:
@@ -91,6 +90,10 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                     continue
                 for j, k in enumerate(("pos", "joint", "att")):
                     ax[row, j].plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.7, label=f"{lab} {v}")
+                start = _num(r.get("steady_state_start_s"))
+            if d and math.isfinite(start):  # the metrics' window: the initial error lies before it
+                for j in range(3):
+                    ax[row, j].axvline(start, color="k", ls=":", lw=0.8)
             for j, t in enumerate(("|position error| [m]", "|joint error| [rad]", "|quaternion error| [rad]")):
                 ax[row, j].set_title(t, fontsize=9)
                 ax[row, j].grid(True, alpha=0.3)
@@ -98,7 +101,8 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                     ax[row, j].legend(fontsize=7)
         for j in range(3):
             ax[1, j].set_xlabel("t [s]")
-        fig.suptitle("Fig 6: error norms, upper row c_w, lower row C_R (disturbed)")
+        fig.suptitle("Fig 6: error norms, upper row c_w, lower row C_R (disturbed; dotted: start of the "
+                     "steady-state window)")
         fig.tight_layout()
         out["fig6"] = fig_dir / "fig6_error_norms.png"
         fig.savefig(out["fig6"], dpi=80)
@@ -144,7 +148,7 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                 out[key] = p.rename(fig_dir / f"{nm}_by_law.png")
     for nm, key in (("sweep_attref", "attref"), ("sweep_attref_nominal", "attref_nominal")):
         d = sweeps.get(nm)
-        if not d:
+        if not d or all(_series_of(d, r) is None for r in d.rows):
             continue
         fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
         for r in d.rows:
@@ -223,8 +227,7 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
         if key in figs:
             L += [f"![Monte Carlo {lab}]({rel(figs[key])})", ""]
     if not found:
-        L += ["Not run (`mrs sweep --write-montecarlo runs/paper/montecarlo.yaml` then `mrs sweep "
-              "runs/paper/montecarlo.yaml --out runs/paper/montecarlo`, or `mrs report reproduction --run`).", ""]
+        L += ["Not run (`make reproduce`).", ""]
     return L
 
 
@@ -253,7 +256,7 @@ def _attref_section(sweeps: dict, figs: dict, rel) -> list:
         if key in figs:
             L += [f"![{key}]({rel(figs[key])})", ""]
     if not any_:
-        L += ["Not run (`mrs sweep scenarios/sweep_attref.yaml --out runs/paper/attref`).", ""]
+        L += ["Not run (`make reproduce`).", ""]
     return L
 
 
@@ -352,7 +355,8 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
           "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
           _md_table(["rule", "value", "meaning"], [
               ["bounded_growth", RULES["bounded_growth"], "max error norm over the last third of the window / first third"],
-              ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period (4 pi s)"],
+              ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period "
+               "of the reference and the disturbance (column T of the Fig 4 table)"],
               ["disturbed_larger", RULES["disturbed_larger"], "disturbed / nominal position oscillation: \"significantly larger\""],
               ["torque_max_Nm", RULES["torque_max_Nm"], "max |tau| in the steady-state window"],
               ["cw0_joint_peak_rad", RULES["cw0_joint_peak_rad"], "joint-error norm peak with c_w = 0 (steady state)"],
@@ -397,7 +401,8 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
           "`make reproduce` runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
           + ".", ""]
     if figs:
-        L += [f"Figures: `{_shown(fig_dir)}`, drawn by this command from the down-sampled traces.", ""]
+        L += [f"Figures: `{rel(fig_dir)}/` (relative to this file), drawn by this command from the down-sampled "
+              "traces.", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(L) + "\n")
     return out

@@ -144,9 +144,8 @@ def _leakage_note(d: Optional[SweepData], r: Optional[dict]) -> Optional[str]:
     sigma = ctl.get("leakage_sigma") or 0
     if sigma > 0:
         th0 = list(ctl.get("theta_hat0") or [])
-        return (f"the update has sigma-modification (controller.leakage_sigma = {sigma:g} 1/s toward theta_hat0 = "
-                f"{th0}; a controller choice, docs/controller.md): it keeps the estimate bounded under the "
-                "disturbance at the price of a bias toward theta_hat0, so exact convergence is not expected")
+        return (f"these runs' update has sigma-modification (controller.leakage_sigma = {sigma:g} 1/s toward "
+                f"theta_hat0 = {th0}), a leak of the estimate toward theta_hat0")
     return None
 
 
