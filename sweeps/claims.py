@@ -13,13 +13,13 @@ from .sweepdata import CLAIMS, PAPER_QUOTES, RULES, _complete, _failure_reason, 
 CITES = {
     "joint_rate": ("Rate of the inner loop's z and joint rows (a rule this project adds: `joint_rate_kappa`, default 6)",
                    "python benchmarks/disturbance_phase.py"),
-    "sampling": ("Sampling-rate rule for `W` (spec 3.0 rule 1)",
+    "sampling": ("Sampling-rate rule for `W` (model §3.0 rule 1)",
                  "mrs run scenarios/paper_disturbed.yaml --in-process --out runs/sw (s_W and hg_max in summary.json)"),
     "cw_ensemble": ("The c_w study over 13 time shifts of the disturbance (`benchmarks/cw_ensemble.py`; before the "
                     "joint-rate rule)", "python benchmarks/cw_ensemble.py --c-w 0 0.1 0.2 --shifts 13"),
     "adaptation": ("Adaptation under the disturbance: drift, and the fix adopted",
                    "python benchmarks/disturbance_phase.py --set leakage_sigma=0"),
-    "fully_actuated": ("Measured (in-process closed loop, true plant of spec 2, 200 Hz, x(0) = 0, r_x(0) = 2 m)",
+    "fully_actuated": ("Measured (in-process closed loop, true plant of model §2, 200 Hz, x(0) = 0, r_x(0) = 2 m)",
                        "python benchmarks/fully_actuated_estimate.py --duration 600 --rate 2000"),
 }
 

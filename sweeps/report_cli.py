@@ -18,7 +18,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="report_command", metavar="WHAT")
     s = sub.add_parser("sweep", help="rewrite DIR/results.csv and DIR/report.md of a sweep output folder")
     s.add_argument("dir", type=Path, help="a folder written by mrs sweep")
-    r = sub.add_parser("reproduction", help="docs/REPRODUCTION.md: every claim of spec section 4 against our runs")
+    r = sub.add_parser("reproduction", help="docs/REPRODUCTION.md: every claim of model §4 against our runs")
     r.add_argument("--from-data", type=Path, nargs="?", const=DATA_DIR, default=None, metavar="DIR",
                    help="rebuild the report and its figures from the committed data alone (default "
                         "docs/reproduction/data)")

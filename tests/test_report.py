@@ -136,7 +136,7 @@ def test_reproduction_document(synthetic, tmp_path):
     for fig in ("Fig 4", "Fig 5", "Fig 6", "Fig 7", "Fig 8"):
         assert f"## {fig}: " in text
         assert f"| {fig} |" in text  # in the summary table
-    assert "**The paper (spec section 4):** rotor inputs never exceed 40 N" in text
+    assert "**The paper (model §4):** rotor inputs never exceed 40 N" in text
     assert "## Fig 6: partly" in text and "## Fig 8: disagree" in text
     assert str(RULES["cw_double_reduction"]) in text
     assert "### Monte Carlo over the payload" in text
