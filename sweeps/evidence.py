@@ -65,7 +65,7 @@ def read_run_trace(run_dir: Path, base: str, overrides: dict, n: int = TRACE_POI
     Position and joint errors are recomputed from the state against the paper's reference r
     (:func:`cosim.runner.reference_errors`, as the metrics and summary.json do), not taken from the
     e_* columns (the blended reference the controller tracks); the attitude error is the controller's."""
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from cosim.runner import reference_errors
     from interfaces import contract
     from scenarios.schema import load_scenario
