@@ -70,8 +70,8 @@ def _reproduction(args) -> int:
         src = DATA_DIR
     elif args.from_data is not None or args.runs is not None:
         src = args.from_data if args.from_data is not None else args.runs
-        if not Path(src).is_dir():
-            print(f"mrs report: error: {src}: no such folder", file=sys.stderr)
+        if not Path(src).is_dir() or not find_sweeps(src):
+            print(f"mrs report: error: {src}: no sweep outputs or data there; nothing written", file=sys.stderr)
             return 2
         write_reproduction(src, args.out, figures=figures)
     else:

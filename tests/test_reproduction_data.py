@@ -99,11 +99,14 @@ def test_make_reproduce_refuses_a_dirty_tree(monkeypatch, capsys):
     assert "uncommitted change(s) (x.py)" in capsys.readouterr().err and "--allow-dirty" in rp.DirtyTree.__doc__
 
 
-def test_report_without_a_source_prints_usage(capsys):
+def test_report_without_a_source_prints_usage(capsys, tmp_path):
     from mrs.cli import main
 
     assert main(["report", "reproduction"]) == 2
     assert "usage" in capsys.readouterr().err
+    out = tmp_path / "R.md"  # a folder without sweeps never writes an all-"not measured" report
+    assert main(["report", "reproduction", "--runs", str(tmp_path), "--out", str(out)]) == 2
+    assert "nothing written" in capsys.readouterr().err and not out.exists()
 
 
 def test_committed_report_is_generated_from_committed_data(tmp_path):
