@@ -34,7 +34,8 @@ def check_tree(allow_dirty: bool) -> dict:
     if g["dirty_files"] and not allow_dirty:
         files = ", ".join(g["dirty_files"][:5]) + (" ..." if len(g["dirty_files"]) > 5 else "")
         raise DirtyTree(f"the work tree has {len(g['dirty_files'])} uncommitted change(s) ({files}): commit them, "
-                        "or pass --allow-dirty to stamp the runs and the report DIRTY with the diff's hash")
+                        "or pass --allow-dirty (make reproduce REPRODUCE=--allow-dirty) to stamp the runs and the report "
+                        "DIRTY with the diff's hash")
     return g
 
 
