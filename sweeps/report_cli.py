@@ -35,7 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="with --run: run from a tree with uncommitted changes; the runs and the report say DIRTY")
     r.add_argument("--in-process", action="store_true", help="with --run: the in-process path instead of HIL")
     r.add_argument("--quick", action="store_true",
-                   help="with --run: short runs (20 s under-actuated, 60 s fully actuated, 10 s Monte Carlo); "
+                   help="with --run: short runs (40 s under-actuated, 60 s fully actuated, 10 s Monte Carlo); "
                         "the report says so")
     r.add_argument("--workers", type=int, default=None, help="with --run: LocalCluster workers")
     r.add_argument("--seeds", type=int, default=20, help="with --run: Monte Carlo payloads (default 20)")

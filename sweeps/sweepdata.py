@@ -33,8 +33,10 @@ PAPER_SWEEPS = (
     PaperSweep("sweep_attref", "attref", "scenarios/sweep_attref.yaml"),
     PaperSweep("sweep_attref_nominal", "attref_nominal", "scenarios/sweep_attref_nominal.yaml"),
 )
-#: --quick durations (s): the under-actuated sweeps, the fully actuated run, the Monte Carlo runs
-QUICK_DURATIONS = {"default": 20.0, "fully_actuated": 60.0, "montecarlo": 10.0}
+#: --quick durations (s): the under-actuated sweeps, the fully actuated run, the Monte Carlo runs. The
+#: under-actuated runs keep a steady-state window (the second half) of at least 1.2 common periods of the
+#: reference and the disturbance (T = 4 pi s: 40 s -> a 20 s window >= 15.1 s), so Fig 4's periodicity is measured.
+QUICK_DURATIONS = {"default": 40.0, "fully_actuated": 60.0, "montecarlo": 10.0}
 
 #: Thresholds of the verdicts (stated in the report).
 RULES = {
