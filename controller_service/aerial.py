@@ -27,8 +27,8 @@ from interfaces.contract import N_Q
 from . import _native
 from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
                   constrained_inverse)
-from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
-                        body_rate_and_accel, limit_tilt, yaw_of)
+from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blended_references,
+                        limit_tilt)
 
 # index sets of q / q_dot (interfaces.contract order)
 I_RHO1 = np.arange(0, 3)
@@ -86,6 +86,7 @@ class ControllerParams:
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
     reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
+    law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property
     def h(self) -> float:
@@ -505,21 +506,8 @@ class AerialManipulatorLaw:
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
         """(rp, rj, ryaw, ref_origin): the paper's references, blended from the state latched at the
-        first sample when reference_blend_s > 0 (reference.blend_weights)."""
-        rp = self.ref.position(t, pos_order)
-        rj = self.ref.joints(t, 2)
-        ryaw = self.ref.yaw(t, 2)
-        T = self.p.reference_blend_s
-        if not T or T <= 0:
-            return rp, rj, ryaw, st.ref_origin
-        ro = st.ref_origin
-        if ro is None:
-            ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[30:34], ryaw[0])]])
-        sig = blend_weights(t - ro[0], T)
-        rp = blend(rp, ro[1:4], sig)
-        rj = blend(rj, ro[4:7], sig)
-        ryaw = blend(ryaw[:, None], ro[7:8], sig)[:, 0]
-        return rp, rj, ryaw, ro
+        first sample when reference_blend_s > 0 (reference.blended_references)."""
+        return blended_references(self.ref, self.p.reference_blend_s, t, x, st.ref_origin, pos_order)
 
     def _measured_update(self, qd, st):
         """theta_dot of Eq 61 one period late, with the measured acceleration over that period.

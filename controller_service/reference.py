@@ -163,3 +163,27 @@ def analytic_attitude_reference(f: np.ndarray, fd: np.ndarray, fdd: np.ndarray, 
     x0 = at(0.0)
     w, wd = body_rate_and_accel(at(-d), x0, at(d), d)
     return x0, w, wd
+
+
+def blended_references(ref: PaperReference, blend_s: float, t: float, x: np.ndarray, ref_origin, pos_order: int = 4):
+    """(rp, rj, ryaw, ref_origin): the paper's position (pos_order+1 x 3), joint (3 x 3) and yaw (3)
+    references at t, blended from the state latched at the first sample when blend_s > 0.
+
+    ``ref_origin`` is None at the first sample; then [t0, rho1 (3), delta (3), yaw] is latched from
+    ``x`` (38, interfaces.contract order) and returned, to be kept in the law's state."""
+    from interfaces.contract import STATE_INDEX, state_slice
+
+    rp = ref.position(t, pos_order)
+    rj = ref.joints(t, 2)
+    ryaw = ref.yaw(t, 2)
+    if not blend_s or blend_s <= 0:
+        return rp, rj, ryaw, ref_origin
+    ro = ref_origin
+    if ro is None:
+        delta = [x[STATE_INDEX[f"delta_{i}"]] for i in (1, 2, 3)]
+        ro = np.concatenate([[t], x[state_slice("rho1")], delta, [yaw_of(x[state_slice("xi1")], ryaw[0])]])
+    sig = blend_weights(t - ro[0], blend_s)
+    rp = blend(rp, ro[1:4], sig)
+    rj = blend(rj, ro[4:7], sig)
+    ryaw = blend(ryaw[:, None], ro[7:8], sig)[:, 0]
+    return rp, rj, ryaw, ro

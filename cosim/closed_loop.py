@@ -15,7 +15,8 @@ import numpy as np
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
-from controller_service.aerial import AerialManipulatorLaw, ControllerParams
+from controller_service.aerial import ControllerParams
+from controller_service.laws import make_law
 
 
 def plant_inputs(variant: str, u: np.ndarray, w: np.ndarray):
@@ -58,7 +59,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
                     disturbance: Optional[Callable[[float], np.ndarray]] = None, plant_step: float = 0.5e-3,
                     x0: Optional[np.ndarray] = None, progress: Optional[Callable[[float], None]] = None) -> Trace:
     plant = plant or PlantParams()
-    law = AerialManipulatorLaw(ctrl, plant)
+    law = make_law(ctrl, plant)
     asm = am.true_assembly(plant)
     loads = asm.loads()
     h = ctrl.h
@@ -95,7 +96,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
     m = k + 1 if failed is None else k
     sl = slice(0, m)
     return Trace(T[sl], X[sl], U[sl], TH[sl], PE[sl], JE[sl], AE[sl], HG[sl], FL[sl], RES[sl], EPS[sl],
-                 time.perf_counter() - t0, law.s_W, failed)
+                 time.perf_counter() - t0, getattr(law, "s_W", float("nan")), failed)
 
 
 def steady_state_metrics(tr: Trace, start_s: float) -> dict:
