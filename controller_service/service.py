@@ -44,7 +44,9 @@ from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 
 from . import aerial
-from .aerial import AerialManipulatorLaw, ControllerParams
+from .aerial import ControllerParams
+from .laws import RD2_FAMILY, LawError, load_law_class, make_law
+from .laws.mavlink_params import law_param_table
 
 #: Our ids: the controller is an onboard computer of the vehicle (system 1).
 CONTROLLER_SYSTEM_ID = 1
@@ -89,6 +91,10 @@ def params_from_scenario(controller_config) -> ControllerParams:
     for (section, key), name in _RENAMED.items():
         nested.setdefault(section, d.pop(section, {}) or {})
         d[name] = nested[section][key]
+    d["law_options"] = tuple(sorted((d.pop("law_params", None) or {}).items()))
+    if ".py:" in d.get("law", ""):       # a law file: absolute, so the spawned service finds it too
+        path, _, cls = d["law"].rpartition(":")
+        d["law"] = f"{Path(path).resolve()}:{cls}"
     return ControllerParams.from_dict(d)
 
 
@@ -391,6 +397,7 @@ class ControllerService:
         self._wrench_field = "wrench" in self._mod.MAVLink_actuator_command_message.fieldnames
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
+        self._set_param_table(params)
         self.state = self.law.initial_state()
         self.armed = bool(opts.armed)
         self._assembler = codec.StateAssembler()
@@ -412,16 +419,30 @@ class ControllerService:
             self.link.add_hook(self._tlog.link_hook(0))
 
     # ------------------------------------------------------------------ law
-    def _make_law(self, params: ControllerParams) -> AerialManipulatorLaw:
+    def _make_law(self, params: ControllerParams):
         if params.variant == "fully_actuated" and not self._wrench_field:
             raise ServiceError(
                 "variant fully_actuated: its command has 9 entries [u_vf, u_vtau, u_tau] and the dialect's "
                 "ACTUATOR_COMMAND carries 7 (u); the virtual wrench needs an ACTUATOR_COMMAND.wrench[6] "
                 "extension (see docs/hil.md); use `mrs run --in-process` for this variant")
+        if params.law not in RD2_FAMILY and params.variant != "underactuated":
+            raise ServiceError(f"law {params.law!r} flies the underactuated variant only")
         try:
-            return AerialManipulatorLaw(params, self.plant)
+            return make_law(params, self.plant)
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise ServiceError(f"controller parameters rejected: {exc}") from None
+
+    def _set_param_table(self, params: ControllerParams) -> None:
+        """The PARAM protocol's table: the RD2 table for the RD2 family, else RATE_HZ and the law's
+        declared ParamSpecs (laws.mavlink_params adapter; docs/laws.md)."""
+        if params.law in RD2_FAMILY:
+            self.param_table = PARAMS
+        else:
+            try:
+                self.param_table = (PARAM_BY_ID["RATE_HZ"],) + law_param_table(load_law_class(params.law))
+            except (LawError, ValueError) as exc:
+                raise ServiceError(f"controller parameters rejected: {exc}") from None
+        self.param_by_id = {spec.id: spec for spec in self.param_table}
 
     def set_params(self, params: ControllerParams) -> None:
         """Rebuild the law with ``params`` (raises ServiceError, leaving the old law in place).
@@ -429,6 +450,8 @@ class ControllerService:
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
         variant_changed = params.variant != self.params.variant
+        if params.law != self.params.law:
+            self._set_param_table(params)
         self.law, self.params = law, params
         if variant_changed:
             self.reset()
@@ -528,7 +551,7 @@ class ControllerService:
                 self._on_state(st, addr)
         elif t == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
-                for i in range(len(PARAMS)):
+                for i in range(len(self.param_table)):
                     self._send_param(i, addr)
         elif t == "PARAM_REQUEST_READ":
             if self._for_us(msg):
@@ -629,10 +652,10 @@ class ControllerService:
 
     def _telemetry(self, st: codec.PlantState, tel, status: int) -> Any:
         if tel is None:
-            th = self.state.theta_hat
+            th = getattr(self.state, "theta_hat", [math.nan] * 4)
             nan3 = [math.nan] * 3
             return codec.encode_telemetry_values(st.time_s, st.step, nan3, nan3, nan3, np.asarray(th, float),
-                                                 self.law.s_W, math.nan, status)
+                                                 getattr(self.law, "s_W", math.nan), math.nan, status)
         return codec.encode_telemetry_values(st.time_s, st.step, tel.position_error, tel.joint_error,
                                              tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg, status)
 
@@ -664,7 +687,8 @@ class ControllerService:
         """Hold the last command; before any, hover (nominal mass + theta_hat[0]) with zero torques."""
         if self._last_u is not None and len(self._last_u) == self._n_u():
             return self._last_u.copy()
-        m = self.law.m_nominal + float(self.state.theta_hat[0])
+        th = getattr(self.state, "theta_hat", None)
+        m = getattr(self.law, "m_nominal", aerial_nominal_mass(self.plant)) + (float(th[0]) if th is not None else 0.0)
         weight = m * self.plant.gravity
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
@@ -715,11 +739,11 @@ class ControllerService:
 
     # ------------------------------------------------------------------ parameters
     def _send_param(self, index: int, addr) -> None:
-        spec = PARAMS[index]
+        spec = self.param_table[index]
         mod = self._mod
         ptype = mod.MAV_PARAM_TYPE_REAL32 if spec.kind == "real" else mod.MAV_PARAM_TYPE_INT32
         msg = mod.MAVLink_param_value_message(spec.id.encode(), float(np.float32(spec.get(self.params))), ptype,
-                                              len(PARAMS), index)
+                                              len(self.param_table), index)
         self.counters.params_sent += 1
         self.link.send_to([msg], addr)
 
@@ -731,21 +755,21 @@ class ControllerService:
 
     def _on_param_read(self, msg, addr) -> None:
         if msg.param_index >= 0:
-            if msg.param_index < len(PARAMS):
+            if msg.param_index < len(self.param_table):
                 self._send_param(msg.param_index, addr)
             return
         pid = self._param_id(msg.param_id)
-        if pid in PARAM_BY_ID:
-            self._send_param(PARAMS.index(PARAM_BY_ID[pid]), addr)
+        if pid in self.param_by_id:
+            self._send_param(self.param_table.index(self.param_by_id[pid]), addr)
 
     def _on_param_set(self, msg, addr) -> None:
         pid = self._param_id(msg.param_id)
-        spec = PARAM_BY_ID.get(pid)
+        spec = self.param_by_id.get(pid)
         if spec is None:
             self.counters.params_rejected += 1
             self.statustext(f"PARAM_SET {pid}: no such parameter", severity=4, to=addr)
             return
-        index = PARAMS.index(spec)
+        index = self.param_table.index(spec)
         value = float(msg.param_value) if spec.kind != "real" else float32_decimal(msg.param_value)
         problem = None
         try:
@@ -796,6 +820,11 @@ class ControllerService:
         self.link.send_to([ack], addr)
         if after is not None:
             after()
+
+
+def aerial_nominal_mass(p: PlantParams) -> float:
+    """UAV and arm without the unknown mass and payload (kg): the failsafe hover of a law without m_nominal."""
+    return p.m_uav + p.m_mount + p.m_link1 + p.m_link2 + p.m_link3
 
 
 def parse_listen(text: str) -> tuple[str, int]:

@@ -247,9 +247,14 @@ class ControllerConfig(_Strict):
     variant: Literal["underactuated", "fully_actuated"] = Field("underactuated", description=(
         "underactuated: multi-loop, u = [u_f (4), u_tau (3)] (paper Sec. 4.1). fully_actuated: "
         "u = [u_vf, u_vtau, u_tau] (paper Fig 8, spec 3.2)."))
-    law: Literal["rd2", "adaptive_pid", "pd"] = Field("rd2", description=(
+    law: str = Field("rd2", description=(
         "rd2: Eq 60-61. adaptive_pid: rd2 with c_w = 0 (paper Fig 6). pd: PD baseline without "
-        "adaptation or robust term [choice]."))
+        "adaptation or robust term [choice]. geometric: SE(3) geometric tracking + computed-torque "
+        "PD (docs/laws.md). Any law of the entry point group mrs_cosim.laws, or "
+        "'package.module:Class' / 'file.py:Class' for a law of your own (docs/laws.md)."))
+    law_params: dict[str, Union[float, int, bool, str]] = Field({}, validate_default=True, description=(
+        "Options of the law as declared by its PARAMS (docs/laws.md), e.g. {omega_h: 0.2} for "
+        "geometric; must be empty for rd2, adaptive_pid and pd (their options are the fields here)."))
     rate_hz: PositiveFloat = Field(200.0, description="Control and parameter-update rate (Hz) [paper: 200].")
     c_w: NonNegFloat = Field(0.1, validate_default=True, description=(
         "Robustness weight c_w (Eq 50) [paper: 0.1]. Must be 0 with law adaptive_pid."))
@@ -331,6 +336,31 @@ class ControllerConfig(_Strict):
             raise _check("address must look like 'udp:HOST:PORT' (udp, udpin, udpout or tcp), got {v!r}", v=v)
         if not 1 <= int(m.group(3)) <= 65535:
             raise _check("port must be in 1..65535, got {p}", p=int(m.group(3)))
+        return v
+
+    @field_validator("law")
+    @classmethod
+    def _law_is_loadable(cls, v: str) -> str:
+        from controller_service.laws import LawError, load_law_class
+
+        try:
+            load_law_class(v)
+        except LawError as exc:
+            raise _check("{msg}", msg=str(exc).replace("controller.law = ", "", 1)) from None
+        return v
+
+    @field_validator("law_params")
+    @classmethod
+    def _law_params_declared(cls, v: dict, info: ValidationInfo) -> dict:
+        from controller_service.laws import LawError, load_law_class, resolve_options
+
+        law = info.data.get("law")
+        if law is None:
+            return v
+        try:
+            resolve_options(load_law_class(law), v)
+        except (LawError, ValueError) as exc:
+            raise _check("{msg}", msg=str(exc)) from None
         return v
 
     @field_validator("c_w")

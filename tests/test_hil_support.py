@@ -192,7 +192,7 @@ def test_scenario_controller_section_maps_onto_controller_params():
     assert p.a_A == (1.0, 0.25, 0.5) and p.omega_c == (0.5, 1.0, 1.5) and p.C_R_scale == 2.0
     assert p.theta_bounds == ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
     # every schema key of the controller section is used (or deliberately not a law option)
-    used = set(ControllerParams.__dataclass_fields__) | {"address", "signing_key", "reference"}
+    used = set(ControllerParams.__dataclass_fields__) | {"address", "signing_key", "reference", "law_params"}
     assert set(scn.controller.model_dump()) <= used
 
 

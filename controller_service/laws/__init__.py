@@ -92,10 +92,11 @@ def law_options(ctrl) -> dict:
 
 
 def make_law(ctrl, plant) -> Any:
-    """The law of ``ctrl.law`` built with ``ctrl.law_options`` (LawError / ValueError say why not)."""
+    """The law of ``ctrl.law`` built with its DEFAULTS updated by ``ctrl.law_options``, each checked
+    against the law's ParamSpec (LawError / ValueError say why not)."""
     cls = load_law_class(ctrl.law)
     try:
-        return cls(law_options(ctrl), law_setup(ctrl, plant))
+        return cls(resolve_options(cls, law_options(ctrl)), law_setup(ctrl, plant))
     except LawError:
         raise
     except ValueError as exc:

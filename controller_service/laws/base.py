@@ -104,7 +104,7 @@ def check_option(spec: ParamSpec, value: Any) -> Any:
     lo = -math.inf if spec.lo is None else spec.lo
     hi = math.inf if spec.hi is None else spec.hi
     if not lo <= v <= hi:
-        unit = f" {spec.unit}" if spec.unit else ""
+        unit = f" {spec.unit}" if spec.unit and spec.unit != "1" else ""
         raise ValueError(f"{name} = {value!r}: outside [{spec.lo}, {spec.hi}]{unit}")
     return v
 
