@@ -5,6 +5,7 @@
     mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (cosim.runner)
     mrs inspect LOG.tlog              MAVLink log inspection (inspection.inspect)
     mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.sweep)
+    mrs bench stress | report         the controller benchmark (sweeps.bench)
     mrs demo --out DIR                the paper's disturbed scenario end to end
 
 Library code raises; this module turns an error into one line on stderr and an exit code
@@ -24,6 +25,7 @@ _COMMANDS = {
     "inspect": "inspection.inspect",
     "sweep": "sweeps.sweep",
     "report": "sweeps.report",
+    "bench": "sweeps.bench",
     "demo": "cosim.demo",
 }
 
