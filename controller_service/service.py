@@ -425,8 +425,6 @@ class ControllerService:
                 "variant fully_actuated: its command has 9 entries [u_vf, u_vtau, u_tau] and the dialect's "
                 "ACTUATOR_COMMAND carries 7 (u); the virtual wrench needs an ACTUATOR_COMMAND.wrench[6] "
                 "extension (see docs/hil.md); use `mrs run --in-process` for this variant")
-        if params.law not in RD2_FAMILY and params.variant != "underactuated":
-            raise ServiceError(f"law {params.law!r} flies the underactuated variant only")
         try:
             return make_law(params, self.plant)
         except (ValueError, np.linalg.LinAlgError) as exc:

@@ -39,6 +39,7 @@ LAWS: dict[str, dict] = {
     "adaptive_pid": {"controller.law": "adaptive_pid", "controller.c_w": 0},
     "pd": {"controller.law": "pd", "controller.c_w": 0, "controller.adaptation": "off"},
     "geometric": {"controller.law": "geometric"},
+    # "rd2_composite": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"},
 }
 
 #: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice.
@@ -179,6 +180,7 @@ def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: Str
         raise ValueError(f"unknown law(s) {', '.join(bad)} (known: {', '.join(LAWS)})")
     workers = max(1, min(2, int(workers)))
     started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    git = _git()                     # the code the runs start from
     rows: list[dict] = []
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
@@ -203,7 +205,7 @@ def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: Str
         "generator": "mrs bench stress (sweeps/stress.py)",
         "started_utc": started,
         "finished_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "git": _git(), "versions": _versions(), "cpus": os.cpu_count(), "dask_workers": workers,
+        "git": git, "versions": _versions(), "cpus": os.cpu_count(), "dask_workers": workers,
         "base_scenario": BASE_SCENARIO, "options": {k: v for k, v in asdict(opts).items() if k != "runs_dir"},
         "laws": {law: LAWS[law] for law in laws},
         "stresses": [{"name": s.name, "key": s.key, "levels": list(s.levels), "unit": s.unit,

@@ -95,6 +95,9 @@ def make_law(ctrl, plant) -> Any:
     """The law of ``ctrl.law`` built with its DEFAULTS updated by ``ctrl.law_options``, each checked
     against the law's ParamSpec (LawError / ValueError say why not)."""
     cls = load_law_class(ctrl.law)
+    if ctrl.law not in RD2_FAMILY and ctrl.variant != "underactuated":
+        raise LawError(f"controller.law = {ctrl.law!r} flies the underactuated variant (7 commands) only, "
+                       f"not {ctrl.variant!r}")
     try:
         return cls(resolve_options(cls, law_options(ctrl)), law_setup(ctrl, plant))
     except LawError:

@@ -221,6 +221,10 @@ def _main() -> int:
           f"w_i {law.o['integral_ratio'] * w_f / law.o['separation']:.4g} rad/s, m {g.m:.4g} kg")
     print(f"k_x {g.kx:.4g} N/m, k_v {g.kv:.4g} N s/m, k_i {g.ki:.4g} N/(m s), k_R {g.kR:.4g} N m/rad, "
           f"k_W {g.kW:.4g} N m s/rad, K_p {g.kp_j:.4g} 1/s2, K_d {g.kd_j:.4g} 1/s")
+    # the joint PD's loop (K_p + K_d s) / s^2 crosses over where w^4 = K_d^2 w^2 + K_p^2
+    wc = math.sqrt((g.kd_j ** 2 + math.sqrt(g.kd_j ** 4 + 4 * g.kp_j ** 2)) / 2)
+    print(f"joint PD crossover {wc:.4g} rad/s, phase margin {math.atan2(g.kd_j * wc, g.kp_j):.3g} rad, "
+          f"phase of one period of delay there {wc * law.h:.3g} rad")
     return 0
 
 
