@@ -40,457 +40,29 @@ naming the input (exit code 1); so does an FMU step the FMU discards.
 """
 from __future__ import annotations
 
-import ctypes
-import difflib
 import heapq
-import json
 import math
-import os
-import re
-import shutil
 import signal
-import subprocess
 import sys
-import tempfile
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
 
 import numpy as np
 
-from fmu_plant.host import release_fmu
 from interfaces import codec, contract, mavlink_dialect
 from interfaces.link import LinkError, LinkOptions, MavlinkLink, SigningKeyError
+from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_STATUS, CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID,
+                                 PLANT_COMPONENT_ID, PLANT_SYSTEM_ID)
 
-#: Our ids: the plant is the vehicle's autopilot component (system 1, component 1).
-PLANT_SYSTEM_ID = 1
-PLANT_COMPONENT_ID = 1
-#: Optional FMU outputs read when present (our FMU has them).
-OPTIONAL_OUTPUTS = ("constraint_residual_norm", "energy_J", "rotor_saturated")
-#: Phases of a lockstep period whose wall time the orchestrator accounts (RunResult.phase_s):
-#: encode the state, send it (pack, sendto, tlog hook), write the tlog records (and the per-period
-#: housekeeping), wait for the command (the controller's turnaround and the wake-up), decode
-#: (parse the datagrams, handle the messages), send the extras (pose, heartbeat), record the row
-#: and map the inputs, step the FMU.
-PHASES = ("encode", "send", "tlog", "wait", "decode", "extras", "record", "fmu")
-#: Signals held while the plant FMU steps (PlantFmu.step; POSIX only).
-_HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM}) if hasattr(signal, "pthread_sigmask") else None
-_LISTEN_RE = re.compile(r"listening on udp:([0-9.]+):(\d+)")
-_STATUS_RE = re.compile(r"^mrs controller: status (\{.*\})\s*$", re.M)
+from .controller_process import ControllerProcess
+from .errors import (ControllerLostError, FmuMappingError, PlantInputError, PlantStepError, RunError,
+                     UnsupportedScenarioError)
+from .fmu_host import FmuBinding, PlantFmu, bind_fmu
+from .record import PHASES, RunRecord, RunResult
 
-
-# ------------------------------------------------------------------------------------------------
-# errors
-# ------------------------------------------------------------------------------------------------
-class FmuMappingError(ValueError):
-    """The FMU does not provide the contract (every missing or mistyped variable, at once)."""
-
-    def __init__(self, fmu: str, problems: list[str]):
-        self.fmu = fmu
-        self.problems = list(problems)
-        head = f"plant FMU {fmu}: {len(self.problems)} problem(s) mapping its variables onto the contract"
-        super().__init__("\n".join([head] + [f"  {p}" for p in self.problems]))
-
-
-class UnsupportedScenarioError(ValueError):
-    """A valid scenario the HIL path cannot run (says why and what to do instead)."""
-
-
-class RunError(RuntimeError):
-    """A run stopped early; ``exit_code`` is what ``mrs run`` returns."""
-
-    exit_code = 1
-
-
-class ControllerLostError(RunError):
-    """The controller died or went silent (exit code 3)."""
-
-    exit_code = 3
-
-
-class PlantInputError(RunError):
-    """A plant input was NaN or infinite."""
-
-
-class PlantStepError(RunError):
-    """The FMU refused a step (fmi2Discard / error)."""
-
-
-# ------------------------------------------------------------------------------------------------
-# FMU: variable mapping and a thin fmpy host
-# ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FmuBinding:
-    """FMU variables for the contract: ``inputs`` (16, contract.INPUTS order), ``states`` (38,
-    STATE_NAMES order), ``extras`` (optional outputs found: contract name -> variable) and
-    ``parameters`` (contract name -> variable, for the parameters the scenario sets)."""
-
-    inputs: tuple
-    states: tuple
-    extras: dict
-    parameters: dict
-
-
-def bind_fmu(model_description: Any, fmu: str, variables: Optional[dict] = None,
-             parameters: tuple = ()) -> FmuBinding:
-    """Map the FMU's variables onto the contract by name, or through ``variables`` (contract name ->
-    FMU name). Collects every problem (missing, wrong causality, wrong type, unit differing from the
-    contract) and raises :class:`FmuMappingError` once. ``parameters``: contract parameter names
-    the run must set (plant parameters and ``x0_*`` initial-state entries)."""
-    md = model_description
-    problems: list[str] = []
-    missing: list[str] = []
-    mapping = dict(variables or {})
-    by_name = {v.name: v for v in md.modelVariables}
-    if str(md.fmiVersion) != "2.0":
-        problems.append(f"FMI version {md.fmiVersion}: only FMI 2.0 co-simulation FMUs are supported")
-    if getattr(md, "coSimulation", None) is None:
-        problems.append("the FMU has no co-simulation interface")
-
-    def lookup(cname: str, causality: tuple, vtype: str, required: bool = True):
-        cv = contract.BY_NAME[cname]
-        fname = mapping.get(cname, cname)
-        v = by_name.get(fname)
-        if v is None:
-            if cname in mapping:
-                close = difflib.get_close_matches(fname, list(by_name), n=1, cutoff=0.6)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                problems.append(f"plant.variables maps {cname} to {fname!r}, which the FMU does not have{hint}")
-            elif required:
-                missing.append(cname)
-            return None
-        bad = []
-        if v.causality not in causality:
-            bad.append(f"is {v.causality}, expected {' or '.join(causality)}")
-        if v.type != vtype:
-            bad.append(f"is {v.type}, expected {vtype}")
-        unit = getattr(v, "unit", None)
-        if unit is None and getattr(v, "declaredType", None) is not None:
-            unit = getattr(v.declaredType, "unit", None)
-        if unit not in (None, "") and vtype == "Real" and unit != cv.unit:
-            bad.append(f"has unit {unit!r}, the contract's is {cv.unit!r}")
-        if bad:
-            where = f"{fname!r}" + (f" (modelDescription.xml line {v.sourceline})" if getattr(v, "sourceline", None) else "")
-            what = f"{cname} -> {where}" if fname != cname else where
-            problems.append(f"{what} {'; '.join(bad)}")
-            return None
-        return v
-
-    inputs = tuple(lookup(v.name, ("input",), "Real") for v in contract.INPUTS)
-    states = tuple(lookup(v.name, ("output",), "Real") for v in contract.STATE)
-    extras = {}
-    for name in OPTIONAL_OUTPUTS:
-        cv = contract.BY_NAME[name]
-        v = lookup(name, ("output",), cv.type, required=False)
-        if v is not None:
-            extras[name] = v
-    params = {}
-    for name in parameters:
-        cv = contract.BY_NAME[name]
-        v = lookup(name, ("parameter",), cv.type)
-        if v is not None:
-            params[name] = v
-    if missing:
-        problems.insert(0, f"{len(missing)} contract variable(s) not found in the FMU (map them with plant.variables): "
-                           + ", ".join(missing))
-    if problems:
-        raise FmuMappingError(fmu, problems)
-    return FmuBinding(inputs, states, extras, params)
-
-
-class PlantFmu:
-    """A plant FMU hosted by fmpy's ``FMU2Slave``, driven by value references from a binding.
-
-    ``step(t, dt, z)`` sets the 16 inputs (contract.INPUTS order; a list is cheapest), does one
-    step and reads the 38 state outputs and the optional extras; False on fmi2Discard
-    (``messages`` says why). ``close`` terminates, frees and deletes the extracted folder
-    (idempotent).
-    """
-
-    def __init__(self, path: Path, md: Any, binding: FmuBinding, parameter_values: dict,
-                 instance_name: str = "plant", log: Optional[Callable[[str], None]] = None):
-        from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
-
-        self.path = Path(path)
-        self.messages: list[str] = []
-        self._log = log
-        self._fmu = None
-        self._instantiated = False
-        self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="mrs-plant-"))
-        try:
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
-            self._callbacks = self._make_callbacks()
-            vr = ctypes.c_uint
-            self._in_vr = (vr * 16)(*[v.valueReference for v in binding.inputs])
-            self._in_val = (ctypes.c_double * 16)()
-            real_out = list(binding.states) + [binding.extras[n] for n in ("constraint_residual_norm", "energy_J")
-                                               if n in binding.extras]
-            self._extra_names = [n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras]
-            self._out_vr = (vr * len(real_out))(*[v.valueReference for v in real_out])
-            self._out_val = (ctypes.c_double * len(real_out))()
-            self._out = np.ctypeslib.as_array(self._out_val)
-            self._sat = binding.extras.get("rotor_saturated")
-            self._sat_vr = (vr * 1)(self._sat.valueReference) if self._sat is not None else None
-            self._sat_val = (ctypes.c_int * 1)()
-            f = self._fmu
-            f.instantiate(callbacks=self._callbacks, loggingOn=True)
-            # the raw ctypes entry points (fmpy set their argtypes): no Python wrapper per call
-            self._c_set_real, self._c_do_step = f.dll.fmi2SetReal, f.dll.fmi2DoStep
-            self._c_get_real, self._c_get_integer = f.dll.fmi2GetReal, f.dll.fmi2GetInteger
-            self._instantiated = True
-            f.setupExperiment(startTime=0.0)
-            f.enterInitializationMode()
-            for cname, value in parameter_values.items():
-                v = binding.parameters[cname]
-                if v.type == "Integer":
-                    f.setInteger([v.valueReference], [int(value)])
-                else:
-                    f.setReal([v.valueReference], [float(value)])
-            self._call("exitInitializationMode", f.exitInitializationMode)
-            self._read()
-        except BaseException:
-            self.close()
-            raise
-
-    def _make_callbacks(self):
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
-
-        def logger(_env, _instance, status, category, message):
-            text = (message or b"").decode("utf-8", "replace")
-            self.messages.append(text)
-            if len(self.messages) > 200:
-                del self.messages[:100]
-            if self._log is not None:
-                self._log(f"[fmu status {int(status)}] {text}")
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        self._logger_fn = logger
-        return cb
-
-    def _call(self, what: str, fn, *args):
-        from fmpy.fmi1 import FMICallException
-
-        try:
-            return fn(*args)
-        except FMICallException as exc:
-            raise PlantStepError(f"plant FMU {self.path.name}: {what} failed with status {exc.status}: "
-                                 + (self.last_message() or "no message from the FMU")) from None
-
-    def last_message(self) -> str:
-        return self.messages[-1].strip().splitlines()[0] if self.messages else ""
-
-    def _read(self) -> None:
-        comp = self._fmu.component
-        st = self._c_get_real(comp, self._out_vr, len(self._out_vr), self._out_val)
-        if st > 1:
-            raise PlantStepError(f"plant FMU {self.path.name}: fmi2GetReal failed with status {st}: "
-                                 f"{self.last_message() or 'no message from the FMU'}")
-        if self._sat_vr is not None:
-            self._c_get_integer(comp, self._sat_vr, 1, self._sat_val)
-
-    def step(self, t: float, dt: float, z: np.ndarray) -> bool:
-        comp = self._fmu.component
-        self._in_val[:] = z
-        # SIGINT/SIGTERM are held while the FMU runs: the slave is Python (pythonfmu), so a
-        # KeyboardInterrupt raised by the handler inside it would come back as fmi2Fatal and end the
-        # run with exit 1 instead of a clean interrupt (130). Held, it is delivered when the step
-        # has returned, a fraction of a millisecond later.
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) if _HELD_SIGNALS else None
-        try:
-            st = self._c_set_real(comp, self._in_vr, 16, self._in_val)
-            if st <= 1:
-                st = self._c_do_step(comp, t, dt, 1)
-            if st == 2:      # fmi2Discard: the FMU logged why, its state stays at t
-                return False
-            if st > 1:
-                raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
-                                     f"{self.last_message() or 'no message from the FMU'}")
-            self._read()
-            return True
-        finally:
-            if held is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
-
-    @property
-    def state(self) -> np.ndarray:
-        """x (38) after the last step (a view: copy to keep)."""
-        return self._out[:contract.N_X]
-
-    def extra(self, name: str) -> float:
-        if name == "rotor_saturated":
-            return float(self._sat_val[0]) if self._sat_vr is not None else math.nan
-        if name in self._extra_names:
-            return float(self._out[contract.N_X + self._extra_names.index(name)])
-        return math.nan
-
-    def extras(self) -> tuple:
-        """:meth:`extra` of each of OPTIONAL_OUTPUTS after the last step (NaN where the FMU lacks one)."""
-        return tuple(self.extra(n) for n in OPTIONAL_OUTPUTS)
-
-    def close(self) -> None:
-        release_fmu(self)
-
-
-# ------------------------------------------------------------------------------------------------
-# the controller process
-# ------------------------------------------------------------------------------------------------
-def _set_pdeathsig() -> None:  # pragma: no cover - runs in the child
-    """Linux: the controller gets SIGTERM if the orchestrator dies (no orphaned services)."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-
-
-class ControllerProcess:
-    """``python -m controller_service.cli serve`` as a child process, logging to ``log_path``."""
-
-    def __init__(self, argv: list[str], log_path: Path):
-        self.argv = argv
-        self.log_path = Path(log_path)
-        self.proc: Optional[subprocess.Popen] = None
-        self._log = None
-
-    def start(self, timeout_s: float) -> tuple[str, int]:
-        """Start it and wait (at most ``timeout_s``) for its ``listening on`` line; (host, port)."""
-        self._log = open(self.log_path, "wb")
-        env = dict(os.environ)
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        # same process group as the orchestrator (Ctrl-C and a supervisor's killpg reach both; each
-        # stops cleanly), and PR_SET_PDEATHSIG in case the orchestrator dies without cleaning up
-        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=env, preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
-        deadline = time.monotonic() + timeout_s
-        while True:
-            text = self.log_text()
-            m = _LISTEN_RE.search(text)
-            if m:
-                return m.group(1), int(m.group(2))
-            if self.proc.poll() is not None:
-                tail = " | ".join(text.strip().splitlines()[-3:]) or "no output"
-                raise ControllerLostError(f"controller service exited with status {self.proc.returncode} at start: {tail}")
-            if time.monotonic() > deadline:
-                raise ControllerLostError(f"controller service did not report its port within {timeout_s:g} s "
-                                          f"(log: {self.log_path})")
-            time.sleep(0.01)
-
-    def log_text(self) -> str:
-        try:
-            return self.log_path.read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    @property
-    def returncode(self) -> Optional[int]:
-        return None if self.proc is None else self.proc.poll()
-
-    def stop(self, timeout_s: float = 3.0) -> Optional[dict]:
-        """SIGTERM (then SIGKILL after ``timeout_s``); the status the service printed, if any."""
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                self.proc.terminate()
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
-            except OSError:
-                pass
-        if self._log is not None:
-            self._log.close()
-            self._log = None
-        m = None
-        for m in _STATUS_RE.finditer(self.log_text()):
-            pass
-        if m is None:
-            return None
-        try:
-            return json.loads(m.group(1))
-        except json.JSONDecodeError:
-            return None
-
-
-# ------------------------------------------------------------------------------------------------
-# results
-# ------------------------------------------------------------------------------------------------
-@dataclass
-class RunRecord:
-    """Per-step arrays of one run (``m`` rows filled). Rows are control periods k = 0..m-1; x is
-    the state at the start of the period, the inputs those applied over it, the residual and
-    rotor count after it; telemetry is the controller's report for the state of step k."""
-
-    n: int
-    n_u: int
-    m: int = 0
-
-    def __post_init__(self):
-        n, nan = self.n, np.nan
-        self.t = np.zeros(n)
-        self.x = np.zeros((n, contract.N_X))
-        self.u = np.full((n, self.n_u), nan)
-        self.cmd_step = np.full(n, -1, dtype=np.int64)
-        self.cmd_status = np.zeros(n, dtype=np.int64)
-        self.act = np.zeros((n, len(contract.ACTUATOR_NAMES)))
-        self.dist = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
-        self.w = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
-        self.tel_position = np.full((n, 3), nan)
-        self.tel_joint = np.full((n, 3), nan)
-        self.tel_attitude = np.full((n, 3), nan)
-        self.tel_theta = np.full((n, 4), nan)
-        self.tel_s_w = np.full(n, nan)
-        self.tel_hg = np.full(n, nan)
-        self.tel_flags = np.full(n, -1, dtype=np.int64)
-        self.residual = np.full(n, nan)
-        self.energy = np.full(n, nan)
-        self.rotor_saturated = np.full(n, nan)
-        self.lost = np.zeros(n, dtype=bool)
-        self.late = np.zeros(n, dtype=bool)
-        self.failsafe = np.zeros(n, dtype=bool)
-        # wall-clock timing (not deterministic; kept out of timeseries.csv)
-        self.period_start_err_us = np.full(n, nan)
-        self.latency_us = np.full(n, nan)
-        self.cycle_time_us = np.full(n, nan)
-
-
-@dataclass
-class RunResult:
-    """What a run produced: the record, counters, timing and how it ended."""
-
-    record: RunRecord
-    mode: str
-    variant: str
-    exit_code: int = 0
-    reason: str = ""
-    error_detail: str = ""
-    counters: dict = field(default_factory=dict)
-    link_counters: dict = field(default_factory=dict)
-    controller_status: Optional[dict] = None
-    statustexts: list = field(default_factory=list)
-    warnings: list = field(default_factory=list)
-    failsafe: Optional[dict] = None
-    startup_s: float = 0.0
-    wall_s: float = 0.0
-    s_W: float = math.nan
-    in_process: bool = False
-    timesync_rtt_us: Optional[float] = None
-    fmu_path: str = ""
-    controller_address: str = ""
-    #: lockstep: wall seconds per phase (PHASES, plus "other": the rest of the loop), summed over
-    #: the stepping loop; not written to the outputs (benchmarks/hil_speed.py prints it per step)
-    phase_s: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -531,7 +103,7 @@ class Orchestrator:
     """One HIL run of a validated scenario (see the module docstring)."""
 
     def __init__(self, scenario, out_dir: Path | str, options: Optional[OrchestratorOptions] = None):
-        from controller_service.service import params_from_scenario
+        from interfaces.controller_params import params_from_scenario
         from dynamics.modules import PlantParams
         from scenarios.disturbances import Disturbance
         from scenarios.linkfaults import LinkFaults
@@ -557,7 +129,7 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
-        from cosim.closed_loop import plant_inputs
+        from interfaces.contract import plant_inputs
 
         self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
 
@@ -679,7 +251,7 @@ class Orchestrator:
             self.link.add_hook(hook)
 
     def _start_controller(self) -> None:
-        from controller_service.service import write_params_file
+        from interfaces.controller_params import write_params_file
 
         addr = self.scn.controller.address
         if addr:
@@ -701,8 +273,6 @@ class Orchestrator:
         self.result.controller_address = f"udp:{host}:{port}"
 
     def _command_long(self, command: int, *params: float):
-        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID
-
         p = list(params) + [0.0] * (7 - len(params))
         return self._mod.MAVLink_command_long_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID, command, 0, *p)
 
@@ -726,8 +296,6 @@ class Orchestrator:
 
     def _handshake(self) -> None:
         """Reset and arm the controller (COMMAND_LONG -> COMMAND_ACK); measure one TIMESYNC."""
-        from controller_service.service import CMD_ARM_DISARM, CMD_RESET
-
         mod = self._mod
         self._acks: dict = {}
         self._named: dict = {}
@@ -755,7 +323,7 @@ class Orchestrator:
 
     def _compare_params(self) -> None:
         """Attached controller: warn where its parameters differ from the scenario's (float32)."""
-        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, PARAMS
+        from controller_service.service import PARAMS   # the parameter table (docs/architecture.md: the one crossing left)
 
         req = self._mod.MAVLink_param_request_list_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self._request(req, lambda: len(self._param_values) >= len(PARAMS), 2.0, retry_s=1.0)
@@ -1190,8 +758,6 @@ class Orchestrator:
     # ------------------------------------------------------------------ shutdown
     def _shutdown(self, res: RunResult) -> None:
         """Disarm/status request (attached), stop the service, close FMU, link and logs. Never raises."""
-        from controller_service.service import CMD_ARM_DISARM, CMD_STATUS
-
         try:
             if self.link is not None and self._mod is not None and hasattr(self, "_acks"):
                 while self.link.recv(0.0) is not None:

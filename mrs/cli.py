@@ -4,7 +4,7 @@
     mrs controller serve --listen ... the RD2 controller service (controller_service.cli)
     mrs run SCENARIO.yaml --out DIR   one scenario through the HIL path (cosim.runner)
     mrs inspect LOG.tlog              MAVLink log inspection (inspection.inspect)
-    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.sweep)
+    mrs sweep SWEEP.yaml --out DIR    scenario sweeps (sweeps.cli)
     mrs bench stress | report         the controller benchmark (sweeps.bench)
     mrs demo --out DIR                the paper's disturbed scenario end to end
 
@@ -23,8 +23,8 @@ _COMMANDS = {
     "controller": "controller_service.cli",
     "run": "cosim.run_cli",
     "inspect": "inspection.inspect",
-    "sweep": "sweeps.sweep",
-    "report": "sweeps.report",
+    "sweep": "sweeps.cli",
+    "report": "sweeps.report_cli",
     "bench": "sweeps.bench",
     "demo": "cosim.demo",
 }

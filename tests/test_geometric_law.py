@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from controller_service.aerial import ControllerParams
+from interfaces.controller_params import ControllerParams
 from controller_service.laws import make_law
 from controller_service.laws.geometric import attitude_errors, desired_attitude, desired_rates
 from cosim.closed_loop import run_closed_loop

@@ -77,7 +77,7 @@ def json_law(out):
 
 def test_user_law_in_process_sags_by_the_weight_it_does_not_know(on_path):
     """The example has no integral: its mean height error is -(m_true - m_model) g / (m_model w_x^2)."""
-    from controller_service.aerial import ControllerParams
+    from interfaces.controller_params import ControllerParams
     from cosim.closed_loop import run_closed_loop
     from dynamics.modules import PlantParams
 
@@ -91,7 +91,7 @@ def test_user_law_in_process_sags_by_the_weight_it_does_not_know(on_path):
 
 
 def test_user_law_parameters_over_mavlink(tmp_path, on_path):
-    from controller_service.aerial import ControllerParams
+    from interfaces.controller_params import ControllerParams
     from controller_service.service import write_params_file
     from interfaces import mavlink_dialect
 

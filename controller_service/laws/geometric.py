@@ -209,7 +209,7 @@ class GeometricLaw:
 
 def _main() -> int:
     """Print the gains of the bandwidth rule at the default options (docs/laws.md's table)."""
-    from controller_service.aerial import ControllerParams
+    from interfaces.controller_params import ControllerParams
     from dynamics.modules import PlantParams
 
     from . import law_setup
