@@ -42,7 +42,7 @@ PACKAGES = tuple(ALLOWED)
 #: The orchestration modules that may import the controller, and what: the in-process loops step a
 #: law directly (its public step, and the service's mapping of its flags onto the status bits).
 LAW_USERS: dict[str, frozenset] = {
-    "cosim/closed_loop.py": frozenset({"controller_service.aerial"}),
+    "cosim/closed_loop.py": frozenset({"controller_service.aerial", "controller_service.laws"}),
     "cosim/arm_loop.py": frozenset({"controller_service.arm"}),
     "cosim/runner.py": frozenset({"controller_service.service", "controller_service.reference"}),
 }

@@ -341,7 +341,7 @@ class ControllerConfig(_Strict):
     @field_validator("law")
     @classmethod
     def _law_is_loadable(cls, v: str) -> str:
-        from controller_service.laws import LawError, load_law_class
+        from interfaces.laws import LawError, load_law_class
 
         try:
             load_law_class(v)
@@ -352,7 +352,7 @@ class ControllerConfig(_Strict):
     @field_validator("law_params")
     @classmethod
     def _law_params_declared(cls, v: dict, info: ValidationInfo) -> dict:
-        from controller_service.laws import LawError, load_law_class, resolve_options
+        from interfaces.laws import LawError, load_law_class, resolve_options
 
         law = info.data.get("law")
         if law is None:

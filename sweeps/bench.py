@@ -1,6 +1,6 @@
 """``mrs bench stress`` and ``mrs bench report``: the controller benchmark (docs/BENCHMARK.md).
 
-    mrs bench stress [--laws rd2 geometric] [--duration 30] [--window 10] [--workers 2]
+    mrs bench stress [--laws rd2 geometric] [--add] [--duration 30] [--window 10] [--workers 2]
     mrs bench report [--data docs/benchmark/data] [--out docs/BENCHMARK.md]
 
 ``stress`` runs every chain of sweeps.stress on Dask and then writes the report; ``report`` rebuilds
@@ -28,6 +28,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=2, help="Dask LocalCluster workers, at most 2 (default 2)")
     s.add_argument("--data", type=Path, default=DATA_DIR, help="result data folder (default docs/benchmark/data)")
     s.add_argument("--runs", type=Path, default=ROOT / "runs" / "stress", help="scratch folder of the runs")
+    s.add_argument("--add", action="store_true",
+                   help="keep the other laws' results in --data (a new law: mrs bench stress --add --laws NEW)")
     r = sub.add_parser("report", help="docs/BENCHMARK.md and its figure from the result data alone")
     r.add_argument("--data", type=Path, default=DATA_DIR, help="result data folder (default docs/benchmark/data)")
     r.add_argument("--out", type=Path, default=ROOT / "docs" / "BENCHMARK.md", help="markdown file to write")
@@ -44,7 +46,7 @@ def run(args) -> int:
         if args.duration <= args.window:
             raise ValueError(f"--window {args.window:g} must be below --duration {args.duration:g}")
         opts = StressOptions(duration_s=args.duration, window_s=args.window, runs_dir=str(args.runs))
-        run_stress(args.data, args.laws, opts, args.workers, log=lambda s: print(s, flush=True))
+        run_stress(args.data, args.laws, opts, args.workers, log=lambda s: print(s, flush=True), add=args.add)
         md = write_report(args.data, ROOT / "docs" / "BENCHMARK.md")
         print(f"mrs bench: wrote {args.data / 'runs.csv'} and {md}")
         return 0

@@ -113,6 +113,10 @@ def render(data_dir: Path) -> str:
                     + ", ".join(_level(v, s["unit"]) for v in s["levels"])
                     + (f"; held: {', '.join(f'`{k}` = {v}' for k, v in s['extra'].items())}" if s["extra"] else "")
                     for s in m["stresses"]]
+    per_law = m.get("runs") or {}
+    if len({r["git"]["commit"] for r in per_law.values()}) > 1:
+        stress_lines = [f"- data of `{law}`: commit `{r['git']['commit'][:10]}`, {r['started_utc']}"
+                        for law, r in per_law.items()] + [""] + stress_lines
     law_lines = [f"- `{law}`: " + ", ".join(f"`{k}` = {json.dumps(v)}" for k, v in over.items()) for law, over in m["laws"].items()]
     out = [
         "# Controller benchmark: stress to failure",

@@ -169,12 +169,16 @@ def _git() -> dict:
 
 
 def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: StressOptions = StressOptions(),
-               workers: int = 2, log=print) -> Path:
+               workers: int = 2, log=print, add: bool = False) -> Path:
     """Every chain and baseline of ``laws`` on a Dask LocalCluster of ``workers`` (<= 2) processes;
-    writes ``runs.csv`` and ``manifest.json`` into ``data_dir``. Returns the runs.csv path."""
+    writes ``runs.csv`` and ``manifest.json`` into ``data_dir``. Returns the runs.csv path.
+
+    ``add``: keep the other laws' rows of the existing data (same options, stresses and criteria,
+    else ValueError), so a new law is one line in LAWS and one ``mrs bench stress --add --laws NEW``."""
     from distributed import Client, LocalCluster, as_completed
 
     laws = list(laws or LAWS)
+    new_laws = list(laws)
     bad = [law for law in laws if law not in LAWS]
     if bad:
         raise ValueError(f"unknown law(s) {', '.join(bad)} (known: {', '.join(LAWS)})")
@@ -193,6 +197,10 @@ def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: Str
             last = got[-1]
             log(f"{last['law']:>12} {last['stress']:<18} {len(got)} run(s), last level {last['level']}: "
                 f"{'pass' if last['pass'] else 'FAIL ' + last['why']}")
+    previous = _previous(Path(data_dir), laws, opts) if add else None
+    if previous is not None:
+        rows += previous[0]
+        laws = [law for law in LAWS if law in set(laws) | set(previous[1]["laws"])]
     order = {n: i for i, n in enumerate(laws)}
     sorder = {s.name: i for i, s in enumerate(STRESSES)} | {"baseline": -1}
     blist = list(BASELINES)
@@ -214,8 +222,33 @@ def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: Str
         "criteria": {"joint_rms_rad": JOINT_RMS_LIMIT_RAD, "position_rms_m": POSITION_RMS_LIMIT_M,
                      "joint_torque_limit_Nm": JOINT_TORQUE_LIMIT_NM, "exit_code": 0},
     }
+    runs = dict((previous[1].get("runs") or {}) if previous else {})
+    if previous and not runs:        # data written before per-law records: its laws share one record
+        old = previous[1]
+        runs = {law: {k: old[k] for k in ("git", "started_utc", "finished_utc")} for law in old["laws"]}
+    for law in new_laws:
+        runs[law] = {"git": git, "started_utc": started, "finished_utc": manifest["finished_utc"]}
+    if previous:
+        manifest["runs"] = {law: runs[law] for law in laws}
     (data_dir / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
     return data_dir / "runs.csv"
+
+
+def _previous(data_dir: Path, laws: list, opts: StressOptions):
+    """(rows of the other laws, manifest) of the existing data, checked to be comparable."""
+    if not (data_dir / "manifest.json").is_file():
+        return None
+    old = json.loads((data_dir / "manifest.json").read_text())
+    same = {"options": {k: v for k, v in asdict(opts).items() if k != "runs_dir"},
+            "criteria": {"joint_rms_rad": JOINT_RMS_LIMIT_RAD, "position_rms_m": POSITION_RMS_LIMIT_M,
+                         "joint_torque_limit_Nm": JOINT_TORQUE_LIMIT_NM, "exit_code": 0},
+            "stresses": [s.name for s in STRESSES]}
+    got = {"options": old["options"], "criteria": old["criteria"], "stresses": [s["name"] for s in old["stresses"]]}
+    for k in same:
+        if same[k] != got[k]:
+            raise ValueError(f"--add: the existing data in {data_dir} has other {k} ({got[k]}; now {same[k]}): "
+                             "run every law again instead")
+    return [r for r in read_rows(data_dir / "runs.csv") if r["law"] not in laws], old
 
 
 def _cell(v) -> str:

@@ -63,3 +63,17 @@ def test_a_chain_stops_at_the_first_failure(monkeypatch):
     delay = next(s for s in stress.STRESSES if s.name == "delay_periods")
     rows = stress.run_chain("rd2", delay, stress.StressOptions())
     assert calls == [0, 1, 2, 3] and [r["pass"] for r in rows] == [True, True, True, False]
+
+
+def test_adding_a_law_keeps_the_others_and_refuses_other_options(tmp_path):
+    import json
+    import shutil
+
+    for f in ("runs.csv", "manifest.json"):
+        shutil.copy(DATA / f, tmp_path / f)
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    opts = stress.StressOptions(duration_s=m["options"]["duration_s"], window_s=m["options"]["window_s"])
+    kept, old = stress._previous(tmp_path, ["geometric"], opts)
+    assert {r["law"] for r in kept} == set(m["laws"]) - {"geometric"} and old["laws"] == m["laws"]
+    with pytest.raises(ValueError, match="other options"):
+        stress._previous(tmp_path, ["geometric"], stress.StressOptions(duration_s=5.0, window_s=1.0))

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping, Optional, Protocol, runtime_checkable
+from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
 from dynamics.modules import PlantParams
-from interfaces.params import ParamSpec
+from interfaces.laws import check_option, resolve_options  # noqa: F401 (part of the law interface)
 
 from ..reference import PaperReference
 
@@ -78,53 +78,3 @@ def check_measurement(x: np.ndarray) -> np.ndarray:
     if x.shape != (38,) or not np.all(np.isfinite(x)):
         raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
     return x
-
-
-def check_option(spec: ParamSpec, value: Any) -> Any:
-    """``value`` converted to the spec's kind and checked against its range; ValueError naming the option."""
-    name = f"{spec.field} ({spec.id})"
-    if spec.kind == "enum":
-        if value not in spec.choices:
-            raise ValueError(f"{name} = {value!r}: expected one of {', '.join(map(str, spec.choices))}")
-        return value
-    if spec.kind == "bool":
-        if value not in (True, False, 0, 1):
-            raise ValueError(f"{name} = {value!r}: expected true or false")
-        return bool(value)
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: expected a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} = {value!r}: not finite")
-    if spec.kind == "int":
-        if v != int(v):
-            raise ValueError(f"{name} = {value!r}: expected an integer")
-        v = int(v)
-    lo = -math.inf if spec.lo is None else spec.lo
-    hi = math.inf if spec.hi is None else spec.hi
-    if not lo <= v <= hi:
-        unit = f" {spec.unit}" if spec.unit and spec.unit != "1" else ""
-        raise ValueError(f"{name} = {value!r}: outside [{spec.lo}, {spec.hi}]{unit}")
-    return v
-
-
-def resolve_options(cls: type, given: Optional[Mapping[str, Any]]) -> dict:
-    """The law's DEFAULTS updated with ``given``, each value checked against its ParamSpec.
-
-    Unknown names raise ValueError listing the law's options."""
-    params = tuple(getattr(cls, "PARAMS", ()))
-    defaults = dict(getattr(cls, "DEFAULTS", {}))
-    by_field = {s.field: s for s in params}
-    given = dict(given or {})
-    bad = [k for k in given if k not in by_field]
-    if bad:
-        known = ", ".join(sorted(by_field)) or "none"
-        raise ValueError(f"law {cls.__name__} has no option(s) {', '.join(sorted(bad))} (options: {known})")
-    missing = [f for f in by_field if f not in defaults]
-    if missing:
-        raise ValueError(f"law {cls.__name__}: DEFAULTS lacks {', '.join(missing)}")
-    out = {}
-    for f, spec in by_field.items():
-        out[f] = check_option(spec, given.get(f, defaults[f]))
-    return out

@@ -2,7 +2,7 @@
 
 Adapter until the service's parameter table (interfaces/params.py) serves plugin laws itself: each
 :class:`LawParam` reads and writes one option of ``ControllerParams.law_options`` with the law's
-own range check (base.check_option), so a bad PARAM_SET gets the same one-line error as the
+own range check (interfaces.laws.check_option), so a bad PARAM_SET gets the same one-line error as the
 scenario file.
 """
 from __future__ import annotations
@@ -11,7 +11,7 @@ from dataclasses import replace
 
 from interfaces.params import ParamSpec
 
-from .base import check_option, resolve_options
+from interfaces.laws import check_option, resolve_options
 
 
 class LawParam:
