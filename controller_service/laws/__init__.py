@@ -32,17 +32,16 @@ def law_options(ctrl) -> dict:
 
 def make_law(ctrl, plant) -> Any:
     """The law of ``ctrl.law`` built with its DEFAULTS updated by ``ctrl.law_options``, each checked
-    against the law's ParamSpec (LawError / ValueError say why not)."""
+    against the law's ParamSpec (LawError says why not; the law's own ValueErrors pass unchanged)."""
     cls = load_law_class(ctrl.law)
     if ctrl.law not in RD2_FAMILY and ctrl.variant != "underactuated":
         raise LawError(f"controller.law = {ctrl.law!r} flies the underactuated variant (7 commands) only, "
                        f"not {ctrl.variant!r}")
     try:
-        return cls(resolve_options(cls, law_options(ctrl)), law_setup(ctrl, plant))
-    except LawError:
-        raise
+        options = resolve_options(cls, law_options(ctrl))
     except ValueError as exc:
-        raise LawError(f"controller.law = {ctrl.law!r}: {exc}") from None
+        raise LawError(f"controller.law_params: {exc}") from None
+    return cls(options, law_setup(ctrl, plant))     # the law's own errors (DesignError, ...) as they are
 
 
 def law_param_specs(name: str) -> tuple:
