@@ -33,13 +33,13 @@ ROOT = Path(__file__).resolve().parents[1]
 BASE_SCENARIO = "scenarios/paper_disturbed.yaml"
 DATA_DIR = ROOT / "docs" / "benchmark" / "data"
 
-#: law name -> scenario overrides. RD2 with the composite update: add its line here.
+#: law name -> scenario overrides (one line per law; then `mrs bench stress --add --laws NAME`).
 LAWS: dict[str, dict] = {
     "rd2": {"controller.law": "rd2", "controller.c_w": 0.1},
     "adaptive_pid": {"controller.law": "adaptive_pid", "controller.c_w": 0},
     "pd": {"controller.law": "pd", "controller.c_w": 0, "controller.adaptation": "off"},
     "geometric": {"controller.law": "geometric"},
-    # "rd2_composite": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"},
+    "rd2_composite": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"},
 }
 
 #: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice.
