@@ -82,12 +82,15 @@ def _cycle_table(rows: list[dict], manifest: dict) -> list[str]:
     first = {law: next((r for r in rows if r["law"] == law and r["stress"] == "delay_periods" and r["level"] == 0), None)
              for law in manifest["laws"]}
     ref = (first.get("rd2") or {}).get("cycle_p50_us")
+    runs = manifest.get("runs") or {}
+    sweep_of = lambda law: (runs.get(law) or {}).get("started_utc")   # noqa: E731
     lines = ["| law | cycle time p50 [us] | p99 [us] | p50 / rd2's p50 |", "|---|---|---|---|"]
     for law, r in first.items():
         if r is None:
             continue
         ratio = r["cycle_p50_us"] / ref if ref and r["cycle_p50_us"] else None
-        lines.append(f"| {law} | {_f(r['cycle_p50_us'])} | {_f(r['cycle_p99_us'])} | {_f(ratio, 2)} |")
+        other = " (another sweep than rd2's)" if ratio is not None and sweep_of(law) != sweep_of("rd2") else ""
+        lines.append(f"| {law} | {_f(r['cycle_p50_us'])} | {_f(r['cycle_p99_us'])} | {_f(ratio, 2)}{other} |")
     return lines
 
 
