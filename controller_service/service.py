@@ -42,6 +42,8 @@ import numpy as np
 from dynamics.modules import PlantParams
 from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
+from interfaces.params import (RD2_PARAMS, SCENARIO_PATHS, VARIANTS, ParamError, ParamSpec, float32_decimal,
+                               options_problems, read_only_rows)
 
 from . import aerial
 from .aerial import AerialManipulatorLaw, ControllerParams
@@ -56,7 +58,6 @@ CMD_ARM_DISARM = 400      # MAV_CMD_COMPONENT_ARM_DISARM: param1 = 1 arm, 0 disa
 CMD_RESET = 31010         # MAV_CMD_USER_1: reset integrators and theta_hat to theta_hat0
 CMD_STATUS = 31011        # MAV_CMD_USER_2: report the counters (STATUSTEXT + NAMED_VALUE_INT)
 CMD_SET_MODE = 176        # MAV_CMD_DO_SET_MODE: param2 = variant index (VARIANTS)
-VARIANTS = ("underactuated", "fully_actuated")
 _PEER_TTL_S = 10.0
 _STATUSTEXT_LEN = 50
 
@@ -70,8 +71,6 @@ class ServiceError(ValueError):
 # ------------------------------------------------------------------------------------------------
 #: Scenario ``controller`` keys that are not options of the law.
 _NOT_LAW_KEYS = ("address", "signing_key")
-#: Scenario key paths whose ControllerParams name differs.
-_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c", ("reference", "blend_s"): "reference_blend_s"}
 
 
 def params_from_scenario(controller_config) -> ControllerParams:
@@ -86,7 +85,7 @@ def params_from_scenario(controller_config) -> ControllerParams:
     for k in _NOT_LAW_KEYS:
         d.pop(k, None)
     nested = {}
-    for (section, key), name in _RENAMED.items():
+    for name, (section, key) in SCENARIO_PATHS.items():
         nested.setdefault(section, d.pop(section, {}) or {})
         d[name] = nested[section][key]
     return ControllerParams.from_dict(d)
@@ -141,117 +140,14 @@ def load_params_file(path: Union[str, Path]) -> tuple[ControllerParams, PlantPar
 
 
 # ------------------------------------------------------------------------------------------------
-# parameter table (PARAM protocol)
+# parameter table (PARAM protocol): interfaces.params owns it
 # ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ParamSpec:
-    """One MAVLink parameter: ``id`` (<= 16 chars) -> ControllerParams ``field`` [``index``].
-
-    ``kind``: "real" (MAV_PARAM_TYPE_REAL32), "enum" or "bool" (MAV_PARAM_TYPE_INT32 with the
-    value *cast* to float, ArduPilot style: a ground station shows 2.0, never a bit pattern),
-    ``choices`` the enum's strings. ``read_only``: a PARAM_SET is refused (rate_hz: the period is the plant's).
-    For ``s_W``, 0 means "computed at design time" (None).
-    """
-
-    id: str
-    field: str
-    index: Optional[tuple] = None
-    kind: str = "real"
-    choices: tuple = ()
-    read_only: bool = False
-
-    def get(self, p: ControllerParams) -> float:
-        v = getattr(p, self.field)
-        for i in self.index or ():
-            v = v[i]
-        if self.kind == "enum":
-            return float(self.choices.index(v))
-        if self.kind == "bool":
-            return 1.0 if v else 0.0
-        return 0.0 if v is None else float(v)
-
-    def with_value(self, p: ControllerParams, value: float) -> ControllerParams:
-        if self.kind == "enum":
-            i = int(round(value))
-            if i != value or not 0 <= i < len(self.choices):
-                raise ValueError(f"{self.id}: expected one of 0..{len(self.choices) - 1} "
-                                 f"({', '.join(f'{j}={c}' for j, c in enumerate(self.choices))}), got {value!r}")
-            new: Any = self.choices[i]
-        elif self.kind == "bool":
-            if value not in (0.0, 1.0):
-                raise ValueError(f"{self.id}: expected 0 or 1, got {value!r}")
-            new = value == 1.0
-        else:
-            if not math.isfinite(value):
-                raise ValueError(f"{self.id}: {value!r} is not finite")
-            new = None if (self.field == "s_W" and value == 0.0) else float(value)
-        if not self.index:
-            return replace(p, **{self.field: new})
-        cur = getattr(p, self.field)
-
-        def put(t, idx):
-            t = list(t)
-            t[idx[0]] = new if len(idx) == 1 else put(t[idx[0]], idx[1:])
-            return tuple(t)
-        return replace(p, **{self.field: put(cur, self.index)})
-
-
-def _param_table() -> tuple[ParamSpec, ...]:
-    out: list[ParamSpec] = []
-    out.append(ParamSpec("VARIANT", "variant", kind="enum", choices=VARIANTS))
-    out.append(ParamSpec("LAW", "law", kind="enum", choices=("rd2", "adaptive_pid", "pd")))
-    out.append(ParamSpec("ADAPTATION", "adaptation", kind="enum", choices=("projection", "literal", "off")))
-    out.append(ParamSpec("ATT_REF_DERIV", "attitude_reference_derivative", kind="enum",
-                         choices=("analytic", "filtered", "raw")))
-    out.append(ParamSpec("RATE_HZ", "rate_hz", read_only=True))
-    for pid, name in (("C_W", "c_w"), ("C1", "c1"), ("C_R1_SCALE", "C_R1_scale"), ("C_R2_SCALE", "C_R2_scale"),
-                      ("C_R_SCALE", "C_R_scale"), ("FILTER_TAU_S", "filter_tau_s"), ("MAX_TILT_RAD", "max_tilt_rad"),
-                      ("MIN_LIFT_FRAC", "min_lift_fraction"), ("SAMPLING_BOUND", "sampling_bound"),
-                      ("C_W_DESIGN", "c_w_design"), ("S_W", "s_W")):
-        out.append(ParamSpec(pid, name))
-    for i, pid in enumerate(("K_I", "K_P", "K_1", "K_2", "K_3")):
-        out.append(ParamSpec(pid, "k", (i,)))
-    defaults = ControllerParams()
-    for prefix, name in (("K1_DIAG", "K1_diag"), ("K2_DIAG", "K2_diag"), ("K_FA_DIAG", "K_fa_diag"),
-                         ("GAMMA", "Gamma_diag"), ("THETA_HAT0", "theta_hat0"), ("REF_A", "a_A"), ("REF_OMEGA", "omega_c")):
-        for i in range(len(getattr(defaults, name))):
-            out.append(ParamSpec(f"{prefix}_{i}", name, (i,)))
-    for i in range(len(defaults.theta_bounds)):
-        out.append(ParamSpec(f"THETA_LO_{i}", "theta_bounds", (i, 0)))
-        out.append(ParamSpec(f"THETA_HI_{i}", "theta_bounds", (i, 1)))
-    # options added to ControllerParams later: exposed under their upper-cased names
-    covered = {s.field for s in out}
-    for f in fields(ControllerParams):
-        if f.name in covered:
-            continue
-        v = getattr(defaults, f.name)
-        pid = f.name.upper()[:16]
-        if isinstance(v, bool):
-            out.append(ParamSpec(pid, f.name, kind="bool"))
-        elif isinstance(v, (int, float)):
-            out.append(ParamSpec(pid, f.name))
-        elif isinstance(v, tuple) and all(isinstance(e, (int, float)) and not isinstance(e, bool) for e in v):
-            out.extend(ParamSpec(f"{pid[:13]}_{i}", f.name, (i,)) for i in range(len(v)))
-    ids = [s.id for s in out]
-    assert len(set(ids)) == len(ids) and all(len(i) <= 16 for i in ids)
-    return tuple(out)
-
-
-#: Every parameter, in PARAM_VALUE index order.
-PARAMS: tuple[ParamSpec, ...] = _param_table()
+#: Every parameter, in PARAM_VALUE index order: the RD2 table, then read-only rows for options
+#: added to ControllerParams without a row (interfaces/params.py says how to add one).
+PARAMS: tuple[ParamSpec, ...] = RD2_PARAMS + tuple(read_only_rows(ControllerParams(), RD2_PARAMS))
 PARAM_BY_ID: dict[str, ParamSpec] = {s.id: s for s in PARAMS}
-
-
-def float32_decimal(value: float) -> float:
-    """The double closest to the shortest decimal that rounds to the same float32 as ``value``.
-
-    PARAM_SET carries float32: a ground station setting 0.2 sends 0.2000000029802322; reading
-    it back as 0.2 keeps the law's numbers what the operator typed.
-    """
-    f = np.float32(value)
-    if not np.isfinite(f):
-        return float(f)
-    return float(np.format_float_positional(f, unique=True, trim="-"))
+PARAM_INDEX: dict[str, int] = {s.id: i for i, s in enumerate(PARAMS)}
+assert len(PARAM_BY_ID) == len(PARAMS) and all(len(i) <= 16 for i in PARAM_BY_ID)
 
 
 def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFlag:
@@ -356,6 +252,8 @@ class ServiceCounters:
     command_long: int = 0
     command_unsupported: int = 0
     not_for_us: int = 0          # PARAM / COMMAND_LONG addressed to another system/component
+    handler_errors: int = 0      # exceptions caught at the message boundary (the message is ignored)
+    commands_denied: int = 0     # COMMAND_LONG refused (bad parameters, structural while armed, busy)
     heartbeats: int = 0
     timesync: int = 0
     ticks: int = 0               # paced: schedule ticks
@@ -365,7 +263,8 @@ class ServiceCounters:
 _STATUS_NAMES = {  # NAMED_VALUE_INT names (<= 10 chars)
     "states": "states", "commands": "commands", "repeated_states": "rep_states", "stale_states": "stale",
     "nonfinite_states": "nonfinite", "law_errors": "law_err", "params_set": "par_set",
-    "params_rejected": "par_rej", "command_long": "cmd_long", "datagrams_received": "rx_dgram",
+    "params_rejected": "par_rej", "command_long": "cmd_long", "handler_errors": "hdl_err",
+    "commands_denied": "cmd_deny", "datagrams_received": "rx_dgram",
     "datagrams_dropped": "rx_drop", "frames_received": "rx_frames", "bad_crc": "bad_crc",
     "bad_prefix": "bad_prefix", "truncated": "truncated", "bad_other": "bad_other", "unknown": "unknown",
     "wrong_system": "wrong_sys", "unsigned": "unsigned", "bad_signature": "bad_sig", "replayed": "replayed",
@@ -418,13 +317,18 @@ class ControllerService:
                 "variant fully_actuated: its command has 9 entries [u_vf, u_vtau, u_tau] and the dialect's "
                 "ACTUATOR_COMMAND carries 7 (u); the virtual wrench needs an ACTUATOR_COMMAND.wrench[6] "
                 "extension (see docs/hil.md); use `mrs run --in-process` for this variant")
+        problems = options_problems(params, PARAMS)
+        if problems:
+            raise ServiceError("controller parameters rejected: " + "; ".join(problems))
         try:
             return AerialManipulatorLaw(params, self.plant)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            raise ServiceError(f"controller parameters rejected: {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - any failure of the design refuses the options
+            raise ServiceError(f"controller parameters rejected: {type(exc).__name__}: {exc}"
+                               if not isinstance(exc, ValueError) else f"controller parameters rejected: {exc}") from None
 
     def set_params(self, params: ControllerParams) -> None:
-        """Rebuild the law with ``params`` (raises ServiceError, leaving the old law in place).
+        """Rebuild the law with ``params`` atomically: the new law is built first, and on any failure
+        ServiceError is raised with the old law and options untouched.
 
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
@@ -507,7 +411,25 @@ class ControllerService:
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: Any) -> None:
-        """Process one accepted message."""
+        """Process one accepted message. The message boundary: no exception leaves it; each is
+        counted (``handler_errors``), logged and reported in a STATUSTEXT to the sender."""
+        try:
+            self._dispatch(msg)
+        except Exception as exc:  # noqa: BLE001 - no input may end the service
+            self._internal_error(msg, exc)
+
+    def _internal_error(self, msg: Any, exc: Exception) -> None:
+        self.counters.handler_errors += 1
+        n = self.counters.handler_errors
+        if n <= 3 or n & (n - 1) == 0:      # the first three, then at powers of two
+            try:
+                kind = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
+                self.statustext(f"{kind} ignored: {type(exc).__name__}: {exc} ({n} so far)", severity=3,
+                                to=getattr(msg, "_mrs_addr", None))
+            except Exception:  # noqa: BLE001 - reporting must not fail either
+                pass
+
+    def _dispatch(self, msg: Any) -> None:
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
         if addr is not None:
             new_peer = addr not in self._peers
@@ -557,7 +479,10 @@ class ControllerService:
             return
         st, addr = self._pending
         self._pending = None
-        self._on_state(st, addr)
+        try:
+            self._on_state(st, addr)
+        except Exception as exc:  # noqa: BLE001 - the message boundary, as handle()
+            self._internal_error(st, exc)
 
     def _on_state(self, st: codec.PlantState, addr) -> None:
         key = (st.step, st.time_s)
@@ -607,7 +532,7 @@ class ControllerService:
         else:
             try:
                 u, new_state, tel = self.law.step(st.time_s, x, self.state)
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            except Exception as exc:  # noqa: BLE001 - any law failure gets the failsafe command
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1
                 if self.counters.law_errors <= 3:
@@ -735,67 +660,93 @@ class ControllerService:
                 self._send_param(msg.param_index, addr)
             return
         pid = self._param_id(msg.param_id)
-        if pid in PARAM_BY_ID:
-            self._send_param(PARAMS.index(PARAM_BY_ID[pid]), addr)
+        if pid in PARAM_INDEX:
+            self._send_param(PARAM_INDEX[pid], addr)
 
     def _on_param_set(self, msg, addr) -> None:
+        """Set one parameter, or refuse it: the PARAM_VALUE echo carries the value in force either
+        way (unchanged when refused) and a STATUSTEXT says why. Refused: unknown ids, read-only
+        ones, structural ones while armed, non-finite or out-of-range values (interfaces.params),
+        options the law's design rejects (the law is rebuilt atomically or not at all)."""
         pid = self._param_id(msg.param_id)
         spec = PARAM_BY_ID.get(pid)
         if spec is None:
             self.counters.params_rejected += 1
             self.statustext(f"PARAM_SET {pid}: no such parameter", severity=4, to=addr)
             return
-        index = PARAMS.index(spec)
-        value = float(msg.param_value) if spec.kind != "real" else float32_decimal(msg.param_value)
+        raw = msg.param_value
         problem = None
         try:
             if spec.read_only:
-                raise ValueError(f"{pid} is read-only")
-            new = spec.with_value(self.params, value)
+                raise ParamError(f"{pid} is read-only")
+            if spec.structural and self.armed:
+                raise ParamError(f"{pid} selects an algorithm: disarm first")
+            new = spec.with_value(self.params, raw)     # ParamError: type, non-finite, range
             if new != self.params:
-                self.set_params(new)
-        except (ValueError, ServiceError) as exc:
+                self.set_params(new)                    # ServiceError: the law's design refuses it
+        except (ParamError, ServiceError) as exc:
             self.counters.params_rejected += 1
-            problem = f"PARAM_SET {pid}={value:g} rejected: {exc}"
+            problem = f"PARAM_SET {pid}={raw:g} rejected: {exc}"
         else:
             self.counters.params_set += 1
-        self._send_param(index, addr)   # the value now in force (unchanged when rejected)
+        self._send_param(PARAM_INDEX[pid], addr)   # the value now in force (unchanged when rejected)
         if problem:
             self.statustext(problem, severity=4, to=addr)
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg, addr) -> None:
+        """COMMAND_LONG -> COMMAND_ACK. Every parameter is checked before use (a NaN or inf is
+        DENIED, never converted); a refusal is explained in a STATUSTEXT after the ACK."""
         mod = self._mod
         self.counters.command_long += 1
         cmd = msg.command
-        result = mod.MAV_RESULT_ACCEPTED
-        after = None
+        result, why, after = mod.MAV_RESULT_ACCEPTED, None, None
         if cmd == CMD_ARM_DISARM:
-            if msg.param1 in (0.0, 1.0):
-                self.armed = msg.param1 == 1.0
-            else:
-                result = mod.MAV_RESULT_DENIED
+            result, why = self._cmd_arm(msg.param1, addr, msg)
         elif cmd == CMD_RESET:
-            self.reset()
+            result, why = self._cmd_reset(addr, msg)
         elif cmd == CMD_STATUS:
             after = lambda: self.report_status(addr)  # noqa: E731 - after the ACK
         elif cmd == CMD_SET_MODE:
-            i = int(msg.param2)
-            if i != msg.param2 or not 0 <= i < len(VARIANTS):
-                result = mod.MAV_RESULT_DENIED
-            else:
-                try:
-                    self.set_params(replace(self.params, variant=VARIANTS[i]))
-                except ServiceError as exc:
-                    result = mod.MAV_RESULT_UNSUPPORTED
-                    after = lambda e=exc: self.statustext(f"variant {VARIANTS[i]}: {e}", severity=4, to=addr)  # noqa: E731
+            result, why = self._cmd_set_mode(msg.param2)
         else:
             self.counters.command_unsupported += 1
             result = mod.MAV_RESULT_UNSUPPORTED
+        if result != mod.MAV_RESULT_ACCEPTED and cmd in (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE):
+            self.counters.commands_denied += 1
         ack = mod.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.link.send_to([ack], addr)
+        if why:
+            self.statustext(why, severity=4, to=addr)
         if after is not None:
             after()
+
+    def _cmd_arm(self, param1: float, addr, msg) -> tuple[int, Optional[str]]:
+        mod = self._mod
+        if param1 not in (0.0, 1.0):
+            return mod.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 1 (arm) or 0 (disarm), got {param1!r}"
+        self.armed = param1 == 1.0
+        return mod.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_reset(self, addr, msg) -> tuple[int, Optional[str]]:
+        self.reset()
+        return self._mod.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_set_mode(self, param2: float) -> tuple[int, Optional[str]]:
+        mod = self._mod
+        if not (math.isfinite(param2) and param2 == int(param2) and 0 <= int(param2) < len(VARIANTS)):
+            return mod.MAV_RESULT_DENIED, (f"set mode: param2 must be a variant index "
+                                           f"({', '.join(f'{i}={v}' for i, v in enumerate(VARIANTS))}), got {param2!r}")
+        variant = VARIANTS[int(param2)]
+        if variant == self.params.variant:
+            return mod.MAV_RESULT_ACCEPTED, None
+        if self.armed:
+            return mod.MAV_RESULT_TEMPORARILY_REJECTED, f"variant {variant}: switching selects an algorithm: disarm first"
+        try:
+            self.set_params(replace(self.params, variant=variant))
+        except ServiceError as exc:
+            return mod.MAV_RESULT_UNSUPPORTED, f"variant {variant}: {exc}"
+        return mod.MAV_RESULT_ACCEPTED, None
 
 
 def parse_listen(text: str) -> tuple[str, int]:
@@ -821,6 +772,6 @@ def parse_listen(text: str) -> tuple[str, int]:
 
 
 __all__ = ["AddressedLink", "CMD_ARM_DISARM", "CMD_RESET", "CMD_SET_MODE", "CMD_STATUS", "CONTROLLER_COMPONENT_ID",
-           "CONTROLLER_SYSTEM_ID", "ControllerService", "PARAMS", "PARAM_BY_ID", "ParamSpec", "ServiceCounters",
+           "CONTROLLER_SYSTEM_ID", "ControllerService", "PARAMS", "PARAM_BY_ID", "PARAM_INDEX", "ParamSpec", "ServiceCounters",
            "ServiceError", "ServiceOptions", "VARIANTS", "float32_decimal", "load_params_file", "params_from_scenario",
            "params_to_jsonable", "parse_listen", "status_bits", "write_params_file"]

@@ -39,9 +39,11 @@ from pydantic import (
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from interfaces import params as _params
 from interfaces.contract import (
     BY_NAME,
     DISTURBANCE_NAMES,
@@ -352,6 +354,23 @@ class ControllerConfig(_Strict):
                                  at=(i,), i=i, x=x, lo=lo, hi=hi)
         return v
 
+    @model_validator(mode="wrap")
+    @classmethod
+    def _parameter_table_ranges(cls, v: Any, handler: Any) -> Any:
+        """Every value against its row of the one parameter table (interfaces/params.py: the
+        ranges the controller's MAVLink parameters and ``--set`` share), reported together with
+        the type errors; a value the type check already refuses is not reported twice."""
+        extra = _table_problems(v) if isinstance(v, dict) else []
+        try:
+            out = handler(v)
+        except ValidationError as e:
+            typed = {tuple(err["loc"]) for err in e.errors()}
+            extra = [(loc, msg) for loc, msg in extra if loc not in typed]
+            if not extra:
+                raise
+            return _with_extra_errors(handler, v, extra, "controller")
+        return _with_extra_errors(lambda _: out, v, extra, "controller") if extra else out
+
     @property
     def period_s(self) -> float:
         """Control period h = 1 / rate_hz (s)."""
@@ -364,6 +383,24 @@ class ControllerConfig(_Strict):
     def C_R2(self) -> float:
         """Scalar of C_R2 = C_R2() * I7."""
         return self.C_R2_scale * self.C_R_scale
+
+
+def _table_problems(section: dict) -> list[tuple[Loc, str]]:
+    """(key path, message) of the ``controller`` values their parameter-table row refuses."""
+    out: list[tuple[Loc, str]] = []
+    for field in _params.by_field(_params.RD2_PARAMS):
+        node: Any = section
+        path = _params.scenario_path(field)
+        for key in path:
+            node = node.get(key, _ABSENT) if isinstance(node, dict) else _ABSENT
+        if node is _ABSENT:
+            continue
+        for index, message in _params.option_problems(field, node):
+            out.append((path + index, message))
+    return out
+
+
+_ABSENT = object()
 
 
 # ----------------------------------------------------------------------------------------------

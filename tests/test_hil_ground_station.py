@@ -148,7 +148,10 @@ def test_ground_station_lists_sets_and_commands(setup):
     c0 = _exchange(plant, 0)
     u0, _, _ = law_new.step(0.0, _state(0), law_new.initial_state())
     assert np.array_equal(c0.u, u0)
-    # --- variant switch (last: it rebuilds the law, so nothing is held or cached across it)
+    # --- variant switch (last: it rebuilds the law, so nothing is held or cached across it):
+    # refused while armed (it selects an algorithm), done once disarmed
+    assert _ack(gcs, mod, CMD_SET_MODE, 0.0, 1.0) == mod.MAV_RESULT_TEMPORARILY_REJECTED
+    assert _ack(gcs, mod, CMD_ARM_DISARM, 0.0) == mod.MAV_RESULT_ACCEPTED
     res = _ack(gcs, mod, CMD_SET_MODE, 0.0, 1.0)
     assert res == (mod.MAV_RESULT_ACCEPTED if has_wrench else mod.MAV_RESULT_UNSUPPORTED)
     if has_wrench:
@@ -156,7 +159,7 @@ def test_ground_station_lists_sets_and_commands(setup):
 
     status = svc.stop()
     assert status["repeated_states"] == 1 and status["nonfinite_states"] == 1 and status["params_set"] == 1
-    assert status["law_steps"] == 5 and status["command_long"] == 7 + has_wrench and status["timesync"] == 1
+    assert status["law_steps"] == 5 and status["command_long"] == 9 + has_wrench and status["timesync"] == 1
 
 
 def test_paced_service_answers_the_newest_state_on_its_own_schedule(tmp_path):

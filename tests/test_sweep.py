@@ -23,7 +23,7 @@ from sweeps.schema import load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "paper_disturbed.yaml"
-BAD_K = [0.1, -0.75, 0.05, 0.05, 0.25]  # k_p < 0: validates, but the controller design rejects it
+BAD_K = [0.1, 0.01, 0.05, 0.05, 0.25]  # k_p = 0.01: in range, but the design gives a2 < 0 (below Eq 55)
 
 SWEEP = f"""\
 name: t_sweep
@@ -87,7 +87,7 @@ def test_failed_run_reported_with_reason_while_others_finish(swept):
     rows = _rows(out_dir)
     bad = rows["t_sweep_02"]
     assert bad["status"] == "error"
-    assert "DesignError" in bad["reason"] and "must be positive" in bad["reason"]
+    assert "DesignError" in bad["reason"] and "must be > 0" in bad["reason"]
     st = json.loads((out_dir / "runs" / "t_sweep_02" / STATUS_FILE).read_text())
     assert st["status"] == "error" and "DesignError" in st["reason"]
     invalid = rows["t_sweep_03"]
@@ -95,7 +95,7 @@ def test_failed_run_reported_with_reason_while_others_finish(swept):
     assert "controller.c_w" in invalid["reason"] and "greater than or equal to 0" in invalid["reason"]
     assert not (out_dir / "runs" / "t_sweep_03").exists()  # an invalid run is never started
     report = (out_dir / "report.md").read_text()
-    assert "must be positive" in report and "greater than or equal to 0" in report
+    assert "must be > 0" in report and "greater than or equal to 0" in report
     assert rows["t_sweep_00"]["status"] == rows["t_sweep_01"]["status"] == "ok"
 
 
