@@ -59,6 +59,11 @@ CMD_RESET = 31010         # MAV_CMD_USER_1: reset integrators and theta_hat to t
 CMD_STATUS = 31011        # MAV_CMD_USER_2: report the counters (STATUSTEXT + NAMED_VALUE_INT)
 CMD_SET_MODE = 176        # MAV_CMD_DO_SET_MODE: param2 = variant index (VARIANTS)
 _PEER_TTL_S = 10.0
+#: A session (the peer that armed the service) lapses when its owner has been silent this long.
+SESSION_TTL_S = 10.0
+#: States may advance at most this much simulated time past the last one answered (a window of
+#: ceil(STEP_WINDOW_S * rate_hz) steps); a state beyond it is rejected, not adopted.
+STEP_WINDOW_S = 1.0
 _STATUSTEXT_LEN = 50
 
 
@@ -183,19 +188,12 @@ assert [int(codec.StatusFlag(1 << i)) for i in range(4)] == [int(codec.StatusFla
 # link adapter: remember where each message came from
 # ------------------------------------------------------------------------------------------------
 class AddressedLink(MavlinkLink):
-    """A :class:`MavlinkLink` whose accepted messages carry their sender's address (``msg._mrs_addr``)
-    and which can send to a given address (:meth:`send_to`).
+    """A :class:`MavlinkLink` that can send to a given address (:meth:`send_to`); every accepted
+    message carries its sender's address (``msg._mrs_addr``, set by the link).
 
-    The service answers several peers (the plant, ground stations) on one socket; the plain link
-    follows the latest sender, so a ground station's request could redirect the plant's commands.
-    (Candidate for interfaces/link.py: a ``source`` on received messages and ``send_many(to=)``.)
+    The service answers several peers (the plant, ground stations) on one socket; each request is
+    answered at the address it came from.
     """
-
-    def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        n = len(self._queue)
-        super()._handle_datagram(data, addr)
-        for i in range(n, len(self._queue)):
-            self._queue[i]._mrs_addr = addr
 
     def send_to(self, msgs, address: tuple[str, int], coalesce: bool = True) -> bool:
         self._peer = address
@@ -241,7 +239,10 @@ class ServiceCounters:
     repeated_states: int = 0     # a state of the step already answered: cached reply sent again
     stale_states: int = 0        # older than the last answered step: dropped
     skipped_states: int = 0      # paced: superseded by a newer state before the tick
-    new_runs: int = 0            # step 0 after a later step: state reset
+    new_runs: int = 0            # step 0 after a later step while disarmed: state reset
+    jumped_states: int = 0       # a step beyond the window after the last one (or the first of a run): rejected
+    foreign_states: int = 0      # armed: a state from another address than the session's plant: dropped
+    busy_refusals: int = 0       # reset / arm / PARAM_SET from a peer other than the session's owner
     nonfinite_states: int = 0
     law_errors: int = 0
     failsafe_commands: int = 0
@@ -264,7 +265,8 @@ _STATUS_NAMES = {  # NAMED_VALUE_INT names (<= 10 chars)
     "states": "states", "commands": "commands", "repeated_states": "rep_states", "stale_states": "stale",
     "nonfinite_states": "nonfinite", "law_errors": "law_err", "params_set": "par_set",
     "params_rejected": "par_rej", "command_long": "cmd_long", "handler_errors": "hdl_err",
-    "commands_denied": "cmd_deny", "datagrams_received": "rx_dgram",
+    "commands_denied": "cmd_deny",
+    "jumped_states": "jumped", "foreign_states": "foreign_st", "busy_refusals": "busy", "datagrams_received": "rx_dgram",
     "datagrams_dropped": "rx_drop", "frames_received": "rx_frames", "bad_crc": "bad_crc",
     "bad_prefix": "bad_prefix", "truncated": "truncated", "bad_other": "bad_other", "unknown": "unknown",
     "wrong_system": "wrong_sys", "unsigned": "unsigned", "bad_signature": "bad_sig", "replayed": "replayed",
@@ -299,6 +301,8 @@ class ControllerService:
         self._pending: Optional[tuple[codec.PlantState, tuple]] = None  # paced: newest complete state
         self._tel_pending = None
         self._peers: dict[tuple[str, int], float] = {}
+        self._owner: Optional[tuple] = None          # (address, system, component) that armed us
+        self._state_source: Optional[tuple] = None   # the address the session's states come from
         self._tlog = None
         lo = LinkOptions(bind=tuple(opts.listen), system_id=opts.system_id, component_id=opts.component_id,
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
@@ -345,6 +349,25 @@ class ControllerService:
         self._last_reply = []
         self._last_u = None
         self._pending = None
+        self._state_source = None
+
+    # ------------------------------------------------------------------ sessions
+    @staticmethod
+    def _who(msg: Any, addr) -> tuple:
+        return (addr, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _busy_for(self, who: tuple) -> Optional[str]:
+        """Why ``who`` may not start or steer a run now (None: it may). The service is busy while
+        armed by another peer that was heard from within SESSION_TTL_S."""
+        own = self._owner
+        if not self.armed or own is None or own == who:
+            return None
+        heard = self._peers.get(own[0])
+        if heard is None or time.monotonic() - heard > SESSION_TTL_S:
+            return None     # the owner went silent: its session lapsed
+        (host, port), sysid, comp = own
+        return (f"busy: armed by udp:{host}:{port} (system {sysid}, component {comp}) for another run; "
+                f"it must disarm first")
 
     # ------------------------------------------------------------------ properties
     @property
@@ -487,7 +510,18 @@ class ControllerService:
     def _on_state(self, st: codec.PlantState, addr) -> None:
         key = (st.step, st.time_s)
         c = self.counters
-        if self._last_key is not None:
+        if self.armed and self._owner is not None:
+            if self._state_source is None:
+                self._state_source = addr            # the session's plant: the first state after arming
+            elif addr != self._state_source:
+                c.foreign_states += 1
+                return
+        window = max(1, math.ceil(STEP_WINDOW_S * self.params.rate_hz))
+        if self._last_key is None:
+            if st.step > window:
+                self._reject_jump(st, "the first state of a run", window)
+                return
+        else:
             if key == self._last_key:
                 c.repeated_states += 1
                 c.commands += 1
@@ -495,12 +529,15 @@ class ControllerService:
                     self.link.send_to([m], addr)
                 return
             if st.step <= self._last_key[0]:
-                if st.step != 0:
+                if st.step != 0 or self.armed:
                     c.stale_states += 1
                     return
                 c.new_runs += 1
                 self.reset()
                 self.statustext("new run (state of step 0): controller state reset", severity=6)
+            elif st.step > self._last_key[0] + window:
+                self._reject_jump(st, f"step {self._last_key[0]}", window)
+                return
         reply = self._answer(st)
         self._last_key = key
         self._last_reply = reply
@@ -512,6 +549,13 @@ class ControllerService:
             self._tel_pending = None
             self._last_reply = reply + [tel_msg]
             self.link.send_to([tel_msg], addr)
+
+    def _reject_jump(self, st: codec.PlantState, after: str, window: int) -> None:
+        self.counters.jumped_states += 1
+        n = self.counters.jumped_states
+        if n <= 3 or n & (n - 1) == 0:
+            self.statustext(f"state of step {st.step} rejected: more than {window} steps after {after} "
+                            f"({n} so far)", severity=4)
 
     def _answer(self, st: codec.PlantState) -> list:
         """[ACTUATOR_COMMAND] for one state; the CONTROLLER_TELEMETRY is left in ``_tel_pending``
@@ -681,6 +725,10 @@ class ControllerService:
                 raise ParamError(f"{pid} is read-only")
             if spec.structural and self.armed:
                 raise ParamError(f"{pid} selects an algorithm: disarm first")
+            busy = self._busy_for(self._who(msg, addr))
+            if busy:
+                self.counters.busy_refusals += 1
+                raise ParamError(busy)
             new = spec.with_value(self.params, raw)     # ParamError: type, non-finite, range
             if new != self.params:
                 self.set_params(new)                    # ServiceError: the law's design refuses it
@@ -701,7 +749,11 @@ class ControllerService:
         self.counters.command_long += 1
         cmd = msg.command
         result, why, after = mod.MAV_RESULT_ACCEPTED, None, None
-        if cmd == CMD_ARM_DISARM:
+        busy = self._busy_for(self._who(msg, addr)) if cmd in (CMD_ARM_DISARM, CMD_RESET) else None
+        if busy:
+            self.counters.busy_refusals += 1
+            result, why = mod.MAV_RESULT_TEMPORARILY_REJECTED, busy
+        elif cmd == CMD_ARM_DISARM:
             result, why = self._cmd_arm(msg.param1, addr, msg)
         elif cmd == CMD_RESET:
             result, why = self._cmd_reset(addr, msg)
@@ -726,6 +778,10 @@ class ControllerService:
         if param1 not in (0.0, 1.0):
             return mod.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 1 (arm) or 0 (disarm), got {param1!r}"
         self.armed = param1 == 1.0
+        who = self._who(msg, addr) if self.armed else None
+        if who != self._owner:
+            self._state_source = None
+        self._owner = who
         return mod.MAV_RESULT_ACCEPTED, None
 
     def _cmd_reset(self, addr, msg) -> tuple[int, Optional[str]]:

@@ -9,7 +9,12 @@ than ``mavutil``, following the measurements in ``shared/design/mavlink-notes.md
 * ``robust_parsing = True`` turns errors into ``BAD_DATA`` messages, which are dropped and
   counted by reason; ``MAVError`` and, as a backstop, any ``Exception`` from the parser are caught
   and counted; ``UNKNOWN_*`` messages (ids not in the dialect) are dropped and counted;
-* frames from a system id outside ``accept_systems`` are dropped and counted;
+* frames from a system id outside ``accept_systems`` are dropped and counted; once
+  :meth:`MavlinkLink.restrict` names the one peer of a session (address, system, component),
+  every frame from anyone else is dropped and counted (``foreign``);
+* every accepted message carries its sender's address (``msg._mrs_addr``); a peer set by the
+  caller (``LinkOptions.peer`` or the ``peer`` setter) is kept: a datagram from elsewhere never
+  redirects what we send;
 * optional MAVLink 2 signing from a 32-byte key file. Unsigned frames are rejected and counted
   here (pymavlink counts them nowhere); ``allow_unsigned_callback`` is never set, because pymavlink
   also consults it for badly signed frames. The signature is verified *before* the stream
@@ -140,6 +145,7 @@ class LinkCounters:
     bad_other: int = 0  # bad length, bad incompat flags, unpack errors
     unknown: int = 0  # message id not in the dialect
     wrong_system: int = 0
+    foreign: int = 0  # restricted to one session peer: a frame from another address / system / component
     unsigned: int = 0  # signing on: unsigned (or MAVLink 1) frame
     bad_signature: int = 0  # signing on: signature does not verify (wrong key, corrupted)
     replayed: int = 0  # signing on: good signature, timestamp not newer than the stream's last / stale
@@ -159,7 +165,7 @@ class LinkCounters:
     def frames_rejected(self) -> int:
         """Sum of the per-frame reject reasons."""
         return (self.bad_crc + self.bad_prefix + self.truncated + self.empty + self.bad_other + self.unknown
-                + self.wrong_system + self.unsigned + self.bad_signature + self.replayed
+                + self.wrong_system + self.foreign + self.unsigned + self.bad_signature + self.replayed
                 + self.parse_errors + self.parse_exceptions)
 
 
@@ -169,7 +175,7 @@ class LinkOptions:
 
     bind: local (host, port); port 0 picks a free one. peer: where to send; None learns it from
     the first accepted frame (like mavutil's ``udpin``) and follows the latest sender of an
-    accepted frame. system_id/component_id: our ids in sent frames. accept_systems: source system
+    accepted frame until a peer is set (``MavlinkLink.peer = ...``), which is then kept. system_id/component_id: our ids in sent frames. accept_systems: source system
     ids accepted (None: any). signing_key_file / signing_key: enable MAVLink 2 signing (the file
     is checked by :func:`load_signing_key`; ``signing_key`` is for tests and callers that already
     hold the key). signing_link_id: link id in our signatures. allow_non_loopback: permit binding
@@ -247,6 +253,9 @@ class MavlinkLink:
         self._hooks: list[FrameHook] = list(hooks)
         self._queue: deque = deque()
         self._peer: Optional[tuple[str, int]] = opts.peer
+        self._peer_fixed = opts.peer is not None
+        self._session: Optional[tuple[tuple[str, int], int, int]] = None   # restrict(): the one peer
+        self._addr: Optional[tuple[str, int]] = None   # sender of the datagram being parsed
         self._mod = mavlink_dialect.load()
         self._bad_data_id = self._mod.MAVLINK_MSG_ID_BAD_DATA
         self._unknown_id = self._mod.MAVLINK_MSG_ID_UNKNOWN
@@ -307,6 +316,19 @@ class MavlinkLink:
     @peer.setter
     def peer(self, address: Optional[tuple[str, int]]) -> None:
         self._peer = address
+        self._peer_fixed = address is not None
+
+    def restrict(self, address: tuple[str, int], system_id: int, component_id: int) -> None:
+        """Accept frames only from ``address`` with this source system and component (the peer a
+        session was opened with); everything else is dropped and counted as ``foreign``. Also
+        fixes the peer to ``address``."""
+        self._session = ((address[0], int(address[1])), int(system_id), int(component_id))
+        self.peer = self._session[0]
+
+    @property
+    def session(self) -> Optional[tuple[tuple[str, int], int, int]]:
+        """(address, system, component) given to :meth:`restrict`, else None."""
+        return self._session
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -475,6 +497,7 @@ class MavlinkLink:
             return
         frames = self._fast_frames(data) if self._fast else None
         self._accepted = 0   # frames of this datagram accepted so far (counted by _accept)
+        self._addr = addr
         try:
             if frames is not None:
                 self._parse_fast(data, frames)
@@ -486,7 +509,7 @@ class MavlinkLink:
             c.parse_exceptions += 1
         if self._accepted:
             c.datagrams_accepted += 1
-            if self.options.peer is None:
+            if not self._peer_fixed:
                 self._peer = addr
         else:
             c.datagrams_dropped += 1
@@ -502,9 +525,13 @@ class MavlinkLink:
             c.unknown += 1
         elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
             c.wrong_system += 1
+        elif self._session is not None and (self._addr != self._session[0] or m.get_srcSystem() != self._session[1]
+                                            or m.get_srcComponent() != self._session[2]):
+            c.foreign += 1
         else:
             self._accepted += 1
             c.frames_received += 1
+            m._mrs_addr = self._addr
             self._queue.append(m)
             if self._hooks:
                 frame = bytes(m.get_msgbuf())
