@@ -370,14 +370,19 @@ def write_plots(out: Path, scn, res) -> list[Path]:
 # ------------------------------------------------------------------------------------------------
 def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, duration_s: Optional[float] = None,
                  in_process: bool = False, overrides: Optional[dict] = None,
-                 progress: Optional[Callable[[int, int], None]] = None, options=None) -> RunOutcome:
+                 progress: Optional[Callable[[int, int], None]] = None, options=None,
+                 force: bool = True) -> RunOutcome:
     """Load, validate and run one scenario; write every output into ``out_dir``.
 
     Raises ScenarioError (invalid file: nothing is written), FileNotFoundError / FmuMappingError
-    (the FMU is missing or does not provide the contract: nothing is run). Run-time failures are
+    (the FMU is missing or does not provide the contract: nothing is run), OutputDirError
+    (``out_dir`` is not empty and ``force`` is False; ``mrs run`` passes ``--force``). The folder
+    is prepared by :func:`cosim.outputs.prepare_out_dir` (earlier outputs removed, in-progress
+    marker); summary.json is written last, atomically, then the marker is removed. Run-time failures are
     reported in the outcome (``exit_code``, ``reason``) with all outputs written.
     """
     from cosim.orchestrator import Orchestrator, OrchestratorOptions
+    from cosim.outputs import prepare_out_dir
     from scenarios.schema import load_scenario
 
     over = dict(overrides or {})
@@ -399,9 +404,7 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
             opts.progress = progress
         orch = Orchestrator(scn, out, opts)
         orch.prepare()                     # FMU missing / unmappable: raise before anything runs
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("telemetry.tlog", "timing.csv", "controller.log", "controller_params.json", "fmu.log"):
-        (out / stale).unlink(missing_ok=True)
+    prepare_out_dir(out, force, scn.name)
     outcome = RunOutcome(1, "", out, fmu_loaded=orch is not None)
     res = None
     try:
@@ -415,15 +418,15 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
 
 
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
+    """Every output; summary.json last and atomically, then the in-progress marker goes."""
     from controller_service.service import params_from_scenario
+    from cosim.outputs import finish_out_dir, write_atomic
 
     params = params_from_scenario(scn.controller)
     files = [write_timeseries(out / "timeseries.csv", res.record, params, scn.output.csv_decimation)]
     if not res.in_process:
         files.append(write_timing(out / "timing.csv", res.record))
     summary = summarize(scn, res)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    files.append(out / "summary.json")
     if res.error_detail:
         (out / "error.txt").write_text(res.error_detail)
         files.append(out / "error.txt")
@@ -432,10 +435,12 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
             files += write_plots(out, scn, res)
         except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
             summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     for extra in ("telemetry.tlog", "controller.log", "fmu.log", "controller_params.json"):
         if (out / extra).exists():
             files.append(out / extra)
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    files.append(out / "summary.json")
+    finish_out_dir(out)
     outcome.summary = summary
     outcome.files = files
 

@@ -144,6 +144,7 @@ class InspectReport:
     latency: LatencyStats
     lockstep: LockstepStats
     timeline: list[StepRow]
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -151,12 +152,14 @@ class InspectReport:
 
 
 def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
-    """``(record, message)`` of every record (of the link ids ``links`` only, if given)."""
+    """``(record, message)`` of every record (of the link ids ``links`` only, if given), decoded by
+    pymavlink: for ``--csv`` and ``--plot``, which need every field. A torn last record is left out
+    (:func:`analyze` reports it)."""
     from interfaces import tlog
     from interfaces.mavlink_dialect import DialectError
 
     try:
-        items = [(r, m) for r, m in tlog.read_messages(path) if links is None or r.link_id in links]
+        items = [(r, m) for r, m in tlog.read_messages(path, strict=False) if links is None or r.link_id in links]
     except tlog.TlogFormatError as exc:
         raise InspectError(str(exc)) from None
     except DialectError as exc:
@@ -166,45 +169,86 @@ def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
     return items
 
 
-def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> InspectReport:
-    """Read the tlog at ``path`` and compute the report (see the module docstring)."""
-    items = _load(path) if items is None else items
+def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None, links: Optional[set[int]] = None) -> InspectReport:
+    """Read the tlog at ``path`` and compute the report (see the module docstring).
+
+    Without ``items`` the file is streamed once (inspection/scan.py: constant memory, no pymavlink
+    objects); a torn last record is ignored and named in ``report.warnings``. With ``items``
+    (decoded ``(record, message)`` pairs) those are used."""
+    from interfaces import tlog
+    from interfaces.mavlink_dialect import DialectError
+
+    from .scan import light_from_messages, light_records
+
+    scanner = None
+    try:
+        if items is None:
+            scanner = tlog.RecordScanner(path)
+            report = _accumulate(path, light_records(scanner, links))
+        else:
+            report = _accumulate(path, light_from_messages(items))
+    except tlog.TlogFormatError as exc:
+        raise InspectError(str(exc)) from None
+    except DialectError as exc:
+        raise InspectError(f"MAVLink dialect unavailable: {exc}") from None
+    if report.records == 0:
+        raise InspectError(f"{path}: empty log (no records" + (f" with link id in {sorted(links)})" if links else ")"))
+    if scanner is not None and scanner.torn:
+        report.warnings.append(scanner.torn)
+    return report
+
+
+def _accumulate(path: str, light) -> InspectReport:
+    """The report from :data:`inspection.scan.Light` tuples, in one pass."""
     types: dict[str, TypeStats] = {}
     seqs: dict[tuple[int, int], SeqStats] = {}
-    bad = unknown = 0
+    n = bad = unknown = 0
+    t_min, t_max = None, None
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
-    for rec, msg in items:
-        mtype = msg.get_type()
+    for t_us, link_id, mtype, sysid, comp, seq, step, time_s in light:
+        n += 1
+        if t_min is None or t_us < t_min:
+            t_min = t_us
+        if t_max is None or t_us > t_max:
+            t_max = t_us
         if mtype == "BAD_DATA":
             bad += 1
             continue
-        if mtype.startswith("UNKNOWN"):
-            unknown += 1  # counted per type below; its header was not decoded, so no sequence stats
         ts = types.get(mtype)
         if ts is None:
-            ts = types[mtype] = TypeStats(mtype, 0, rec.t_usec, rec.t_usec)
+            ts = types[mtype] = TypeStats(mtype, 0, t_us, t_us)
         ts.count += 1
-        ts.first_us = min(ts.first_us, rec.t_usec)
-        ts.last_us = max(ts.last_us, rec.t_usec)
+        if t_us < ts.first_us:
+            ts.first_us = t_us
+        if t_us > ts.last_us:
+            ts.last_us = t_us
         if mtype.startswith("UNKNOWN"):
+            unknown += 1  # its header is not decoded by pymavlink: no sequence stats
             continue
-        hdr = msg.get_header()
-        key = (hdr.srcSystem, hdr.srcComponent)
-        st = seqs.get(key)
+        st = seqs.get((sysid, comp))
         if st is None:
-            st = seqs[key] = SeqStats(*key)
-        st.push(hdr.seq)
-        st.link_ids.add(rec.link_id)
-        if mtype in ("PLANT_STATE_A", "PLANT_STATE_B"):
-            h = halves.setdefault(msg.step, [-1, -1, msg.time_s])
+            st = seqs[(sysid, comp)] = SeqStats(sysid, comp)
+        st.push(seq)
+        st.link_ids.add(link_id)
+        if step is None:
+            continue
+        if mtype == "ACTUATOR_COMMAND":
+            commands[step].append(t_us)
+        else:
+            h = halves.setdefault(step, [-1, -1, time_s])
             slot = 0 if mtype == "PLANT_STATE_A" else 1
             if h[slot] < 0:
-                h[slot] = rec.t_usec
-        elif mtype == "ACTUATOR_COMMAND":
-            commands[msg.step].append(rec.t_usec)
+                h[slot] = t_us
+    timeline, lock, lat = _lockstep(halves, commands)
+    return InspectReport(path, n, bad, unknown, t_min or 0, t_max or 0, types,
+                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
+                         LatencyStats.of(lat), lock, timeline)
 
+
+def _lockstep(halves: dict, commands: dict) -> tuple[list, "LockstepStats", np.ndarray]:
+    """Timeline rows, lockstep counts and state -> command latencies of the steps seen."""
     timeline: list[StepRow] = []
     complete = {s: h for s, h in halves.items() if h[0] >= 0 and h[1] >= 0}
     for s in sorted(set(complete) | set(commands)):
@@ -230,10 +274,7 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> Inspect
         missing_steps=[r.step for r in with_state if r.n_commands == 0],
         duplicated_steps=[r.step for r in with_state if r.n_commands > 1],
     )
-    t_all = [rec.t_usec for rec, _ in items]
-    return InspectReport(path, len(items), bad, unknown, min(t_all), max(t_all), types,
-                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
-                         LatencyStats.of(lat), lock, timeline)
+    return timeline, lock, lat
 
 
 def _fmt(v: float, spec: str = ".1f") -> str:
@@ -446,9 +487,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``mrs inspect``; prints the report, returns 0, or prints one error line and returns 2."""
     try:
-        items = _load(args.log, set(args.link) if getattr(args, "link", None) else None)
-        report = analyze(args.log, items)
+        links = set(args.link) if getattr(args, "link", None) else None
+        report = analyze(args.log, links=links)
+        for w in report.warnings:
+            print(f"mrs inspect: warning: {w}", file=sys.stderr)
         print(format_report(report))
+        items = _load(args.log, links) if (args.csv or args.plot) else None
         if args.csv:
             files = write_csv(items, report, Path(args.csv))
             print(f"wrote {len(files)} CSV files to {args.csv}")

@@ -222,6 +222,65 @@ def iter_records(source: Union[str, Path, bytes], *, strict: bool = True) -> Ite
         n += 1
 
 
+class RecordScanner:
+    """The records of a tlog file, read in chunks (memory bounded by ``chunk_bytes``, not the file),
+    as plain tuples ``(offset, stamp, frame)`` (``stamp`` with its link-id bits; ``frame`` bytes).
+
+    A record the file ends inside (a torn last record: the writer was killed mid-write, or the
+    file was copied while growing) ends the iteration and is described in :attr:`torn`; a record
+    that does not start with a timestamp and a MAVLink magic byte raises :class:`TlogFormatError`
+    as :func:`iter_records` does. ``records`` counts what was yielded.
+    """
+
+    def __init__(self, path: Union[str, Path], chunk_bytes: int = 1 << 22) -> None:
+        self.path = Path(path)
+        self.chunk_bytes = int(chunk_bytes)
+        self.torn: Optional[str] = None
+        self.records = 0
+
+    def __iter__(self) -> Iterator[tuple[int, int, bytes]]:
+        name = str(self.path)
+        try:
+            f = open(self.path, "rb")
+        except OSError as exc:
+            raise TlogFormatError(f"{name}: cannot read: {exc.strerror or exc}") from exc
+        with f:
+            buf = b""
+            base = 0          # file offset of buf[0]
+            pos = 0
+            unpack = _HEADER.unpack_from
+            while True:
+                chunk = f.read(self.chunk_bytes)
+                if chunk:
+                    buf = buf[pos:] + chunk
+                    base += pos
+                    pos = 0
+                size = len(buf)
+                while size - pos >= 11:
+                    magic = buf[pos + 8]
+                    if magic == _MAGIC_V2:
+                        end = pos + 20 + buf[pos + 9] + (13 if buf[pos + 10] & _SIGNED else 0)
+                    elif magic == _MAGIC_V1:
+                        end = pos + 16 + buf[pos + 9]
+                    else:
+                        what = "not a tlog" if self.records == 0 else f"corrupt record {self.records}"
+                        raise TlogFormatError(f"{name}: {what}: byte {base + pos + 8} is 0x{magic:02x} where a "
+                                              f"MAVLink frame (0xfd/0xfe) should start")
+                    if end > size:
+                        break
+                    yield base + pos, unpack(buf, pos)[0], buf[pos + 8:end]
+                    self.records += 1
+                    pos = end
+                if not chunk:
+                    break
+            left = len(buf) - pos
+            if left:
+                if self.records == 0:
+                    raise TlogFormatError(f"{name}: not a tlog: {left} bytes, shorter than one record")
+                self.torn = (f"{name}: the last record (byte {base + pos}, {left} bytes) is torn: the file ends "
+                             f"inside it; it is ignored")
+
+
 def read_messages(source: Union[str, Path, bytes], *, strict: bool = True) -> Iterator[tuple[TlogRecord, Any]]:
     """``(record, message)`` for every record; a frame that does not decode (bad CRC, ...) gives a
     ``BAD_DATA`` message with the reason, an id not in the dialect an ``UNKNOWN_<id>`` one.
@@ -238,5 +297,5 @@ def read_messages(source: Union[str, Path, bytes], *, strict: bool = True) -> It
         yield rec, msg
 
 
-__all__ = ["DIR_RX", "DIR_TX", "TlogFormatError", "TlogRecord", "TlogWriter", "frame_length", "iter_records",
+__all__ = ["DIR_RX", "DIR_TX", "RecordScanner", "TlogFormatError", "TlogRecord", "TlogWriter", "frame_length", "iter_records",
            "link_direction_id", "now_usec", "read_messages"]

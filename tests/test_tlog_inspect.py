@@ -289,6 +289,51 @@ def test_inspect_counts_gaps_and_latencies(tmp_path, mod):
     assert "PLANT_STATE_A" in text and "missing steps: 17, 100, 250" in text
 
 
+@pytest.mark.parametrize("cut", [1, 37, 100])
+def test_inspect_reads_a_log_with_a_torn_last_record(tmp_path, mod, capsys, cut):
+    """A log whose writer was killed mid-record (issue 12: mavutil read 11,579 of 11,580): every
+    whole record is reported, a one-line warning names the torn one, exit 0."""
+    path = tmp_path / "run.tlog"
+    exp = write_synthetic_log(path, mod)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) - cut])
+    whole = sum(1 for _ in tlog.iter_records(path, strict=False))
+    assert whole < exp["records"]
+    assert mrs_inspect.run(_args(path)) == 0
+    out, err = capsys.readouterr()
+    assert err.startswith("mrs inspect: warning:") and "is torn" in err and len(err.strip().splitlines()) == 1
+    assert "PLANT_STATE_A" in out
+    r = mrs_inspect.analyze(str(path))
+    assert r.records == whole and r.warnings
+
+
+def test_streamed_report_equals_the_pymavlink_decoded_one(tmp_path, mod):
+    """inspection/scan.py (header + CRC + step, no pymavlink objects) against pymavlink's decoder,
+    on a log with bad-CRC and unknown-id frames mixed in."""
+    path = tmp_path / "run.tlog"
+    write_synthetic_log(path, mod)
+    good = path.read_bytes()
+    recs = list(tlog.iter_records(path))
+    bad_crc = bytearray(recs[5].frame)
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(recs[6].frame)
+    unknown[7] = 0xEE      # message id 0x..EE: not in the dialect
+    with tlog.TlogWriter(path, append=True) as w:
+        w.write(bytes(bad_crc), 0, recs[-1].t_usec + 4)
+        w.write(bytes(unknown), 1, recs[-1].t_usec + 8)
+    assert len(path.read_bytes()) > len(good)
+    streamed = mrs_inspect.analyze(str(path))
+    decoded = mrs_inspect.analyze(str(path), list(tlog.read_messages(path)))
+    assert streamed.bad_frames == decoded.bad_frames == 1
+    assert streamed.unknown_frames == decoded.unknown_frames == 1
+    for f in ("records", "first_us", "last_us", "latency", "lockstep", "timeline"):
+        assert repr(getattr(streamed, f)) == repr(getattr(decoded, f)), f   # repr: NaN == NaN
+    assert {k: (v.count, v.first_us, v.last_us) for k, v in streamed.types.items()} == \
+        {k: (v.count, v.first_us, v.last_us) for k, v in decoded.types.items()}
+    assert [(s.system, s.component, s.frames, s.lost, s.duplicates, s.reordered, s.link_ids) for s in streamed.sequences] \
+        == [(s.system, s.component, s.frames, s.lost, s.duplicates, s.reordered, s.link_ids) for s in decoded.sequences]
+
+
 def _args(log, csv_dir=None, plot=None, link=None):
     return argparse.Namespace(log=str(log), csv=csv_dir and str(csv_dir), plot=plot and str(plot), link=link)
 
@@ -320,15 +365,11 @@ def test_inspect_cli_csv_and_plot(tmp_path, mod, capsys):
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]
 
 
-@pytest.mark.parametrize("content", ["text", "truncated", "empty", "missing", "garbage"])
+@pytest.mark.parametrize("content", ["text", "empty", "missing", "garbage"])
 def test_inspect_bad_input_is_one_line(tmp_path, mod, capsys, content):
     path = tmp_path / "bad.tlog"
     if content == "text":
         path.write_text("timestamp,value\n1,2\n3,4\n")
-    elif content == "truncated":
-        write_synthetic_log(path, mod)
-        data = path.read_bytes()
-        path.write_bytes(data[: len(data) - 100])
     elif content == "empty":
         path.write_bytes(b"")
     elif content == "garbage":
