@@ -241,7 +241,7 @@ class ServiceCounters:
     skipped_states: int = 0      # paced: superseded by a newer state before the tick
     new_runs: int = 0            # step 0 after a later step while disarmed: state reset
     jumped_states: int = 0       # a step beyond the window after the last one (or the first of a run): rejected
-    foreign_states: int = 0      # armed: a state from another address than the session's plant: dropped
+    foreign_states: int = 0      # armed: a state half from another address than the session's plant: dropped
     busy_refusals: int = 0       # reset / arm / PARAM_SET from a peer other than the session's owner
     nonfinite_states: int = 0
     law_errors: int = 0
@@ -461,6 +461,12 @@ class ControllerService:
                 self._heartbeat(time.monotonic(), only=addr)
         t = msg.get_type()
         if t in ("PLANT_STATE_A", "PLANT_STATE_B"):
+            if self.armed and self._owner is not None:
+                if self._state_source is None:
+                    self._state_source = addr        # the session's plant: the first state half after arming
+                elif addr != self._state_source:     # checked per half, before halves are matched
+                    self.counters.foreign_states += 1
+                    return
             st = self._assembler.push(msg)
             if st is None:
                 return
@@ -510,12 +516,6 @@ class ControllerService:
     def _on_state(self, st: codec.PlantState, addr) -> None:
         key = (st.step, st.time_s)
         c = self.counters
-        if self.armed and self._owner is not None:
-            if self._state_source is None:
-                self._state_source = addr            # the session's plant: the first state after arming
-            elif addr != self._state_source:
-                c.foreign_states += 1
-                return
         window = max(1, math.ceil(STEP_WINDOW_S * self.params.rate_hz))
         if self._last_key is None:
             if st.step > window:

@@ -10,7 +10,6 @@ import ctypes
 import difflib
 import math
 import signal
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -21,6 +20,7 @@ from fmu_plant.host import release_fmu
 from interfaces import contract
 
 from .errors import FmuMappingError, PlantStepError
+from .tempdirs import make_tempdir, sweep_stale
 
 #: Optional FMU outputs read when present (our FMU has them).
 OPTIONAL_OUTPUTS = ("constraint_residual_norm", "energy_J", "rotor_saturated")
@@ -126,7 +126,8 @@ class PlantFmu:
         self._log = log
         self._fmu = None
         self._instantiated = False
-        self._unzipdir = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="mrs-plant-"))
+        sweep_stale("plant")    # extracted folders of runs killed before they could remove theirs
+        self._unzipdir = extract(str(self.path), unzipdir=str(make_tempdir("plant")))
         try:
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)

@@ -130,6 +130,7 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
+        self._signing = None
         from cosim.closed_loop import plant_inputs
 
         self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
@@ -197,6 +198,11 @@ class Orchestrator:
             if self._binding is None:
                 self.prepare()
             self._mod = mavlink_dialect.load()
+            from cosim.session import run_signing
+
+            self._signing = run_signing(self.scn)
+            if self._signing.warning:
+                res.warnings.append(self._signing.warning)
             self._open_link()
             self._fmu_log = open(self.out / "fmu.log", "w")
             self.fmu = PlantFmu(self.fmu_path, self._md, self._binding, self._parameter_values(),
@@ -235,7 +241,7 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ setup
     def _open_link(self) -> None:
-        key = self.scn.controller.signing_key
+        key = self._signing.key_file if self._signing is not None else None
         lo = LinkOptions(bind=("127.0.0.1", 0), system_id=PLANT_SYSTEM_ID, component_id=PLANT_COMPONENT_ID,
                          signing_key_file=key, signing_link_id=0, spin_s=self.opts.spin_s)
         self.link = MavlinkLink(lo)
@@ -252,25 +258,26 @@ class Orchestrator:
             self.link.add_hook(hook)
 
     def _start_controller(self) -> None:
-        from controller_service.service import write_params_file
+        from controller_service.service import CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, write_params_file
 
         addr = self.scn.controller.address
         if addr:
             scheme, host, port = addr.split(":")
             if scheme not in ("udp", "udpout"):
                 raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
-            self.link.peer = (host, int(port))
+            self.link.restrict((host, int(port)), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
             self.result.controller_address = f"udp:{host}:{port}"
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
                 "--params", str(pfile), "--spin-us", f"{self.opts.controller_spin_s * 1e6:g}"]
-        if self.scn.controller.signing_key:
-            argv += ["--signing-key", str(self.scn.controller.signing_key)]
+        if self._signing is not None and self._signing.key_file is not None:
+            argv += ["--signing-key", str(self._signing.key_file)]
         argv += list(self.opts.controller_args)
         self.controller = ControllerProcess(argv, self.out / "controller.log")
         host, port = self.controller.start(self.opts.startup_timeout_s)
-        self.link.peer = (host, port)
+        # the session: frames from anyone but this controller are dropped and counted (foreign)
+        self.link.restrict((host, port), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self.result.controller_address = f"udp:{host}:{port}"
 
     def _command_long(self, command: int, *params: float):
@@ -316,7 +323,11 @@ class Orchestrator:
                        and not self.controller.alive() else f"no COMMAND_ACK within {self.opts.handshake_timeout_s:g} s")
                 raise ControllerLostError(f"controller at {where} did not answer the {what} command: {why}")
             if self._acks[cmd] != mod.MAV_RESULT_ACCEPTED:
-                raise ControllerLostError(f"controller at {where} refused the {what} command (MAV_RESULT {self._acks[cmd]})")
+                n_text = len(self.result.statustexts)
+                self._drain(lambda: False, 0.3)        # the STATUSTEXT saying why follows the ACK
+                why = "".join(self.result.statustexts[n_text:])
+                raise ControllerLostError(f"controller at {where} refused the {what} command (MAV_RESULT "
+                                          f"{self._acks[cmd]})" + (f": {why}" if why else ""))
         ts = time.time_ns()
         t0 = time.monotonic()
         if self._request(mod.MAVLink_timesync_message(0, ts), lambda: ts in self._timesync, 1.0, retry_s=1.0):
@@ -799,6 +810,8 @@ class Orchestrator:
                 self._tlog.close()
         if self._fmu_log is not None:
             self._fmu_log.close()
+        if self._signing is not None:
+            self._signing.close()
         if getattr(self, "_lost_reason", None) and res.exit_code in (0, 3):
             res.exit_code, res.reason = 3, self._lost_reason
         if res.failsafe is None and res.exit_code == 3 and not res.reason:

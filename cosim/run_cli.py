@@ -25,7 +25,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description="Run a scenario YAML through the HIL path (or in-process) and write "
                                           "telemetry.tlog, timeseries.csv, summary.json and plots into --out.")
     p.add_argument("scenario", type=Path, help="scenario YAML (scenarios/*.yaml)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="output folder (created; refused when it is not empty, unless --force)")
+    p.add_argument("--force", action="store_true",
+                   help="reuse a non-empty --out: a previous run's outputs there are removed first (other files are kept)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (overrides duration_s)")
     p.add_argument("--in-process", action="store_true",
                    help="the in-process closed loop instead of the FMU and the socket (faster, no tlog)")
@@ -70,7 +73,7 @@ def execute(args) -> tuple[int, bool]:
         opts.spin_s = max(0.0, args.spin_us) * 1e-6
     try:
         outcome = run_scenario(args.scenario, args.out, duration_s=args.duration, in_process=args.in_process,
-                               overrides=overrides, progress=update, options=opts)
+                               overrides=overrides, progress=update, options=opts, force=args.force)
     except ScenarioError as exc:
         print(f"mrs run: invalid scenario ({len(exc.problems)} problem(s)), nothing was run:\n{exc}", file=sys.stderr)
         return 2, False

@@ -142,6 +142,12 @@ def _pct(a: np.ndarray) -> dict:
             "max": float(a.max()), "mean": float(a.mean())}
 
 
+def _foreign_warning(link_counters: Optional[dict]) -> list[str]:
+    n = int((link_counters or {}).get("foreign", 0))
+    return [f"{n} frames from other senders than the controller of this run reached the orchestrator and were "
+            f"dropped (link_counters.foreign); none was applied"] if n else []
+
+
 def summarize(scn, res) -> dict:
     """The summary.json of a run (keys of SUMMARY_KEYS first, then details)."""
     from controller_service.service import params_from_scenario
@@ -214,7 +220,8 @@ def summarize(scn, res) -> dict:
         "timesync_rtt_us": res.timesync_rtt_us,
         "fmu": res.fmu_path,
         "controller_address": res.controller_address,
-        "warnings": list(res.warnings) + list(scn.warnings()),
+        "foreign_frames": int((res.link_counters or {}).get("foreign", 0)),
+        "warnings": list(res.warnings) + list(scn.warnings()) + _foreign_warning(res.link_counters),
         "statustexts": res.statustexts[-20:],
     }
     if res.mode == "realtime":

@@ -322,7 +322,12 @@ class MavlinkLink:
         """Accept frames only from ``address`` with this source system and component (the peer a
         session was opened with); everything else is dropped and counted as ``foreign``. Also
         fixes the peer to ``address``."""
-        self._session = ((address[0], int(address[1])), int(system_id), int(component_id))
+        host = address[0]
+        try:
+            host = socket.gethostbyname(host)     # frames arrive from the numeric address
+        except OSError:
+            pass
+        self._session = ((host, int(address[1])), int(system_id), int(component_id))
         self.peer = self._session[0]
 
     @property

@@ -59,13 +59,18 @@ __all__ = [
     "LinkConfig", "FailsafeConfig", "MetricsConfig", "OutputConfig",
     "Problem", "ScenarioError", "load_scenario", "parse_scenario", "parse_override",
     "apply_overrides", "read_yaml", "validate_with_lines", "json_schema", "json_schema_text",
-    "export_json_schema", "DEFAULT_FMU", "SEED_MAX",
+    "export_json_schema", "DEFAULT_FMU", "SEED_MAX", "MAX_STEPS", "read_text_file",
 ]
 
 Loc = tuple  # a key path: tuple[str | int, ...]
 
 DEFAULT_FMU = "build/AerialManipulator.fmu"
 SEED_MAX = 2**63 - 1
+#: Most control periods a run may have: 2 h at 200 Hz, 12 min at 2 kHz (a run keeps a record of
+#: RECORD_BYTES_PER_STEP per period: cosim/record.py RunRecord, 763 B with 7 inputs, measured with
+#: ``sum(a.nbytes for a in vars(RunRecord(1000, 7)).values() if isinstance(a, np.ndarray)) / 1000``).
+MAX_STEPS = 1_440_000
+RECORD_BYTES_PER_STEP = 763
 _PLANT_STEP_S = 0.5e-3  # default plant integration step (spec 3); only used for a warning
 
 # ----------------------------------------------------------------------------------------------
@@ -432,7 +437,7 @@ class HarmonicConfig(_Strict):
     enabled: bool = Field(True, description="Apply the harmonic disturbance [paper: on in the disturbed runs].")
     scale: NonNegFloat = Field(1.0, description="Common multiplier on all amplitudes [choice].")
     amplitudes: HarmonicAmplitudes = Field(default_factory=HarmonicAmplitudes, description="Per-group amplitudes.")
-    frequencies_rad_s: list[PositiveFloat] = Field([5.0, 7.5, 10.0], min_length=1, description=(
+    frequencies_rad_s: list[PositiveFloat] = Field([5.0, 7.5, 10.0], min_length=1, max_length=64, description=(
         "Frequencies omega_i of s(t) (rad/s) [paper: 5, 7.5, 10]."))
 
 
@@ -457,8 +462,9 @@ class DisturbanceConfig(_Strict):
     """The disturbance w fed to the plant's inputs (DISTURBANCE_NAMES order)."""
 
     harmonic: HarmonicConfig = Field(default_factory=HarmonicConfig, description="Spec 2.5 harmonic set.")
-    steps: list[StepConfig] = Field([], description="Steps/pulses, summed per channel.")
-    noise: list[NoiseConfig] = Field([], description="Gaussian noise, at most one entry per channel.")
+    steps: list[StepConfig] = Field([], max_length=1000, description="Steps/pulses, summed per channel (at most 1000).")
+    noise: list[NoiseConfig] = Field([], max_length=len(DISTURBANCE_NAMES), description=(
+        "Gaussian noise, at most one entry per channel."))
 
     @field_validator("noise")
     @classmethod
@@ -483,6 +489,10 @@ class LinkConfig(_Strict):
         "Which directions the faults apply to, seen from the orchestrator: outgoing = state to "
         "the controller, incoming = commands from it."))
     seed: Optional[Seed] = Field(None, description="Fault seed; absent: the scenario seed.")
+    signing: Literal["on", "off"] = Field("on", description=(
+        "MAVLink 2 signing of the link: on (default) signs a spawned controller's link with a fresh "
+        "per-run key (or controller.signing_key when given); off: unsigned, for ground-station tooling. "
+        "An unsigned loopback link is open to every local process (docs/hil.md)."))
 
     @field_validator("directions")
     @classmethod
@@ -533,6 +543,32 @@ class Scenario(_Strict):
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig, description="Dead-controller behaviour.")
     metrics: MetricsConfig = Field(default_factory=MetricsConfig, description="Steady-state window.")
     output: OutputConfig = Field(default_factory=OutputConfig, description="Outputs.")
+
+    @field_validator("link")
+    @classmethod
+    def _signing_off_has_no_key(cls, v: LinkConfig, info: ValidationInfo) -> LinkConfig:
+        ctrl = info.data.get("controller")
+        if v.signing == "off" and ctrl is not None and ctrl.signing_key:
+            raise _check("signing is off but controller.signing_key is set: remove one of them", at=("signing",))
+        return v
+
+    @field_validator("controller")
+    @classmethod
+    def _run_length(cls, v: ControllerConfig, info: ValidationInfo) -> ControllerConfig:
+        """duration_s x rate_hz: at least one control period, at most MAX_STEPS (checked before
+        anything is allocated: a run keeps a record of ~763 B per period)."""
+        d = info.data.get("duration_s")
+        if d is None:
+            return v
+        n = math.floor(d * v.rate_hz + 1e-6)
+        if n < 1:
+            raise _check("duration_s ({d} s) x rate_hz ({r} Hz) is {n} control periods: a run needs at least one "
+                         "(duration_s >= {h:g} s)", at=("rate_hz",), d=d, r=v.rate_hz, n=n, h=1.0 / v.rate_hz)
+        if n > MAX_STEPS:
+            raise _check("duration_s ({d} s) x rate_hz ({r} Hz) is {n} control periods, more than the {m} a run may "
+                         "have (about {gb:.1f} GB of run record); shorten the run", at=("rate_hz",), d=d,
+                         r=v.rate_hz, n=n, m=MAX_STEPS, gb=MAX_STEPS * RECORD_BYTES_PER_STEP / 1e9)
+        return v
 
     @field_validator("metrics")
     @classmethod
@@ -677,6 +713,7 @@ def read_yaml(text: str, filename: str) -> tuple[Any, dict[Loc, int]]:
     from ruamel.yaml import YAML
     from ruamel.yaml.error import MarkedYAMLError, YAMLError
 
+    _refuse_aliases(text, filename)
     yaml = YAML(typ="rt")
     try:
         tree = yaml.load(text)
@@ -691,6 +728,31 @@ def read_yaml(text: str, filename: str) -> tuple[Any, dict[Loc, int]]:
     root_line = getattr(getattr(tree, "lc", None), "line", None)
     lines[()] = (root_line + 1) if isinstance(root_line, int) else 1
     return _plain(tree, (), lines), lines
+
+
+#: Largest scenario (or sweep) text read (bytes): a scenario is a page of keys.
+MAX_TEXT_BYTES = 1 << 20
+
+
+def _refuse_aliases(text: str, filename: str) -> None:
+    """Refuse YAML aliases (``*name``) before anything is built: a few lines of nested aliases
+    (a "billion laughs" file) expand to gigabytes. Scenario files have no use for them. The event
+    stream is read without building nodes, so this costs time linear in the text."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+    from ruamel.yaml.events import AliasEvent
+
+    if len(text) > MAX_TEXT_BYTES:
+        raise ScenarioError([Problem(filename, None, "", f"the file has {len(text)} characters; a scenario "
+                                                           f"file may have at most {MAX_TEXT_BYTES}")])
+    try:
+        for ev in YAML(typ="rt").parse(text):
+            if isinstance(ev, AliasEvent):
+                line = ev.start_mark.line + 1 if ev.start_mark is not None else None
+                raise ScenarioError([Problem(filename, line, "", f"YAML alias *{ev.anchor} is not allowed in "
+                                                                 f"scenario files (write the value out)")])
+    except YAMLError:
+        return   # a syntax error: the loader reports it with its line
 
 
 # ----------------------------------------------------------------------------------------------
@@ -784,6 +846,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
         raise ValueError(f"override {text!r} must look like KEY=VALUE, e.g. controller.c_w=0.2")
+    try:
+        _refuse_aliases(raw, f"override {key.strip()}")
+    except ScenarioError as exc:
+        raise ValueError(str(exc)) from None
     value = YAML(typ="safe", pure=True).load(raw) if raw.strip() else ""
     return key.strip(), _plain_value(value)
 
@@ -929,6 +995,26 @@ def parse_scenario(text: str, filename: str = "<string>", overrides: Optional[di
     return validate_with_lines(Scenario, data, filename, lines, overrides)  # type: ignore[return-value]
 
 
+def read_text_file(path: Union[str, Path]) -> str:
+    """The text of a scenario or sweep file, or ScenarioError naming the file: unreadable, larger
+    than MAX_TEXT_BYTES, not UTF-8, or binary (NUL bytes)."""
+    filename = str(path)
+    try:
+        size = Path(path).stat().st_size
+        if size > MAX_TEXT_BYTES:
+            raise ScenarioError([Problem(filename, None, "", f"the file has {size} bytes; a scenario file may have "
+                                                               f"at most {MAX_TEXT_BYTES}")])
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as e:
+        raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError([Problem(filename, None, "", f"not a UTF-8 text file (byte {e.start}: "
+                                                           f"0x{e.object[e.start]:02x}); is it a scenario YAML?")]) from None
+    if "\x00" in text:
+        raise ScenarioError([Problem(filename, None, "", "not a text file (it holds NUL bytes); is it a scenario YAML?")])
+    return text
+
+
 def load_scenario(path: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> Scenario:
     """Load and validate a scenario file.
 
@@ -937,10 +1023,7 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict[str, Any]] = 
     override key). Raises ScenarioError listing every problem as ``FILE:LINE: key.path: message``.
     """
     filename = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
+    text = read_text_file(path)
     return parse_scenario(text, filename, overrides)
 
 

@@ -24,6 +24,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="LocalCluster worker processes (default: the cores for --in-process, half of them for HIL)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="use an existing Dask cluster (its workers need this project and the same filesystem)")
+    p.add_argument("--dashboard", default=None, metavar="HOST:PORT",
+                   help="where the LocalCluster's Dask dashboard listens (default 127.0.0.1:0: loopback, a free "
+                        "port); e.g. 0.0.0.0:8787 to open it to the network")
     p.add_argument("--in-process", action="store_true",
                    help="in-process closed loop in the worker instead of the HIL path (FMU + controller service)")
     p.add_argument("--resume", action="store_true",
@@ -79,7 +82,7 @@ def run(args) -> int:
         outcome = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                             in_process=args.in_process, resume=args.resume, rerun_failed=args.rerun_failed,
                             duration_s=args.duration, overrides=overrides, timeout_s=args.timeout, only=args.only,
-                            report=not args.no_report, log=log, command=list(sys.argv))
+                            report=not args.no_report, log=log, command=list(sys.argv), dashboard=args.dashboard)
     except ScenarioError as exc:
         print(f"mrs sweep: invalid sweep ({len(exc.problems)} problem(s)), nothing was run:\n{exc}", file=sys.stderr)
         return 2

@@ -38,7 +38,8 @@ def _tail(text: str, n: int = 3) -> str:
 
 def _run_hil_subprocess(task: dict, run_dir: Path) -> tuple[int, str]:
     """``mrs run`` in a child process (own FMU, own controller service); (exit code, reason)."""
-    cmd = [sys.executable, "-m", "mrs.cli", "run", task["base"], "--out", str(run_dir), "--quiet"]
+    # --force: the run folder holds the sweep's own run.log (and a retried run's old outputs)
+    cmd = [sys.executable, "-m", "mrs.cli", "run", task["base"], "--out", str(run_dir), "--quiet", "--force"]
     for k, v in task["overrides"].items():
         cmd += ["--set", f"{k}={json.dumps(v)}"]
     log_path = run_dir / "run.log"

@@ -38,9 +38,9 @@ class SweepPlan:
 
 
 def _is_sweep_file(path: Path) -> bool:
-    from scenarios.schema import read_yaml
+    from scenarios.schema import read_text_file, read_yaml
 
-    data, _ = read_yaml(Path(path).read_text(encoding="utf-8"), str(path))
+    data, _ = read_yaml(read_text_file(path), str(path))
     return isinstance(data, dict) and "base" in data and "grid" in data
 
 

@@ -21,11 +21,13 @@ offending grid entry), problems of the base file as ``BASE:LINE: ...``.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Optional, Union
 
 from pydantic import Discriminator, Field, PrivateAttr, Tag, field_validator
+from pydantic_core import PydanticCustomError
 
 from scenarios.schema import (
     Problem,
@@ -92,6 +94,10 @@ class SweepRun:
     origin: dict[str, tuple] = field(default_factory=dict, compare=False)  # override key -> sweep-file path
 
 
+#: Most runs one sweep may plan.
+MAX_SWEEP_RUNS = 10_000
+
+
 class Sweep(_Strict):
     """A set of runs of one base scenario (docs/scenarios.md, "Sweeps")."""
 
@@ -107,7 +113,12 @@ class Sweep(_Strict):
     @field_validator("grid")
     @classmethod
     def _grid_keys(cls, v: Any) -> Any:
-        return _grid_mapping(v) if isinstance(v, dict) else _grid_list(v)
+        v = _grid_mapping(v) if isinstance(v, dict) else _grid_list(v)
+        n = math.prod(len(vals) for vals in v.values()) if isinstance(v, dict) else len(v)
+        if n > MAX_SWEEP_RUNS:   # checked before the runs are planned (the product grows fast)
+            raise PydanticCustomError("mrs_check", f"the grid has {n} runs; a sweep may have at most "
+                                                   f"{MAX_SWEEP_RUNS} (split it)", {"at": ()})
+        return v
 
     @field_validator("overrides")
     @classmethod
@@ -227,9 +238,8 @@ def load_sweep(path: Union[str, Path], *, check_runs: bool = True) -> Sweep:
 
     Raises ScenarioError listing every problem (``FILE:LINE: key.path: message``).
     """
+    from scenarios.schema import read_text_file
+
     filename = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
+    text = read_text_file(path)
     return parse_sweep(text, filename, source=Path(path), check_runs=check_runs)

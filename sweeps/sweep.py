@@ -102,7 +102,12 @@ def default_workers(in_process: bool) -> int:
     return max(1, n if in_process else n // 2)
 
 
-def _open_client(workers: int, scheduler: Optional[str]):
+#: Where a LocalCluster's dashboard listens unless ``--dashboard`` says otherwise: loopback only
+#: (the dashboard shows every task and lets its viewer inspect the workers).
+DEFAULT_DASHBOARD = "127.0.0.1:0"
+
+
+def _open_client(workers: int, scheduler: Optional[str], dashboard: Optional[str] = None):
     import logging
 
     import dask
@@ -112,7 +117,8 @@ def _open_client(workers: int, scheduler: Optional[str]):
         return Client(scheduler, timeout="30s"), None
     # a run that kills its worker (a crash in compiled code) fails at once instead of killing 3 more
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=dashboard or DEFAULT_DASHBOARD,
                                silence_logs=logging.ERROR, memory_limit=0)
         return Client(cluster), cluster
 
@@ -121,7 +127,8 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
               scheduler: Optional[str] = None, in_process: bool = False, resume: bool = False,
               rerun_failed: bool = False, duration_s: Optional[float] = None, overrides: Optional[dict] = None,
               timeout_s: Optional[float] = None, only: Optional[list] = None, report: bool = True,
-              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None) -> SweepOutcome:
+              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None,
+              dashboard: Optional[str] = None) -> SweepOutcome:
     """Plan, run (Dask) and aggregate a sweep; see the module docstring.
 
     Raises ScenarioError for an invalid sweep or base scenario (nothing is run).
@@ -190,7 +197,7 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
             + f" ({'in-process' if in_process else 'HIL'})")
         t_up = time.monotonic()
         try:
-            client, cluster = _open_client(workers, scheduler)
+            client, cluster = _open_client(workers, scheduler, dashboard)
         except (OSError, TimeoutError) as exc:
             where = f"the Dask scheduler at {scheduler}" if scheduler else f"a LocalCluster of {workers} workers"
             raise ClusterError(f"cannot use {where}: {type(exc).__name__}: {exc}") from exc

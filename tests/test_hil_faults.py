@@ -144,7 +144,7 @@ def on_step(k, orch):
         state["thread"].join(60)
 
 o = run_scenario({scenario!r}, {out!r}, duration_s=2.0, overrides={{"plant.fmu": {fmu!r}, "output.plots": False,
-                 "timing.timeout_s": 2.0}}, options=OrchestratorOptions(on_step=on_step))
+                 "timing.timeout_s": 2.0, "link.signing": "off"}}, options=OrchestratorOptions(on_step=on_step))
 state["thread"].join()
 s = o.summary
 print(json.dumps({{"exit": o.exit_code, "reason": o.reason, "sent": state["sent"], "done_step": state["done_step"],
@@ -156,7 +156,9 @@ os._exit(0)
 
 def test_garbage_on_both_ports_during_a_run_changes_nothing(tmp_path, fmu, clean):
     """10,000 garbage datagrams to the controller and 2,000 to the orchestrator while a lockstep run
-    goes on: every one dropped and counted, the run's timeseries identical to the clean run."""
+    goes on: every one dropped and counted, the run's timeseries identical to the clean run. Unsigned
+    (``link.signing: off``), so that the garbage meets the parser's own checks rather than the
+    signature check first."""
     out = tmp_path / "garbage"
     r = run_python(_GARBAGE_RUN.format(n_ctrl=10000, n_orch=2000, scenario=str(SCENARIO), out=str(out), fmu=str(fmu)))
     assert r["exit"] == 0, r["reason"]

@@ -117,3 +117,118 @@ def test_fuzz_every_parameter_and_command_then_run_is_byte_identical(tmp_path, f
     sent = (len(PARAMS) + len(structural)) * len(FUZZ_VALUES) + accepted     # fuzz + set-backs
     assert status["params_rejected"] + status["params_set"] == sent
     assert (out / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
+
+
+_ATTACK_RUN = r'''
+import json, os, socket, subprocess, sys, threading, time
+import numpy as np
+from interfaces import codec, contract, link
+from cosim.orchestrator import OrchestratorOptions
+from cosim.runner import run_scenario
+
+state = {{"forged_cmd": 0, "forged_state": 0}}
+
+def attack(orch_addr, ctrl_addr):
+    # another local process: its own socket, the controller's and the plant's ids
+    fake_ctrl = link.MavlinkLink(link.LinkOptions(peer=orch_addr, system_id=1, component_id=191))
+    fake_plant = link.MavlinkLink(link.LinkOptions(peer=ctrl_addr, system_id=1, component_id=1))
+    x = np.array(contract.X0_DEFAULT)
+    k0 = state["k"]
+    for i in range(60):
+        k = k0 + i
+        fake_ctrl.send(codec.encode_command(k * 0.005, k, np.array([9.0, 0, 9.0, 0, 5.0, 5.0, 5.0])))
+        state["forged_cmd"] += 1
+        for step in (2**32 - 1, 0, k + 1):
+            fake_plant.send_many(codec.encode_state(step * 0.005, step, x))
+            state["forged_state"] += 1
+        time.sleep(0.001)
+    fake_ctrl.close(); fake_plant.close()
+
+def on_step(k, orch):
+    if k == 20 and "thread" not in state:
+        state["k"] = k
+        state["thread"] = threading.Thread(target=attack, args=(orch.link.address, orch.link.peer))
+        state["thread"].start()
+    if k == 80 and "thread" in state:
+        state["thread"].join(30)
+{second}
+o = run_scenario({scenario!r}, {out!r}, duration_s={duration}, overrides={overrides!r},
+                 options=OrchestratorOptions(on_step=on_step))
+s = o.summary
+print(json.dumps({{"exit": o.exit_code, "reason": o.reason, "state": {{k: v for k, v in state.items() if k != "thread"}},
+                  "orch": s["link_counters"], "ctrl": s["controller_status"], "foreign": s.get("foreign_frames"),
+                  "warnings": s["warnings"]}}))
+sys.stdout.flush()
+os._exit(0)
+'''
+
+
+def test_forged_commands_and_states_from_another_process_change_nothing(tmp_path, fmu, clean):
+    """Unsigned link (``link.signing: off``): while a lockstep run goes on, another local process
+    sends ACTUATOR_COMMANDs for the coming steps to the orchestrator (with the controller's ids)
+    and PLANT_STATEs of steps 2^32-1, 0 and k+1 to the controller (with the plant's ids). The
+    orchestrator accepts commands only from the controller it handshook with, the controller
+    states only from the session's plant: every forged frame is dropped and counted, summary.json
+    reports them, the timeseries is byte-identical to the clean run."""
+    from test_hil_support import run_python
+
+    out = tmp_path / "attacked"
+    over = {"plant.fmu": str(fmu), "output.plots": False, "timing.timeout_s": 5.0, "link.signing": "off"}
+    r = run_python(_ATTACK_RUN.format(second="", scenario=str(SCENARIO), out=str(out), duration=DURATION, overrides=over))
+    assert r["exit"] == 0, r["reason"]
+    assert r["state"]["forged_cmd"] == 60 and r["state"]["forged_state"] == 180
+    assert r["orch"]["foreign"] == 60 and r["foreign"] == 60
+    assert any("60 frames from other senders" in w for w in r["warnings"])
+    assert r["ctrl"]["foreign_states"] == 360    # every forged state half arrived and was dropped
+    assert (out / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
+
+
+def test_signing_is_on_by_default_and_the_key_never_outlives_the_run(tmp_path, fmu, clean):
+    """Default (``link.signing: on``): the spawned controller gets a per-run key; forged unsigned
+    frames are rejected as unsigned on both sides; the key file is gone after the run and appears
+    in no output; the timeseries is the clean run's."""
+    import glob
+    import tempfile
+
+    from test_hil_support import run_python
+
+    out = tmp_path / "signed"
+    over = {"plant.fmu": str(fmu), "output.plots": False, "timing.timeout_s": 5.0}
+    r = run_python(_ATTACK_RUN.format(second="", scenario=str(SCENARIO), out=str(out), duration=DURATION, overrides=over))
+    assert r["exit"] == 0, r["reason"]
+    assert r["orch"]["unsigned"] == 60 and r["orch"]["foreign"] == 0
+    log = (out / "controller.log").read_text()
+    assert "signing on" in log
+    assert not glob.glob(f"{tempfile.gettempdir()}/mrs-key-*")
+    assert not [p.name for p in out.iterdir() if "key" in p.name]
+    assert (out / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
+
+
+def test_a_second_orchestrator_attaching_to_a_busy_service_is_refused(tmp_path, fmu, clean):
+    """Run A attached to a service; at step 30 run B attaches to the same service: B's reset is
+    refused with a clear reason (exit 3, 'busy: armed by ...'), A's run is unaffected (its
+    timeseries byte-identical to the clean run)."""
+    from test_hil_support import run_python
+
+    svc = Service("--params", str(SCENARIO), log=tmp_path / "controller.log")
+    try:
+        second = (
+            "def on_step(k, orch, _first=on_step):\n"
+            "    if k == 30 and 'b' not in state:\n"
+            f"        p = subprocess.run([sys.executable, '-m', 'mrs.cli', 'run', {str(SCENARIO)!r}, '--out', {str(tmp_path / 'b')!r},\n"
+            f"                            '--duration', '0.5', '--quiet', '--set', 'plant.fmu={fmu}', '--set', 'controller.address={svc.url}',\n"
+            "                            '--set', 'output.plots=false'], capture_output=True, text=True)\n"
+            "        state['b'] = [p.returncode, p.stderr]\n")
+        over = {"plant.fmu": str(fmu), "output.plots": False, "timing.timeout_s": 5.0,
+                "controller.address": svc.url}
+        code = _ATTACK_RUN.replace("    if k == 20 and", "    if False and")
+        r = run_python(code.format(second=second, scenario=str(SCENARIO), out=str(tmp_path / "a"), duration=DURATION,
+                                   overrides=over))
+        assert svc.proc.poll() is None
+    finally:
+        status = svc.stop()
+    assert r["exit"] == 0, r["reason"]
+    b_code, b_err = r["state"]["b"]
+    assert b_code == 3 and "refused the reset command" in b_err and "busy: armed by udp:127.0.0.1:" in b_err, b_err
+    assert status["busy_refusals"] >= 1
+    assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()

@@ -116,7 +116,7 @@ def test_states_from_another_address_are_dropped_while_armed(rig):
         c = _send_state(rig, "plant", k)
         u, st, _ = law.step(k * T, _state(k), st)
         assert c is not None and c.step == k and np.array_equal(c.u, u)
-    assert svc.counters.foreign_states == 1 and svc.counters.law_steps == 6
+    assert svc.counters.foreign_states == 2 and svc.counters.law_steps == 6   # both halves of the forged state
 
 
 @pytest.mark.parametrize("bad_step", [2**32 - 1, 0, 500])
