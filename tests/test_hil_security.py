@@ -232,3 +232,42 @@ def test_a_second_orchestrator_attaching_to_a_busy_service_is_refused(tmp_path, 
     assert b_code == 3 and "refused the reset command" in b_err and "busy: armed by udp:127.0.0.1:" in b_err, b_err
     assert status["busy_refusals"] >= 1
     assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
+
+
+def test_a_ground_station_fuzzing_mid_run_changes_nothing(tmp_path, fmu, clean):
+    """Issue 12's probe: PARAM_SET VARIANT/LAW/ADAPTATION/ATT_REF_DERIV = +-inf, C1 = 0,
+    REF_A_0 = 1e30 and MAV_CMD_DO_SET_MODE with param2 inf/NaN, sent to an attached service in
+    the middle of a run, used to end the service (exit 3, the vehicle fell). Now every one is
+    refused, the service stays up and the run is byte-identical to the clean one."""
+    from test_hil_support import run_python
+
+    svc = Service("--params", str(SCENARIO), log=tmp_path / "controller.log")
+    try:
+        second = (
+            "def on_step(k, orch, _first=on_step):\n"
+            "    if k == 30 and 'gcs' not in state:\n"
+            "        from interfaces import mavlink_dialect\n"
+            "        mod = mavlink_dialect.load()\n"
+            f"        gcs = link.MavlinkLink(link.LinkOptions(peer=('127.0.0.1', {svc.port}), system_id=255, component_id=190))\n"
+            "        inf, nan = float('inf'), float('nan')\n"
+            "        for pid, v in (('VARIANT', inf), ('LAW', -inf), ('ADAPTATION', inf), ('ATT_REF_DERIV', -inf),\n"
+            "                       ('C1', 0.0), ('REF_A_0', 1e30), ('THETA_LO_0', 6.0), ('C_W', nan)):\n"
+            "            gcs.send(mod.MAVLink_param_set_message(1, 191, pid.encode(), v, mod.MAV_PARAM_TYPE_REAL32))\n"
+            "        for v in (inf, nan):\n"
+            "            gcs.send(mod.MAVLink_command_long_message(1, 191, 176, 0, 0, v, 0, 0, 0, 0, 0))\n"
+            "        gcs.send(mod.MAVLink_command_long_message(1, 191, 31010, 0, 0, 0, 0, 0, 0, 0, 0))   # reset\n"
+            "        acks = [gcs.recv_match('COMMAND_ACK', timeout=2.0) for _ in range(3)]\n"
+            "        state['gcs'] = [a.result if a is not None else None for a in acks]\n"
+            "        gcs.close()\n")
+        over = {"plant.fmu": str(fmu), "output.plots": False, "timing.timeout_s": 5.0, "controller.address": svc.url}
+        code = _ATTACK_RUN.replace("    if k == 20 and", "    if False and")
+        r = run_python(code.format(second=second, scenario=str(SCENARIO), out=str(tmp_path / "a"), duration=DURATION,
+                                   overrides=over))
+        assert svc.proc.poll() is None
+    finally:
+        status = svc.stop()
+    assert r["exit"] == 0, r["reason"]
+    # DO_SET_MODE inf / NaN: DENIED (not a variant index); the reset: TEMPORARILY_REJECTED (busy)
+    assert r["state"]["gcs"] == [2, 2, 1]
+    assert status["params_rejected"] == 8 and status["params_set"] == 0 and status["handler_errors"] == 0
+    assert (tmp_path / "a" / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()

@@ -136,3 +136,34 @@ def test_dask_dashboard_binds_loopback_by_default():
     finally:
         client.close()
         cluster.close()
+
+
+def test_a_run_killed_in_a_reused_out_leaves_no_summary(tmp_path, fmu):
+    """Issue 12's probe: a run killed (SIGKILL) in a reused --out used to leave the old summary.json
+    (exit 0, 24,000 steps) next to the new partial CSV. With --force the old outputs go first; the
+    killed run leaves the in-progress marker and no summary.json; its extracted FMU folder is swept
+    by the next run."""
+    import glob
+    import tempfile
+
+    out = tmp_path / "reused"
+    out.mkdir()
+    (out / "summary.json").write_text('{"exit_code": 0, "steps": 24000}')
+    (out / "timeseries.csv").write_text("old\n")
+    proc = subprocess.Popen([sys.executable, "-m", "mrs.cli", "run", str(SCENARIO), "--out", str(out), "--force",
+                             "--duration", "30", "--quiet", "--set", f"plant.fmu={fmu}", "--set", "output.plots=false"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not ((out / "telemetry.tlog").exists() and (out / "telemetry.tlog").stat().st_size > 20_000):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait(10)
+    assert not (out / "summary.json").exists() and not (out / "timeseries.csv").exists()
+    assert json.loads((out / "run.in_progress").read_text())["pid"] == proc.pid
+    assert glob.glob(f"{tempfile.gettempdir()}/mrs-plant-{proc.pid}-*")        # left behind by the kill
+    nxt = subprocess.run([sys.executable, "-m", "mrs.cli", "run", str(SCENARIO), "--out", str(tmp_path / "next"),
+                          "--duration", "0.05", "--quiet", "--set", f"plant.fmu={fmu}", "--set", "output.plots=false"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert nxt.returncode == 0, nxt.stderr
+    assert not glob.glob(f"{tempfile.gettempdir()}/mrs-plant-{proc.pid}-*")     # swept at the next start
