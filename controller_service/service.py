@@ -11,15 +11,23 @@ sockets, no clocks) in the protocol of docs/hil.md:
   complete state at each tick (sleep to ~1 ms before the tick, then spin).
 * **Idempotent.** A repeated state of the step already answered (a duplicated datagram, a
   retransmission) gets the cached reply again; the law is never stepped twice for one step. A
-  state older than the last answered step is dropped (``stale_states``), except step 0, which
-  starts a new run (the controller state is reset, STATUSTEXT says so).
+  state older than the last answered step is dropped (``stale_states``), except step 0 while
+  disarmed, which starts a new run (the controller state is reset, STATUSTEXT says so). A state
+  more than STEP_WINDOW_S of periods after the last one is rejected (``jumped_states``).
+* **Sessions.** The peer that armed the service owns the run: reset, arm/disarm and PARAM_SET
+  from any other peer are refused ("busy") until it disarms or is silent for SESSION_TTL_S; the
+  first state half after arming fixes the plant's address, and halves from elsewhere are dropped.
+* **No input ends it.** :meth:`ControllerService.handle` is the message boundary: any exception
+  is caught, counted (``handler_errors``) and reported; PARAM_SET values are checked against the
+  one parameter table (``interfaces/params.py``) and the law is rebuilt atomically or not at all.
 * **Robust.** Non-finite states and law exceptions are answered with the failsafe command (the
   last command, else hover with zero joint torques from the nominal mass plus ``theta_hat[0]``)
   and the FAILSAFE (+ NONFINITE_INPUT) status bits. Garbage is dropped and counted by
   :class:`interfaces.link.MavlinkLink`; frames from systems outside ``accept_systems`` too.
 * **Standard messages.** HEARTBEAT at ``heartbeat_hz`` (wall clock) to every peer heard from in
   the last 10 s (``MAV_TYPE_ONBOARD_CONTROLLER``, armed bit, ``custom_mode`` = variant index);
-  the PARAM protocol over :data:`PARAMS` (a set rebuilds the law; the next command uses it);
+  the PARAM protocol over :data:`PARAMS` (a set is checked, then rebuilds the law; the next
+  command uses it; structural parameters are refused while armed);
   COMMAND_LONG -> COMMAND_ACK for arm/disarm (``MAV_CMD_COMPONENT_ARM_DISARM``), reset
   (``MAV_CMD_USER_1``), status report (``MAV_CMD_USER_2``: STATUSTEXT + one NAMED_VALUE_INT per
   counter) and variant switch (``MAV_CMD_DO_SET_MODE``, ``param2`` = 0 underactuated,
