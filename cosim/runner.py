@@ -60,7 +60,8 @@ class RunOutcome:
 def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
     """The scenario through ``run_closed_loop`` (no FMU, no socket), as a RunResult."""
     from cosim.closed_loop import plant_inputs, run_closed_loop
-    from controller_service.service import params_from_scenario, status_bits
+    from controller_service.service import status_bits
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
     from interfaces.codec import StatusFlag
     from scenarios.disturbances import Disturbance
@@ -150,7 +151,7 @@ def _foreign_warning(link_counters: Optional[dict]) -> list[str]:
 
 def summarize(scn, res) -> dict:
     """The summary.json of a run (keys of SUMMARY_KEYS first, then details)."""
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
     rec = res.record
@@ -305,7 +306,7 @@ def write_plots(out: Path, scn, res) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
     rec = res.record
@@ -426,8 +427,8 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
 
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     """Every output; summary.json last and atomically, then the in-progress marker goes."""
-    from controller_service.service import params_from_scenario
     from cosim.outputs import finish_out_dir, write_atomic
+    from interfaces.controller_params import params_from_scenario
 
     params = params_from_scenario(scn.controller)
     files = [write_timeseries(out / "timeseries.csv", res.record, params, scn.output.csv_decimation)]
