@@ -232,3 +232,18 @@ def test_docs_hold_the_table_as_the_code_prints_it():
     start = text.index("<!-- params table: python -m interfaces.params -->\n") + len(
         "<!-- params table: python -m interfaces.params -->\n")
     assert text[start:text.index("<!-- end params table -->")] == markdown_table()
+
+
+def test_controller_serve_refuses_a_params_file_outside_the_table(tmp_path):
+    """`mrs controller serve --params FILE` with c_w = 1e308: exit 2, one line naming C_W."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"controller": {"c_w": 1e308}}))
+    p = subprocess.run([sys.executable, "-m", "controller_service.cli", "serve", "--params", str(f), "--duration", "1"],
+                       cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert "C_W (c_w): 1e+308 is outside [0, 100]" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
