@@ -202,3 +202,17 @@ def test_a_peer_set_by_the_caller_is_not_redirected_by_a_datagram():
     finally:
         for lk in (a, b, c):
             lk.close()
+
+
+def test_restrict_by_host_name_accepts_the_numeric_sender():
+    from interfaces import codec, link
+
+    a = link.MavlinkLink(link.LinkOptions())
+    b = link.MavlinkLink(link.LinkOptions(peer=a.address, system_id=1, component_id=191))
+    try:
+        a.restrict(("localhost", b.address[1]), 1, 191)
+        b.send(codec.encode_heartbeat(18))
+        assert a.recv(0.5) is not None and a.counters.foreign == 0 and a.peer == ("127.0.0.1", b.address[1])
+    finally:
+        a.close()
+        b.close()
