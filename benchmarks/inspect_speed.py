@@ -4,14 +4,17 @@
 
 Writes a synthetic lockstep tlog of ``--duration`` simulated seconds at 200 Hz, as a HIL run logs
 it (per step: PLANT_STATE_A + PLANT_STATE_B sent, ACTUATOR_COMMAND + CONTROLLER_TELEMETRY
-received, 20 us to 300 us apart; HEARTBEAT at 1 Hz each way; real payloads from the codec), then
+received, 4 us to 340 us apart; ATTITUDE_QUATERNION + LOCAL_POSITION_NED sent every 4th step;
+HEARTBEAT at 1 Hz each way; real payloads from the codec), then
 runs ``python -m inspection.inspect LOG`` in a fresh process ``--repeat`` times and reports the
-median wall time and the peak resident memory (``ru_maxrss`` of the child). The reference,
+median wall time, the median CPU time (user + system of the child: on a machine shared with other
+work the wall time measures the load, the CPU time what the report costs) and the peak resident
+memory (``ru_maxrss`` of the child). The reference,
 measured in the same run once (unless ``--no-reference``): the same report from every record
 decoded by pymavlink and kept in memory (``analyze(path, list(read_messages(path)))``, what
 `mrs inspect` did before it streamed). Issue 12 asks for <= 5 s and <= 300 MB on a 600 s log.
 
-Last line: ``inspect_600s_wall: N s``.
+Last line: ``inspect_600s_cpu: N s``.
 """
 from __future__ import annotations
 
@@ -65,6 +68,9 @@ def write_log(path: Path, duration_s: float, rate_hz: float = 200.0) -> int:
                 records.append((plant.pack(m), tx, base + 4 * i))
             records.append((ctrl.pack(codec.encode_command(t, k, u, cycle_time_us=80.0)), rx, base + 300))
             records.append((ctrl.pack(codec.encode_telemetry_values(t, k, e3, e3, e3, th, 1.0, 0.1, 0)), rx, base + 340))
+            if k % 4 == 0:    # the orchestrator's pose for ground stations (OrchestratorOptions.pose_every)
+                for i, m in enumerate(codec.encode_pose(t, x)):
+                    records.append((plant.pack(m), tx, base + 380 + 4 * i))
             if k % int(rate_hz) == 0:
                 records.append((plant.pack(codec.encode_heartbeat(2, armed=True)), tx, base + 400))
                 records.append((ctrl.pack(codec.encode_heartbeat(18, armed=True)), rx, base + 420))
@@ -79,14 +85,17 @@ def write_log(path: Path, duration_s: float, rate_hz: float = 200.0) -> int:
     return count
 
 
-def timed(argv: list[str]) -> tuple[float, float, str]:
-    """(wall s, peak RSS MB of the child, stdout) of one child process."""
+def timed(argv: list[str]) -> tuple[float, float, float, str]:
+    """(wall s, CPU s (user + system), peak RSS MB of the child, stdout) of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if p.returncode != 0:
         raise SystemExit(f"{' '.join(argv)}: exit {p.returncode}: {p.stderr.strip()[-500:]}")
-    return wall, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, p.stdout
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, after.ru_maxrss / 1024.0, p.stdout
 
 
 def main() -> int:
@@ -102,19 +111,22 @@ def main() -> int:
         n = write_log(path, a.duration)
         print(f"log: {a.duration:g} s at 200 Hz, {n} records, {path.stat().st_size / 1e6:.1f} MB "
               f"(written in {time.perf_counter() - t0:.1f} s)")
-        walls = []
+        walls, cpus = [], []
         peak = 0.0
         for _ in range(max(1, a.repeat)):
-            wall, rss, out = timed([sys.executable, "-m", "inspection.inspect", str(path)])
+            wall, cpu, rss, out = timed([sys.executable, "-m", "inspection.inspect", str(path)])
             walls.append(wall)
+            cpus.append(cpu)
             peak = max(peak, rss)   # RUSAGE_CHILDREN: the largest child so far
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
         print(f"mrs inspect (streamed): wall median {statistics.median(walls):.2f} s of {len(walls)} "
-              f"({', '.join(f'{w:.2f}' for w in walls)}); peak RSS {peak:.0f} MB")
+              f"({', '.join(f'{w:.2f}' for w in walls)}); CPU median {statistics.median(cpus):.2f} s "
+              f"({', '.join(f'{c:.2f}' for c in cpus)}); peak RSS {peak:.0f} MB")
         if not a.no_reference:
-            wall, rss, out = timed([sys.executable, "-c", _REFERENCE, str(path)])
-            print(f"reference (every record decoded by pymavlink, kept): wall {wall:.2f} s, peak RSS {rss:.0f} MB; "
-                  f"streamed / reference wall: {statistics.median(walls) / wall:.3f}")
-    print(f"inspect_{a.duration:g}s_wall: {statistics.median(walls):.2f} s")
+            wall, cpu, rss, out = timed([sys.executable, "-c", _REFERENCE, str(path)])
+            print(f"reference (every record decoded by pymavlink, kept): wall {wall:.2f} s, CPU {cpu:.2f} s, peak RSS "
+                  f"{rss:.0f} MB; streamed / reference CPU: {statistics.median(cpus) / cpu:.3f}")
+    print(f"inspect_{a.duration:g}s_cpu: {statistics.median(cpus):.2f} s")
     return 0
 
 

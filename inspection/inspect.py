@@ -196,11 +196,12 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None, links: Opt
 
 
 def _accumulate(path: str, light) -> InspectReport:
-    """The report from :data:`inspection.scan.Light` tuples, in one pass."""
-    types: dict[str, TypeStats] = {}
-    seqs: dict[tuple[int, int], SeqStats] = {}
+    """The report from :data:`inspection.scan.Light` tuples, in one pass (plain lists in the loop,
+    the report's dataclasses built at the end: ~0.5 M records of a 600 s log)."""
+    per_type: dict[str, list] = {}      # type -> [count, first_us, last_us]
+    per_seq: dict[tuple, list] = {}     # (system, component) -> [frames, lost, dup, reordered, last seq, link ids]
     n = bad = unknown = 0
-    t_min, t_max = None, None
+    t_min = t_max = None
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
@@ -213,22 +214,34 @@ def _accumulate(path: str, light) -> InspectReport:
         if mtype == "BAD_DATA":
             bad += 1
             continue
-        ts = types.get(mtype)
+        ts = per_type.get(mtype)
         if ts is None:
-            ts = types[mtype] = TypeStats(mtype, 0, t_us, t_us)
-        ts.count += 1
-        if t_us < ts.first_us:
-            ts.first_us = t_us
-        if t_us > ts.last_us:
-            ts.last_us = t_us
-        if mtype.startswith("UNKNOWN"):
+            ts = per_type[mtype] = [0, t_us, t_us]
+        ts[0] += 1
+        if t_us < ts[1]:
+            ts[1] = t_us
+        elif t_us > ts[2]:
+            ts[2] = t_us
+        if seq is None or mtype[0] == "U" and mtype.startswith("UNKNOWN"):
             unknown += 1  # its header is not decoded by pymavlink: no sequence stats
             continue
-        st = seqs.get((sysid, comp))
-        if st is None:
-            st = seqs[(sysid, comp)] = SeqStats(sysid, comp)
-        st.push(seq)
-        st.link_ids.add(link_id)
+        sq = per_seq.get((sysid, comp))
+        if sq is None:
+            sq = per_seq[(sysid, comp)] = [0, 0, 0, 0, None, set()]
+        sq[0] += 1
+        if sq[4] is not None:          # SeqStats.push, inline
+            d = (seq - sq[4]) & 0xFF
+            if d == 1:
+                pass
+            elif d == 0:
+                sq[2] += 1
+            elif d > 128:
+                sq[3] += 1
+            else:
+                sq[1] += d - 1
+        sq[4] = seq
+        if link_id not in sq[5]:
+            sq[5].add(link_id)
         if step is None:
             continue
         if mtype == "ACTUATOR_COMMAND":
@@ -238,10 +251,11 @@ def _accumulate(path: str, light) -> InspectReport:
             slot = 0 if mtype == "PLANT_STATE_A" else 1
             if h[slot] < 0:
                 h[slot] = t_us
+    types = {k: TypeStats(k, *v) for k, v in per_type.items()}
+    seqs = [SeqStats(k[0], k[1], v[0], v[1], v[2], v[3], v[4], v[5]) for k, v in per_seq.items()]
     timeline, lock, lat = _lockstep(halves, commands)
     return InspectReport(path, n, bad, unknown, t_min or 0, t_max or 0, types,
-                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
-                         LatencyStats.of(lat), lock, timeline)
+                         sorted(seqs, key=lambda s: (s.system, s.component)), LatencyStats.of(lat), lock, timeline)
 
 
 def _lockstep(halves: dict, commands: dict) -> tuple[list, "LockstepStats", np.ndarray]:

@@ -24,11 +24,12 @@ class LightDecoder:
     """Header, CRC and step of one MAVLink 1/2 frame, from the dialect's tables."""
 
     def __init__(self) -> None:
+        import re
+        import struct
+
         from interfaces import mavlink_dialect
 
         mod = mavlink_dialect.load()
-        self._names = {mid: cls.msgname for mid, cls in mod.mavlink_map.items()}
-        self._extra = {mid: bytes([cls.crc_extra]) for mid, cls in mod.mavlink_map.items()}
         self._ignore_crc = bool(mod.MAVLINK_IGNORE_CRC)
         crc = getattr(mod, "mcrf4xx", None)
         if crc is None:   # pymavlink without fastcrc: its pure-Python X.25
@@ -40,43 +41,48 @@ class LightDecoder:
                 c.accumulate(data)
                 return c.crc
         self._crc = crc
-        self._steps = {}
+        # msg id -> (name, CRC extra byte, (step struct, step offset, time struct, time offset) or None)
+        self._types: dict = {}
         for mid, cls in mod.mavlink_map.items():
+            steps = None
             if cls.msgname in _STEP_TYPES:
-                flat, at = 0, {}
-                for fname, n in zip(cls.ordered_fieldnames, cls.array_lengths):
-                    at[fname] = flat                 # index in the unpacked tuple (arrays flattened)
-                    flat += max(1, n)
-                self._steps[mid] = (cls.unpacker, cls.unpacker.size, at["step"], at.get("time_s"))
+                # byte offset of each field in the payload (wire order): the format's tokens in order
+                tokens = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format.lstrip("<"))
+                at, off = {}, 0
+                for fname, (count, code) in zip(cls.ordered_fieldnames, tokens):
+                    at[fname] = (struct.Struct("<" + code), off)
+                    off += struct.calcsize(f"<{count}{code}")
+                steps = at["step"] + (at.get("time_s") or (None, None))
+            self._types[mid] = (cls.msgname, bytes([cls.crc_extra]), steps)
 
     def decode(self, stamp: int, frame: bytes) -> tuple:
         """The :data:`Light` tuple of one record (``stamp`` with its link-id bits)."""
         t_us, link = stamp & ~3, stamp & 3
         if frame[0] == 0xFD:
-            plen = frame[1]
             seq, sysid, comp = frame[4], frame[5], frame[6]
             mid = frame[7] | frame[8] << 8 | frame[9] << 16
-            body, crc_at = 10, 10 + plen
+            body = 10
         else:
-            plen = frame[1]
             seq, sysid, comp, mid = frame[2], frame[3], frame[4], frame[5]
-            body, crc_at = 6, 6 + plen
-        name = self._names.get(mid)
-        if name is None:
+            body = 6
+        crc_at = body + frame[1]
+        info = self._types.get(mid)
+        if info is None:
             return (t_us, link, f"UNKNOWN_{mid}", sysid, comp, seq, None, None)
+        name, extra, steps = info
         if not self._ignore_crc:
-            got = frame[crc_at] | frame[crc_at + 1] << 8
-            if self._crc(self._extra[mid], self._crc(frame[1:crc_at], 0xFFFF)) != got:
+            crc = self._crc
+            if crc(extra, crc(frame[1:crc_at], 0xFFFF)) != frame[crc_at] | frame[crc_at + 1] << 8:
                 return (t_us, link, "BAD_DATA", sysid, comp, seq, None, None)
-        spec = self._steps.get(mid)
-        if spec is None:
+        if steps is None:
             return (t_us, link, name, sysid, comp, seq, None, None)
-        unpacker, size, i_step, i_time = spec
+        s_step, o_step, s_time, o_time = steps
         payload = frame[body:crc_at]
-        if len(payload) < size:                   # MAVLink 2 strips trailing zeros
-            payload = payload + bytes(size - len(payload))
-        values = unpacker.unpack_from(payload)
-        return (t_us, link, name, sysid, comp, seq, values[i_step], None if i_time is None else values[i_time])
+        need = max(o_step + s_step.size, 0 if s_time is None else o_time + s_time.size)
+        if len(payload) < need:                   # MAVLink 2 strips trailing zeros
+            payload = payload + bytes(need - len(payload))
+        step = s_step.unpack_from(payload, o_step)[0]
+        return (t_us, link, name, sysid, comp, seq, step, None if s_time is None else s_time.unpack_from(payload, o_time)[0])
 
 
 def light_records(scanner: Iterable[tuple[int, int, bytes]], links: Optional[set] = None) -> Iterator[tuple]:
