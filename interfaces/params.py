@@ -221,7 +221,7 @@ def _enum(pid: str, field: str, choices: tuple, doc: str = "") -> ParamSpec:
 
 VARIANTS = ("underactuated", "fully_actuated")
 LAWS = ("rd2", "adaptive_pid", "pd")
-ADAPTATIONS = ("projection", "literal", "off")
+ADAPTATIONS = ("projection", "literal", "off", "composite")
 ATT_REF_DERIVATIVES = ("analytic", "filtered", "raw")
 THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of the spec
 
@@ -232,7 +232,7 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
     t: list[ParamSpec] = [
         _enum("VARIANT", "variant", VARIANTS, "multi-loop (Sec. 4.1) or fully actuated (Fig 8)"),
         _enum("LAW", "law", LAWS, "rd2 Eq 60-61, adaptive_pid (c_w = 0), pd baseline"),
-        _enum("ADAPTATION", "adaptation", ADAPTATIONS, "Eq 61 with projection, as printed, or off"),
+        _enum("ADAPTATION", "adaptation", ADAPTATIONS, "Eq 61 with projection, as printed, off, or composite"),
         _enum("ATT_REF_DERIV", "attitude_reference_derivative", ATT_REF_DERIVATIVES, "spec 3.0 rule 2"),
         _real("RATE_HZ", "rate_hz", 1.0, 2000.0, "Hz", "control rate; the plant's period, so read-only over "
               "the link; at most one control period per default plant step (0.5 ms)", read_only=True),
@@ -276,6 +276,9 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
         _enum("UPDATE_ERROR", "update_error", ("eps", "pd"), "error driving the update"),
         _enum("UPDATE_REGRESSOR", "update_regressor", ("predicted", "desired", "measured"), "regressor of the update"),
         _enum("OUTER_ROBUST_ROW", "outer_robust_rows", ("position", "all"), "rows of the outer loop's G"),
+        _real("COMPOSITE_FILTER", "composite_filter_rad_s", TINY, 1e3, "rad/s", "composite: filter bandwidth lambda_f"),
+        _real("COMPOSITE_GAIN", "composite_gain", TINY, 1e3, "1/s", "composite: rate of the prediction term"),
+        _real("COMPOSITE_MEMORY", "composite_memory_s", TINY, 1e4, "s", "composite: forgetting time of the LS information"),
     ]
     return tuple(t)
 
