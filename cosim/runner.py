@@ -103,19 +103,22 @@ def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
 # ------------------------------------------------------------------------------------------------
 # metrics
 # ------------------------------------------------------------------------------------------------
-def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position error rho1 - r_rho and joint error delta - r_delta (double), rows of ``t``/``x``."""
+def paper_reference(params, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r_rho (n, 3) and r_delta (n, 3): the paper's reference (Sec. 4.1) at the times ``t`` (n,)."""
     from controller_service.reference import PaperReference
 
     ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
-    i_rho = contract.state_slice("rho1")
+    r_rho = np.array([ref.position(float(tk), 0)[0] for tk in t]).reshape(len(t), 3)
+    r_delta = np.array([ref.joints(float(tk), 0)[0] for tk in t]).reshape(len(t), 3)
+    return r_rho, r_delta
+
+
+def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Errors against the paper's reference (double), rows of ``t`` (n,) / ``x`` (n, 38):
+    position rho1 - r_rho (n, 3) and joints delta - r_delta (n, 3)."""
+    r_rho, r_delta = paper_reference(params, t)
     i_delta = [contract.STATE_INDEX[f"delta_{i}"] for i in (1, 2, 3)]
-    pe = np.empty((len(t), 3))
-    je = np.empty((len(t), 3))
-    for k, tk in enumerate(t):
-        pe[k] = x[k, i_rho] - ref.position(float(tk), 0)[0]
-        je[k] = x[k, i_delta] - ref.joints(float(tk), 0)[0]
-    return pe, je
+    return x[:, contract.state_slice("rho1")] - r_rho, x[:, i_delta] - r_delta
 
 
 def _finite(v: Any) -> Any:
@@ -132,6 +135,12 @@ def _finite(v: Any) -> Any:
         f = float(v)
         return f if math.isfinite(f) else None
     return v
+
+
+def rms_norm(a: np.ndarray) -> float:
+    """Root of the mean squared vector norm of the finite rows of ``a`` (n, k); NaN when none is."""
+    ok = np.all(np.isfinite(a), axis=1)
+    return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else math.nan
 
 
 def _pct(a: np.ndarray) -> dict:
@@ -160,9 +169,7 @@ def summarize(scn, res) -> dict:
     nan = math.nan
 
     def rms(a):
-        a = a[sel]
-        ok = np.all(np.isfinite(a), axis=1)
-        return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else nan
+        return rms_norm(a[sel])
 
     act = rec.act[:m]
     theta_rows = rec.tel_theta[:m]
@@ -292,77 +299,10 @@ def write_timing(path: Path, rec) -> Path:
 
 
 def write_plots(out: Path, scn, res) -> list[Path]:
-    """tracking_errors.png, inputs.png, theta_hat.png (matplotlib, Agg backend)."""
-    import matplotlib
+    """The run's PNGs (``cosim.plots``: tracking, errors, inputs, theta_hat, trajectory, disturbance)."""
+    from cosim.plots import write_plots as _write
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from controller_service.service import params_from_scenario
-    from dynamics.modules import PlantParams
-
-    rec = res.record
-    m = rec.m
-    if m == 0:
-        return []
-    t = rec.t[:m]
-    params = params_from_scenario(scn.controller)
-    plant = PlantParams.from_dict(scn.plant.parameter_values())
-    pe, je = reference_errors(params, t, rec.x[:m])
-    files = []
-    title = f"{scn.name} ({'in-process' if res.in_process else res.mode})"
-
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for i, a in enumerate("xyz"):
-        ax[0].plot(t, pe[:, i], label=f"rho1_{a}")
-        ax[2].plot(t, rec.tel_attitude[:m, i], label=f"att_{a}")
-    for i in range(3):
-        ax[1].plot(t, je[:, i], label=f"delta_{i + 1}")
-    for a, lab in zip(ax, ("position error [m]", "joint error [rad]", "attitude error [rad]")):
-        a.set_ylabel(lab)
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "tracking_errors.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for i in range(4):
-        ax[0].plot(t, rec.act[:m, i], label=f"u_f{i + 1}")
-    ax[0].axhline(plant.thrust_max, color="k", ls="--", lw=0.8)
-    ax[0].axhline(plant.thrust_min, color="k", ls="--", lw=0.8)
-    for i in range(3):
-        ax[1].plot(t, rec.act[:m, 4 + i], label=f"u_tau{i + 1}")
-    ax[0].set_ylabel("rotor thrust [N]")
-    ax[1].set_ylabel("joint torque [N.m]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "inputs.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    truth = plant.theta_true()
-    for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
-        ax[i].plot(t, rec.tel_theta[:m, i], label=f"{nm} estimate")
-        ax[i].axhline(truth[i], color="k", ls="--", lw=0.8, label="true")
-        ax[i].set_ylabel(f"{nm} [{un}]")
-        ax[i].grid(True, alpha=0.3)
-        ax[i].legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "theta_hat.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-    return files
+    return _write(out, scn, res)
 
 
 # ------------------------------------------------------------------------------------------------

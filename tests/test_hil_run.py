@@ -37,8 +37,8 @@ def runs(tmp_path_factory, fmu):
 
 def test_lockstep_run_writes_every_output(runs):
     d = runs["hil_a"]
-    for f in ("telemetry.tlog", "timeseries.csv", "summary.json", "tracking_errors.png", "inputs.png",
-              "theta_hat.png", "timing.csv", "controller.log", "fmu.log", "controller_params.json"):
+    for f in ("telemetry.tlog", "timeseries.csv", "summary.json", "tracking.png", "tracking_errors.png", "inputs.png",
+              "theta_hat.png", "trajectory.png", "disturbance.png", "timing.csv", "controller.log", "fmu.log", "controller_params.json"):
         assert (d / f).is_file() and (d / f).stat().st_size > 0 or f == "fmu.log", f
     s = summary(d)
     from cosim.runner import SUMMARY_KEYS
