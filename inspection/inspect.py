@@ -15,9 +15,10 @@ Reads a .tlog (``interfaces/tlog.py``) and reports
 ``--csv DIR`` writes ``<TYPE>.csv`` per message type (columns ``log_time_us``, ``log_time_s``
 (relative to the first record), ``link_id``, ``src_system``, ``src_component``, ``seq``, then the
 fields, arrays one column per element named from the contract where possible, e.g. ``rho1_x``)
-and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position, joint angles, rotor
-thrusts and joint torques against simulation time (matplotlib, Agg backend): into one PNG when the
-argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
+and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position and joint angles against the
+paper's reference (joints wrapped), the errors against it, rotor thrusts and joint torques with
+their bounds, against simulation time (``inspection/plots.py``; matplotlib, Agg backend): into one
+PNG when the argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
 (repeatable) keeps only records of those 2-bit link ids (e.g. one side of a log holding both).
 
 Run as ``python -m inspection.inspect`` (or through ``mrs``), not by file path: by path,
@@ -38,9 +39,6 @@ from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
-
-_IMAGE_SUFFIXES = {".png", ".svg", ".pdf", ".jpg", ".jpeg"}
-
 
 class InspectError(ValueError):
     """The log cannot be inspected (not a tlog, truncated, unreadable, empty)."""
@@ -342,86 +340,15 @@ def write_csv(items: list[tuple[Any, Any]], r: InspectReport, directory: Path) -
 
 
 # --- plots --------------------------------------------------------------------------------------
-def _series(items: list[tuple[Any, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]]:
-    """group -> (sim time (n,), values (n, k), names) for the plotted signal groups."""
-    from interfaces import contract
-    from interfaces.codec import Q_SLICE
+def plot(items: list[tuple[Any, Any]], out: Path, log: Optional[Path] = None) -> list[Path]:
+    """Draw the log's signals into ``out`` (``inspection/plots.py``: one image, or one PNG per group
+    in folder ``out``); ``log`` locates the run's ``controller_params.json`` (the reference)."""
+    from inspection.plots import plot as _plot
 
-    q_names = contract.STATE_NAMES[Q_SLICE]
-    pos_idx = [q_names.index(n) for n in ("rho1_x", "rho1_y", "rho1_z")]
-    joint_idx = [q_names.index(n) for n in ("delta_1", "delta_2", "delta_3")]
-    thrust_idx = [contract.ACTUATOR_NAMES.index(f"u_f{i}") for i in (1, 2, 3, 4)]
-    torque_idx = [contract.ACTUATOR_NAMES.index(f"u_tau{i}") for i in (1, 2, 3)]
-    states: dict[int, tuple[float, list[float]]] = {}
-    cmds: dict[int, tuple[float, list[float]]] = {}
-    for _, msg in items:
-        t = msg.get_type()
-        if t == "PLANT_STATE_A":
-            states.setdefault(msg.step, (msg.time_s, msg.q))
-        elif t == "ACTUATOR_COMMAND":
-            cmds.setdefault(msg.step, (msg.time_s, msg.u))
-    out = {}
-    if states:
-        ts = np.array([states[s][0] for s in sorted(states)])
-        q = np.array([states[s][1] for s in sorted(states)])
-        out["position"] = (ts, q[:, pos_idx], ("rho1_x", "rho1_y", "rho1_z"))
-        out["joints"] = (ts, q[:, joint_idx], ("delta_1", "delta_2", "delta_3"))
-    if cmds:
-        tc = np.array([cmds[s][0] for s in sorted(cmds)])
-        u = np.array([cmds[s][1] for s in sorted(cmds)])
-        out["thrust"] = (tc, u[:, thrust_idx], tuple(contract.ACTUATOR_NAMES[i] for i in thrust_idx))
-        out["torque"] = (tc, u[:, torque_idx], tuple(contract.ACTUATOR_NAMES[i] for i in torque_idx))
-    return out
-
-
-_LABELS = {"position": ("UAV position (world)", "m"), "joints": ("joint angles", "rad"),
-           "thrust": ("rotor thrust commands", "N"), "torque": ("joint torque commands", "N.m")}
-
-
-def plot(items: list[tuple[Any, Any]], out: Path) -> list[Path]:
-    """Draw the main signals into ``out`` (one image, or one per group in folder ``out``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    series = _series(items)
-    if not series:
-        raise InspectError("nothing to plot: no PLANT_STATE_A or ACTUATOR_COMMAND messages")
-
-    def draw(ax, group):
-        t, v, names = series[group]
-        for k, n in enumerate(names):
-            ax.plot(t, v[:, k], label=n, lw=1.0)
-        title, unit = _LABELS[group]
-        ax.set_title(title, fontsize=9)
-        ax.set_ylabel(unit)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-
-    written = []
-    if out.suffix.lower() in _IMAGE_SUFFIXES:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig, axes = plt.subplots(len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True, squeeze=False)
-        for ax, group in zip(axes[:, 0], series):
-            draw(ax, group)
-        axes[-1, 0].set_xlabel("simulation time (s)")
-        fig.tight_layout()
-        fig.savefig(out, dpi=100)
-        plt.close(fig)
-        written.append(out)
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        for group in series:
-            fig, ax = plt.subplots(figsize=(8, 3))
-            draw(ax, group)
-            ax.set_xlabel("simulation time (s)")
-            fig.tight_layout()
-            p = out / f"{group}.png"
-            fig.savefig(p, dpi=100)
-            plt.close(fig)
-            written.append(p)
-    return written
+    try:
+        return _plot(items, Path(out), Path(log) if log is not None else Path(out))
+    except ValueError as exc:
+        raise InspectError(str(exc)) from None
 
 
 # --- CLI ----------------------------------------------------------------------------------------
@@ -453,7 +380,7 @@ def run(args: argparse.Namespace) -> int:
             files = write_csv(items, report, Path(args.csv))
             print(f"wrote {len(files)} CSV files to {args.csv}")
         if args.plot:
-            files = plot(items, Path(args.plot))
+            files = plot(items, Path(args.plot), Path(args.log))
             print("wrote " + ", ".join(map(str, files)))
     except InspectError as exc:
         print(f"mrs inspect: error: {exc}", file=sys.stderr)
