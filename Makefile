@@ -4,12 +4,21 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo venv clean fmu bench
+.PHONY: test demo venv clean fmu bench bench-long
 
+# the first time: the dependencies with pip's own progress (one line per package), then this
+# project itself, editable and quietly (setuptools prints a notice box for every editable install)
 $(STAMP): pyproject.toml
+	@echo "== mrs-cosim: creating $(VENV) (first time only: about 2 min on 2 cores, most of it pip)"
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,sweep]'
+	@echo "== installing the dependencies of pyproject.toml ([project] dependencies, [test], [sweep])"
+	$(BIN)/python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+	  print('\n'.join(p['dependencies'] + p['optional-dependencies']['test'] + p['optional-dependencies']['sweep']))" \
+	  > $(VENV)/requirements.txt
+	$(BIN)/pip install --progress-bar off -r $(VENV)/requirements.txt | grep -v '^Requirement already satisfied' || true
+	@echo "== installing mrs-cosim itself (editable: pip install -e .)"
+	$(BIN)/pip install -qq --no-deps -e '.[test,sweep]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -23,7 +32,15 @@ test: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/mrs demo --out runs/demo
 
+# make bench: every benchmark in a short mode (at most 5 min in all on 2 cores; each figure is the
+# short version's); make bench-long: every benchmark with its own defaults (the documented figures).
+# The short arguments are in benchmarks/SHORT_MODES (a benchmark not listed there runs its defaults).
 bench: $(STAMP)
+	@fail=0; t0=$$(date +%s); for b in benchmarks/*.py; do a=$$(sed -n "s/^$$(basename $$b): *//p" benchmarks/SHORT_MODES); \
+	  echo "== $$b $$a"; s=$$(date +%s); $(BIN)/python $$b $$a || fail=1; echo "   ($$(( $$(date +%s) - s )) s)"; done; \
+	  echo "== make bench: $$(( $$(date +%s) - t0 )) s in all"; exit $$fail
+
+bench-long: $(STAMP)
 	@fail=0; for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || fail=1; done; exit $$fail
 
 clean:

@@ -30,7 +30,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _format(v) -> str:
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.4g}"
     if isinstance(v, list):
         return "[" + ", ".join(_format(x) for x in v) + "]"
     return str(v)
@@ -42,12 +42,15 @@ def execute(args) -> tuple[int, bool]:
     from scenarios.schema import load_scenario
 
     scn = load_scenario(args.scenario)
-    fmu = Path(scn.plant.fmu)
+    fmu = scn.fmu_path()                     # the project's build/, whatever the working directory
     if not fmu.is_file():
         from fmu_plant.build import build_fmu
 
-        print(f"mrs demo: building the plant FMU {fmu} (mrs fmu build) ...", flush=True)
+        print(f"mrs demo: building the plant FMU {fmu} (mrs fmu build; a few seconds) ...", flush=True)
         build_fmu(fmu)
+    duration = scn.duration_s if args.duration is None else args.duration
+    print(f"mrs demo: running {scn.name} for {duration:g} s of simulated time: the plant FMU here, the controller "
+          f"service as a separate process over MAVLink 2 (lockstep) ...", flush=True)
     bar, update = _progress_bar(sys.stderr.isatty())
     try:
         outcome = run_scenario(args.scenario, args.out, duration_s=args.duration, progress=update)
@@ -60,6 +63,8 @@ def execute(args) -> tuple[int, bool]:
     print(f"outputs in {outcome.out_dir}/: " + ", ".join(sorted(p.name for p in outcome.files)))
     for key in _SHOWN:
         print(f"  {key:26s} {_format(s.get(key))}")
+    for w in s.get("warnings") or []:
+        print(f"mrs demo: warning: {w}", file=sys.stderr)
     if outcome.exit_code:
         print(f"mrs demo: run ended with status {outcome.exit_code}: {outcome.reason}", file=sys.stderr)
     return outcome.exit_code, outcome.fmu_loaded

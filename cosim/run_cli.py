@@ -63,6 +63,9 @@ def execute(args) -> tuple[int, bool]:
     except ValueError as exc:
         print(f"mrs run: error: {exc}", file=sys.stderr)
         return 2, False
+    fmu = overrides.get("plant.fmu")
+    if isinstance(fmu, str) and not Path(fmu).expanduser().is_absolute():
+        overrides["plant.fmu"] = str(Path.cwd() / fmu)   # typed on this command line: relative to here
     bar, update = _progress_bar(not args.quiet and sys.stderr.isatty())
     opts = OrchestratorOptions()
     if args.spin_us is not None:
@@ -83,11 +86,14 @@ def execute(args) -> tuple[int, bool]:
         if bar is not None:
             bar.close()
     s = outcome.summary
+    if not args.quiet:
+        for w in s.get("warnings") or []:
+            print(f"mrs run: warning: {w}", file=sys.stderr)
     if outcome.exit_code == 0:
         if not args.quiet:
             print(f"mrs run: {s.get('scenario')}: {s.get('sim_s', 0):.3f} s simulated in {s.get('wall_s') or 0:.2f} s "
                   f"({s.get('rtf') or 0:.1f}x real time, {s.get('path')}); rms position error "
-                  f"{s.get('rms_position_error_m')} m; outputs in {outcome.out_dir}")
+                  f"{_g(s.get('rms_position_error_m'))} m; outputs in {outcome.out_dir}")
     elif outcome.exit_code == 130:
         print(f"mrs run: {outcome.reason} (outputs in {outcome.out_dir})", file=sys.stderr)
     elif outcome.exit_code == 3:
@@ -95,6 +101,11 @@ def execute(args) -> tuple[int, bool]:
     else:
         print(f"mrs run: error: {outcome.reason} (outputs in {outcome.out_dir})", file=sys.stderr)
     return outcome.exit_code, outcome.fmu_loaded
+
+
+def _g(v) -> str:
+    """A metric for a result line: 4 significant digits (the files keep them all)."""
+    return f"{v:.4g}" if isinstance(v, (int, float)) else str(v)
 
 
 def _interrupt(signum, frame):

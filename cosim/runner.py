@@ -324,13 +324,19 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
     notes = []
     if duration_s is not None:
         # a shortened run whose metrics window would start after its end: use the second half
-        start = load_scenario(scenario, over).metrics.steady_state_start_s
+        full = load_scenario(scenario, over)
+        start = full.metrics.steady_state_start_s
         if start is not None and start >= duration_s and "metrics.steady_state_start_s" not in over:
             over["metrics.steady_state_start_s"] = None
             notes.append(f"--duration {duration_s:g}: metrics.steady_state_start_s ({start:g} s) is after the end; "
                          f"the metrics window is the second half instead")
+        elif start is None and duration_s != full.duration_s:
+            notes.append(f"--duration {duration_s:g}: the metrics window is the second half of this run "
+                         f"(t >= {0.5 * duration_s:g} s), not of the scenario's {full.duration_s:g} s "
+                         f"(t >= {0.5 * full.duration_s:g} s)")
         over["duration_s"] = float(duration_s)
     scn = load_scenario(scenario, over)
+    notes += _window_notes(scn)
     out = Path(out_dir)
     orch = None
     if not in_process:
@@ -352,6 +358,17 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
         if res is not None:
             _write_outputs(out, scn, res, outcome)
     return outcome
+
+
+def _window_notes(scn) -> list[str]:
+    """A warning when the metrics window starts inside the smooth start (the reference blend):
+    its errors are then the start-up transient, not the steady state the metrics' names promise."""
+    blend = scn.controller.reference.blend_s
+    start = scn.steady_state_start_s
+    if blend and start < blend:
+        return [f"the metrics window starts at t = {start:g} s, inside the {blend:g} s smooth start "
+                f"(controller.reference.blend_s): its errors include the start-up transient"]
+    return []
 
 
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:

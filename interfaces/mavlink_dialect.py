@@ -265,9 +265,14 @@ def mavlogdump_command(args: Sequence[str]) -> list[str]:
 
 
 def _run_mavlogdump(args: Sequence[str]) -> int:
+    """pymavlink's mavlogdump.py on ``args``, with ``--dialect mrs_cosim`` unless another is given
+    (without it, our messages print as UNKNOWN_61000..61003)."""
     import runpy
 
     use_with_mavutil()
+    args = list(args)
+    if not any(a == "--dialect" or a.startswith("--dialect=") for a in args):
+        args = ["--dialect", DIALECT_NAME, *args]
     sys.argv = ["mavlogdump.py", *args]
     try:
         runpy.run_module("pymavlink.tools.mavlogdump", run_name="__main__", alter_sys=True)

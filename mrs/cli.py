@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # subcommand -> module providing add_parser(subparsers) and run(args) -> int
@@ -69,7 +70,12 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(handlers[args.command](args) or 0)
+        code = int(handlers[args.command](args) or 0)
+        sys.stdout.flush()          # a closed pipe shows here, not at interpreter exit
+        return code
+    except BrokenPipeError:         # `mrs ... | head`: the reader has gone; stop quietly
+        _silence_stdout()
+        return 0
     except KeyboardInterrupt:
         print("mrs: interrupted", file=sys.stderr)
         return 130
@@ -79,6 +85,15 @@ def main(argv=None) -> int:
     except Exception as exc:  # noqa: BLE001 - the CLI's last line of defence
         print(f"mrs {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except OSError:
+        pass
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     ValidationInfo,
     field_validator,
@@ -63,6 +64,8 @@ __all__ = [
 Loc = tuple  # a key path: tuple[str | int, ...]
 
 DEFAULT_FMU = "build/AerialManipulator.fmu"
+#: The repository's top folder: relative FMU paths fall back to it (scenarios/ lives directly below).
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 SEED_MAX = 2**63 - 1
 _PLANT_STEP_S = 0.5e-3  # default plant integration step (spec 3); only used for a warning
 
@@ -148,8 +151,9 @@ class PlantConfig(_Strict):
     """The true plant: which FMU, its physical parameters and initial state (spec 2)."""
 
     fmu: str = Field(DEFAULT_FMU, min_length=1, description=(
-        "Path of the plant FMU (FMI 2.0 co-simulation). Relative paths are relative to the "
-        "working directory of the run (the project root). Default: the FMU `mrs fmu build` makes."))
+        "Path of the plant FMU (FMI 2.0 co-simulation). A relative path is looked up beside the "
+        "scenario file first, then in the project root (not the working directory, so a run works "
+        "from any folder). Default: the FMU `mrs fmu build` makes."))
     parameters: dict[PhysicalParameterName, float] = Field({}, description=(
         "Overrides of the true plant's physical parameters (interfaces.contract "
         "PHYSICAL_PARAMETER_NAMES, contract units). Absent names keep the spec values."))
@@ -505,6 +509,18 @@ class Scenario(_Strict):
             raise _check("steady_state_start_s ({s}) must be below duration_s ({d})",
                          at=("steady_state_start_s",), s=v.steady_state_start_s, d=d)
         return v
+
+    _source_dir: Optional[str] = PrivateAttr(default=None)   # folder of the file it was loaded from
+
+    def fmu_path(self) -> Path:
+        """``plant.fmu`` resolved: an absolute path as given; a relative one beside the scenario file
+        when a file is there, else in the project root (where ``mrs fmu build`` puts the default)."""
+        p = Path(self.plant.fmu).expanduser()
+        if p.is_absolute():
+            return p
+        if self._source_dir is not None and (Path(self._source_dir) / p).is_file():
+            return Path(self._source_dir) / p
+        return PROJECT_ROOT / p
 
     @property
     def steady_state_start_s(self) -> float:
@@ -904,7 +920,9 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict[str, Any]] = 
         text = Path(path).read_text(encoding="utf-8")
     except OSError as e:
         raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
-    return parse_scenario(text, filename, overrides)
+    scn = parse_scenario(text, filename, overrides)
+    scn._source_dir = str(Path(path).resolve().parent)
+    return scn
 
 
 # ----------------------------------------------------------------------------------------------

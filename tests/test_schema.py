@@ -406,3 +406,23 @@ def test_problem_formatting():
     assert str(Problem("f.yaml", 3, "a.b", "bad")) == "f.yaml:3: a.b: bad"
     assert str(Problem("f.yaml", None, "a.b", "bad", override="a.b")) == "f.yaml: override a.b: a.b: bad"
     assert str(Problem("f.yaml", 2, "", "YAML syntax error: x")) == "f.yaml:2: YAML syntax error: x"
+
+
+def test_relative_fmu_is_found_beside_the_scenario_or_in_the_project_root(tmp_path, monkeypatch):
+    """plant.fmu: beside the scenario file when a file is there, else the project root; never the
+    working directory (a run from a subfolder must not look for, or build, a second FMU)."""
+    from scenarios.schema import PROJECT_ROOT, load_scenario
+
+    monkeypatch.chdir(tmp_path)
+    shipped = load_scenario(PROJECT_ROOT / "scenarios" / "paper_disturbed.yaml")
+    assert shipped.fmu_path() == PROJECT_ROOT / "build" / "AerialManipulator.fmu"
+    (tmp_path / "mine.fmu").write_bytes(b"PK")
+    text = (PROJECT_ROOT / "scenarios" / "paper_disturbed.yaml").read_text().replace(
+        "fmu: build/AerialManipulator.fmu", "fmu: mine.fmu")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "s.yaml").write_text(text)
+    assert load_scenario(tmp_path / "sub" / "s.yaml").fmu_path() == PROJECT_ROOT / "mine.fmu"   # not beside it
+    (tmp_path / "sub" / "s2.yaml").write_text(text)
+    (tmp_path / "sub" / "mine.fmu").write_bytes(b"PK")
+    assert load_scenario(tmp_path / "sub" / "s2.yaml").fmu_path() == tmp_path / "sub" / "mine.fmu"
+    assert load_scenario(tmp_path / "sub" / "s.yaml", {"plant.fmu": "/abs/x.fmu"}).fmu_path() == Path("/abs/x.fmu")

@@ -165,6 +165,19 @@ def test_mavlogdump_reads_our_log_through_the_wrapper(tmp_path, mod):
     assert set(r.stdout.split()) == {"PLANT_STATE_A", "PLANT_STATE_B", "ACTUATOR_COMMAND"}
 
 
+def test_readme_mavlogdump_command_decodes_our_messages(tmp_path, mod):
+    """The README's command as written (the dialect is the wrapper's default): no UNKNOWN_* record."""
+    path, xs = _dump_log(tmp_path, mod)
+    readme = (ROOT / "README.md").read_text()
+    line = next(ln for ln in readme.splitlines() if "interfaces.mavlink_dialect mavlogdump" in ln)
+    cmd = line[line.index("python -m"):].split("`")[0].split()
+    assert cmd[-1] == "runs/demo/telemetry.tlog"
+    r = subprocess.run([sys.executable, *cmd[1:-1], str(path)], cwd=ROOT, env=env_for_subprocess(),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "UNKNOWN" not in r.stdout and r.stdout.count("PLANT_STATE_A") == len(xs)
+
+
 def _pymavlink_overlay(dest: Path) -> Path:
     """A pymavlink whose dialects/v20 and generator folders are private, so that an MDEF run of
     mavutil generates mrs_cosim.py there and not into the shared site-packages."""
