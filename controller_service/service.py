@@ -23,7 +23,8 @@ sockets, no clocks) in the protocol of docs/hil.md:
   COMMAND_LONG -> COMMAND_ACK for arm/disarm (``MAV_CMD_COMPONENT_ARM_DISARM``), reset
   (``MAV_CMD_USER_1``), status report (``MAV_CMD_USER_2``: STATUSTEXT + one NAMED_VALUE_INT per
   counter) and variant switch (``MAV_CMD_DO_SET_MODE``, ``param2`` = 0 underactuated,
-  1 fully actuated); TIMESYNC requests are answered.
+  1 fully actuated), AUTOPILOT_VERSION on ``MAV_CMD_REQUEST_MESSAGE``; TIMESYNC requests are
+  answered. Ground stations also see an autopilot face, component 1 (:mod:`.ground_station`).
 
 The mapping from a scenario's ``controller`` section onto :class:`ControllerParams` is
 :func:`params_from_scenario` (the one place that knows the two sets of names).
@@ -43,7 +44,7 @@ from dynamics.modules import PlantParams
 from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 
-from . import aerial
+from . import aerial, ground_station
 from .aerial import AerialManipulatorLaw, ControllerParams
 
 #: Our ids: the controller is an onboard computer of the vehicle (system 1).
@@ -400,6 +401,7 @@ class ControllerService:
         self._pending: Optional[tuple[codec.PlantState, tuple]] = None  # paced: newest complete state
         self._tel_pending = None
         self._peers: dict[tuple[str, int], float] = {}
+        self._gcs_peers: set = set()           # peers that are ground stations (ground_station.py)
         self._tlog = None
         lo = LinkOptions(bind=tuple(opts.listen), system_id=opts.system_id, component_id=opts.component_id,
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
@@ -509,13 +511,19 @@ class ControllerService:
     def handle(self, msg: Any) -> None:
         """Process one accepted message."""
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
+        if addr is not None and ground_station.is_ground_station(msg, self._mod):
+            self._gcs_peers.add(addr)
         if addr is not None:
             new_peer = addr not in self._peers
             self._peers[addr] = time.monotonic()
             if new_peer:   # a new peer hears from us at once, then at heartbeat_hz
                 self._heartbeat(time.monotonic(), only=addr)
         t = msg.get_type()
-        if t in ("PLANT_STATE_A", "PLANT_STATE_B"):
+        if t in ground_station.REQUESTS:   # answered from the component addressed (ground_station.py)
+            comp = ground_station.reply_component(msg, self.options.component_id, addr in self._gcs_peers)
+            with ground_station.sending_as(self.link.mav, comp):
+                self._on_request(t, msg, addr)
+        elif t in ("PLANT_STATE_A", "PLANT_STATE_B"):
             st = self._assembler.push(msg)
             if st is None:
                 return
@@ -526,7 +534,14 @@ class ControllerService:
                 self._pending = (st, addr)
             else:
                 self._on_state(st, addr)
-        elif t == "PARAM_REQUEST_LIST":
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0:
+                self.counters.timesync += 1
+                self.link.send_to([self._mod.MAVLink_timesync_message(time.time_ns(), msg.ts1)], addr)
+        # everything else (HEARTBEAT, poses, STATUSTEXT, ...) is accepted and ignored
+
+    def _on_request(self, t: str, msg: Any, addr) -> None:
+        if t == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
                 for i in range(len(PARAMS)):
                     self._send_param(i, addr)
@@ -539,14 +554,10 @@ class ControllerService:
         elif t == "COMMAND_LONG":
             if self._for_us(msg):
                 self._on_command(msg, addr)
-        elif t == "TIMESYNC":
-            if msg.tc1 == 0:
-                self.counters.timesync += 1
-                self.link.send_to([self._mod.MAVLink_timesync_message(time.time_ns(), msg.ts1)], addr)
-        # everything else (HEARTBEAT, poses, STATUSTEXT, ...) is accepted and ignored
 
     def _for_us(self, msg: Any) -> bool:
-        ok = msg.target_system in (0, self.options.system_id) and msg.target_component in (0, self.options.component_id)
+        ok = ground_station.addressed_to_us(msg, self.options.system_id, self.options.component_id,
+                                            getattr(msg, "_mrs_addr", None) in self._gcs_peers)
         if not ok:
             self.counters.not_for_us += 1
         return ok
@@ -687,6 +698,10 @@ class ControllerService:
         for addr in ([only] if only else self._live_peers(now)):
             self.link.send_to([hb], addr)
             self.counters.heartbeats += 1
+            if addr in self._gcs_peers:   # and the autopilot face a ground station looks for
+                face = ground_station.autopilot_heartbeat(mod, armed=self.armed)
+                with ground_station.sending_as(self.link.mav, ground_station.MAV_COMP_ID_AUTOPILOT1):
+                    self.link.send_to([face], addr)
 
     def statustext(self, text: str, severity: int = 6, to: Optional[tuple] = None) -> None:
         """STATUSTEXT to ``to`` (default: every live peer), split in 50-character chunks (MAVLink 2 id/chunk_seq)."""
@@ -789,6 +804,13 @@ class ControllerService:
                 except ServiceError as exc:
                     result = mod.MAV_RESULT_UNSUPPORTED
                     after = lambda e=exc: self.statustext(f"variant {VARIANTS[i]}: {e}", severity=4, to=addr)  # noqa: E731
+        elif cmd in (ground_station.CMD_REQUEST_MESSAGE, ground_station.CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            reply = ground_station.requested_message(mod, msg, self.options.system_id)
+            if reply is None:
+                self.counters.command_unsupported += 1
+                result = mod.MAV_RESULT_UNSUPPORTED
+            else:
+                after = lambda r=reply: self.link.send_to([r], addr)  # noqa: E731 - after the ACK
         else:
             self.counters.command_unsupported += 1
             result = mod.MAV_RESULT_UNSUPPORTED
