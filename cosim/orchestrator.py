@@ -120,7 +120,7 @@ class Orchestrator:
         self.mode = scenario.timing.mode
         self.disturbance = Disturbance.from_scenario(scenario)
         self.faults = LinkFaults.from_scenario(scenario)
-        self.fmu_path = Path(scenario.plant.fmu)
+        self.fmu_path = scenario.fmu_path()   # beside the scenario file or in the project root
         self.controller: Optional[ControllerProcess] = None
         self.link: Optional[MavlinkLink] = None
         self.fmu: Optional[PlantFmu] = None
