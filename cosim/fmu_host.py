@@ -107,6 +107,15 @@ def bind_fmu(model_description: Any, fmu: str, variables: Optional[dict] = None,
     return FmuBinding(inputs, states, extras, params)
 
 
+def _one_line(text: str) -> str:
+    """A log message on one line: its last line (a Python exception) first, then its first line."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    if len(lines) <= 1:
+        return lines[0] if lines else ""
+    head = "" if lines[0].startswith("Traceback") else f" ({lines[0]})"
+    return lines[-1] + head
+
+
 class PlantFmu:
     """A plant FMU hosted by fmpy's ``FMU2Slave``, driven by value references from a binding.
 
@@ -123,6 +132,7 @@ class PlantFmu:
 
         self.path = Path(path)
         self.messages: list[str] = []
+        self._errors: list[str] = []       # the messages logged with status fmi2Error or fmi2Fatal
         self._log = log
         self._fmu = None
         self._instantiated = False
@@ -144,7 +154,11 @@ class PlantFmu:
             self._sat_vr = (vr * 1)(self._sat.valueReference) if self._sat is not None else None
             self._sat_val = (ctypes.c_int * 1)()
             f = self._fmu
-            f.instantiate(callbacks=self._callbacks, loggingOn=True)
+            try:
+                f.instantiate(callbacks=self._callbacks, loggingOn=True)
+            except Exception as exc:  # noqa: BLE001 - fmpy raises a bare Exception("Failed to instantiate model")
+                raise PlantStepError(f"plant FMU {self.path.name}: fmi2Instantiate failed: "
+                                     f"{self.error_text() or exc}") from None
             # the raw ctypes entry points (fmpy set their argtypes): no Python wrapper per call
             self._c_set_real, self._c_do_step = f.dll.fmi2SetReal, f.dll.fmi2DoStep
             self._c_get_real, self._c_get_integer = f.dll.fmi2GetReal, f.dll.fmi2GetInteger
@@ -174,6 +188,8 @@ class PlantFmu:
             self.messages.append(text)
             if len(self.messages) > 200:
                 del self.messages[:100]
+            if int(status) >= 3:           # fmi2Error, fmi2Fatal: the FMU's own reason
+                self._errors = (self._errors + [text])[-20:]
             if self._log is not None:
                 self._log(f"[fmu status {int(status)}] {text}")
 
@@ -195,7 +211,16 @@ class PlantFmu:
                                  + (self.last_message() or "no message from the FMU")) from None
 
     def last_message(self) -> str:
-        return self.messages[-1].strip().splitlines()[0] if self.messages else ""
+        """The FMU's reason for a failure on one line: its last ERROR/FATAL message (else its last message)."""
+        return self.error_text() or (_one_line(self.messages[-1]) if self.messages else "")
+
+    def error_text(self) -> str:
+        """The last message the FMU logged with status fmi2Error or fmi2Fatal, on one line ("" if none).
+
+        A Python FMU (pythonfmu) logs an exception as a generic first line ("Fatal py exception
+        encountered: [exitInitializationMode] PyObject_CallMethod") followed by the exception; the
+        exception comes first here, the generic line after it in parentheses."""
+        return _one_line(self._errors[-1]) if self._errors else ""
 
     def _read(self) -> None:
         comp = self._fmu.component

@@ -56,8 +56,9 @@ class ExternalPlant(AerialManipulator):
 '''
 
 
-def build_external_fmu(dest: Path) -> Path:
-    """Build ``dest`` (.fmu): the plant with every variable renamed ``ext.<contract name>``."""
+def build_external_fmu(dest: Path, script_text: str | None = None) -> Path:
+    """Build ``dest`` (.fmu): the plant with every variable renamed ``ext.<contract name>`` (or the
+    slave script ``script_text``, whose module must be named mrs_test_external_plant)."""
     from dynamics import _native
 
     stage = dest.parent / "external-stage"
@@ -65,7 +66,7 @@ def build_external_fmu(dest: Path) -> Path:
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
     script = stage / "mrs_test_external_plant.py"
-    script.write_text(_EXTERNAL_SCRIPT.format(prefix=EXTERNAL_PREFIX))
+    script.write_text(_EXTERNAL_SCRIPT.format(prefix=EXTERNAL_PREFIX) if script_text is None else script_text)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", ".*")
     for pkg in ("dynamics", "interfaces", "fmu_plant"):
         shutil.copytree(ROOT / pkg, stage / pkg, ignore=ignore)
