@@ -58,12 +58,12 @@ def main(argv=None) -> int:
         res = results[i * len(phis):(i + 1) * len(phis)]
         ok = [(j, r) for j, r in enumerate(res) if not r[1]]
         for j, r in ok:
-            joint[cw][j] = r[2]["rms_joint_error_rad"]
+            joint[cw][j] = r[2]["rms_track_joint_error_rad"]
             torque[cw][j] = r[3]
         if not ok:
             print(f"c_w = {cw:g}: all {len(phis)} runs diverged", flush=True)
             continue
-        m = np.array([[r[2]["rms_joint_error_rad"], r[2]["rms_position_error_m"], r[2]["rms_attitude_error_rad"], r[3]]
+        m = np.array([[r[2]["rms_track_joint_error_rad"], r[2]["rms_track_position_error_m"], r[2]["rms_track_attitude_error_rad"], r[3]]
                       for _, r in ok])
         med = np.median(m, 0)
         print(f"c_w = {cw:g}: joint RMS median {med[0]:.4f} rad (range {m[:, 0].min():.4f} - {m[:, 0].max():.4f}), "

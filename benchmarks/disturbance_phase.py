@@ -81,9 +81,9 @@ def main(argv=None) -> int:
                 print(f"  phi {phi:5.2f} s: {failed}", flush=True)
             else:
                 tau_max = max(tau_max, tau)
-                rows.append((m["rms_joint_error_rad"], m["rms_position_error_m"], m["rms_attitude_error_rad"]))
-                print(f"  phi {phi:5.2f} s: joint RMS {m['rms_joint_error_rad']:.4f} rad, position RMS "
-                      f"{m['rms_position_error_m']:.4f} m, peak |u_tau| {tau:.2f} N m", flush=True)
+                rows.append((m["rms_track_joint_error_rad"], m["rms_track_position_error_m"], m["rms_track_attitude_error_rad"]))
+                print(f"  phi {phi:5.2f} s: joint RMS {m['rms_track_joint_error_rad']:.4f} rad, position RMS "
+                      f"{m['rms_track_position_error_m']:.4f} m, peak |u_tau| {tau:.2f} N m", flush=True)
     if rows:
         r = np.array(rows)
         for i, (name, unit) in enumerate((("joint", "rad"), ("position", "m"), ("attitude", "rad"))):

@@ -104,8 +104,8 @@ def steady_state_metrics(tr: Trace, start_s: float) -> dict:
         sel = slice(None)
     rms = lambda a: float(np.sqrt(np.mean(np.sum(a[sel] ** 2, axis=1))))
     return {
-        "rms_position_error_m": rms(tr.position_error),
-        "rms_joint_error_rad": rms(tr.joint_error),
-        "rms_attitude_error_rad": rms(tr.attitude_error),
-        "max_joint_error_rad": float(np.max(np.linalg.norm(tr.joint_error[sel], axis=1))),
+        "rms_track_position_error_m": rms(tr.position_error),
+        "rms_track_joint_error_rad": rms(tr.joint_error),
+        "rms_track_attitude_error_rad": rms(tr.attitude_error),
+        "max_track_joint_error_rad": float(np.max(np.linalg.norm(tr.joint_error[sel], axis=1))),
     }

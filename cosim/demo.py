@@ -13,9 +13,15 @@ import sys
 from pathlib import Path
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper_disturbed.yaml"
-_SHOWN = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+_SHOWN = ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad", "max_paper_joint_error_rad",
           "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
           "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf")
+
+
+_NOTES = {"rms_paper_position_error_m": "  (against the paper's reference; metrics window)",
+          "rms_track_attitude_error_rad": "  (the controller's attitude error)",
+          "theta_hat_final": "  (the controller's estimate at the end)",
+          "theta_true": "  (the plant's true value)"}
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -62,7 +68,7 @@ def execute(args) -> tuple[int, bool]:
           f"at {s.get('controller_address')})")
     print(f"outputs in {outcome.out_dir}/: " + ", ".join(sorted(p.name for p in outcome.files)))
     for key in _SHOWN:
-        print(f"  {key:26s} {_format(s.get(key))}")
+        print(f"  {key:30s} {_format(s.get(key))}{_NOTES.get(key, '')}")
     for w in s.get("warnings") or []:
         print(f"mrs demo: warning: {w}", file=sys.stderr)
     if outcome.exit_code:

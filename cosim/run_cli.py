@@ -94,7 +94,7 @@ def execute(args) -> tuple[int, bool]:
         if not args.quiet:
             print(f"mrs run: {s.get('scenario')}: {s.get('sim_s', 0):.3f} s simulated in {s.get('wall_s') or 0:.2f} s "
                   f"({s.get('rtf') or 0:.1f}x real time, {s.get('path')}); rms position error "
-                  f"{_g(s.get('rms_position_error_m'))} m; outputs in {outcome.out_dir}")
+                  f"{_g(s.get('rms_paper_position_error_m'))} m; outputs in {outcome.out_dir}")
     elif outcome.exit_code == 130:
         print(f"mrs run: {outcome.reason} (outputs in {outcome.out_dir})", file=sys.stderr)
     elif outcome.exit_code == 3:

@@ -1,7 +1,7 @@
 """Run one scenario and write its outputs: ``telemetry.tlog``, ``timeseries.csv``, ``summary.json``, plots.
 
     outcome = run_scenario("scenarios/paper_disturbed.yaml", "runs/demo", duration_s=2.0)
-    outcome.exit_code, outcome.summary["rms_position_error_m"]
+    outcome.exit_code, outcome.summary["rms_paper_position_error_m"]
 
 Two paths, one set of outputs:
 
@@ -16,11 +16,21 @@ diverged) still leaves every file complete and readable, with the reason in ``su
 ``timeseries.csv`` holds only deterministic values (two lockstep runs give identical files);
 wall-clock measurements go to ``timing.csv`` and the summary.
 
+Two error definitions, each under its own name (``timeseries.csv`` columns and ``summary.json`` keys):
+
+* ``paper``: against the paper's reference r (Sec. 4.1; at t = 0 r_rho = (2, 0, 0) m), recomputed
+  in double from the state: ``e_paper_rho1_*``, ``e_paper_delta_*``, ``rms_paper_position_error_m``,
+  ``rms_paper_joint_error_rad``, ``max_paper_joint_error_rad``;
+* ``track``: against the reference the controller tracks (the smooth start blends from x(t0) into r
+  over ``controller.reference.blend_s``, then equals r), the controller's own telemetry
+  (CONTROLLER_TELEMETRY, float32 on the wire): ``e_track_rho1_*``, ``e_track_delta_*``,
+  ``e_track_att_*`` and ``rms_track_attitude_error_rad`` (the attitude reference is the
+  controller's; there is no paper attitude error).
+
 Metrics (``summary.json``): errors over the steady-state window (``metrics.steady_state_start_s``,
-default the second half), RMS as in ``closed_loop.steady_state_metrics`` (root of the mean squared
-vector norm); position and joint errors are recomputed in double from the state and the
-reference (the same definition as the controller's); the attitude error is the controller's
-(CONTROLLER_TELEMETRY, float32 on the wire). Thrust and torque extremes are over the whole run.
+default the second half), RMS of the vector norm (:func:`rms_norm`). Thrust and torque extremes
+are over the whole run. ``theta_hat_final`` is the controller's estimate at the end,
+``theta_true`` the plant's value (``PlantParams.theta_true()``), in the units ``theta_units``.
 """
 from __future__ import annotations
 
@@ -35,10 +45,19 @@ import numpy as np
 
 from interfaces import contract
 
-SUMMARY_KEYS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+SUMMARY_KEYS = ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad", "max_paper_joint_error_rad",
                 "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
                 "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max")
 THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
+#: What the ambiguous-looking summary keys mean (written into summary.json as ``key_notes``).
+KEY_NOTES = {
+    "paper": "errors against the paper's reference r (Sec. 4.1), recomputed in double from the state",
+    "track": "errors against the reference the controller tracks (smooth start from x(t0) into r over "
+             "controller.reference.blend_s), the controller's telemetry",
+    "theta_hat_final": "the controller's estimate at the end of the run (CONTROLLER_TELEMETRY)",
+    "theta_true": "the plant's true value, PlantParams.theta_true() (not known to the controller)",
+    "window": "rms_* and max_paper_joint_error_rad: t >= steady_state_start_s; thrust, torque: the whole run",
+}
 THETA_UNITS = ("kg", "kg", "kg", "kg.m2")
 
 
@@ -182,10 +201,10 @@ def summarize(scn, res) -> dict:
     sim_s = m * h
     je_sel = je[sel]
     summary = {
-        "rms_position_error_m": rms(pe),
-        "rms_joint_error_rad": rms(je),
-        "rms_attitude_error_rad": rms(rec.tel_attitude[:m]),
-        "max_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
+        "rms_paper_position_error_m": rms(pe),
+        "rms_paper_joint_error_rad": rms(je),
+        "rms_track_attitude_error_rad": rms(rec.tel_attitude[:m]),
+        "max_paper_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
         "max_rotor_thrust_N": float(act[:, 0:4].max()) if m else nan,
         "min_rotor_thrust_N": float(act[:, 0:4].min()) if m else nan,
         "max_joint_torque_Nm": float(np.abs(act[:, 4:7]).max()) if m else nan,
@@ -211,6 +230,8 @@ def summarize(scn, res) -> dict:
         "rate_hz": scn.controller.rate_hz,
         "steady_state_start_s": scn.steady_state_start_s,
         "theta_names": list(THETA_NAMES),
+        "theta_units": list(THETA_UNITS),
+        "key_notes": dict(KEY_NOTES),
         "failsafe": res.failsafe,
         "startup_s": res.startup_s,
         "latency_us": _pct(rec.latency_us[:m]),
@@ -251,13 +272,19 @@ def _columns(rec, params) -> list[tuple[str, str, np.ndarray]]:
     cols += [("cmd_step", "1", rec.cmd_step[:m]), ("cmd_status", "1", rec.cmd_status[:m]),
              ("cmd_lost", "1", rec.lost[:m].astype(int)), ("cmd_late", "1", rec.late[:m].astype(int)),
              ("failsafe", "1", rec.failsafe[:m].astype(int))]
-    tel = [("e_rho1_x", "m"), ("e_rho1_y", "m"), ("e_rho1_z", "m")]
-    for i, (nm, un) in enumerate(tel):
-        cols.append((nm, un, rec.tel_position[:m, i]))
-    for i in range(3):
-        cols.append((f"e_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
+    # errors against the paper's reference r (double, from x) and against the reference the
+    # controller tracks (its smooth start; the controller's telemetry, float32 on the wire)
+    pe, je = reference_errors(params, rec.t[:m], rec.x[:m])
     for i, a in enumerate("xyz"):
-        cols.append((f"e_att_{a}", "rad", rec.tel_attitude[:m, i]))
+        cols.append((f"e_paper_rho1_{a}", "m", pe[:, i]))
+    for i in range(3):
+        cols.append((f"e_paper_delta_{i + 1}", "rad", je[:, i]))
+    for i, a in enumerate("xyz"):
+        cols.append((f"e_track_rho1_{a}", "m", rec.tel_position[:m, i]))
+    for i in range(3):
+        cols.append((f"e_track_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
+    for i, a in enumerate("xyz"):
+        cols.append((f"e_track_att_{a}", "rad", rec.tel_attitude[:m, i]))
     for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
         cols.append((f"{nm}_hat", un, rec.tel_theta[:m, i]))
     cols += [("s_W", "1", rec.tel_s_w[:m]), ("hg", "1", rec.tel_hg[:m]), ("ctrl_flags", "1", rec.tel_flags[:m]),

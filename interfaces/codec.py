@@ -51,9 +51,9 @@ FIELD_ELEMENT_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
     "PLANT_STATE_B": {"xi": contract.STATE_NAMES[XI_SLICE]},
     "ACTUATOR_COMMAND": {"u": contract.ACTUATOR_NAMES},
     "CONTROLLER_TELEMETRY": {
-        "position_error": ("e_rho1_x", "e_rho1_y", "e_rho1_z"),
-        "joint_error": ("e_delta_1", "e_delta_2", "e_delta_3"),
-        "attitude_error": ("e_att_x", "e_att_y", "e_att_z"),
+        "position_error": ("e_track_rho1_x", "e_track_rho1_y", "e_track_rho1_z"),
+        "joint_error": ("e_track_delta_1", "e_track_delta_2", "e_track_delta_3"),
+        "attitude_error": ("e_track_att_x", "e_track_att_y", "e_track_att_z"),
         "theta_hat": ("theta_hat_1", "theta_hat_2", "theta_hat_3", "theta_hat_4"),
     },
 }

@@ -18,9 +18,9 @@ def _claim_fig4(sw: dict) -> dict:
     rows = []
     for lab, r in (("nominal", nom), ("half disturbance", half), ("disturbed", dis)):
         if r is not None:
-            rows.append([lab, r.get("status"), _f(r.get("rms_position_error_m")), _f(r.get("pos_osc")),
+            rows.append([lab, r.get("status"), _f(r.get("rms_paper_position_error_m")), _f(r.get("pos_osc")),
                          _f(r.get("pos_max_ss")), _f(r.get("pos_growth")), _f(r.get("pos_periodicity")),
-                         _f(r.get("rms_joint_error_rad")), _f(r.get("joint_rms_2")), _f(r.get("rms_attitude_error_rad")),
+                         _f(r.get("rms_paper_joint_error_rad")), _f(r.get("joint_rms_2")), _f(r.get("rms_track_attitude_error_rad")),
                          _f(r.get("period_s"), 4), _f(r.get("window_s"), 4)])
     table = _md_table(["run", "status", "pos RMS [m]", "pos osc [m]", "pos max [m]", "growth", "periodicity residual",
                        "joint RMS [rad]", "delta_2 RMS [rad]", "att RMS [rad]", "T [s]", "window [s]"], rows) if rows else ""
@@ -75,8 +75,8 @@ def _claim_fig4(sw: dict) -> dict:
                            "itself; the inner loop's z row, raised by the joint-rate rule (docs/controller.md), "
                            "rejects the force disturbance")
         ratios = {g: _num(dis.get(k)) / _num(nom.get(k)) if _num(nom.get(k)) > 0 else math.nan
-                  for g, k in (("position", "rms_position_error_m"), ("joints", "rms_joint_error_rad"),
-                               ("attitude", "rms_attitude_error_rad"))}
+                  for g, k in (("position", "rms_paper_position_error_m"), ("joints", "rms_paper_joint_error_rad"),
+                               ("attitude", "rms_track_attitude_error_rad"))}
         most = max((v, g) for g, v in ratios.items() if math.isfinite(v))[1] if any(
             math.isfinite(v) for v in ratios.values()) else None
         d2 = _num(dis.get("joint_rms_2")) / _num(nom.get("joint_rms_2")) if _num(nom.get("joint_rms_2")) > 0 else math.nan
@@ -145,9 +145,9 @@ def _claim_fig6(sw: dict) -> dict:
     c_rows = [cr.select(**{"controller.C_R_scale": s}) if cr else None for s in (0.5, 1, 2)]
 
     def row(lab, r):
-        return [lab, (r or {}).get("status", "not run"), _f((r or {}).get("rms_position_error_m")),
-                _f((r or {}).get("pos_osc")), _f((r or {}).get("rms_joint_error_rad")), _f((r or {}).get("joint_max_ss")),
-                _f((r or {}).get("rms_attitude_error_rad")), _f((r or {}).get("att_osc")),
+        return [lab, (r or {}).get("status", "not run"), _f((r or {}).get("rms_paper_position_error_m")),
+                _f((r or {}).get("pos_osc")), _f((r or {}).get("rms_paper_joint_error_rad")), _f((r or {}).get("joint_max_ss")),
+                _f((r or {}).get("rms_track_attitude_error_rad")), _f((r or {}).get("att_osc")),
                 _f((r or {}).get("torque_max_ss")), _short((r or {}).get("reason"), 90)]
     hdr = ["run", "status", "pos RMS [m]", "pos osc [m]", "joint RMS [rad]", "joint max [rad]", "att RMS [rad]",
            "att osc [rad]", "|tau| max ss", "reason"]
@@ -174,7 +174,7 @@ def _claim_fig6(sw: dict) -> dict:
     if r1 is None or r2 is None:
         parts.append(None)
     else:
-        j1, j2 = _num(r1.get("rms_joint_error_rad")), _num(r2.get("rms_joint_error_rad"))
+        j1, j2 = _num(r1.get("rms_paper_joint_error_rad")), _num(r2.get("rms_paper_joint_error_rad"))
         red = j2 / j1 if j1 > 0 else math.nan
         ok = _complete(r1) and _complete(r2)
         b = ok and math.isfinite(red) and red <= RULES["cw_double_reduction"]
@@ -207,8 +207,8 @@ def _claim_fig6(sw: dict) -> dict:
                     f"at c_w = 0.2 the loop gain h c1 lambda_max(R_eps^-1 K^T K) reaches {_f(hg2)} (c_w = 0.1: "
                     f"{_f(hg1)}), the limit s_W is designed for (spec 3.0 rule 1): G G^T grows with c_w^2, so doubling "
                     "c_w brings the loop to its 200 Hz sampling bound; position / attitude RMS go from "
-                    f"{_f(r1.get('rms_position_error_m'))} / {_f(r1.get('rms_attitude_error_rad'))} to "
-                    f"{_f(r2.get('rms_position_error_m'))} / {_f(r2.get('rms_attitude_error_rad'))} (m / rad)")
+                    f"{_f(r1.get('rms_paper_position_error_m'))} / {_f(r1.get('rms_track_attitude_error_rad'))} to "
+                    f"{_f(r2.get('rms_paper_position_error_m'))} / {_f(r2.get('rms_track_attitude_error_rad'))} (m / rad)")
     # (c) C_R
     if not cr or any(r is None for r in c_rows):
         parts += [None, None]
@@ -231,11 +231,11 @@ def _claim_fig6(sw: dict) -> dict:
                                           + ([f"attitude ({' / '.join(_f(x) for x in ao)} rad)"] if not dec(ao) else []))
                            + "; these runs do not establish why")
         if r1 is not None and r2 is not None and all(_ok(r) for r in c_rows) and _ok(r1) and _ok(r2):
-            jc = _num(c_rows[2].get("rms_joint_error_rad")) / _num(c_rows[1].get("rms_joint_error_rad"))
-            jw = _num(r2.get("rms_joint_error_rad")) / _num(r1.get("rms_joint_error_rad"))
+            jc = _num(c_rows[2].get("rms_paper_joint_error_rad")) / _num(c_rows[1].get("rms_paper_joint_error_rad"))
+            jw = _num(r2.get("rms_paper_joint_error_rad")) / _num(r1.get("rms_paper_joint_error_rad"))
             measured.append(f"(paper, informative) joint RMS ratio for doubling C_R: {_f(jc)}x, for doubling c_w: "
                             f"{_f(jw)}x (the paper: c_w targets the joints more than C_R)")
-    head = ("joint RMS for c_w 0 / 0.1 / 0.2: " + " / ".join(_hl(r, _f((r or {}).get("rms_joint_error_rad")) + " rad")
+    head = ("joint RMS for c_w 0 / 0.1 / 0.2: " + " / ".join(_hl(r, _f((r or {}).get("rms_paper_joint_error_rad")) + " rad")
                                                             for r in (r0, r1, r2))
             + "; position osc for C_R x 0.5 / 1 / 2: " + " / ".join(_hl(r, _f((r or {}).get("pos_osc")) + " m")
                                                                  for r in c_rows))

@@ -19,7 +19,7 @@ RESULT_STATUSES = ("ok", "failed")  # statuses that carry a result (outputs writ
 
 
 #: Scalars of summary.json copied into results.csv (cosim.runner.SUMMARY_KEYS minus the lists).
-SUMMARY_SCALARS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+SUMMARY_SCALARS = ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad", "max_paper_joint_error_rad",
                    "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "constraint_residual_max",
                    "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max",
                    "steady_state_start_s", "rate_hz", "steps", "steps_planned")

@@ -130,7 +130,7 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     state = list(contract.STATE_NAMES)
     uf = [f"u_f{i}" for i in range(1, 5)]
     tau = [f"u_tau{i}" for i in range(1, 4)]
-    att = ["e_att_x", "e_att_y", "e_att_z"]
+    att = ["e_track_att_x", "e_track_att_y", "e_track_att_z"]
     th_cols = [f"{n}_hat" for n in THETA_NAMES]
     ts = read_timeseries(Path(run_dir) / "timeseries.csv", ["t"] + state + uf + tau + att + th_cols)
     t = ts["t"]

@@ -13,11 +13,11 @@ from .format import _f, _md_table, _num, _plt, _read_json, _value_label
 
 _RUN_COLUMNS = (
     ("status", "status", None),
-    ("rms_position_error_m", "pos RMS [m]", 3),
+    ("rms_paper_position_error_m", "pos RMS [m]", 3),
     ("pos_osc", "pos osc [m]", 3),
-    ("rms_joint_error_rad", "joint RMS [rad]", 3),
+    ("rms_paper_joint_error_rad", "joint RMS [rad]", 3),
     ("joint_max_ss", "joint max [rad]", 3),
-    ("rms_attitude_error_rad", "att RMS [rad]", 3),
+    ("rms_track_attitude_error_rad", "att RMS [rad]", 3),
     ("att_osc", "att osc [rad]", 3),
     ("max_rotor_thrust_N", "thrust max [N]", 3),
     ("torque_max_ss", "|tau| max ss [N m]", 3),
@@ -26,9 +26,9 @@ _RUN_COLUMNS = (
     ("sim_s", "sim [s]", 4),
     ("run_wall_s", "wall [s]", 3),
 )
-_METRIC_PLOTS = (("rms_position_error_m", "position RMS [m]"), ("pos_osc", "position osc [m]"),
-                 ("rms_joint_error_rad", "joint RMS [rad]"), ("joint_max_ss", "joint max, steady state [rad]"),
-                 ("rms_attitude_error_rad", "attitude RMS [rad]"), ("att_osc", "attitude osc [rad]"),
+_METRIC_PLOTS = (("rms_paper_position_error_m", "position RMS [m]"), ("pos_osc", "position osc [m]"),
+                 ("rms_paper_joint_error_rad", "joint RMS [rad]"), ("joint_max_ss", "joint max, steady state [rad]"),
+                 ("rms_track_attitude_error_rad", "attitude RMS [rad]"), ("att_osc", "attitude osc [rad]"),
                  ("theta_err_rms_ss", "estimate error (normalised)"), ("torque_max_ss", "|tau| max, steady state [N m]"))
 _MAX_OVERLAY = 10
 
@@ -37,9 +37,18 @@ def _is_num(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+#: The error columns the sweep plots draw: position and joints against the paper's reference
+#: (``e_paper_*``), attitude the controller's (``e_track_att_*``, the only attitude error).
+_POS = ["e_paper_rho1_x", "e_paper_rho1_y", "e_paper_rho1_z"]
+_JOINT = ["e_paper_delta_1", "e_paper_delta_2", "e_paper_delta_3"]
+_ATT = ["e_track_att_x", "e_track_att_y", "e_track_att_z"]
+#: units of theta_M, theta_m1, theta_m2, theta_i
+THETA_UNITS = ("kg", "kg", "kg", "kg m^2")
+
+
 def _error_norm_series(run_dir: Path) -> Optional[dict]:
-    cols = ["t", "e_rho1_x", "e_rho1_y", "e_rho1_z", "e_delta_1", "e_delta_2", "e_delta_3", "e_att_x", "e_att_y",
-            "e_att_z", *(f"{n}_hat" for n in THETA_NAMES), "u_f1", "u_f2", "u_f3", "u_f4", "u_tau1", "u_tau2", "u_tau3"]
+    cols = ["t", *_POS, *_JOINT, *_ATT, *(f"{n}_hat" for n in THETA_NAMES),
+            "u_f1", "u_f2", "u_f3", "u_f4", "u_tau1", "u_tau2", "u_tau3"]
     p = run_dir / "timeseries.csv"
     if not p.is_file():
         return None
@@ -48,8 +57,7 @@ def _error_norm_series(run_dir: Path) -> Optional[dict]:
     except (KeyError, ValueError, OSError):
         return None
     stack = lambda names: np.column_stack([ts[c] for c in names])  # noqa: E731
-    return {"t": ts["t"], "pos": stack(["e_rho1_x", "e_rho1_y", "e_rho1_z"]),
-            "joint": stack(["e_delta_1", "e_delta_2", "e_delta_3"]), "att": stack(["e_att_x", "e_att_y", "e_att_z"]),
+    return {"t": ts["t"], "pos": stack(_POS), "joint": stack(_JOINT), "att": stack(_ATT),
             "theta": stack([f"{n}_hat" for n in THETA_NAMES]), "uf": stack(["u_f1", "u_f2", "u_f3", "u_f4"]),
             "tau": stack(["u_tau1", "u_tau2", "u_tau3"])}
 
@@ -84,13 +92,15 @@ def _plot_metrics_vs(out_dir: Path, rows: list, key: str, others: list) -> Optio
                     ax.plot(r[key], _num(r[m]), "rx", ms=9)
         ax.set_xlabel(key)
         ax.set_ylabel(lab)
+        _from_zero(ax)
         ax.grid(True, alpha=0.3)
     if any(groups) and len(groups) <= 6:
-        axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"metrics against {key} (red x: run did not finish)")
-    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.09, top=0.92, wspace=0.32, hspace=0.32)
+        fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="upper center", ncol=min(len(groups), 6),
+                   bbox_to_anchor=(0.5, 0.955), fontsize=8, frameon=False)
+    fig.suptitle(f"metrics against {key} (y axes from 0; red x: run did not finish)")
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.09, top=0.88, wspace=0.38, hspace=0.32)
     path = out_dir / f"metrics_vs_{key.replace('.', '_')}.png"
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=80, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -109,13 +119,23 @@ def _plot_boxes(out_dir: Path, rows: list, key: str) -> Optional[Path]:
         ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
         ax.set_xticks(range(1, len(cats) + 1), [f"{c}\n(n={len(d)})" for c, d in zip(cats, data)], fontsize=8)
         ax.set_ylabel(lab)
+        _from_zero(ax)
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"distributions by {key} (finished runs only)")
-    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.15, top=0.88, wspace=0.3)
+    fig.suptitle(f"distributions by {key} (finished runs only; y axes from 0)")
+    fig.subplots_adjust(left=0.05, right=0.99, bottom=0.15, top=0.88, wspace=0.35)
     path = out_dir / f"distribution_by_{key.replace('.', '_')}.png"
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=80, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _from_zero(ax) -> None:
+    """Start a y axis of non-negative values at 0, so a small relative effect looks small."""
+    ys = [np.asarray(ln.get_ydata(), float) for ln in ax.get_lines()]
+    ys = [y[np.isfinite(y)] for y in ys if len(y)]
+    if ys and all(len(y) == 0 or y.min() >= 0 for y in ys):
+        hi = max((float(y.max()) for y in ys if len(y)), default=0.0)
+        ax.set_ylim(0.0, 1.12 * hi if hi > 0 else 1.0)
 
 
 def _plot_overlays(out_dir: Path, rows: list, keys: list, start: Optional[float]) -> list:
@@ -133,17 +153,23 @@ def _plot_overlays(out_dir: Path, rows: list, keys: list, start: Optional[float]
         lab = _run_label(r, keys) + ("" if r.get("status") == "ok" else f" ({r.get('status')})")
         for ax, k in zip(axes, ("pos", "joint", "att")):
             ax.plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.8, label=lab)
-    for ax, lab in zip(axes, ("|position error| [m]", "|joint error| [rad]", "|attitude error| [rad]")):
+    for ax, lab in zip(axes, ("|rho1 - r| (paper) [m]", "|delta - r| (paper) [rad]", "|attitude error|\n(controller's) [rad]")):
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
-        if start is not None:
-            ax.axvline(start, color="k", ls=":", lw=0.8)
+        _shade_from(ax, start, max(float(s["t"][-1]) for _, s in series))
+    for ax, k in zip(axes, ("pos", "joint", "att")):   # the window sets the scale: the start-up is clipped
+        peak = [np.nanmax(np.linalg.norm(s[k][s["t"] >= start], axis=1)) for _, s in series
+                if start is not None and np.any(s["t"] >= start)]
+        if peak and np.isfinite(max(peak)) and max(peak) > 0:
+            ax.set_ylim(0.0, 1.15 * max(peak))
     if axes[0].get_legend_handles_labels()[0]:
-        axes[0].legend(fontsize=7, loc="upper right")
-    axes[-1].set_xlabel("t [s] (dotted: start of the steady-state window)")
+        axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    axes[0].set_title("error norms: position and joints against the paper's reference (e_paper_*), attitude the "
+                      "controller's (e_track_att_*)", fontsize=9)
+    axes[-1].set_xlabel("t [s] (shaded: the steady-state metrics window; y axes fitted to it, the start-up is clipped)")
     fig.tight_layout()
     files.append(out_dir / "error_norms.png")
-    fig.savefig(files[-1], dpi=80)
+    fig.savefig(files[-1], dpi=80, bbox_inches="tight")
     plt.close(fig)
     fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
     for r, s in series:
@@ -153,15 +179,23 @@ def _plot_overlays(out_dir: Path, rows: list, keys: list, start: Optional[float]
             if math.isfinite(truth):
                 ax.axhline(truth, color=line.get_color(), ls="--", lw=0.6)
     for i, ax in enumerate(axes):
-        ax.set_ylabel(THETA_NAMES[i] + "_hat")
+        ax.set_ylabel(f"{THETA_NAMES[i]}_hat [{THETA_UNITS[i]}]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, loc="upper right")
-    axes[-1].set_xlabel("t [s] (dashed: true value)")
+        _shade_from(ax, start, max(float(s["t"][-1]) for _, s in series))
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    axes[0].set_title("theta_hat: the controller's estimate (solid) against theta_true, the plant's value (dashed)",
+                      fontsize=9)
+    axes[-1].set_xlabel("t [s] (shaded: the steady-state metrics window)")
     fig.tight_layout()
     files.append(out_dir / "theta_hat.png")
-    fig.savefig(files[-1], dpi=80)
+    fig.savefig(files[-1], dpi=80, bbox_inches="tight")
     plt.close(fig)
     return files
+
+
+def _shade_from(ax, start: Optional[float], end: float) -> None:
+    if start is not None and start < end:
+        ax.axvspan(start, end, color="tab:green", alpha=0.08, lw=0)
 
 
 def write_sweep_report(out_dir: Union[str, Path]) -> Path:
@@ -247,7 +281,8 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
     if len(ok_rows) > _MAX_OVERLAY:
         L += [f"(Time-series overlays are drawn for sweeps of at most {_MAX_OVERLAY} runs; every run has its own "
               "plots in its folder.)", ""]
-    L += ["Per-run plots: `runs/NAME/tracking_errors.png`, `inputs.png`, `theta_hat.png`; per-run data: "
+    L += ["Per-run plots: `runs/NAME/tracking.png`, `tracking_errors.png`, `inputs.png`, `theta_hat.png`, "
+          "`trajectory.png`, `disturbance.png`; per-run data: "
           "`runs/NAME/timeseries.csv`, `summary.json`, `status.json`.", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(x for x in L if x is not None) + "\n")

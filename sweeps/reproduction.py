@@ -53,7 +53,7 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
             for i, a in enumerate("xyz"):
                 if s is not None:
                     ax[row, i].plot(s["t"], s["pos"][:, i], lw=0.7)
-                ax[row, i].set_title(f"{lab}: e_rho_{a} [m]", fontsize=9)
+                ax[row, i].set_title(f"{lab}: e_paper_rho1_{a} [m] (against the paper's r)", fontsize=9)
                 ax[row, i].grid(True, alpha=0.3)
         for i in range(3):
             ax[1, i].set_xlabel("t [s]")
@@ -94,7 +94,8 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                     continue
                 for j, k in enumerate(("pos", "joint", "att")):
                     ax[row, j].plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.7, label=f"{lab} {v}")
-            for j, t in enumerate(("|position error| [m]", "|joint error| [rad]", "|quaternion error| [rad]")):
+            for j, t in enumerate(("|rho1 - r| (paper's reference) [m]", "|delta - r| (paper's reference) [rad]",
+                                   "|attitude error| (controller's) [rad]")):
                 ax[row, j].set_title(t, fontsize=9)
                 ax[row, j].grid(True, alpha=0.3)
                 if ax[row, j].get_legend_handles_labels()[0]:
@@ -205,10 +206,10 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
             rs = [r for r in mc.rows if r.get("controller.law") == law]
             ok = [r for r in rs if _complete(r)]
             stops = sorted(_num(r.get("sim_s")) for r in rs if not _complete(r) and r.get("status") == "failed")
-            rows.append([law, f"{len(ok)}/{len(rs)}", _pct([_num(r.get("rms_position_error_m")) for r in ok]),
-                         _pct([_num(r.get("rms_joint_error_rad")) for r in ok]),
+            rows.append([law, f"{len(ok)}/{len(rs)}", _pct([_num(r.get("rms_paper_position_error_m")) for r in ok]),
+                         _pct([_num(r.get("rms_paper_joint_error_rad")) for r in ok]),
                          _pct([_num(r.get("joint_max_ss")) for r in ok]),
-                         _pct([_num(r.get("rms_attitude_error_rad")) for r in ok]),
+                         _pct([_num(r.get("rms_track_attitude_error_rad")) for r in ok]),
                          _pct([_num(r.get("theta_err_rms_ss")) for r in ok]) if law != "pd" else "(no adaptation)",
                          _pct([_num(r.get("theta_M_mean_ss")) - _num(r.get("theta_M_true")) for r in ok])
                          if law != "pd" else "-",
@@ -242,8 +243,8 @@ def _attref_section(sweeps: dict, figs: dict, rel) -> list:
         if not d:
             continue
         any_ = True
-        rows = [[r.get("controller.attitude_reference_derivative"), r.get("status"), _f(r.get("rms_position_error_m")),
-                 _f(r.get("pos_osc")), _f(r.get("att_osc")), _f(r.get("rms_joint_error_rad")),
+        rows = [[r.get("controller.attitude_reference_derivative"), r.get("status"), _f(r.get("rms_paper_position_error_m")),
+                 _f(r.get("pos_osc")), _f(r.get("att_osc")), _f(r.get("rms_paper_joint_error_rad")),
                  _f(100 * _num(r.get("thrust_bound_frac"))), _f(r.get("sim_s"), 4), _short(r.get("reason"), 90)]
                 for r in d.rows]
         L += [f"{lab} ({d.path_kind}):", "",

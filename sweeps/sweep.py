@@ -278,6 +278,6 @@ def _progress_line(done: int, n: int, st: dict) -> str:
     s = st.get("summary") or {}
     head = f"[{done}/{n}] {st.get('name')}: {st.get('status')}"
     if st.get("status") == "ok":
-        return (f"{head} in {_fmt(st.get('wall_s'))} s; position RMS {_fmt(s.get('rms_position_error_m'))} m, "
-                f"joint RMS {_fmt(s.get('rms_joint_error_rad'))} rad")
+        return (f"{head} in {_fmt(st.get('wall_s'))} s; position RMS {_fmt(s.get('rms_paper_position_error_m'))} m, "
+                f"joint RMS {_fmt(s.get('rms_paper_joint_error_rad'))} rad")
     return f"{head}: {st.get('reason')}"

@@ -54,7 +54,7 @@ def test_paper_disturbed_scenario_60s():
     assert np.abs(u[:, 4:7]).max() < 1.6
     m = steady_state_metrics(tr, 30.0)
     # spec 3.0's yardsticks (a prototype run): joint-error norm 0.19 rad RMS, position 0.027 m RMS
-    assert m["rms_position_error_m"] < 0.027 and m["rms_joint_error_rad"] < 0.19 and m["rms_attitude_error_rad"] < 0.1
+    assert m["rms_track_position_error_m"] < 0.027 and m["rms_track_joint_error_rad"] < 0.19 and m["rms_track_attitude_error_rad"] < 0.1
     b = np.asarray(ControllerParams().theta_bounds)
     assert np.all(tr.theta_hat >= b[:, 0]) and np.all(tr.theta_hat <= b[:, 1])
     # bounded, not growing: the last 10 s no worse than the 10 s before
@@ -115,5 +115,5 @@ def test_robust_term_lowers_joint_error(model):
             tr = run_closed_loop(ControllerParams(c_w=c_w, **over), 20.0, P,
                                  disturbance=lambda t: harmonic_disturbance(t + phi))
             assert tr.failed is None
-            rms.append(steady_state_metrics(tr, 10.0)["rms_joint_error_rad"])
+            rms.append(steady_state_metrics(tr, 10.0)["rms_track_joint_error_rad"])
         assert rms[0] > rms[1] > rms[2], (phi, rms)

@@ -105,14 +105,14 @@ def test_hil_and_in_process_agree_to_the_wire_precision(runs):
         i = names.index(nm)
         assert np.max(np.abs(a[:, i] - b[:, i])) <= 1e-12, nm
     assert np.array_equal(a[:, names.index("rho1_x")], b[:, names.index("rho1_x")])   # in fact bit-identical
-    for nm in ("e_rho1_x", "e_delta_2", "e_att_y", "theta_M_hat", "theta_i_hat", "hg", "s_W"):
+    for nm in ("e_track_rho1_x", "e_track_delta_2", "e_track_att_y", "theta_M_hat", "theta_i_hat", "hg", "s_W"):
         i = names.index(nm)
         assert np.allclose(a[:, i], b[:, i], rtol=2.0 ** -23, atol=1e-30), nm
     sa, sb = summary(runs["hil_a"]), summary(runs["inproc"])
-    for key in ("rms_position_error_m", "rms_joint_error_rad", "max_joint_error_rad", "max_rotor_thrust_N",
+    for key in ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "max_paper_joint_error_rad", "max_rotor_thrust_N",
                 "min_rotor_thrust_N", "max_joint_torque_Nm", "constraint_residual_max"):
         assert sa[key] == pytest.approx(sb[key], rel=1e-12, abs=1e-15), key
-    assert sa["rms_attitude_error_rad"] == pytest.approx(sb["rms_attitude_error_rad"], rel=1e-6)
+    assert sa["rms_track_attitude_error_rad"] == pytest.approx(sb["rms_track_attitude_error_rad"], rel=1e-6)
     assert sa["theta_hat_final"] == pytest.approx(sb["theta_hat_final"], rel=1e-6)
     assert sb["path"] == "in-process" and not (runs["inproc"] / "telemetry.tlog").exists()
 

@@ -23,8 +23,8 @@ THETA_TRUE = [2.0, -0.0625, 0.3125, 7.8125e-4]
 
 
 def _summary(**kw) -> dict:
-    s = {"rms_position_error_m": 0.02, "rms_joint_error_rad": 0.03, "rms_attitude_error_rad": 0.05,
-         "max_joint_error_rad": 0.08, "max_rotor_thrust_N": 40.0, "min_rotor_thrust_N": 0.0, "max_joint_torque_Nm": 1.5,
+    s = {"rms_paper_position_error_m": 0.02, "rms_paper_joint_error_rad": 0.03, "rms_track_attitude_error_rad": 0.05,
+         "max_paper_joint_error_rad": 0.08, "max_rotor_thrust_N": 40.0, "min_rotor_thrust_N": 0.0, "max_joint_torque_Nm": 1.5,
          "sim_s": 60.0, "wall_s": 20.0, "rtf": 3.0, "s_W": 0.1273, "hg_max": 0.9, "steady_state_start_s": 30.0,
          "rate_hz": 200.0, "steps": 12000, "steps_planned": 12000, "path": "in-process"}
     s.update(kw)
@@ -75,22 +75,22 @@ def synthetic(tmp_path_factory):
     s = "disturbance.harmonic.scale"
     make_sweep(root, "fig4", "sweep_fig4", [s], [
         ({s: 0}, "ok", "", {}, {}),
-        ({s: 0.5}, "ok", "", {"rms_position_error_m": 0.03}, {"pos_osc": 0.03}),
-        ({s: 1}, "ok", "", {"rms_position_error_m": 0.05, "rms_joint_error_rad": 0.2, "rms_attitude_error_rad": 0.1,
+        ({s: 0.5}, "ok", "", {"rms_paper_position_error_m": 0.03}, {"pos_osc": 0.03}),
+        ({s: 1}, "ok", "", {"rms_paper_position_error_m": 0.05, "rms_paper_joint_error_rad": 0.2, "rms_track_attitude_error_rad": 0.1,
                             "max_joint_torque_Nm": 2.4},
          {"pos_osc": 0.05, "pos_periodicity": 0.2, "pos_growth": 1.1, "joint_rms_2": 0.15, "theta_err_rms_ss": 0.45}),
     ])
     c = "controller.c_w"
     make_sweep(root, "cw", "sweep_cw", [c], [
-        ({c: 0}, "ok", "", {"rms_joint_error_rad": 0.194}, {"joint_max_ss": 0.62}),
-        ({c: 0.1}, "ok", "", {"rms_joint_error_rad": 0.187}, {"joint_max_ss": 0.41}),
-        ({c: 0.2}, "ok", "", {"rms_joint_error_rad": 0.171}, {"joint_max_ss": 0.36}),
+        ({c: 0}, "ok", "", {"rms_paper_joint_error_rad": 0.194}, {"joint_max_ss": 0.62}),
+        ({c: 0.1}, "ok", "", {"rms_paper_joint_error_rad": 0.187}, {"joint_max_ss": 0.41}),
+        ({c: 0.2}, "ok", "", {"rms_paper_joint_error_rad": 0.171}, {"joint_max_ss": 0.36}),
     ])
     r = "controller.C_R_scale"
     make_sweep(root, "cr", "sweep_cr", [r], [
-        ({r: 0.5}, "ok", "", {"rms_joint_error_rad": 0.223}, {"pos_osc": 0.03, "att_osc": 0.06}),
-        ({r: 1}, "ok", "", {"rms_joint_error_rad": 0.187}, {"pos_osc": 0.025, "att_osc": 0.05}),
-        ({r: 2}, "ok", "", {"rms_joint_error_rad": 0.149}, {"pos_osc": 0.02, "att_osc": 0.04}),
+        ({r: 0.5}, "ok", "", {"rms_paper_joint_error_rad": 0.223}, {"pos_osc": 0.03, "att_osc": 0.06}),
+        ({r: 1}, "ok", "", {"rms_paper_joint_error_rad": 0.187}, {"pos_osc": 0.025, "att_osc": 0.05}),
+        ({r: 2}, "ok", "", {"rms_paper_joint_error_rad": 0.149}, {"pos_osc": 0.02, "att_osc": 0.04}),
     ])
     make_sweep(root, "fig8", "fully_actuated", [], [
         ({}, "failed", "plant diverged at t = 12.000 s; run stopped",
@@ -104,7 +104,7 @@ def synthetic(tmp_path_factory):
             mc.append(({law: lw, "seed": i, "plant.parameters.payload_mass": 0.1 + 0.1 * i,
                         "plant.parameters.payload_offset": 0.01 + 0.01 * i}, "ok" if (i, lw) != (2, "pd") else "failed",
                        "" if (i, lw) != (2, "pd") else "plant diverged at t = 3.000 s; run stopped",
-                       {"rms_joint_error_rad": {"rd2": 0.17, "adaptive_pid": 0.19, "pd": 0.9}[lw] + 0.01 * i}, {}))
+                       {"rms_paper_joint_error_rad": {"rd2": 0.17, "adaptive_pid": 0.19, "pd": 0.9}[lw] + 0.01 * i}, {}))
     make_sweep(root, "montecarlo", "montecarlo", [law, "seed", "plant.parameters.payload_mass",
                                                   "plant.parameters.payload_offset"], mc, report=True)
     return root

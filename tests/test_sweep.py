@@ -63,7 +63,7 @@ def test_sweep_completes_and_aggregates(swept):
     with open(out_dir / "results.csv", newline="") as f:
         header = next(csv.reader(f))
     for col in ("run", "status", "reason", "controller.c_w", "disturbance.harmonic.enabled", "controller.k",
-                "rms_position_error_m", "rms_joint_error_rad", "pos_osc", "joint_max_ss", "theta_err_rms_ss"):
+                "rms_paper_position_error_m", "rms_paper_joint_error_rad", "pos_osc", "joint_max_ss", "theta_err_rms_ss"):
         assert col in header, col
     rows = read_results(out_dir / "results.csv")
     assert [r["run"] for r in rows] == [f"t_sweep_{i:02d}" for i in range(4)]  # grid order, not completion order
@@ -71,7 +71,7 @@ def test_sweep_completes_and_aggregates(swept):
     assert len(ok) == 2
     for r in ok:
         assert r["sim_s"] == pytest.approx(1.0)
-        assert r["rms_position_error_m"] > 0 and r["rms_joint_error_rad"] > 0
+        assert r["rms_paper_position_error_m"] > 0 and r["rms_paper_joint_error_rad"] > 0
         assert 0 <= r["thrust_bound_frac"] <= 1
         assert r["theta_M_true"] == pytest.approx(2.0)
         assert (out_dir / r["run_dir"] / "summary.json").is_file()
