@@ -16,7 +16,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="rewrite DIR/results.csv and DIR/report.md of a sweep output folder")
     s.add_argument("dir", type=Path, help="a folder written by mrs sweep")
     r = sub.add_parser("reproduction", help="docs/REPRODUCTION.md: every claim of spec section 4 against our runs")
-    r.add_argument("--runs", type=Path, default=Path("runs/paper"), help="folder holding the sweep outputs (default runs/paper)")
+    r.add_argument("--runs", type=Path, default=None,
+                   help="folder holding the sweep outputs (required, except with --run: default runs/paper)")
     r.add_argument("--out", type=Path, default=Path("docs/REPRODUCTION.md"), help="the markdown file to write")
     r.add_argument("--figures", type=Path, default=None, help="folder for the figures (default RUNS/reproduction_figures)")
     r.add_argument("--run", action="store_true", help="first run (or resume) every sweep the report needs into --runs")
@@ -26,6 +27,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the report says so")
     r.add_argument("--workers", type=int, default=None, help="with --run: LocalCluster workers")
     r.add_argument("--seeds", type=int, default=20, help="with --run: Monte Carlo payloads (default 20)")
+    r.set_defaults(_reproduction_parser=r)
     return p
 
 
@@ -38,6 +40,17 @@ def run(args) -> int:
         print(f"mrs report: wrote {path} and {Path(args.dir) / 'report.md'}")
         return 0
     if cmd == "reproduction":
+        if args.runs is None and not getattr(args, "from_data", None):
+            if not args.run:   # nothing to report from: never write an all-"not measured" report
+                args._reproduction_parser.print_usage(sys.stderr)
+                print("mrs report reproduction: error: say where the sweep outputs are (--runs DIR), or run them "
+                      "first (--run); nothing was written", file=sys.stderr)
+                return 2
+            args.runs = Path("runs/paper")
+        if not args.run and not find_sweeps(args.runs):
+            print(f"mrs report reproduction: error: no sweep outputs (sweep.json with results) under {args.runs}; "
+                  f"{args.out} was not written", file=sys.stderr)
+            return 2
         if args.run:
             run_paper_sweeps(args.runs, in_process=args.in_process, workers=args.workers, quick=args.quick,
                              seeds=args.seeds)

@@ -169,3 +169,19 @@ def test_report_cli(synthetic, tmp_path, capsys):
     assert "Fig 6 partly" in capsys.readouterr().out and out.is_file()
     assert main(["report", "sweep", str(synthetic / "cw")]) == 0
     assert main(["report"]) == 2
+
+
+def test_reproduction_without_a_source_prints_usage_and_writes_nothing(tmp_path, capsys):
+    """`mrs report reproduction` alone, or with an empty --runs folder: usage / one error line, exit
+    2, and the tracked docs/REPRODUCTION.md (here: --out) untouched."""
+    from mrs.cli import main
+
+    out = tmp_path / "REPRODUCTION.md"
+    out.write_text("the committed report\n")
+    assert main(["report", "reproduction", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage:") and "--runs DIR" in err and "nothing was written" in err
+    (tmp_path / "empty").mkdir()
+    assert main(["report", "reproduction", "--runs", str(tmp_path / "empty"), "--out", str(out)]) == 2
+    assert "no sweep outputs" in capsys.readouterr().err
+    assert out.read_text() == "the committed report\n"
