@@ -74,6 +74,9 @@ def run(args) -> int:
     except ValueError as exc:
         print(f"mrs sweep: error: {exc}", file=sys.stderr)
         return 2
+    if not Path(args.sweep).is_file():
+        print(f"mrs sweep: error: {args.sweep}: no such file", file=sys.stderr)
+        return 2
     log = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     try:
         outcome = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,

@@ -41,7 +41,30 @@ def _is_sweep_file(path: Path) -> bool:
     from scenarios.schema import read_yaml
 
     data, _ = read_yaml(Path(path).read_text(encoding="utf-8"), str(path))
-    return isinstance(data, dict) and "base" in data and "grid" in data
+    # a scenario has neither key: one of them makes a sweep file (so a `gird:` typo is reported
+    # against the sweep schema, not as three unrelated scenario errors)
+    return isinstance(data, dict) and ("base" in data or "grid" in data)
+
+
+def _refuse_unknown_keys(path: Path) -> None:
+    """Raise ScenarioError, at the sweep file's lines, when a grid or override key is not a scenario
+    key (a typo would make every run of it invalid). Other per-run problems (a value out of range
+    for one combination) leave the sweep to run its valid runs."""
+    from scenarios.schema import ScenarioError
+    from sweeps.schema import load_sweep
+
+    try:
+        load_sweep(path, check_runs=True)
+    except ScenarioError as exc:
+        from scenarios.schema import Problem
+
+        unknown: dict = {}
+        for p in exc.problems:   # one problem per key and line (not one per value of the key)
+            if "unknown key" in p.message and p.file == str(path):
+                key = p.path.rsplit(".", 1)[0] if p.path.rsplit(".", 1)[-1].isdigit() else p.path
+                unknown.setdefault((p.line, key), Problem(p.file, p.line, key, p.message.split(" (run ")[0]))
+        if unknown:
+            raise ScenarioError(list(unknown.values())) from None
 
 
 def _fingerprint(scn, in_process: bool) -> str:
@@ -70,8 +93,12 @@ def plan_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, in_process:
     path = Path(path)
     out_dir = Path(out_dir)
     extra = dict(overrides or {})
+    if not path.is_file():
+        from scenarios.schema import Problem
+        raise ScenarioError([Problem(str(path), None, "", "no such file")])
     if _is_sweep_file(path):
         sweep = load_sweep(path, check_runs=False)
+        _refuse_unknown_keys(path)
         base = sweep.base_path()
         if not base.is_file():
             from scenarios.schema import Problem

@@ -157,6 +157,28 @@ def test_invalid_sweep_runs_nothing(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("case", ["gird", "grid key", "missing"])
+def test_sweep_file_mistakes_are_one_clear_problem_at_the_sweep_line(tmp_path, capsys, case):
+    """A `gird:` typo is an unknown key of the sweep file (not three scenario errors); a typo in a
+    grid key is reported at the sweep file's line, exit 2, nothing run; a missing file is one line."""
+    from mrs.cli import main
+
+    p = tmp_path / "s.yaml"
+    body = {"gird": f"name: s\nbase: {BASE}\ngird:\n  controller.c_w: [0, 0.1]\n",
+            "grid key": f"name: s\nbase: {BASE}\ngrid:\n  controller.c_ww: [0, 0.1]\n", "missing": None}[case]
+    if body is not None:
+        p.write_text(body)
+    assert main(["sweep", str(p), "--out", str(tmp_path / "o"), "--in-process"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert not (tmp_path / "o").exists()
+    if case == "gird":
+        assert f"{p}:3: gird: unknown key (did you mean 'grid'?)" in err and len(err) == 3   # + grid missing
+    elif case == "grid key":
+        assert err[1:] == [f"{p}:4: grid.controller.c_ww: controller.c_ww: unknown key (did you mean 'c_w'?)"]
+    else:
+        assert err == [f"mrs sweep: error: {p}: no such file"]
+
+
 def _task(tmp_path: Path, **kw) -> dict:
     task = {"name": "one", "index": 0, "label": "", "base": str(BASE),
             "overrides": {"duration_s": 0.5, "output.plots": False, "name": "one"},
