@@ -239,17 +239,22 @@ class Orchestrator:
         lo = LinkOptions(bind=("127.0.0.1", 0), system_id=PLANT_SYSTEM_ID, component_id=PLANT_COMPONENT_ID,
                          signing_key_file=key, signing_link_id=0, spin_s=self.opts.spin_s)
         self.link = MavlinkLink(lo)
-        if self.opts.write_tlog:
-            from interfaces.tlog import TlogWriter, link_direction_id, now_usec
+        from cosim.latency import LockstepLatency, stamp
+        from interfaces.tlog import TlogWriter, link_direction_id, now_usec
 
+        latency = LockstepLatency(self.result.record.latency_us)   # the definition mrs inspect uses
+        pending = self._tlog_pending if self.opts.write_tlog else None
+        if pending is not None:
             self._tlog = TlogWriter(self.out / "telemetry.tlog")
-            ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
-            pending = self._tlog_pending
+        ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
 
-            def hook(direction: str, frame: bytes, msg: Any) -> None:
-                pending.append((frame, ids[direction], now_usec()))   # stamped now, written while waiting
+        def hook(direction: str, frame: bytes, msg: Any) -> None:
+            t = stamp(now_usec())
+            latency.on_frame(direction, msg, t)
+            if pending is not None:
+                pending.append((frame, ids[direction], t))   # stamped now, written while waiting
 
-            self.link.add_hook(hook)
+        self.link.add_hook(hook)
 
     def _start_controller(self) -> None:
         from controller_service.service import write_params_file
@@ -364,7 +369,6 @@ class Orchestrator:
                 return
             self._replied.add(s)
             rec = self.result.record
-            rec.latency_us[s] = (now - info[1]) * 1e6
             rec.cycle_time_us[s] = msg.cycle_time_us
             plan = self.faults.plan(s, "incoming") if self.faults.active else None
             if plan is not None and plan.drop:

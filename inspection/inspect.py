@@ -2,13 +2,16 @@
 
 Reads a .tlog (``interfaces/tlog.py``) and reports
 
-* per message type: count and rate (``(count - 1) / (last - first)`` of its log timestamps);
+* per message type: count and rate ``(count - 1) / (last - first)``, per second of *simulated*
+  time (each record at the latest ``time_s`` logged up to it: 200 Hz for the state of a 200 Hz
+  loop, however fast the run went) and per second of log (wall-clock) time;
 * sequence gaps per (system, component): frames lost (a jump of the 8-bit ``seq``), duplicates
   (same ``seq`` twice in a row) and reorders (a backwards jump of more than half the range);
 * lockstep latency: for every step, the time from its plant state being complete (the later of
   the PLANT_STATE_A and PLANT_STATE_B records of that step) to the first ACTUATOR_COMMAND echoing
   that step; p50 / p99 (numpy's linear-interpolation percentiles) and max, in microseconds of log
-  time (4 us resolution: the low two timestamp bits are the record's link id);
+  time (4 us resolution: the low two timestamp bits are the record's link id); the same
+  definition as ``latency_us`` in a run's ``summary.json`` (``cosim/latency.py``);
 * the lockstep timeline: steps with a state, answered, missing (no command), duplicated (more than
   one command), commands for steps never seen, and holes in the state step sequence.
 
@@ -46,13 +49,25 @@ class InspectError(ValueError):
 
 @dataclass
 class TypeStats:
+    """Count of one message type; its first and last log time (us) and simulation time (s)."""
+
     name: str
     count: int = 0
     first_us: int = 0
     last_us: int = 0
+    first_sim_s: float = float("nan")
+    last_sim_s: float = float("nan")
 
     @property
-    def rate_hz(self) -> float:
+    def sim_rate_hz(self) -> float:
+        """Messages per second of *simulated* time: ``(count - 1) / (last - first)`` of the simulation
+        time at each record (the record's own ``time_s``, or the latest ``time_s`` logged before it)."""
+        span = self.last_sim_s - self.first_sim_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
+
+    @property
+    def log_rate_hz(self) -> float:
+        """Messages per second of log (wall-clock) time: a lockstep run goes faster than real time."""
         span = (self.last_us - self.first_us) * 1e-6
         return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
 
@@ -173,11 +188,15 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> Inspect
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
+    sim = float("nan")   # the simulation time of the latest record that carries one
     for rec, msg in items:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             bad += 1
             continue
+        t_s = getattr(msg, "time_s", None)
+        if isinstance(t_s, float) and math.isfinite(t_s):
+            sim = t_s if not math.isfinite(sim) else max(sim, t_s)
         if mtype.startswith("UNKNOWN"):
             unknown += 1  # counted per type below; its header was not decoded, so no sequence stats
         ts = types.get(mtype)
@@ -186,6 +205,10 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> Inspect
         ts.count += 1
         ts.first_us = min(ts.first_us, rec.t_usec)
         ts.last_us = max(ts.last_us, rec.t_usec)
+        if math.isfinite(sim):
+            if not math.isfinite(ts.first_sim_s):
+                ts.first_sim_s = sim
+            ts.last_sim_s = sim
         if mtype.startswith("UNKNOWN"):
             continue
         hdr = msg.get_header()
@@ -249,9 +272,10 @@ def format_report(r: InspectReport) -> str:
            + (f", {r.bad_frames} bad frames" if r.bad_frames else "")
            + (f", {r.unknown_frames} of unknown types" if r.unknown_frames else "")]
     out.append("")
-    out.append(f"{'message':<28}{'count':>8}{'rate Hz':>11}")
+    out.append(f"{'message':<28}{'count':>8}{'Hz (sim)':>11}{'Hz (log)':>11}   "
+               "(per second of simulated time; of log time)")
     for t in sorted(r.types.values(), key=lambda t: t.name):
-        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.rate_hz):>11}")
+        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.sim_rate_hz):>11}{_fmt(t.log_rate_hz):>11}")
     out.append("")
     out.append(f"{'sequence (sys, comp)':<28}{'frames':>8}{'lost':>8}{'dup':>6}{'reord':>7}  links")
     for s in r.sequences:

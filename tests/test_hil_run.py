@@ -132,3 +132,15 @@ def test_realtime_mode_paces_to_the_wall_clock(tmp_path, fmu):
     k = col(header, data, "step")
     cmd = col(header, data, "cmd_step")
     assert np.all(cmd <= k) and np.all(cmd[late == 0] == k[late == 0])
+
+
+def test_summary_and_inspect_report_one_latency(runs):
+    """One definition (cosim/latency.py): summary.json's latency_us equals mrs inspect's, from the
+    same link-hook stamps that the tlog records."""
+    from inspection.inspect import analyze
+
+    s = summary(runs["hil_a"])["latency_us"]
+    lat = analyze(str(runs["hil_a"] / "telemetry.tlog")).latency
+    assert s["n"] == lat.n == int(round(DURATION * 200))
+    assert s["p50"] == pytest.approx(lat.p50_us, abs=1e-9) and s["p99"] == pytest.approx(lat.p99_us, abs=1e-9)
+    assert s["max"] == lat.max_us and s["p50"] > 0

@@ -282,7 +282,9 @@ def test_inspect_counts_gaps_and_latencies(tmp_path, mod):
     r = mrs_inspect.analyze(str(path))
     assert r.records == exp["records"] and r.bad_frames == 0
     assert {t: s.count for t, s in r.types.items()} == exp["counts"]
-    assert r.types["PLANT_STATE_A"].rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].log_rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].sim_rate_hz == pytest.approx(1 / 0.005)   # per simulated second
+    assert r.types["HEARTBEAT"].sim_rate_hz == pytest.approx(3 / (200 * 0.005))  # 4 at steps 0 and 200
     seq = {(s.system, s.component): s for s in r.sequences}
     assert seq[(1, 1)].lost == 1 and seq[(1, 1)].duplicates == 0 and seq[(1, 1)].reordered == 0
     assert seq[(2, 191)].lost == len(LOST_TELEMETRY) and seq[(2, 191)].reordered == 0
