@@ -306,6 +306,9 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
     L += ["## How the verdicts are decided", "",
           "Metrics are computed from each run's `timeseries.csv` over its steady-state window "
           "(`metrics.steady_state_start_s`, default the second half of the run); definitions in `docs/sweeps.md`. "
+          "Position and joint errors, in the numbers and the figures, are against the paper's reference r "
+          "(`e_paper_*`, `rms_paper_*`: at t = 0 the hover start is 2 m from r in x), not the smooth-start "
+          "reference the controller tracks for its first seconds; the attitude error is the controller's. "
           "A claim with several parts is *agree* when every part agrees, *partly* when some do, *disagree* when "
           "none does, *not measured* when its runs are missing. A run that stopped early counts against "
           "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
