@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 # the first time: the dependencies with pip's own progress (one line per package), then this
 # project itself, editable and quietly (setuptools prints a notice box for every editable install)
 $(STAMP): pyproject.toml
-	@echo "== mrs-cosim: creating $(VENV) (first time only: about 2 min on 2 cores, most of it pip)"
+	@echo "== mrs-cosim: creating $(VENV) (first time only: a few minutes, most of it pip downloading and installing)"
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	@echo "== installing the dependencies of pyproject.toml ([project] dependencies, [test], [sweep])"
