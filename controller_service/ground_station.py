@@ -24,9 +24,10 @@ from __future__ import annotations
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-#: common.xml ids used here.
-MAV_COMP_ID_AUTOPILOT1 = 1
-GCS_SYSTEM_ID = 255
+from interfaces.protocol import GCS_SYSTEM_ID, PLANT_COMPONENT_ID
+
+#: The component ground stations look for: MAV_COMP_ID_AUTOPILOT1 (the plant's id on its own link).
+MAV_COMP_ID_AUTOPILOT1 = PLANT_COMPONENT_ID
 CMD_REQUEST_MESSAGE = 512                   # MAV_CMD_REQUEST_MESSAGE: param1 = message id
 CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520    # MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (older ground stations)
 MSG_ID_AUTOPILOT_VERSION = 148

@@ -33,9 +33,8 @@ import numpy as np
 
 from cosim.runner import THETA_NAMES, THETA_UNITS, paper_reference, rms_norm
 from interfaces import contract
+from interfaces.signals import PAPER_TORQUE_BOUND_NM, wrap_angle
 
-#: The paper's Fig 5 claim on the joint torques, |u_tau_i| < 2 N m (Sec. 4.2); drawn, not enforced.
-PAPER_TORQUE_BOUND_NM = 2.0
 #: Length of the zoomed time axis (the end of the run), seconds.
 ZOOM_S = 2.0
 _WINDOW = dict(color="tab:green", alpha=0.08, lw=0)
@@ -81,7 +80,7 @@ class RunSignals:
 
 def signals(scn, res) -> RunSignals:
     """Collect the plotted signals of run result ``res`` of scenario ``scn``."""
-    from controller_service.service import params_from_scenario
+    from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
     rec = res.record
@@ -116,15 +115,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """a wrapped to (-pi, pi], NaN inserted where it jumps (so no vertical line is drawn)."""
-    w = np.arctan2(np.sin(a), np.cos(a))
-    jumps = np.abs(np.diff(w)) > math.pi
-    out = w.astype(float).copy()
-    out[1:][jumps] = np.nan
-    return out
 
 
 def _shade_window(ax, s: RunSignals) -> None:

@@ -2,100 +2,100 @@
 
 Groups (one axis each, or one PNG each when OUT is a folder):
 
-* ``position``: UAV position rho1 (PLANT_STATE_A ``q``) against the paper's reference r (Sec. 4.1);
-* ``joints``: joint angles against the paper's reference, wrapped to (-pi, pi] (delta_1's
-  reference is the ramp w3 t, which would otherwise set the scale);
-* ``position_error``, ``joint_error``: rho1 - r and delta - r (the paper's reference, double,
-  from the logged state), the same definition as ``e_paper_*`` in ``timeseries.csv``;
-* ``thrust``, ``torque``: the commanded rotor thrusts (with the 40 N default ``thrust_max`` and
-  0 N ``thrust_min``) and joint torques (with the paper's Fig 5 bound, 2 N m).
+* ``position``: UAV position rho1 (PLANT_STATE_A ``q``) against the reference the controller
+  tracked, r = rho1 - e (``e`` its CONTROLLER_TELEMETRY position error of the same step: the paper's
+  reference of Sec. 4.1 after the smooth start, ``controller.reference.blend_s``);
+* ``joints``: joint angles against that reference, wrapped to (-pi, pi] (delta_1's reference is
+  the ramp w3 t, which would otherwise set the scale);
+* ``position_error``, ``joint_error``: the controller's errors (``e_track_*``, as in
+  ``timeseries.csv``), y axis fitted to the second half of the log (the start-up is clipped);
+* ``thrust``, ``torque``: the commanded rotor thrusts with ``thrust_min``/``thrust_max`` and the
+  joint torques with the paper's Fig 5 bound (2 N m).
 
-The reference's amplitudes and frequencies (``a_A``, ``omega_c``) and the thrust bounds come from
-``controller_params.json`` beside the log when a run wrote one (``mrs run``), else the defaults
-(the plot title says which).
+The thrust bounds come from ``controller_params.json`` beside the log when a run wrote one
+(``mrs run``), else the contract's defaults (0 and 40 N). The log alone is read: the reference is
+the controller's, as it reported it (float32 on the wire).
 """
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from interfaces import contract
+from interfaces.signals import PAPER_TORQUE_BOUND_NM, wrap_angle
+
 IMAGE_SUFFIXES = {".png", ".svg", ".pdf", ".jpg", ".jpeg"}
-_LABELS = {"position": ("UAV position rho1 against the paper's reference", "m"),
-           "joints": ("joint angles against the paper's reference, wrapped to (-pi, pi]", "rad"),
-           "position_error": ("position error rho1 - r (paper)", "m"),
-           "joint_error": ("joint error delta - r (paper)", "rad"),
+_LABELS = {"position": ("UAV position rho1 against the reference the controller tracked", "m"),
+           "joints": ("joint angles against the reference the controller tracked, wrapped to (-pi, pi]", "rad"),
+           "position_error": ("position error e_track_rho1 (the controller's telemetry)", "m"),
+           "joint_error": ("joint error e_track_delta (the controller's telemetry)", "rad"),
            "thrust": ("rotor thrust commands", "N"), "torque": ("joint torque commands", "N m")}
 
 
-def _run_params(log: Path) -> tuple[Any, Any, str]:
-    """(ControllerParams, PlantParams, source) of the run that wrote ``log``."""
-    from controller_service.aerial import ControllerParams
-    from dynamics.modules import PlantParams
-
+def thrust_bounds(log: Path) -> tuple[float, float]:
+    """(thrust_min, thrust_max) of the run that wrote ``log``: its controller_params.json, else the contract's."""
+    lo, hi = contract.BY_NAME["thrust_min"].start, contract.BY_NAME["thrust_max"].start
     f = log.parent / "controller_params.json"
-    if f.is_file():
-        try:
-            d = json.loads(f.read_text())
-            c = d.get("controller", {})
-            params = ControllerParams(**{k: tuple(c[k]) for k in ("a_A", "omega_c") if k in c})
-            return params, PlantParams.from_dict(d.get("plant", {})), f.name
-        except (ValueError, TypeError, AttributeError):
-            pass
-    return ControllerParams(), PlantParams(), "default reference (no controller_params.json beside the log)"
+    try:
+        plant = json.loads(f.read_text()).get("plant", {}) if f.is_file() else {}
+        return float(plant.get("thrust_min", lo)), float(plant.get("thrust_max", hi))
+    except (ValueError, TypeError, AttributeError, OSError):
+        return float(lo), float(hi)
 
 
-def series(items: list, log: Path) -> tuple[dict, str, tuple]:
-    """group -> (sim time (n,), values (n, k), names, reference (n, k) or None); the params source;
-    the thrust bounds (lo, hi)."""
-    from cosim.plots import wrap_angle
-    from cosim.runner import paper_reference
-    from interfaces import contract
+def series(items: list) -> dict:
+    """group -> (sim time (n,), values (n, k), names, reference (n, k) or None)."""
     from interfaces.codec import Q_SLICE
 
-    params, plant, source = _run_params(log)
     q_names = contract.STATE_NAMES[Q_SLICE]
     pos_idx = [q_names.index(f"rho1_{a}") for a in "xyz"]
     joint_idx = [q_names.index(f"delta_{i}") for i in (1, 2, 3)]
     states: dict = {}
     cmds: dict = {}
+    tel: dict = {}
     for _, msg in items:
         t = msg.get_type()
         if t == "PLANT_STATE_A":
             states.setdefault(msg.step, (msg.time_s, msg.q))
         elif t == "ACTUATOR_COMMAND":
             cmds.setdefault(msg.step, (msg.time_s, msg.u))
+        elif t == "CONTROLLER_TELEMETRY":
+            tel.setdefault(msg.step, (list(msg.position_error), list(msg.joint_error)))
     out: dict = {}
     if states:
-        ts = np.array([states[s][0] for s in sorted(states)])
-        q = np.array([states[s][1] for s in sorted(states)])
-        r_rho, r_delta = paper_reference(params, ts)
+        steps = sorted(states)
+        ts = np.array([states[s][0] for s in steps])
+        q = np.array([states[s][1] for s in steps])
         pos, joints = q[:, pos_idx], q[:, joint_idx]
         pn, jn = tuple(q_names[i] for i in pos_idx), tuple(q_names[i] for i in joint_idx)
-        out["position"] = (ts, pos, pn, r_rho)
+        nan3 = [float("nan")] * 3
+        e_pos = np.array([tel.get(s, (nan3, nan3))[0] for s in steps], float)
+        e_joint = np.array([tel.get(s, (nan3, nan3))[1] for s in steps], float)
+        have_tel = bool(tel)
+        out["position"] = (ts, pos, pn, pos - e_pos if have_tel else None)
         out["joints"] = (ts, np.column_stack([wrap_angle(joints[:, i]) for i in range(3)]), jn,
-                         np.column_stack([wrap_angle(r_delta[:, i]) for i in range(3)]))
-        out["position_error"] = (ts, pos - r_rho, tuple(f"e_paper_{n}" for n in pn), None)
-        out["joint_error"] = (ts, joints - r_delta, tuple(f"e_paper_{n}" for n in jn), None)
+                         np.column_stack([wrap_angle(joints[:, i] - e_joint[:, i]) for i in range(3)])
+                         if have_tel else None)
+        if have_tel:
+            out["position_error"] = (ts, e_pos, tuple(f"e_track_{n}" for n in pn), None)
+            out["joint_error"] = (ts, e_joint, tuple(f"e_track_{n}" for n in jn), None)
     if cmds:
         tc = np.array([cmds[s][0] for s in sorted(cmds)])
         u = np.array([cmds[s][1] for s in sorted(cmds)])
         for group, prefix, n in (("thrust", "u_f", 4), ("torque", "u_tau", 3)):
             idx = [contract.ACTUATOR_NAMES.index(f"{prefix}{i}") for i in range(1, n + 1)]
             out[group] = (tc, u[:, idx], tuple(contract.ACTUATOR_NAMES[i] for i in idx), None)
-    return out, source, (plant.thrust_min, plant.thrust_max)
+    return out
 
 
 def _draw(ax, group: str, data: tuple, bounds: tuple) -> None:
-    from cosim.plots import PAPER_TORQUE_BOUND_NM
-
     t, v, names, ref = data
     for k, n in enumerate(names):
         line, = ax.plot(t, v[:, k], label=n, lw=1.0)
         if ref is not None:
-            ax.plot(t, ref[:, k], ls="--", lw=0.9, color=line.get_color(), label=f"r ({n})")
+            ax.plot(t, ref[:, k], ls="--", lw=0.9, color=line.get_color(), label=f"reference ({n})")
     if group == "thrust":
         ax.axhline(bounds[1], color="tab:red", ls="--", lw=1.0, label=f"thrust_max {bounds[1]:g} N")
         ax.axhline(bounds[0], color="tab:red", ls="-.", lw=1.0, label=f"thrust_min {bounds[0]:g} N")
@@ -132,7 +132,7 @@ def plot(items: list, out: Path, log: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data, source, bounds = series(items, Path(log))
+    data, bounds = series(items), thrust_bounds(Path(log))
     if not data:
         raise ValueError("nothing to plot: no PLANT_STATE_A or ACTUATOR_COMMAND messages")
     written = []
@@ -142,7 +142,7 @@ def plot(items: list, out: Path, log: Path) -> list[Path]:
         for ax, group in zip(axes[:, 0], data):
             _draw(ax, group, data[group], bounds)
         axes[-1, 0].set_xlabel("simulation time [s]")
-        fig.suptitle(f"{Path(log).name} (reference: {source})", fontsize=10)
+        fig.suptitle(f"{Path(log).name}", fontsize=10)
         fig.tight_layout()
         fig.savefig(out, dpi=90, bbox_inches="tight")
         plt.close(fig)
@@ -153,7 +153,7 @@ def plot(items: list, out: Path, log: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(10, 3.2))
         _draw(ax, group, data[group], bounds)
         ax.set_xlabel("simulation time [s]")
-        fig.suptitle(f"{Path(log).name} (reference: {source})", fontsize=9)
+        fig.suptitle(f"{Path(log).name}", fontsize=9)
         fig.tight_layout()
         p = out / f"{group}.png"
         fig.savefig(p, dpi=90, bbox_inches="tight")

@@ -39,7 +39,7 @@ def test_signals_use_the_papers_reference(tmp_path):
 
 
 def test_wrap_angle_breaks_the_line_at_each_wrap():
-    from cosim.plots import wrap_angle
+    from interfaces.signals import wrap_angle
 
     a = np.linspace(0.0, 20.0, 2001)           # a ramp through three wraps
     w = wrap_angle(a)

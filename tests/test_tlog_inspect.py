@@ -332,8 +332,7 @@ def test_inspect_cli_csv_and_plot(tmp_path, mod, capsys):
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a folder gets one image per group; --link 0 keeps only the plant's records
     assert mrs_inspect.run(_args(path, plot=tmp_path / "plots", link=[0])) == 0
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joint_error.png", "joints.png",
-                                                                        "position.png", "position_error.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]  # no telemetry: no errors
 
 
 @pytest.mark.parametrize("content", ["text", "truncated", "empty", "missing", "garbage"])
