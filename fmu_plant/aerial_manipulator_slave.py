@@ -7,8 +7,9 @@ references are 0..15 inputs, 16..68 outputs, 69.. parameters) onto ``dynamics``:
 * ``exit_initialization_mode``: ``PlantParams`` from the parameters (validated), the true assembly
   (``dynamics.aerial_manipulator.true_assembly``), ``x`` from the ``x0_*`` parameters.
 * ``do_step(t, dt)``: loads from the inputs (zero-order hold, ``set_plant_loads`` semantics), then
-  ``nsub = dt / step_size`` RK4 steps of ``step_size`` with projection after the last
-  (``Assembly.step``), then the outputs: x, r_lambda, its max-norm, lambda, energy, rotor clips.
+  ``nsub = dt / step_size`` RK4 steps of ``step_size`` (``Assembly.step``: on the constraint
+  manifold the fast path on the tree's minimal coordinates, else the reference with projection
+  after the last), then the outputs: x, r_lambda, its max-norm, lambda, energy, rotor clips.
 
 Error behaviour (docs/fmu.md): a bad parameter or an exception logs a message (with traceback)
 through ``self.log`` and fails the call (fmi2Fatal, pythonfmu's only way). Recoverable trouble in
@@ -17,15 +18,18 @@ logs and returns False (fmi2Discard); the state stays at the last good communica
 
 Speed: pythonfmu calls ``get_real``/``set_real`` with lists of value references; this class keeps
 every value in one list indexed by value reference and caches a slice or ``itemgetter`` per
-reference list, and binds the kernels' ctypes handles once (``_Kernel``). The module is copied into
-the FMU as ``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes).
+reference list, and binds the kernels' ctypes handles once (``dynamics.comm_step.BoundKernel``);
+a doStep is one compiled call (``dynamics/comm_step.c``). The module is copied into the FMU as
+``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes), beside the bundle of
+the packages it imports (``fmu_plant/bundle.py``): inside an FMU it imports its own copies.
 """
 from __future__ import annotations
 
-import ctypes
+import importlib
 import math
 import traceback
 from operator import itemgetter
+from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -33,10 +37,21 @@ from pythonfmu import Fmi2Slave, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 
-from dynamics import _native
-from dynamics.aerial_manipulator import true_assembly
-from dynamics.modules import PlantParams
-from interfaces import contract
+BUNDLE_MARKER = "mrs_plant_bundle.txt"  # fmu_plant/bundle.py: names the package the FMU carries
+
+
+def _bundle_prefix() -> str:
+    """``"<bundle>."`` inside a built FMU (the marker file beside this script names the package that
+    holds its own dynamics and interfaces), ``""`` in the source tree."""
+    marker = Path(__file__).with_name(BUNDLE_MARKER)
+    return marker.read_text().strip() + "." if marker.is_file() else ""
+
+
+_PKG = _bundle_prefix()
+BoundKernel = importlib.import_module(_PKG + "dynamics.comm_step").BoundKernel
+true_assembly = importlib.import_module(_PKG + "dynamics.aerial_manipulator").true_assembly
+PlantParams = importlib.import_module(_PKG + "dynamics.modules").PlantParams
+contract = importlib.import_module(_PKG + "interfaces.contract")
 
 TOOL = "mrs-cosim"  # name of the per-variable <Annotations><Tool> carrying frame and state index
 STEP_TOLERANCE = 1e-9  # relative: dt must be nsub * step_size within this
@@ -61,37 +76,6 @@ def variable_description(v: contract.Variable) -> str:
     if v.index is not None:
         extra += f", x[{v.index}]"
     return f"{v.description} ({extra})"
-
-
-class _Kernel:
-    """``Assembly.step``, ``terms(x)[4]`` and ``energy`` on fixed buffers, with the ctypes
-    pointers made once: ``ndarray.ctypes.data_as`` costs ~6 us a call, which the public
-    wrappers pay two to five times per call. Same C entry points, same arguments, so the results
-    are identical (tests/test_fmu_physics.py checks it against the public API)."""
-
-    def __init__(self, asm, loads, x: np.ndarray, lam: np.ndarray, r: np.ndarray):
-        P = ctypes.POINTER(ctypes.c_double)
-        self._lib = _native.lib()
-        self._a = asm._sp                    # byref(AssemblyStruct), kept alive by asm
-        self._l = ctypes.byref(loads._s)     # kept alive by loads
-        self._x = x.ctypes.data_as(P)
-        self._lam = lam.ctypes.data_as(P)
-        self._r = r.ctypes.data_as(P)
-        self._keep = (asm, loads, x, lam, r)
-
-    def step(self, h: float, nsub: int) -> bool:
-        return bool(self._lib.am_step(self._a, self._l, self._x, h, nsub, self._lam))
-
-    def residual(self) -> None:
-        self._lib.am_terms(self._a, self._x, None, None, None, None, self._r)
-
-    def energy(self) -> float:
-        return self._lib.am_energy(self._a, self._x)
-
-    def lam_now(self) -> bool:
-        """lambda at the current x and loads (one derivative evaluation), into the lambda buffer."""
-        xd = np.zeros(len(self._keep[2]))
-        return bool(self._lib.am_deriv(self._a, self._l, self._x, _native.ptr(xd), self._lam))
 
 
 class AerialManipulator(Fmi2Slave):
@@ -369,9 +353,9 @@ class AerialManipulator(Fmi2Slave):
         self._x = self._out[0:n_x]
         self._r = self._out[r0:r0 + 6]
         self._lam = self._out[l0:l0 + 6]
-        self._x_prev = np.empty(n_x)
         self._x[:] = x0
-        self._k = _Kernel(asm, loads, self._x, self._lam, self._r)
+        i_n, i_e = self._i_norm, self._i_energy
+        self._k = BoundKernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
         self._nsat = 0
         inputs = self._v[0:self._n_in]
         if all(map(math.isfinite, inputs)):
@@ -435,23 +419,24 @@ class AerialManipulator(Fmi2Slave):
                     self._error(f"do_step at t={t}: input {name} = {val} is not finite; step discarded", Fmi2Status.discard)
                     return False
         nsat = self._apply_inputs(z)
-        x = self._x
-        self._x_prev[:] = x
-        if not self._k.step(self._h, nsub):
-            x[:] = self._x_prev  # the outputs (self._v) still hold the values at t
+        done = self._k.comm_step(self._h, nsub, self._limit)  # the outputs (self._v) still hold t's on failure
+        if done != 1:
+            return self._step_failed(t, done)
+        self._nsat = nsat
+        o = self._out0
+        self._v[o:o + self._n_out_real] = self._out.tolist()
+        self._v[self._vr_rotor_saturated] = nsat
+        return True
+
+    def _step_failed(self, t: float, code: int) -> bool:
+        if code == 0:
             self._error(f"do_step at t={t}: integration failed (singular mass or constraint matrix, or a "
                         f"non-finite state); step discarded, state kept at t={t}", Fmi2Status.discard)
-            return False
-        xl = x.tolist()
-        m = max(max(xl), -min(xl))
-        if not m <= self._limit:
-            x[:] = self._x_prev
+        else:
+            m = float(self._k.x_max[0])
             self._error(f"do_step at t={t}: state diverged (max |x| = {m:.6g} > divergence_limit = {self._limit:g}); "
                         f"step discarded, state kept at t={t}", Fmi2Status.discard)
-            return False
-        self._nsat = nsat
-        self._update_outputs()
-        return True
+        return False
 
     def _substeps(self, t: float, dt: float):
         if not self._initialised:

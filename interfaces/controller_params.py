@@ -9,6 +9,7 @@ onto it (the one place that knows the two sets of names); :func:`write_params_fi
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Optional, Union
@@ -32,7 +33,7 @@ class ControllerParams:
     C_R_scale: float = 1.0
     Gamma_diag: tuple = (5.0, 50.0, 50.0, 5.0e4)
     theta_hat0: tuple = (0.0, 0.0, 0.0, 0.0)
-    adaptation: str = "projection"          # "projection" | "literal" | "off"
+    adaptation: str = "projection"          # "projection" | "literal" | "off" | "composite" (Eq 61 + prediction term)
     theta_bounds: tuple = ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
     attitude_reference_derivative: str = "analytic"  # "analytic" | "filtered" | "raw"
     filter_tau_s: float = 0.02
@@ -54,6 +55,9 @@ class ControllerParams:
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
     reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
+    composite_filter_rad_s: float = 2.0      # composite: bandwidth lambda_f of the filter lambda_f / (s + lambda_f) (rad/s)
+    composite_gain: float = 2.0              # composite: rate of the prediction term's estimate (1/s)
+    composite_memory_s: float = 4 * math.pi  # composite: forgetting time of the least-squares information (s)
 
     @property
     def h(self) -> float:
