@@ -27,8 +27,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# (-W: without setuptools' notice that [tool.setuptools] in pyproject.toml is "beta")
 native: $(STAMP) $(NATIVE_SRC)
-	$(BIN)/python setup.py --quiet build_ext --inplace
+	$(BIN)/python -W "ignore:Support for" setup.py --quiet build_ext --inplace
 
 fmu: $(STAMP) native
 	$(BIN)/mrs fmu build
