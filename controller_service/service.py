@@ -31,7 +31,8 @@ sockets, no clocks) in the protocol of docs/hil.md:
   COMMAND_LONG -> COMMAND_ACK for arm/disarm (``MAV_CMD_COMPONENT_ARM_DISARM``), reset
   (``MAV_CMD_USER_1``), status report (``MAV_CMD_USER_2``: STATUSTEXT + one NAMED_VALUE_INT per
   counter) and variant switch (``MAV_CMD_DO_SET_MODE``, ``param2`` = 0 underactuated,
-  1 fully actuated); TIMESYNC requests are answered.
+  1 fully actuated), AUTOPILOT_VERSION on ``MAV_CMD_REQUEST_MESSAGE``; TIMESYNC requests are
+  answered. Ground stations also see an autopilot face, component 1 (:mod:`.ground_station`).
 
 The mapping from a scenario's ``controller`` section onto :class:`ControllerParams` is
 :func:`params_from_scenario` (the one place that knows the two sets of names).
@@ -52,7 +53,7 @@ from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 from interfaces.params import ParamError, ParamSpec, float32_decimal, options_problems  # noqa: F401
 
-from . import aerial
+from . import aerial, ground_station
 from interfaces.controller_params import (PARAMS, ControllerParams, params_from_scenario,  # noqa: F401
                                           params_to_jsonable, write_params_file)
 from .laws import RD2_FAMILY, LawError, load_law_class, make_law
@@ -266,6 +267,7 @@ class ControllerService:
         self._peers: dict[tuple[str, int], float] = {}
         self._owner: Optional[tuple] = None          # (address, system, component) that armed us
         self._state_source: Optional[tuple] = None   # the address the session's states come from
+        self._gcs_peers: set = set()           # peers that are ground stations (ground_station.py)
         self._tlog = None
         lo = LinkOptions(bind=tuple(opts.listen), system_id=opts.system_id, component_id=opts.component_id,
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
@@ -432,13 +434,19 @@ class ControllerService:
 
     def _dispatch(self, msg: Any) -> None:
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
+        if addr is not None and ground_station.is_ground_station(msg, self._mod):
+            self._gcs_peers.add(addr)
         if addr is not None:
             new_peer = addr not in self._peers
             self._peers[addr] = time.monotonic()
             if new_peer:   # a new peer hears from us at once, then at heartbeat_hz
                 self._heartbeat(time.monotonic(), only=addr)
         t = msg.get_type()
-        if t in ("PLANT_STATE_A", "PLANT_STATE_B"):
+        if t in ground_station.REQUESTS:   # answered from the component addressed (ground_station.py)
+            comp = ground_station.reply_component(msg, self.options.component_id, addr in self._gcs_peers)
+            with ground_station.sending_as(self.link.mav, comp):
+                self._on_request(t, msg, addr)
+        elif t in ("PLANT_STATE_A", "PLANT_STATE_B"):
             if self.armed and self._owner is not None:
                 if self._state_source is None:
                     self._state_source = addr        # the session's plant: the first state half after arming
@@ -455,7 +463,14 @@ class ControllerService:
                 self._pending = (st, addr)
             else:
                 self._on_state(st, addr)
-        elif t == "PARAM_REQUEST_LIST":
+        elif t == "TIMESYNC":
+            if msg.tc1 == 0:
+                self.counters.timesync += 1
+                self.link.send_to([self._mod.MAVLink_timesync_message(time.time_ns(), msg.ts1)], addr)
+        # everything else (HEARTBEAT, poses, STATUSTEXT, ...) is accepted and ignored
+
+    def _on_request(self, t: str, msg: Any, addr) -> None:
+        if t == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
                 for i in range(len(self.param_table)):
                     self._send_param(i, addr)
@@ -468,14 +483,10 @@ class ControllerService:
         elif t == "COMMAND_LONG":
             if self._for_us(msg):
                 self._on_command(msg, addr)
-        elif t == "TIMESYNC":
-            if msg.tc1 == 0:
-                self.counters.timesync += 1
-                self.link.send_to([self._mod.MAVLink_timesync_message(time.time_ns(), msg.ts1)], addr)
-        # everything else (HEARTBEAT, poses, STATUSTEXT, ...) is accepted and ignored
 
     def _for_us(self, msg: Any) -> bool:
-        ok = msg.target_system in (0, self.options.system_id) and msg.target_component in (0, self.options.component_id)
+        ok = ground_station.addressed_to_us(msg, self.options.system_id, self.options.component_id,
+                                            getattr(msg, "_mrs_addr", None) in self._gcs_peers)
         if not ok:
             self.counters.not_for_us += 1
         return ok
@@ -635,6 +646,10 @@ class ControllerService:
         for addr in ([only] if only else self._live_peers(now)):
             self.link.send_to([hb], addr)
             self.counters.heartbeats += 1
+            if addr in self._gcs_peers:   # and the autopilot face a ground station looks for
+                face = ground_station.autopilot_heartbeat(mod, armed=self.armed)
+                with ground_station.sending_as(self.link.mav, ground_station.MAV_COMP_ID_AUTOPILOT1):
+                    self.link.send_to([face], addr)
 
     def statustext(self, text: str, severity: int = 6, to: Optional[tuple] = None) -> None:
         """STATUSTEXT to ``to`` (default: every live peer), split in 50-character chunks (MAVLink 2 id/chunk_seq)."""
@@ -740,6 +755,13 @@ class ControllerService:
             after = lambda: self.report_status(addr)  # noqa: E731 - after the ACK
         elif cmd == CMD_SET_MODE:
             result, why = self._cmd_set_mode(msg.param2)
+        elif cmd in (ground_station.CMD_REQUEST_MESSAGE, ground_station.CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            reply = ground_station.requested_message(mod, msg, self.options.system_id)
+            if reply is None:
+                self.counters.command_unsupported += 1
+                result = mod.MAV_RESULT_UNSUPPORTED
+            else:
+                after = lambda r=reply: self.link.send_to([r], addr)  # noqa: E731 - after the ACK
         else:
             self.counters.command_unsupported += 1
             result = mod.MAV_RESULT_UNSUPPORTED

@@ -13,9 +13,15 @@ import sys
 from pathlib import Path
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper_disturbed.yaml"
-_SHOWN = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+_SHOWN = ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad", "max_paper_joint_error_rad",
           "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
           "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf")
+
+
+_NOTES = {"rms_paper_position_error_m": "  (against the paper's reference; metrics window)",
+          "rms_track_attitude_error_rad": "  (the controller's attitude error)",
+          "theta_hat_final": "  (the controller's estimate at the end)",
+          "theta_true": "  (the plant's true value)"}
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -30,7 +36,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _format(v) -> str:
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.4g}"
     if isinstance(v, list):
         return "[" + ", ".join(_format(x) for x in v) + "]"
     return str(v)
@@ -42,12 +48,15 @@ def execute(args) -> tuple[int, bool]:
     from scenarios.schema import load_scenario
 
     scn = load_scenario(args.scenario)
-    fmu = Path(scn.plant.fmu)
+    fmu = scn.fmu_path()                     # the project's build/, whatever the working directory
     if not fmu.is_file():
         from fmu_plant.build import build_fmu
 
-        print(f"mrs demo: building the plant FMU {fmu} (mrs fmu build) ...", flush=True)
+        print(f"mrs demo: building the plant FMU {fmu} (mrs fmu build; a few seconds) ...", flush=True)
         build_fmu(fmu)
+    duration = scn.duration_s if args.duration is None else args.duration
+    print(f"mrs demo: running {scn.name} for {duration:g} s of simulated time: the plant FMU here, the controller "
+          f"service as a separate process over MAVLink 2 (lockstep) ...", flush=True)
     bar, update = _progress_bar(sys.stderr.isatty())
     try:
         outcome = run_scenario(args.scenario, args.out, duration_s=args.duration, progress=update)
@@ -59,7 +68,9 @@ def execute(args) -> tuple[int, bool]:
           f"at {s.get('controller_address')})")
     print(f"outputs in {outcome.out_dir}/: " + ", ".join(sorted(p.name for p in outcome.files)))
     for key in _SHOWN:
-        print(f"  {key:26s} {_format(s.get(key))}")
+        print(f"  {key:30s} {_format(s.get(key))}{_NOTES.get(key, '')}")
+    for w in s.get("warnings") or []:
+        print(f"mrs demo: warning: {w}", file=sys.stderr)
     if outcome.exit_code:
         print(f"mrs demo: run ended with status {outcome.exit_code}: {outcome.reason}", file=sys.stderr)
     return outcome.exit_code, outcome.fmu_loaded

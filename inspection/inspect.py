@@ -2,22 +2,26 @@
 
 Reads a .tlog (``interfaces/tlog.py``) and reports
 
-* per message type: count and rate (``(count - 1) / (last - first)`` of its log timestamps);
+* per message type: count and rate ``(count - 1) / (last - first)``, per second of *simulated*
+  time (each record at the latest ``time_s`` logged up to it: 200 Hz for the state of a 200 Hz
+  loop, however fast the run went) and per second of log (wall-clock) time;
 * sequence gaps per (system, component): frames lost (a jump of the 8-bit ``seq``), duplicates
   (same ``seq`` twice in a row) and reorders (a backwards jump of more than half the range);
 * lockstep latency: for every step, the time from its plant state being complete (the later of
   the PLANT_STATE_A and PLANT_STATE_B records of that step) to the first ACTUATOR_COMMAND echoing
   that step; p50 / p99 (numpy's linear-interpolation percentiles) and max, in microseconds of log
-  time (4 us resolution: the low two timestamp bits are the record's link id);
+  time (4 us resolution: the low two timestamp bits are the record's link id); the same
+  definition as ``latency_us`` in a run's ``summary.json`` (``cosim/latency.py``);
 * the lockstep timeline: steps with a state, answered, missing (no command), duplicated (more than
   one command), commands for steps never seen, and holes in the state step sequence.
 
 ``--csv DIR`` writes ``<TYPE>.csv`` per message type (columns ``log_time_us``, ``log_time_s``
 (relative to the first record), ``link_id``, ``src_system``, ``src_component``, ``seq``, then the
 fields, arrays one column per element named from the contract where possible, e.g. ``rho1_x``)
-and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position, joint angles, rotor
-thrusts and joint torques against simulation time (matplotlib, Agg backend): into one PNG when the
-argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
+and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position and joint angles against the
+paper's reference (joints wrapped), the errors against it, rotor thrusts and joint torques with
+their bounds, against simulation time (``inspection/plots.py``; matplotlib, Agg backend): into one
+PNG when the argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
 (repeatable) keeps only records of those 2-bit link ids (e.g. one side of a log holding both).
 
 Run as ``python -m inspection.inspect`` (or through ``mrs``), not by file path: by path,
@@ -45,13 +49,25 @@ class InspectError(ValueError):
 
 @dataclass
 class TypeStats:
+    """Count of one message type; its first and last log time (us) and simulation time (s)."""
+
     name: str
     count: int = 0
     first_us: int = 0
     last_us: int = 0
+    first_sim_s: float = float("nan")
+    last_sim_s: float = float("nan")
 
     @property
-    def rate_hz(self) -> float:
+    def sim_rate_hz(self) -> float:
+        """Messages per second of *simulated* time: ``(count - 1) / (last - first)`` of the simulation
+        time at each record (the record's own ``time_s``, or the latest ``time_s`` logged before it)."""
+        span = self.last_sim_s - self.first_sim_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
+
+    @property
+    def log_rate_hz(self) -> float:
+        """Messages per second of log (wall-clock) time: a lockstep run goes faster than real time."""
         span = (self.last_us - self.first_us) * 1e-6
         return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
 
@@ -198,13 +214,15 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None, links: Opt
 def _accumulate(path: str, light) -> InspectReport:
     """The report from :data:`inspection.scan.Light` tuples, in one pass (plain lists in the loop,
     the report's dataclasses built at the end: ~0.5 M records of a 600 s log)."""
-    per_type: dict[str, list] = {}      # type -> [count, first_us, last_us]
+    per_type: dict[str, list] = {}      # type -> [count, first_us, last_us, first_sim_s, last_sim_s]
     per_seq: dict[tuple, list] = {}     # (system, component) -> [frames, lost, dup, reordered, last seq, link ids]
     n = bad = unknown = 0
     t_min = t_max = None
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
+    nan = float("nan")
+    sim = nan   # the simulation time of the latest record that carries one (for rates per simulated second)
     for t_us, link_id, mtype, sysid, comp, seq, step, time_s in light:
         n += 1
         if t_min is None or t_us < t_min:
@@ -214,14 +232,20 @@ def _accumulate(path: str, light) -> InspectReport:
         if mtype == "BAD_DATA":
             bad += 1
             continue
+        if time_s is not None and math.isfinite(time_s) and not time_s < sim:   # NaN sim: the first one
+            sim = time_s
         ts = per_type.get(mtype)
         if ts is None:
-            ts = per_type[mtype] = [0, t_us, t_us]
+            ts = per_type[mtype] = [0, t_us, t_us, nan, nan]
         ts[0] += 1
         if t_us < ts[1]:
             ts[1] = t_us
         elif t_us > ts[2]:
             ts[2] = t_us
+        if sim == sim:                 # not NaN
+            if ts[3] != ts[3]:
+                ts[3] = sim
+            ts[4] = sim
         if seq is None or mtype[0] == "U" and mtype.startswith("UNKNOWN"):
             unknown += 1  # its header is not decoded by pymavlink: no sequence stats
             continue
@@ -303,9 +327,10 @@ def format_report(r: InspectReport) -> str:
            + (f", {r.bad_frames} bad frames" if r.bad_frames else "")
            + (f", {r.unknown_frames} of unknown types" if r.unknown_frames else "")]
     out.append("")
-    out.append(f"{'message':<28}{'count':>8}{'rate Hz':>11}")
+    out.append(f"{'message':<28}{'count':>8}{'Hz (sim)':>11}{'Hz (log)':>11}   "
+               "(per second of simulated time; of log time)")
     for t in sorted(r.types.values(), key=lambda t: t.name):
-        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.rate_hz):>11}")
+        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.sim_rate_hz):>11}{_fmt(t.log_rate_hz):>11}")
     out.append("")
     out.append(f"{'sequence (sys, comp)':<28}{'frames':>8}{'lost':>8}{'dup':>6}{'reord':>7}  links")
     for s in r.sequences:
@@ -394,6 +419,18 @@ def write_csv(items: list[tuple[Any, Any]], r: InspectReport, directory: Path) -
 
 
 # --- plots --------------------------------------------------------------------------------------
+def plot(items: list[tuple[Any, Any]], out: Path, log: Optional[Path] = None) -> list[Path]:
+    """Draw the log's signals into ``out`` (``inspection/plots.py``: one image, or one PNG per group
+    in folder ``out``); ``log`` locates the run's ``controller_params.json`` (the reference)."""
+    from inspection.plots import plot as _plot
+
+    try:
+        return _plot(items, Path(out), Path(log) if log is not None else Path(out))
+    except ValueError as exc:
+        raise InspectError(str(exc)) from None
+
+
+# --- CLI ----------------------------------------------------------------------------------------
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``inspect`` on an ``argparse`` subparsers object; the parser's ``func`` is :func:`run`."""
     p = subparsers.add_parser("inspect", help="summarise a MAVLink .tlog (rates, gaps, lockstep latency)",
@@ -425,9 +462,7 @@ def run(args: argparse.Namespace) -> int:
             files = write_csv(items, report, Path(args.csv))
             print(f"wrote {len(files)} CSV files to {args.csv}")
         if args.plot:
-            from .plots import plot
-
-            files = plot(items, Path(args.plot))
+            files = plot(items, Path(args.plot), Path(args.log))
             print("wrote " + ", ".join(map(str, files)))
     except InspectError as exc:
         print(f"mrs inspect: error: {exc}", file=sys.stderr)

@@ -71,8 +71,8 @@ def _baseline_table(rows: list[dict], manifest: dict) -> list[str]:
             r = next((r for r in rows if r["law"] == law and r["stress"] == "baseline" and r["level"] == case), None)
             if r is None:
                 continue
-            lines.append(f"| {law} | {case} | {_f(r['rms_position_error_m'])} | {_f(r['rms_joint_error_rad'])} | "
-                         f"{_f(r['rms_attitude_error_rad'])} | {_f(r['min_rotor_thrust_N'])} / "
+            lines.append(f"| {law} | {case} | {_f(r['rms_paper_position_error_m'])} | {_f(r['rms_paper_joint_error_rad'])} | "
+                         f"{_f(r['rms_track_attitude_error_rad'])} | {_f(r['min_rotor_thrust_N'])} / "
                          f"{_f(r['max_rotor_thrust_N'])} | {_f(r['max_joint_torque_Nm'])} | "
                          f"{'yes' if r['pass'] else 'no: ' + r['why']} |")
     return lines

@@ -77,7 +77,7 @@ STRESSES: tuple[Stress, ...] = (
 #: the two reference runs of every law (in-process): the paper scenario without and with the disturbance
 BASELINES = {"undisturbed": {"disturbance.harmonic.enabled": False}, "disturbed": {}}
 
-METRICS = ("exit_code", "rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad",
+METRICS = ("exit_code", "rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad",
            "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "cycle_p50_us", "cycle_p99_us",
            "lost_packets", "steps", "steps_planned")
 COLUMNS = ("law", "stress", "level", "path") + METRICS + ("pass", "why")
@@ -96,8 +96,8 @@ def judge(row: dict) -> tuple[bool, str]:
     every commanded joint torque within the actuator limit (over the whole run)."""
     if row.get("exit_code") != 0:
         return False, f"exit {row.get('exit_code')}: {row.get('reason') or 'no summary'}"
-    checks = (("rms_joint_error_rad", JOINT_RMS_LIMIT_RAD, "joint RMS {v:.3g} rad > {lim}"),
-              ("rms_position_error_m", POSITION_RMS_LIMIT_M, "position RMS {v:.3g} m > {lim}"),
+    checks = (("rms_paper_joint_error_rad", JOINT_RMS_LIMIT_RAD, "joint RMS {v:.3g} rad > {lim}"),
+              ("rms_paper_position_error_m", POSITION_RMS_LIMIT_M, "position RMS {v:.3g} m > {lim}"),
               ("max_joint_torque_Nm", JOINT_TORQUE_LIMIT_NM, "|tau| {v:.3g} N m > {lim}"))
     for key, lim, msg in checks:
         v = row.get(key)

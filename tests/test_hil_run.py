@@ -37,8 +37,8 @@ def runs(tmp_path_factory, fmu):
 
 def test_lockstep_run_writes_every_output(runs):
     d = runs["hil_a"]
-    for f in ("telemetry.tlog", "timeseries.csv", "summary.json", "tracking_errors.png", "inputs.png",
-              "theta_hat.png", "timing.csv", "controller.log", "fmu.log", "controller_params.json"):
+    for f in ("telemetry.tlog", "timeseries.csv", "summary.json", "tracking.png", "tracking_errors.png", "inputs.png",
+              "theta_hat.png", "trajectory.png", "disturbance.png", "timing.csv", "controller.log", "fmu.log", "controller_params.json"):
         assert (d / f).is_file() and (d / f).stat().st_size > 0 or f == "fmu.log", f
     s = summary(d)
     from cosim.runner import SUMMARY_KEYS
@@ -105,14 +105,14 @@ def test_hil_and_in_process_agree_to_the_wire_precision(runs):
         i = names.index(nm)
         assert np.max(np.abs(a[:, i] - b[:, i])) <= 1e-12, nm
     assert np.array_equal(a[:, names.index("rho1_x")], b[:, names.index("rho1_x")])   # in fact bit-identical
-    for nm in ("e_rho1_x", "e_delta_2", "e_att_y", "theta_M_hat", "theta_i_hat", "hg", "s_W"):
+    for nm in ("e_track_rho1_x", "e_track_delta_2", "e_track_att_y", "theta_M_hat", "theta_i_hat", "hg", "s_W"):
         i = names.index(nm)
         assert np.allclose(a[:, i], b[:, i], rtol=2.0 ** -23, atol=1e-30), nm
     sa, sb = summary(runs["hil_a"]), summary(runs["inproc"])
-    for key in ("rms_position_error_m", "rms_joint_error_rad", "max_joint_error_rad", "max_rotor_thrust_N",
+    for key in ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "max_paper_joint_error_rad", "max_rotor_thrust_N",
                 "min_rotor_thrust_N", "max_joint_torque_Nm", "constraint_residual_max"):
         assert sa[key] == pytest.approx(sb[key], rel=1e-12, abs=1e-15), key
-    assert sa["rms_attitude_error_rad"] == pytest.approx(sb["rms_attitude_error_rad"], rel=1e-6)
+    assert sa["rms_track_attitude_error_rad"] == pytest.approx(sb["rms_track_attitude_error_rad"], rel=1e-6)
     assert sa["theta_hat_final"] == pytest.approx(sb["theta_hat_final"], rel=1e-6)
     assert sb["path"] == "in-process" and not (runs["inproc"] / "telemetry.tlog").exists()
 
@@ -132,3 +132,15 @@ def test_realtime_mode_paces_to_the_wall_clock(tmp_path, fmu):
     k = col(header, data, "step")
     cmd = col(header, data, "cmd_step")
     assert np.all(cmd <= k) and np.all(cmd[late == 0] == k[late == 0])
+
+
+def test_summary_and_inspect_report_one_latency(runs):
+    """One definition (cosim/latency.py): summary.json's latency_us equals mrs inspect's, from the
+    same link-hook stamps that the tlog records."""
+    from inspection.inspect import analyze
+
+    s = summary(runs["hil_a"])["latency_us"]
+    lat = analyze(str(runs["hil_a"] / "telemetry.tlog")).latency
+    assert s["n"] == lat.n == int(round(DURATION * 200))
+    assert s["p50"] == pytest.approx(lat.p50_us, abs=1e-9) and s["p99"] == pytest.approx(lat.p99_us, abs=1e-9)
+    assert s["max"] == lat.max_us and s["p50"] > 0

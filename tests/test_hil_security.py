@@ -194,12 +194,13 @@ def test_signing_is_on_by_default_and_the_key_never_outlives_the_run(tmp_path, f
 
     out = tmp_path / "signed"
     over = {"plant.fmu": str(fmu), "output.plots": False, "timing.timeout_s": 5.0}
+    keys_before = set(glob.glob(f"{tempfile.gettempdir()}/mrs-key-*"))   # other runs on this machine may hold theirs
     r = run_python(_ATTACK_RUN.format(second="", scenario=str(SCENARIO), out=str(out), duration=DURATION, overrides=over))
     assert r["exit"] == 0, r["reason"]
     assert r["orch"]["unsigned"] == 60 and r["orch"]["foreign"] == 0
     log = (out / "controller.log").read_text()
     assert "signing on" in log
-    assert not glob.glob(f"{tempfile.gettempdir()}/mrs-key-*")
+    assert not set(glob.glob(f"{tempfile.gettempdir()}/mrs-key-*")) - keys_before
     assert not [p.name for p in out.iterdir() if "key" in p.name]
     assert (out / "timeseries.csv").read_bytes() == (clean / "timeseries.csv").read_bytes()
 

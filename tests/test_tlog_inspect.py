@@ -165,6 +165,19 @@ def test_mavlogdump_reads_our_log_through_the_wrapper(tmp_path, mod):
     assert set(r.stdout.split()) == {"PLANT_STATE_A", "PLANT_STATE_B", "ACTUATOR_COMMAND"}
 
 
+def test_readme_mavlogdump_command_decodes_our_messages(tmp_path, mod):
+    """The README's command as written (the dialect is the wrapper's default): no UNKNOWN_* record."""
+    path, xs = _dump_log(tmp_path, mod)
+    readme = (ROOT / "README.md").read_text()
+    line = next(ln for ln in readme.splitlines() if "interfaces.mavlink_dialect mavlogdump" in ln)
+    cmd = line[line.index("python -m"):].split("`")[0].split()
+    assert cmd[-1] == "runs/demo/telemetry.tlog"
+    r = subprocess.run([sys.executable, *cmd[1:-1], str(path)], cwd=ROOT, env=env_for_subprocess(),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "UNKNOWN" not in r.stdout and r.stdout.count("PLANT_STATE_A") == len(xs)
+
+
 def _pymavlink_overlay(dest: Path) -> Path:
     """A pymavlink whose dialects/v20 and generator folders are private, so that an MDEF run of
     mavutil generates mrs_cosim.py there and not into the shared site-packages."""
@@ -269,7 +282,9 @@ def test_inspect_counts_gaps_and_latencies(tmp_path, mod):
     r = mrs_inspect.analyze(str(path))
     assert r.records == exp["records"] and r.bad_frames == 0
     assert {t: s.count for t, s in r.types.items()} == exp["counts"]
-    assert r.types["PLANT_STATE_A"].rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].log_rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].sim_rate_hz == pytest.approx(1 / 0.005)   # per simulated second
+    assert r.types["HEARTBEAT"].sim_rate_hz == pytest.approx(3 / (200 * 0.005))  # 4 at steps 0 and 200
     seq = {(s.system, s.component): s for s in r.sequences}
     assert seq[(1, 1)].lost == 1 and seq[(1, 1)].duplicates == 0 and seq[(1, 1)].reordered == 0
     assert seq[(2, 191)].lost == len(LOST_TELEMETRY) and seq[(2, 191)].reordered == 0
@@ -362,7 +377,7 @@ def test_inspect_cli_csv_and_plot(tmp_path, mod, capsys):
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a folder gets one image per group; --link 0 keeps only the plant's records
     assert mrs_inspect.run(_args(path, plot=tmp_path / "plots", link=[0])) == 0
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]  # no telemetry: no errors
 
 
 @pytest.mark.parametrize("content", ["text", "empty", "missing", "garbage"])
