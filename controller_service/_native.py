@@ -39,6 +39,7 @@ class ConfigStruct(ctypes.Structure):
         ("leakage_sigma", D), ("deadzone", D), ("leakage_e", D), ("m_nominal", D), ("gravity", D), ("thrust_min", D),
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
+        ("tau_max", D),
     ]
 
 
@@ -140,6 +141,7 @@ class NativeLaw:
         c.d_ref = 1e-3   # reference.analytic_attitude_reference's default
         c.blend_T = max(0.0, float(p.reference_blend_s or 0.0))
         c.lam_a_max = float(law.lam_a_max)
+        c.tau_max = float(p.joint_torque_limit) if p.joint_torque_limit is not None else 0.0
         self._cfg = c
         self._lib = lib()
         self._terms = law._terms

@@ -41,6 +41,7 @@ FLAG_BOUND_EXCEEDED = 1 << 2
 FLAG_FROZEN = 1 << 3
 FLAG_TILT_LIMITED = 1 << 4
 FLAG_G_SCALED = 1 << 5
+FLAG_TORQUE_LIMITED = 1 << 6
 
 #: spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= 1 for the loop's own gains (a design error beyond)
 HARD_SAMPLING_BOUND = 1.0
@@ -86,6 +87,8 @@ class ControllerParams:
     a_A: tuple = (2.0, 0.5, 1.0)
     omega_c: tuple = (0.5, 1.0, 1.5)
     reference_blend_s: float = 3.0           # smooth start from x(t0) to the paper's reference over T s (0: off)
+    joint_torque_limit: Optional[float] = 2.0  # |u_tau_i| <= this (N m; paper Fig 5 envelope, docs/controller.md); None: off
+    delay_compensation: str = "auto"        # "auto": predict over the link's measured delay (predictor.py) | "off"
 
     @property
     def h(self) -> float:
@@ -178,6 +181,16 @@ def desaturate(u_f: np.ndarray, lo: float, hi: float):
     return np.clip(c + d, lo, hi), nsat
 
 
+def clamp_joint_torques(u_tau: np.ndarray, limit: Optional[float]):
+    """Joint torques within the actuator limit: each component clipped to [-limit, limit]
+    (independent joint drives, so per-component clipping is the actuator's own behaviour).
+    Returns the torques and the number clipped (0 when ``limit`` is None)."""
+    if limit is None:
+        return u_tau, 0
+    n = int(np.count_nonzero(np.abs(u_tau) > limit))
+    return (np.clip(u_tau, -limit, limit), n) if n else (u_tau, 0)
+
+
 def _inv_spd(M: np.ndarray) -> np.ndarray:
     """Inverse of the (block-diagonal, Eq 3) mass matrix through LAPACK's Cholesky routines."""
     c, info = _lapack.dpotrf(M, lower=1)
@@ -204,6 +217,10 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.adaptation = {params.adaptation!r}: expected 'projection', 'literal' or 'off'")
         if params.attitude_reference_derivative not in ("analytic", "filtered", "raw"):
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
+        if params.joint_torque_limit is not None and not params.joint_torque_limit > 0:
+            raise ValueError(f"controller.joint_torque_limit = {params.joint_torque_limit}: expected > 0 (N m) or null (off)")
+        if params.delay_compensation not in ("auto", "off"):
+            raise ValueError(f"controller.delay_compensation = {params.delay_compensation!r}: expected 'auto' or 'off'")
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
         self._terms = self.asm.element_set(self.elements)
@@ -473,13 +490,16 @@ class AerialManipulatorLaw:
             u = self._pd(m2, res2, eP2, eD2)
         u_f_sat, nsat = desaturate(u[0:4], self.plant.thrust_min, self.plant.thrust_max)
         u[0:4] = u_f_sat
-        flags = FLAG_SATURATED if nsat else 0
-        # ---------------- integrals and parameter update (outer loop only), frozen while saturated
+        u[4:7], nclamp = clamp_joint_torques(u[4:7], p.joint_torque_limit)
+        flags = (FLAG_SATURATED if nsat else 0) | (FLAG_TORQUE_LIMITED if nclamp else 0)
+        # ---------------- integrals and parameter update (outer loop only), frozen while an actuator
+        # is at its limit (conditional integration, anti-windup; docs/controller.md)
         enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
-        if nsat == 0 and not tilt_limited and p.law != "pd":
+        at_limit = bool(nsat or nclamp or tilt_limited)
+        if not at_limit and p.law != "pd":
             eI1 = st.e_I1 + h * eP1
             eI2 = st.e_I2 + h * eP2
             if p.adaptation != "off":
@@ -490,7 +510,7 @@ class AerialManipulatorLaw:
                     td = res1.theta_dot
                 th_new, f = self._adapt(th, td, res1, enorm)
                 flags |= f
-        elif nsat or tilt_limited:
+        elif at_limit:
             flags |= FLAG_FROZEN
         hg = max(res1.hg, res2.hg)
         if min(res1.G_scale, res2.G_scale) < 1.0:
@@ -596,17 +616,20 @@ class AerialManipulatorLaw:
         eP, eD = y - r, yd - rd
         res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
                        p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
-        flags = 0
+        u = res.u.copy()
+        u[6:9], nclamp = clamp_joint_torques(u[6:9], p.joint_torque_limit)
+        flags = FLAG_TORQUE_LIMITED | FLAG_FROZEN if nclamp else 0
         th_new = th
         enorm = float(np.linalg.norm(self.g1.K @ res.eps))
-        if p.adaptation != "off":
+        if p.adaptation != "off" and not nclamp:
             th_new, f = self._adapt(th, res.theta_dot, res, enorm)
             flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin)
+        e_I1 = st.e_I1 if nclamp else st.e_I1 + h * eP
+        new_state = replace(st, e_I1=e_I1, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin)
         tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3], enorm)
-        return res.u, new_state, tel
+        return u, new_state, tel
 
 
 def step(t: float, measurement: np.ndarray, reference, controller_state: ControllerState, params: ControllerParams):

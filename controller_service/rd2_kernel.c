@@ -31,6 +31,7 @@
 #define FLAG_FROZEN (1 << 3)
 #define FLAG_TILT_LIMITED (1 << 4)
 #define FLAG_G_SCALED (1 << 5)
+#define FLAG_TORQUE_LIMITED (1 << 6)
 
 #define ERR_NOT_PD 1
 #define ERR_SINGULAR 2
@@ -72,6 +73,7 @@ typedef struct {
     double d_ref;           /* half-width of the attitude-map differencing (reference.py: 1e-3) */
     double blend_T;         /* smooth start over blend_T s (0: the paper's reference from the first sample) */
     double lam_a_max;       /* normalized update: step / (1 + lam_a / lam_a_max) (0: off; aerial.py _adapt) */
+    double tau_max;         /* joint torque limit |u_tau_i| <= tau_max (N m; <= 0: off; aerial.py clamp_joint_torques) */
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -683,6 +685,18 @@ static int constrained_inverse(const double *Minv, const double *J, double *Minv
 }
 
 /* ------------------------------------------------------------------ the multi-loop law (aerial.py: _step_ua) */
+/* joint torques clipped to [-tau_max, tau_max] per joint (aerial.py: clamp_joint_torques); the number clipped */
+static int clamp_joint_torques(double *u_tau, double tau_max)
+{
+    int n = 0;
+    if (tau_max <= 0) return 0;
+    for (int i = 0; i < 3; i++) {
+        if (u_tau[i] > tau_max) { u_tau[i] = tau_max; n++; }
+        else if (u_tau[i] < -tau_max) { u_tau[i] = -tau_max; n++; }
+    }
+    return n;
+}
+
 static int step_ua(const Config *c, double t, const double *x, const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
                    const double *MinvPhi, const double *X, const double *st, double *so, double *u, double *tel)
@@ -788,16 +802,18 @@ static int step_ua(const Config *c, double t, const double *x, const double *Min
         for (int i = 0; i < 7; i++) u[i] = r2.u_f[i] + lp[i];
     }
     int nsat = desaturate(u, c->thrust_min, c->thrust_max);
+    int nclamp = clamp_joint_torques(u + 4, c->tau_max);
     double enorm = knorm(&c->g1, r1.eps);   /* ||K1 eps||: the update (dead zone, e-modification) and telemetry */
-    int flags = nsat ? FLAG_SATURATED : 0;
-    /* ---------------- integrals and parameter update (outer loop only), frozen while saturated */
+    int flags = (nsat ? FLAG_SATURATED : 0) | (nclamp ? FLAG_TORQUE_LIMITED : 0);
+    /* ---------------- integrals and parameter update (outer loop only), frozen while an actuator is at its limit */
     memcpy(so, st, S_LEN * sizeof(double));
     if (tilt_limited) flags |= FLAG_TILT_LIMITED;
-    if (nsat == 0 && !tilt_limited && c->law != 2) {
+    int at_limit = nsat || nclamp || tilt_limited;
+    if (!at_limit && c->law != 2) {
         for (int i = 0; i < 6; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP1[i];
         for (int i = 0; i < 7; i++) so[S_EI2 + i] = st[S_EI2 + i] + c->h * eP2[i];
         if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, r1.lam_a, so + S_TH);
-    } else if (nsat || tilt_limited) {
+    } else if (at_limit) {
         flags |= FLAG_FROZEN;
     }
     double hg = r1.hg > r2.hg ? r1.hg : r2.hg;
@@ -851,13 +867,14 @@ static int step_fa(const Config *c, double t, const double *x, const double *Min
                         c->pd_update, &r)))
         return err;
     memcpy(so, st, S_LEN * sizeof(double));
-    int flags = 0;
-    double enorm = knorm(&c->g1, r.eps);
-    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, so + S_TH);
-    if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
-    for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
-    if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
     memcpy(u, r.u, 9 * sizeof(double));
+    int nclamp = clamp_joint_torques(u + 6, c->tau_max);
+    int flags = nclamp ? (FLAG_TORQUE_LIMITED | FLAG_FROZEN) : 0;
+    double enorm = knorm(&c->g1, r.eps);
+    if (c->adaptation != 2 && !nclamp) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, so + S_TH);
+    if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
+    if (!nclamp) for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
+    if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
     for (int i = 0; i < 3; i++) { tel[i] = eP[i]; tel[3 + i] = eP[6 + i]; tel[6 + i] = 2 * ya[i]; }
     memcpy(tel + 9, so + S_TH, NTH * sizeof(double));
     tel[13] = c->s_W; tel[14] = r.hg; tel[15] = flags;

@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller_service.aerial import AerialManipulatorLaw, ControllerParams
+from controller_service.aerial import FLAG_TORQUE_LIMITED, AerialManipulatorLaw, ControllerParams
 from controller_service.closed_loop import harmonic_disturbance, plant_inputs, run_closed_loop
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
@@ -30,6 +30,10 @@ CASES = {
     "cw02": dataclasses.replace(BASE, c_w=0.2),
     "cw02_outer_all_rows": dataclasses.replace(BASE, c_w=0.2, outer_robust_rows="all", joint_rate_kappa=None),
     "normalized": dataclasses.replace(BASE, adaptation_normalization=0.5),
+    # a joint torque limit below the start transient's torques: the clamp and the frozen integrals
+    "torque_limited": dataclasses.replace(BASE, joint_torque_limit=0.3, reference_blend_s=0.0),
+    "fully_actuated_torque_limited": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0,
+                                                         leakage_e=0.0, joint_torque_limit=0.02),
     "fully_actuated": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0, leakage_e=0.0),
     "fully_actuated_normalized": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0,
                                                      leakage_e=0.0, adaptation_normalization=0.5),
@@ -75,6 +79,8 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
             # the literal form of Eq 59 diverges within ~50 ms on this plant (spec 3.0 item 3)
             assert name == "literal" and k >= 5, f"plant failed at step {k}"
             break
+    if params.joint_torque_limit is not None and params.joint_torque_limit < 1.0:
+        assert any(f & FLAG_TORQUE_LIMITED for f in flags_seen), "the case was meant to reach the torque limit"
     wd = worst.pop("wd_ref")
     assert max(worst.values()) < 1e-9, worst
     assert wd < 1e-6, wd
