@@ -89,6 +89,7 @@ class StatusFlag(enum.IntFlag):
     SAMPLING_BOUND_EXCEEDED = 128
     STATE_STALE = 256
     NONFINITE_INPUT = 512
+    JOINT_TORQUE_LIMITED = 1024
 
     @classmethod
     def rotors_saturated(cls, saturated: Sequence[bool]) -> "StatusFlag":
@@ -251,22 +252,25 @@ def _check_type(msg: Any, expected: str) -> None:
 
 # --- plant state ----------------------------------------------------------------------------------
 class PlantState(NamedTuple):
-    """A complete plant state: ``x`` has shape (38,) in ``STATE_NAMES`` order."""
+    """A complete plant state: ``x`` has shape (38,) in ``STATE_NAMES`` order; ``command_age``:
+    step minus the step whose command the plant applied over the previous period (0: unknown)."""
 
     time_s: float
     step: int
     x: np.ndarray
+    command_age: int = 0
 
 
-def encode_state(time_s: float, step: int, x: np.ndarray) -> list:
-    """``[PLANT_STATE_A, PLANT_STATE_B]`` carrying ``x`` (shape (38,), ``STATE_NAMES`` order) bit-exactly."""
+def encode_state(time_s: float, step: int, x: np.ndarray, command_age: int = 0) -> list:
+    """``[PLANT_STATE_A, PLANT_STATE_B]`` carrying ``x`` (shape (38,), ``STATE_NAMES`` order) bit-exactly,
+    and PLANT_STATE_B.command_age (0: unknown; 1: the previous state's command was applied, no delay)."""
     xv = _vector("x", x, contract.N_X).tolist()
     s = _step(step)
     t = float(time_s)
     f = message_formats()
     return [
         f["PLANT_STATE_A"].new(t, s, xv[Q_SLICE], xv[QD_SLICE]),
-        f["PLANT_STATE_B"].new(t, s, xv[XI_SLICE]),
+        f["PLANT_STATE_B"].new(t, s, xv[XI_SLICE], _uint16("command_age", command_age)),
     ]
 
 
@@ -285,7 +289,7 @@ def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
         x[Q_SLICE] = msg_a.q
         x[QD_SLICE] = msg_a.q_dot
         x[XI_SLICE] = msg_b.xi
-    return PlantState(msg_a.time_s, msg_a.step, x)
+    return PlantState(msg_a.time_s, msg_a.step, x, int(getattr(msg_b, "command_age", 0) or 0))
 
 
 def _same_double(a: float, b: float) -> bool:

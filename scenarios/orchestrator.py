@@ -858,6 +858,11 @@ class Orchestrator:
         if msgs:
             self.link.send_many(msgs)
 
+    def _command_age(self, k: int) -> int:
+        """PLANT_STATE_B.command_age of the state of step k: k minus the step whose command was applied
+        over the previous period (1 without link delay), 0 before any command (docs/hil.md)."""
+        return min(k - self._cmd_step, 0xFFFF) if self._cmd_step >= 0 else 0
+
     def _transmit(self, k: int, msgs: list, copies: int, now: float) -> None:
         for _ in range(copies):
             self.link.send_many(msgs)
@@ -1028,7 +1033,7 @@ class Orchestrator:
             x = self.fmu.state.copy()
             # -- critical path: the state of step k out
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x)
+            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
             t1 = pc()
             ph["encode"] += t1 - t0
             plan = faults.plan(k, "outgoing") if faults else None
@@ -1135,7 +1140,7 @@ class Orchestrator:
                 on_step(k, self)
             x = self.fmu.state.copy()
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x)
+            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
             plan = faults.plan(k, "outgoing") if faults else None
             if plan is not None and plan.drop:
                 c["dropped_outgoing"] += 1

@@ -12,7 +12,7 @@
 
   Payload sizes (mavgen does not check the 255-byte limit; tests/test_mavlink_codec.py does):
     PLANT_STATE_A         252 B   (8 + 4 + 15*8 + 15*8)
-    PLANT_STATE_B          76 B   (8 + 4 + 8*8)
+    PLANT_STATE_B          78 B   (8 + 4 + 8*8 + 2 with the command_age extension)
     ACTUATOR_COMMAND       74 B   (8 + 4 + 7*8 + 2 + 4), 122 B with the wrench extension
     CONTROLLER_TELEMETRY   74 B   (8 + 4 + 13*4 + 4 + 4 + 2)
   Precision choices are explained in docs/mavlink.md.
@@ -54,6 +54,9 @@
       <entry value="512" name="MRS_COSIM_STATUS_FLAG_NONFINITE_INPUT">
         <description>The state held a NaN or infinite entry; the command is the failsafe command.</description>
       </entry>
+      <entry value="1024" name="MRS_COSIM_STATUS_FLAG_JOINT_TORQUE_LIMITED">
+        <description>A joint torque command was clipped to the controller's joint torque limit (its integrals and estimate were frozen in this cycle).</description>
+      </entry>
     </enum>
   </enums>
   <messages>
@@ -69,6 +72,8 @@
       <field type="double" name="time_s" units="s">Simulation time of the state (equal to the one of PLANT_STATE_A of this step).</field>
       <field type="uint32_t" name="step">Communication step index of the state (equal to the one of PLANT_STATE_A of this step).</field>
       <field type="double[8]" name="xi">xi = [xi1 (w, x, y, z), xi2 (w, x, y, z)]: scalar-first unit quaternions, body to world, of the UAV and of the arm base.</field>
+      <extensions/>
+      <field type="uint16_t" name="command_age">step of this state minus the step of the state that the command applied over the previous period answered: 1 without link delay, 1 + the round trip in periods with it; 0 when unknown (no command applied yet). The controller's delay compensation reads the link delay from it.</field>
     </message>
     <message id="61002" name="ACTUATOR_COMMAND">
       <description>The controller's command answering the plant state of one step (lockstep): u = [u_f1..u_f4 (N), u_tau1..u_tau3 (N.m)] in the order of interfaces/contract.py ACTUATOR_NAMES.</description>
