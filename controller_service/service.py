@@ -45,6 +45,7 @@ from interfaces.link import LinkOptions, MavlinkLink
 
 from . import aerial
 from .aerial import AerialManipulatorLaw, ControllerParams
+from .predictor import DelayCompensatedLaw, PredictorState
 
 #: Our ids: the controller is an onboard computer of the vehicle (system 1).
 CONTROLLER_SYSTEM_ID = 1
@@ -143,6 +144,10 @@ def load_params_file(path: Union[str, Path]) -> tuple[ControllerParams, PlantPar
 # ------------------------------------------------------------------------------------------------
 # parameter table (PARAM protocol)
 # ------------------------------------------------------------------------------------------------
+#: Optional ControllerParams fields whose None travels as 0.0 in PARAM_VALUE / PARAM_SET.
+_ZERO_IS_NONE = ("s_W", "joint_torque_limit")
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """One MAVLink parameter: ``id`` (<= 16 chars) -> ControllerParams ``field`` [``index``].
@@ -150,7 +155,7 @@ class ParamSpec:
     ``kind``: "real" (MAV_PARAM_TYPE_REAL32), "enum" or "bool" (MAV_PARAM_TYPE_INT32 with the
     value *cast* to float, ArduPilot style: a ground station shows 2.0, never a bit pattern),
     ``choices`` the enum's strings. ``read_only``: a PARAM_SET is refused (rate_hz: the period is the plant's).
-    For ``s_W``, 0 means "computed at design time" (None).
+    For ``s_W``, 0 means "computed at design time" (None); for ``joint_torque_limit``, 0 means off (None).
     """
 
     id: str
@@ -184,7 +189,7 @@ class ParamSpec:
         else:
             if not math.isfinite(value):
                 raise ValueError(f"{self.id}: {value!r} is not finite")
-            new = None if (self.field == "s_W" and value == 0.0) else float(value)
+            new = None if (self.field in _ZERO_IS_NONE and value == 0.0) else float(value)
         if not self.index:
             return replace(p, **{self.field: new})
         cur = getattr(p, self.field)
@@ -232,6 +237,7 @@ def _param_table() -> tuple[ParamSpec, ...]:
             out.append(ParamSpec(pid, f.name))
         elif isinstance(v, tuple) and all(isinstance(e, (int, float)) and not isinstance(e, bool) for e in v):
             out.extend(ParamSpec(f"{pid[:13]}_{i}", f.name, (i,)) for i in range(len(v)))
+    out.append(ParamSpec("DELAY_COMP", "delay_compensation", kind="enum", choices=("auto", "off")))
     ids = [s.id for s in out]
     assert len(set(ids)) == len(ids) and all(len(i) <= 16 for i in ids)
     return tuple(out)
@@ -259,7 +265,8 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
 
     Rotor k is flagged when the law desaturated the thrusts (FLAG_SATURATED) and u_fk sits on a
     thrust limit; FLAG_PROJECTED -> ESTIMATOR_PROJECTION; FLAG_BOUND_EXCEEDED ->
-    SAMPLING_BOUND_EXCEEDED. (FLAG_FROZEN and FLAG_TILT_LIMITED have no bit in the dialect.)
+    SAMPLING_BOUND_EXCEEDED; FLAG_TORQUE_LIMITED -> JOINT_TORQUE_LIMITED. (FLAG_FROZEN and
+    FLAG_TILT_LIMITED have no bit in the dialect.)
     """
     SF = codec.StatusFlag
     s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
@@ -272,11 +279,14 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
         s |= _ESTIMATOR_PROJECTION
     if flags & aerial.FLAG_BOUND_EXCEEDED:
         s |= _SAMPLING_BOUND_EXCEEDED
+    if flags & aerial.FLAG_TORQUE_LIMITED:
+        s |= _JOINT_TORQUE_LIMITED
     return SF(s)
 
 
 _ESTIMATOR_PROJECTION = int(codec.StatusFlag.ESTIMATOR_PROJECTION)
 _SAMPLING_BOUND_EXCEEDED = int(codec.StatusFlag.SAMPLING_BOUND_EXCEEDED)
+_JOINT_TORQUE_LIMITED = int(codec.StatusFlag.JOINT_TORQUE_LIMITED)
 _FAILSAFE = int(codec.StatusFlag.FAILSAFE)
 _NONFINITE_INPUT = int(codec.StatusFlag.NONFINITE_INPUT)
 _ARMED = int(codec.StatusFlag.ARMED)
@@ -391,7 +401,8 @@ class ControllerService:
         self._wrench_field = "wrench" in self._mod.MAVLink_actuator_command_message.fieldnames
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
-        self.state = self.law.initial_state()
+        self.predictor = self._make_predictor(self.law)
+        self.state = (self.predictor or self.law).initial_state()
         self.armed = bool(opts.armed)
         self._assembler = codec.StateAssembler()
         self._last_key: Optional[tuple[int, float]] = None
@@ -423,19 +434,31 @@ class ControllerService:
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise ServiceError(f"controller parameters rejected: {exc}") from None
 
+    def _make_predictor(self, law: AerialManipulatorLaw) -> Optional[DelayCompensatedLaw]:
+        """The state predictor over the link's measured delay (controller_service/predictor.py) when
+        ``delay_compensation`` is 'auto' (underactuated variant; its command is the plant input)."""
+        if law.p.delay_compensation != "auto" or law.p.variant != "underactuated":
+            return None
+        return DelayCompensatedLaw(law)
+
     def set_params(self, params: ControllerParams) -> None:
         """Rebuild the law with ``params`` (raises ServiceError, leaving the old law in place).
 
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
+        predictor = self._make_predictor(law)
         variant_changed = params.variant != self.params.variant
-        self.law, self.params = law, params
+        self.law, self.params, self.predictor = law, params, predictor
         if variant_changed:
             self.reset()
+        elif predictor is None and isinstance(self.state, PredictorState):
+            self.state = self.state.law
+        elif predictor is not None and not isinstance(self.state, PredictorState):
+            self.state = predictor.wrap(self.state)
 
     def reset(self) -> None:
         """Integrators, theta_hat (to theta_hat0) and the step bookkeeping back to the start."""
-        self.state = self.law.initial_state()
+        self.state = (self.predictor or self.law).initial_state()
         self._assembler.reset()
         self._last_key = None
         self._last_reply = []
@@ -606,7 +629,10 @@ class ControllerService:
             status |= _FAILSAFE | _NONFINITE_INPUT
         else:
             try:
-                u, new_state, tel = self.law.step(st.time_s, x, self.state)
+                if self.predictor is not None:   # acts on the state predicted over the link's delay
+                    u, new_state, tel = self.predictor.step(st.time_s, x, self.state, st.step, st.command_age)
+                else:
+                    u, new_state, tel = self.law.step(st.time_s, x, self.state)
             except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1

@@ -187,6 +187,19 @@ class Assembly:
             raise ValueError(f"state x must have shape ({self.nx},), got {x.shape}")
         return x
 
+    def set_body_inertia(self, module: str, body: str, params) -> None:
+        """Overwrite the 10 inertia parameters (m, m c, inertia about the body origin) of one body in
+        place, for a model whose estimated elements change from call to call (the controller's
+        delay predictor, controller_service/predictor.py); the layout does not depend on them."""
+        m = self.index(module)
+        b = self.modules[m].body_index(body)
+        el = np.asarray(params, dtype=float)
+        if el.shape != (10,) or not np.all(np.isfinite(el)):
+            raise ValueError(f"inertia of body {body!r}: expected 10 finite parameters, got {el!r}")
+        row = self._s.mod[m].inertia[b]
+        for k in range(10):
+            row[k] = el[k]
+
     # ------------------------------------------------------------------ model terms
     def terms(self, x):
         """(M, H, J_lambda, Jdot_lambda q_dot, r_lambda) at x (fresh arrays)."""

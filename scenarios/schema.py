@@ -317,6 +317,14 @@ class ControllerConfig(_Strict):
         "Continuous dead zone on ||K eps|| for the update (0: off; study option)."))
     max_tilt_rad: Annotated[float, Field(gt=0, lt=1.5)] = Field(0.6, description=(
         "Tilt limit of the attitude reference (rad) [choice]."))
+    joint_torque_limit: Optional[PositiveFloat] = Field(2.0, description=(
+        "Joint torque actuator limit (N m): each commanded joint torque is clipped to +-this, and the "
+        "integrals and the estimate are frozen while one is (anti-windup; docs/controller.md) "
+        "[choice: the paper's Fig 5 envelope]. null: no limit."))
+    delay_compensation: Literal["auto", "off"] = Field("auto", description=(
+        "auto: the controller service predicts the measured state over the link's round-trip delay, "
+        "read from PLANT_STATE_B.command_age, with its own model (Smith predictor; docs/controller.md); "
+        "no delay, no change. off: the law acts on the delayed state."))
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig, description="Reference trajectory (spec 3.1).")
     signing_key: Optional[Annotated[str, Field(min_length=1)]] = Field(None, description=(
         "Path of a MAVLink 2 signing key file. Absent: unsigned link."))

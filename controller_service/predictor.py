@@ -1,0 +1,228 @@
+"""Delay compensation: the measured state predicted over the link's round trip (a Smith predictor).
+
+A link that holds each message for ``d_up`` periods to the controller and ``d_down`` back applies
+the command computed from ``x_k`` over ``[t_(k+d), t_(k+d+1)]``, ``d = d_up + d_down``. The law
+was designed for ``d = 0``; with ``d = 2`` (one period each way) it diverges (docs/controller.md).
+The classic remedy for a known dead time is to control the prediction of the undelayed plant
+(O. J. M. Smith, "Closer control of loops with dead time", Chem. Eng. Prog. 53, 1957); for a
+state-space plant the predictor is the state at the time the command takes effect,
+
+    x_hat(t_(k+d)) = x_k + integral over [t_k, t_(k+d)] of f(x, u_applied)          (Smith; Manitius &
+                                                                                  Olbrot, IEEE TAC 24(4),
+                                                                                  1979; Artstein, IEEE TAC
+                                                                                  27(4), 1982)
+
+with ``u_applied`` over those ``d`` periods the commands already sent but not yet applied (those
+answering the states ``k-d .. k-1``), and ``f`` the controller's own model: the nominal assembly
+with the estimated elements at the current ``theta_hat`` (M = M0 + sum theta_i M_i, spec 2.4), the
+rotor and joint inputs, no disturbance and no dissipation (neither is in the law's model). The law
+is then stepped at ``(t_(k+d), x_hat)``. With an exact model the prediction is the plant's state at
+``t_(k+d)`` (tests/test_delay_predictor.py), so the loop is the undelayed one shifted by ``d``.
+
+**The delay is measured, not set.** ``PLANT_STATE_B.command_age`` = ``k`` minus the step that the
+command applied over ``[t_(k-1), t_k]`` answered (interfaces/mavlink/mrs_cosim.xml); that command
+answered state ``k-1-d``, so ``d = command_age - 1``. A lost command shows as a larger age (the plant
+holds an older one), so the estimate is the minimum over the last ``window`` ages (a windowed
+minimum filter, as TCP estimates the propagation delay from round-trip samples; e.g. Cardwell et
+al., "BBR: congestion-based congestion control", ACM Queue 14(5), 2016), capped at
+``max_periods``. Age 0 (no command applied yet, or a plant that does not send the field) is not a
+sample; with no sample the law runs unpredicted, so a link without delay gives exactly the plain
+law's numbers.
+
+The wrapper is pure like the law: ``step(t, x, state, step, command_age) -> (u, state, telemetry)``;
+its :class:`PredictorState` holds the law's state, the commands sent and the age window.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+
+from dynamics import aerial_manipulator as am
+from dynamics.modules import theta_elements
+from interfaces.contract import BY_NAME
+
+from .aerial import AerialManipulatorLaw, ControllerState
+
+#: Integration step of the prediction: the plant's own RK4 step (the contract's step_size).
+PREDICTION_STEP_S = float(BY_NAME["step_size"].start)
+
+
+@dataclass(frozen=True)
+class PredictorState:
+    """What the delay-compensated law remembers: the law's state, the last commands it sent as
+    ``(step, u)`` pairs (oldest first), the last command ages and the delay in use (periods)."""
+
+    law: ControllerState
+    sent: tuple = ()
+    ages: tuple = ()
+    delay_periods: int = 0
+    pending: tuple = ()                   # (target step, predicted q_dot, generalised force used) of recent predictions
+    q_model_error: Optional[np.ndarray] = None   # Q_hat (nq): lumped generalised force the model misses
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        return self.law.theta_hat
+
+    @property
+    def k(self) -> int:
+        return self.law.k
+
+
+class DelayCompensatedLaw:
+    """:class:`AerialManipulatorLaw` behind a state predictor over the measured link delay.
+
+    Args:
+        law: the (pure) law; its nominal model, plant parameters and theta_hat are used.
+        window: command ages over which the delay is the minimum (periods; 0.2 s at 200 Hz).
+        max_periods: largest round trip compensated (periods).
+        step_s: integration step of the prediction (RK4), at most this.
+    """
+
+    def __init__(self, law: AerialManipulatorLaw, window: int = 40, max_periods: int = 16,
+                 step_s: float = PREDICTION_STEP_S, correct: bool = True):
+        if law.p.variant != "underactuated":
+            raise ValueError("delay compensation: implemented for the underactuated variant (its command is the "
+                             "plant's input u = [u_f, u_tau])")
+        if window < 1 or max_periods < 0 or not step_s > 0:
+            raise ValueError(f"delay compensation: window = {window} (>= 1), max_periods = {max_periods} (>= 0), "
+                             f"step_s = {step_s} (> 0)")
+        self.law = law
+        self.p, self.h, self.plant = law.p, law.h, law.plant
+        self.window, self.max_periods = int(window), int(max_periods)
+        self.correct = bool(correct)
+        self.nsub = max(1, int(math.ceil(self.h / step_s - 1e-9)))
+        # the controller's model, integrated as the plant integrates (Baumgarte terms, projection)
+        self.asm = am.nominal_assembly(self.plant)
+        self.loads = self.asm.loads()
+        self._bodies = self._estimated_bodies()
+        self._x = np.zeros(self.asm.nx)
+
+    # the law's interface, for the service
+    @property
+    def s_W(self) -> float:
+        return self.law.s_W
+
+    @property
+    def m_nominal(self) -> float:
+        return self.law.m_nominal
+
+    @property
+    def backend(self) -> str:
+        return self.law.backend
+
+    def initial_state(self) -> PredictorState:
+        return PredictorState(self.law.initial_state())
+
+    def wrap(self, law_state: ControllerState) -> PredictorState:
+        """A predictor state around an existing law state (parameters changed mid-run)."""
+        return PredictorState(law_state)
+
+    # ------------------------------------------------------------------ model
+    def _estimated_bodies(self) -> list:
+        """[(module, body, nominal 10 params, [(theta index, element params)])] of the bodies that
+        carry estimated elements (dynamics.modules.theta_elements)."""
+        out: dict = {}
+        for i, (module, el) in enumerate(theta_elements(self.plant)):
+            key = (module, el.body)
+            if key not in out:
+                mod = self.asm.modules[self.asm.index(module)]
+                base = np.asarray(mod.bodies[mod.body_index(el.body)].inertia, float)
+                out[key] = (module, el.body, base, [])
+            out[key][3].append((i, np.asarray(el.params, float)))
+        return list(out.values())
+
+    def set_theta(self, theta_hat: np.ndarray) -> None:
+        """The model's inertias at theta_hat: M = M0 + sum theta_i M_i exactly (inertias are linear)."""
+        for module, body, base, els in self._bodies:
+            self.asm.set_body_inertia(module, body, base + sum(theta_hat[i] * e for i, e in els))
+
+    def predict(self, x: np.ndarray, commands: list, theta_hat: np.ndarray,
+                q_extra: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        """The model's state after applying ``commands`` (each u (7) for one period, in order) from ``x``
+        (38,), with the generalised force ``q_extra`` (nq) added over the horizon; None if the
+        integration failed (the measured state is then used)."""
+        self.set_theta(theta_hat)
+        xp = self._x
+        xp[:] = x
+        zero_w = np.zeros(am.N_W)
+        for u in commands:
+            am.set_plant_loads(self.loads, self.asm, self.plant, u, zero_w, dissipation=False)
+            if q_extra is not None:
+                self.loads.gen_force[:] += q_extra
+            if self.asm.step(xp, self.loads, self.h / self.nsub, self.nsub) is None:
+                return None
+        return xp.copy()
+
+    def model_error(self, st: PredictorState, step: int, x: np.ndarray, d: int, consistent: bool) -> Optional[np.ndarray]:
+        """Q_hat: the lumped generalised force the model missed over the last horizon (payload and
+        mass errors, the disturbance, damping), from the prediction residual of the state of ``step``:
+        the plant's q_dot minus the one predicted d periods ago with Q_used gives
+        Q_hat = Q_used + M(x) (q_dot - q_dot_hat) / (d h) (M at theta_hat; a constant force over the
+        horizon, exact for M q_ddot = Q in the constraint's tangent space). Kept unchanged when the
+        applied commands were not the ones the prediction assumed (``consistent`` False)."""
+        old = st.q_model_error
+        if not self.correct or not consistent or d <= 0:
+            return old
+        nq = self.asm.nq
+        for target, qd_hat, q_used in st.pending:
+            if target == step:
+                self.set_theta(st.law.theta_hat)
+                M = self.asm.mass_matrix(x)
+                return q_used + M @ (x[nq:2 * nq] - qd_hat) / (d * self.h)
+        return old
+
+    # ------------------------------------------------------------------ delay
+    def _delay(self, st: PredictorState, command_age: int) -> tuple:
+        """(ages window, round trip d in periods) after one more age sample."""
+        ages = st.ages
+        if command_age > 0:
+            ages = (ages + (int(command_age),))[-self.window:]
+        if not ages:
+            return ages, 0
+        return ages, min(max(0, min(ages) - 1), self.max_periods)
+
+    @staticmethod
+    def _in_force(sent: tuple, k: int, d: int) -> Optional[list]:
+        """The commands of periods k .. k+d-1: at period j the newest sent command answering a state
+        <= j - d (a state that got no command leaves the previous one in force); None if unknown."""
+        out = []
+        for j in range(k, k + d):
+            u = None
+            for s, us in reversed(sent):
+                if s <= j - d:
+                    u = us
+                    break
+            if u is None:
+                return None
+            out.append(u)
+        return out
+
+    # ------------------------------------------------------------------ the law
+    def step(self, t: float, x: np.ndarray, state: PredictorState, step: int, command_age: int = 0):
+        """One sample from the state of ``step`` (time t) with its ``command_age``: (u, new state, Telemetry).
+
+        The law acts on the prediction of the state at t + d h (d the measured round trip), or on x
+        itself when d = 0 or the commands in force are not known yet."""
+        ages, d = self._delay(state, command_age)
+        x = np.asarray(x, float)
+        step = int(step)
+        xs, ts = x, t
+        cmds = self._in_force(state.sent, step, d) if d > 0 else None
+        q_err = self.model_error(state, step, x, d, command_age == d + 1)
+        pending = state.pending
+        if cmds is not None:
+            xp = self.predict(x, cmds, state.law.theta_hat, q_err)
+            if xp is not None:
+                xs, ts = xp, t + d * self.h
+                nq = self.asm.nq
+                used = np.zeros(nq) if q_err is None else q_err
+                pending = (tuple(p for p in pending if p[0] > step) + ((step + d, xp[nq:2 * nq].copy(), used),))
+        else:
+            d = 0
+        u, law_state, tel = self.law.step(ts, xs, state.law)
+        sent = (state.sent + ((step, np.array(u, float)),))[-(2 * self.max_periods + 2):]
+        return u, replace(state, law=law_state, sent=sent, ages=ages, delay_periods=d,
+                          pending=pending, q_model_error=q_err), tel
