@@ -14,7 +14,8 @@ for the delays (loss alone leaves the measured delay at 0, so both settings fly 
 A run is **bounded** when it exits 0 (no FMU failure, no lost controller), and over the scenario's
 metrics window (t >= duration / 2) the joint-error RMS is below 0.5 rad and the position-error RMS
 below 0.2 m. Per law it prints each run (exit code, joint and position RMS, peak joint torque) and
-the largest delay and loss that are bounded with every smaller value bounded too (the margin);
+the largest delay and loss that are bounded with every smaller value bounded too (the margin; a
+sweep stops at its first unbounded run unless ``--all``);
 ``--extras`` adds rd2 with ``link.jitter_s = 0.005`` and with delay 1 plus jitter or 10 % loss.
 
 ``--short`` (development): rd2 only, 10 s, delays 0 1, losses 0 10. The LAST line is
@@ -55,6 +56,17 @@ def run_one(scenario: Path, out: Path, duration: float, fmu: Path, over: dict):
     return ok, s
 
 
+def sweep(values, run, stop: bool) -> list:
+    """run(v) for each value in order; with ``stop`` the sweep ends at the first unbounded run
+    (the margin below needs no more)."""
+    oks = []
+    for v in values:
+        oks.append(run(v))
+        if stop and not oks[-1]:
+            break
+    return oks
+
+
 def margin(values, oks) -> float:
     """The largest value with it and every smaller one bounded (nan if the first is not)."""
     best = float("nan")
@@ -76,6 +88,7 @@ def main(argv=None) -> int:
     ap.add_argument("--extras", action="store_true", help="rd2 with jitter, delay + jitter, delay + loss")
     ap.add_argument("--short", action="store_true", help="rd2, 10 s, delays 0 1, losses 0 10")
     ap.add_argument("--out", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
+    ap.add_argument("--all", action="store_true", help="run every value (default: a sweep stops at its first unbounded run)")
     a = ap.parse_args(argv)
     if a.short:
         a.laws, a.duration, a.delays, a.losses = ["rd2"], 10.0, [0, 1], [0, 10]
@@ -91,13 +104,12 @@ def main(argv=None) -> int:
     for law in a.laws:
         for comp in a.compensation:
             print(f"{law}, delay_compensation {comp}: link.delay_periods", flush=True)
-            oks = [run_one(a.scenario, out / f"{law}_{comp}_d{d}", a.duration, fmu,
-                           {"controller.law": law, "controller.delay_compensation": comp, "link.delay_periods": d})[0]
-                   for d in a.delays]
+            oks = sweep(a.delays, lambda d: run_one(a.scenario, out / f"{law}_{comp}_d{d}", a.duration, fmu, {
+                "controller.law": law, "controller.delay_compensation": comp, "link.delay_periods": d})[0], not a.all)
             result[(law, comp, "delay")] = margin(a.delays, oks)
         print(f"{law}: link.loss (both directions)", flush=True)
-        oks = [run_one(a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu,
-                       {"controller.law": law, "link.loss": p / 100.0})[0] for p in a.losses]
+        oks = sweep(a.losses, lambda p: run_one(a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu,
+                                                {"controller.law": law, "link.loss": p / 100.0})[0], not a.all)
         result[(law, "loss")] = margin(a.losses, oks)
     if a.extras:
         print("rd2 extras", flush=True)

@@ -61,6 +61,9 @@ class PredictorState:
     delay_periods: int = 0
     pending: tuple = ()                   # (target step, predicted q_dot, generalised force used) of recent predictions
     q_model_error: Optional[np.ndarray] = None   # Q_hat (nq): lumped generalised force the model misses
+    theta_p: Optional[np.ndarray] = None  # the prediction model's estimate (least squares, identify())
+    P: Optional[np.ndarray] = None        # its covariance
+    x_prev: Optional[np.ndarray] = None   # the previous measured state (identification)
 
     @property
     def theta_hat(self) -> np.ndarray:
@@ -82,7 +85,7 @@ class DelayCompensatedLaw:
     """
 
     def __init__(self, law: AerialManipulatorLaw, window: int = 40, max_periods: int = 16,
-                 step_s: float = PREDICTION_STEP_S, correct: bool = True):
+                 step_s: float = PREDICTION_STEP_S, correct: bool = True, own_estimate: bool = True):
         if law.p.variant != "underactuated":
             raise ValueError("delay compensation: implemented for the underactuated variant (its command is the "
                              "plant's input u = [u_f, u_tau])")
@@ -93,12 +96,15 @@ class DelayCompensatedLaw:
         self.p, self.h, self.plant = law.p, law.h, law.plant
         self.window, self.max_periods = int(window), int(max_periods)
         self.correct = bool(correct)
+        self.own_estimate = bool(own_estimate)
         self.nsub = max(1, int(math.ceil(self.h / step_s - 1e-9)))
         # the controller's model, integrated as the plant integrates (Baumgarte terms, projection)
         self.asm = am.nominal_assembly(self.plant)
         self.loads = self.asm.loads()
         self._bodies = self._estimated_bodies()
         self._x = np.zeros(self.asm.nx)
+        self._id_terms = am.nominal_assembly(self.plant, projection=False).element_set(theta_elements(self.plant))
+        self.excitation_period_s = 2 * math.pi / min(law.p.omega_c)   # the reference's period (4 pi s)
 
     # the law's interface, for the service
     @property
@@ -133,6 +139,43 @@ class DelayCompensatedLaw:
                 out[key] = (module, el.body, base, [])
             out[key][3].append((i, np.asarray(el.params, float)))
         return list(out.values())
+
+    def identify(self, st: PredictorState, x: np.ndarray, step: int, command_age: int) -> tuple:
+        """(theta_p, P): one recursive least-squares step on the equations of motion over the last period.
+
+        Over [t_(k-1), t_k] the plant applied the command answering state k - command_age (known:
+        the controller sent it); with the mean acceleration a = (q_dot_k - q_dot_(k-1)) / h and the
+        model linear in theta (M = M0 + sum theta_i M_i, H = H0 + sum theta_i H_i, spec 2.4),
+        M a - H - J_u^T u = J^T lambda + w, projected on the null space N of the constraint Jacobian
+        J (which removes lambda): N^T (J_u^T u + H0 - M0 a) = sum_i theta_i N^T (M_i a - H_i) + N^T w.
+        Recursive least squares with exponential forgetting over one period of the reference
+        (T = 4 pi s, the excitation's period: lambda = 1 - h / T) and the projection box of the law
+        (Astrom & Wittenmark, Adaptive Control, 2nd ed. 1995, Sec. 2.2; the prediction-error
+        identification of Slotine & Li's composite adaptation, Automatica 25(4), 1989). The
+        disturbance w is the equation error."""
+        th = st.theta_p if st.theta_p is not None else self.law.theta0.copy()
+        P = st.P if st.P is not None else np.diag(np.square(self.law.bounds[:, 1] - self.law.bounds[:, 0]))
+        xp = st.x_prev
+        if xp is None or command_age <= 0:
+            return th, P
+        applied = [u for s, u in st.sent if s == step - command_age]
+        if not applied:
+            return th, P
+        nq = self.asm.nq
+        a = (x[nq:2 * nq] - xp[nq:2 * nq]) / self.h
+        M0, H0, J, _, _, Mk, Hk = self._id_terms(xp)
+        u = np.array(applied[0], float)
+        u[0:4] = am.saturate(u[0:4], self.plant)[0]
+        b = am.input_jacobian_T(self.asm, self.plant, xp) @ u + H0 - M0 @ a
+        Phi = np.stack([Mk[i] @ a - Hk[:, i] for i in range(Mk.shape[0])], axis=1)
+        N = np.linalg.svd(J)[2][J.shape[0]:].T        # orthonormal basis of null(J) (nq x nq - nlam)
+        y, A = N.T @ b, N.T @ Phi
+        lam = 1.0 - self.h / self.excitation_period_s
+        S = lam * np.eye(len(y)) + A @ P @ A.T
+        K = np.linalg.solve(S, A @ P).T
+        th = th + K @ (y - A @ th)
+        P = (P - K @ A @ P) / lam
+        return np.clip(th, self.law.bounds[:, 0], self.law.bounds[:, 1]), 0.5 * (P + P.T)
 
     def set_theta(self, theta_hat: np.ndarray) -> None:
         """The model's inertias at theta_hat: M = M0 + sum theta_i M_i exactly (inertias are linear)."""
@@ -169,7 +212,7 @@ class DelayCompensatedLaw:
         nq = self.asm.nq
         for target, qd_hat, q_used in st.pending:
             if target == step:
-                self.set_theta(st.law.theta_hat)
+                self.set_theta(st.theta_p if st.theta_p is not None else st.law.theta_hat)
                 M = self.asm.mass_matrix(x)
                 return q_used + M @ (x[nq:2 * nq] - qd_hat) / (d * self.h)
         return old
@@ -211,10 +254,14 @@ class DelayCompensatedLaw:
         step = int(step)
         xs, ts = x, t
         cmds = self._in_force(state.sent, step, d) if d > 0 else None
+        # the prediction model's estimate: identified while there is a delay to predict over
+        theta_p, P = (self.identify(state, x, step, command_age) if self.own_estimate and d > 0
+                      else (state.theta_p if self.own_estimate else state.law.theta_hat, state.P))
+        state = replace(state, theta_p=theta_p, P=P)
         q_err = self.model_error(state, step, x, d, command_age == d + 1)
         pending = state.pending
         if cmds is not None:
-            xp = self.predict(x, cmds, state.law.theta_hat, q_err)
+            xp = self.predict(x, cmds, theta_p if theta_p is not None else state.law.theta_hat, q_err)
             if xp is not None:
                 xs, ts = xp, t + d * self.h
                 nq = self.asm.nq
@@ -225,4 +272,4 @@ class DelayCompensatedLaw:
         u, law_state, tel = self.law.step(ts, xs, state.law)
         sent = (state.sent + ((step, np.array(u, float)),))[-(2 * self.max_periods + 2):]
         return u, replace(state, law=law_state, sent=sent, ages=ages, delay_periods=d,
-                          pending=pending, q_model_error=q_err), tel
+                          pending=pending, q_model_error=q_err, x_prev=x.copy()), tel

@@ -62,11 +62,11 @@ def test_prediction_equals_an_independent_integration_of_the_true_plant():
     assert np.max(np.abs(np.abs(xp[2 * nq:]) - np.abs(x[2 * nq:]))) < 1e-7
 
 
-def _delayed_loop(params, d: int, n: int, predictor: bool = True, disturbance=None):
+def _delayed_loop(params, d: int, n: int, predictor: bool = True, disturbance=None, own_estimate: bool = False):
     """Closed loop with a round trip of d periods: the command of state k applied from period k+d,
     the state's command age = k - (step of the command applied over the previous period)."""
     law = AerialManipulatorLaw(params, PLANT)
-    pred = DelayCompensatedLaw(law)
+    pred = DelayCompensatedLaw(law, own_estimate=own_estimate)
     asm = am.true_assembly(PLANT)
     loads = asm.loads()
     x, st, h = asm.initial_state(), (pred.initial_state() if predictor else law.initial_state()), params.h
@@ -106,6 +106,15 @@ def test_delayed_loop_with_the_exact_model_flies_as_the_undelayed_one():
     assert worst < 1e-9                       # every prediction is the plant's state d periods later
     j_ref, j_del = _joint_rms(EXACT, x_ref, 600), _joint_rms(EXACT, x_del, 600)
     assert j_del < 1.1 * j_ref, (j_del, j_ref)
+
+
+def test_prediction_model_identifies_the_plant_in_the_delayed_loop():
+    """The default law (the paper's update, whose estimate does not learn) in a 2-period loop: the
+    predictor's own least-squares estimate of its model converges to the plant's theta."""
+    params = ControllerParams()
+    _, _, st = _delayed_loop(params, 2, 1600, own_estimate=True)      # 8 s
+    th, true = st.theta_p, PLANT.theta_true()
+    assert np.all(np.abs(th - true) < np.array([0.01, 0.1, 0.05, 0.2]) * np.abs(true)), (th, true)
 
 
 def test_measured_delay_is_the_minimum_age_and_survives_loss():
