@@ -9,14 +9,16 @@ Runs the scenario through the HIL path (``run_scenario``, as ``mrs run`` does: p
 lockstep, the controller service as a subprocess, MAVLink over UDP) once per law and
 ``link.delay_periods`` (one value each way, loss 0) and once per law and ``link.loss`` in percent
 (both directions, delay 0), with ``controller.delay_compensation`` each of ``--compensation``
-for the delays (loss alone leaves the measured delay at 0, so both settings fly the same).
+for the delays of the ``--off-laws`` (loss alone leaves the measured delay at 0, so both settings fly the
+same; delay 0, loss 0 is one run per law).
 
 A run is **bounded** when it exits 0 (no FMU failure, no lost controller), and over the scenario's
 metrics window (t >= duration / 2) the joint-error RMS is below 0.5 rad and the position-error RMS
 below 0.2 m. Per law it prints each run (exit code, joint and position RMS, peak joint torque) and
 the largest delay and loss that are bounded with every smaller value bounded too (the margin; a
 sweep stops at its first unbounded run unless ``--all``);
-``--extras`` adds rd2 with ``link.jitter_s = 0.005`` and with delay 1 plus jitter or 10 % loss.
+``--extras`` adds rd2 with ``link.jitter_s = 0.005`` and with delay 1 plus jitter or 10 % loss (the
+later ``--compensation`` values: jitter only).
 
 ``--short`` (development): rd2 only, 10 s, delays 0 1, losses 0 10. The LAST line is
 ``rd2_delay_margin_periods: N periods`` (with the first ``--compensation``).
@@ -85,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--delays", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--losses", type=float, nargs="+", default=[0, 5, 10, 15, 20, 25, 30], help="percent")
     ap.add_argument("--compensation", nargs="+", default=["auto", "off"], choices=["auto", "off"])
+    ap.add_argument("--off-laws", nargs="*", default=["rd2"],
+                    help="laws whose delays are also run with the later --compensation values (default rd2)")
     ap.add_argument("--extras", action="store_true", help="rd2 with jitter, delay + jitter, delay + loss")
     ap.add_argument("--short", action="store_true", help="rd2, 10 s, delays 0 1, losses 0 10")
     ap.add_argument("--out", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
@@ -102,25 +106,32 @@ def main(argv=None) -> int:
           f"position RMS < {POSITION_BOUND_M} m over t >= {a.duration / 2:g} s", flush=True)
     result = {}
     for law in a.laws:
-        for comp in a.compensation:
+        # delay 0, loss 0: one run for both sweeps and both compensation settings (no delay, no prediction)
+        print(f"{law}: no delay, no loss", flush=True)
+        base = run_one(a.scenario, out / f"{law}_base", a.duration, fmu, {"controller.law": law})[0]
+        for comp in a.compensation if law in a.off_laws else a.compensation[:1]:
             print(f"{law}, delay_compensation {comp}: link.delay_periods", flush=True)
-            oks = sweep(a.delays, lambda d: run_one(a.scenario, out / f"{law}_{comp}_d{d}", a.duration, fmu, {
-                "controller.law": law, "controller.delay_compensation": comp, "link.delay_periods": d})[0], not a.all)
-            result[(law, comp, "delay")] = margin(a.delays, oks)
+            oks = [base] + sweep([d for d in a.delays if d > 0], lambda d: run_one(
+                a.scenario, out / f"{law}_{comp}_d{d}", a.duration, fmu,
+                {"controller.law": law, "controller.delay_compensation": comp, "link.delay_periods": d})[0],
+                not a.all) if base or a.all else [base]
+            result[(law, comp, "delay")] = margin([0] + [d for d in a.delays if d > 0], oks)
         print(f"{law}: link.loss (both directions)", flush=True)
-        oks = sweep(a.losses, lambda p: run_one(a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu,
-                                                {"controller.law": law, "link.loss": p / 100.0})[0], not a.all)
-        result[(law, "loss")] = margin(a.losses, oks)
+        oks = [base] + sweep([p for p in a.losses if p > 0], lambda p: run_one(
+            a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu, {"controller.law": law, "link.loss": p / 100.0})[0],
+            not a.all) if base or a.all else [base]
+        result[(law, "loss")] = margin([0] + [p for p in a.losses if p > 0], oks)
     if a.extras:
         print("rd2 extras", flush=True)
         for comp in a.compensation:
             for over in ({"link.jitter_s": 0.005}, {"link.delay_periods": 1, "link.jitter_s": 0.005},
-                         {"link.delay_periods": 1, "link.loss": 0.1}):
+                         {"link.delay_periods": 1, "link.loss": 0.1})[: 3 if comp == a.compensation[0] else 1]:
                 run_one(a.scenario, out / f"extra_{comp}_{len(over)}_{sorted(over)[-1]}", a.duration, fmu,
                         {"controller.delay_compensation": comp, **over})
     print("margins (largest value bounded with every smaller one; nan: not even the first):")
     for law in a.laws:
-        parts = [f"delay {result[(law, c, 'delay')]:g} periods each way (compensation {c})" for c in a.compensation]
+        parts = [f"delay {result[(law, c, 'delay')]:g} periods each way (compensation {c})" for c in a.compensation
+                 if (law, c, "delay") in result]
         print(f"  {law}: " + ", ".join(parts) + f", loss {result[(law, 'loss')]:g} %")
     law0 = "rd2" if "rd2" in a.laws else a.laws[0]
     print(f"{law0}_delay_margin_periods: {result[(law0, a.compensation[0], 'delay')]:g} periods", flush=True)
