@@ -54,6 +54,7 @@ def run_one(scenario: Path, out: Path, duration: float, fmu: Path, over: dict):
     print(f"  {' '.join(f'{k.split(chr(46))[-1]}={v}' for k, v in over.items()):60s} exit {r.exit_code} "
           f"joint {s.get('rms_joint_error_rad', float('nan')):.4f} rad pos {s.get('rms_position_error_m', float('nan')):.4f} m "
           f"max|tau| {s.get('max_joint_torque_Nm', float('nan')):.2f} N m sim {s.get('sim_s', 0):.1f} s "
+          f"rtf {s.get('rtf', float('nan')):.2f} cycle p50 {s.get('controller_cycle_time_us', {}).get('p50', float('nan')):.0f} us "
           f"-> {'bounded' if ok else 'NOT bounded'}", flush=True)
     return ok, s
 
