@@ -91,6 +91,7 @@ def main(argv=None) -> int:
     ap.add_argument("--off-laws", nargs="*", default=["rd2"],
                     help="laws whose delays are also run with the later --compensation values (default rd2)")
     ap.add_argument("--extras", action="store_true", help="rd2 with jitter, delay + jitter, delay + loss")
+    ap.add_argument("--extras-only", action="store_true", help="only the extras (no sweeps; to run them in parallel)")
     ap.add_argument("--short", action="store_true", help="rd2, 10 s, delays 0 1, losses 0 10")
     ap.add_argument("--out", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
     ap.add_argument("--all", action="store_true", help="run every value (default: a sweep stops at its first unbounded run)")
@@ -106,6 +107,8 @@ def main(argv=None) -> int:
     print(f"{a.scenario.name}, {a.duration:g} s, HIL lockstep; bounded: exit 0, joint RMS < {JOINT_BOUND_RAD} rad, "
           f"position RMS < {POSITION_BOUND_M} m over t >= {a.duration / 2:g} s", flush=True)
     result = {}
+    if a.extras_only:
+        a.laws, a.extras = [], True
     for law in a.laws:
         # delay 0, loss 0: one run for both sweeps and both compensation settings (no delay, no prediction)
         print(f"{law}: no delay, no loss", flush=True)
@@ -134,6 +137,8 @@ def main(argv=None) -> int:
         parts = [f"delay {result[(law, c, 'delay')]:g} periods each way (compensation {c})" for c in a.compensation
                  if (law, c, "delay") in result]
         print(f"  {law}: " + ", ".join(parts) + f", loss {result[(law, 'loss')]:g} %")
+    if not a.laws:
+        return 0
     law0 = "rd2" if "rd2" in a.laws else a.laws[0]
     print(f"{law0}_delay_margin_periods: {result[(law0, a.compensation[0], 'delay')]:g} periods", flush=True)
     return 0
