@@ -38,10 +38,19 @@ JOINT_BOUND_RAD = 0.5
 POSITION_BOUND_M = 0.2
 
 
+BOUNDS = {"joint": JOINT_BOUND_RAD, "position": POSITION_BOUND_M}
+
+
 def bounded(s: dict, exit_code: int) -> bool:
-    """The definition above, on a run's summary."""
+    """The definition above, on a run's summary (``BOUNDS``: the absolute bounds, or with
+    ``--relative`` 1.5 times the law's own run without delay and loss)."""
     j, p = s.get("rms_joint_error_rad"), s.get("rms_position_error_m")
-    return exit_code == 0 and j is not None and p is not None and j < JOINT_BOUND_RAD and p < POSITION_BOUND_M
+    return exit_code == 0 and j is not None and p is not None and j < BOUNDS["joint"] and p < BOUNDS["position"]
+
+
+def law_overrides(law: str) -> dict:
+    """adaptive_pid is RD2 with c_w = 0 (the schema asks for it explicitly)."""
+    return {"controller.law": law, **({"controller.c_w": 0.0} if law == "adaptive_pid" else {})}
 
 
 def run_one(scenario: Path, out: Path, duration: float, fmu: Path, over: dict):
@@ -91,6 +100,8 @@ def main(argv=None) -> int:
     ap.add_argument("--off-laws", nargs="*", default=["rd2"],
                     help="laws whose delays are also run with the later --compensation values (default rd2)")
     ap.add_argument("--extras", action="store_true", help="rd2 with jitter, delay + jitter, delay + loss")
+    ap.add_argument("--relative", action="store_true",
+                    help="bounded: exit 0 and errors below 1.5 x the law's own run without delay and loss")
     ap.add_argument("--extras-only", action="store_true", help="only the extras (no sweeps; to run them in parallel)")
     ap.add_argument("--short", action="store_true", help="rd2, 10 s, delays 0 1, losses 0 10")
     ap.add_argument("--out", type=Path, default=None, help="keep the runs here (default: a temporary folder)")
@@ -112,17 +123,22 @@ def main(argv=None) -> int:
     for law in a.laws:
         # delay 0, loss 0: one run for both sweeps and both compensation settings (no delay, no prediction)
         print(f"{law}: no delay, no loss", flush=True)
-        base = run_one(a.scenario, out / f"{law}_base", a.duration, fmu, {"controller.law": law})[0]
+        BOUNDS.update(joint=JOINT_BOUND_RAD, position=POSITION_BOUND_M)
+        base, bs = run_one(a.scenario, out / f"{law}_base", a.duration, fmu, law_overrides(law))
+        if a.relative and bs.get("rms_joint_error_rad") is not None:
+            BOUNDS.update(joint=1.5 * bs["rms_joint_error_rad"], position=1.5 * bs["rms_position_error_m"])
+            base = bool(bs.get("exit_code", 1) == 0)
+            print(f"  relative bounds: joint < {BOUNDS['joint']:.4f} rad, position < {BOUNDS['position']:.4f} m", flush=True)
         for comp in a.compensation if law in a.off_laws else a.compensation[:1]:
             print(f"{law}, delay_compensation {comp}: link.delay_periods", flush=True)
             oks = [base] + sweep([d for d in a.delays if d > 0], lambda d: run_one(
                 a.scenario, out / f"{law}_{comp}_d{d}", a.duration, fmu,
-                {"controller.law": law, "controller.delay_compensation": comp, "link.delay_periods": d})[0],
+                {**law_overrides(law), "controller.delay_compensation": comp, "link.delay_periods": d})[0],
                 not a.all) if base or a.all else [base]
             result[(law, comp, "delay")] = margin([0] + [d for d in a.delays if d > 0], oks)
         print(f"{law}: link.loss (both directions)", flush=True)
         oks = [base] + sweep([p for p in a.losses if p > 0], lambda p: run_one(
-            a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu, {"controller.law": law, "link.loss": p / 100.0})[0],
+            a.scenario, out / f"{law}_loss{p:g}", a.duration, fmu, {**law_overrides(law), "link.loss": p / 100.0})[0],
             not a.all) if base or a.all else [base]
         result[(law, "loss")] = margin([0] + [p for p in a.losses if p > 0], oks)
     if a.extras:
