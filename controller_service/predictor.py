@@ -14,10 +14,14 @@ state-space plant the predictor is the state at the time the command takes effec
 
 with ``u_applied`` over those ``d`` periods the commands already sent but not yet applied (those
 answering the states ``k-d .. k-1``), and ``f`` the controller's own model: the nominal assembly
-with the estimated elements at the current ``theta_hat`` (M = M0 + sum theta_i M_i, spec 2.4), the
-rotor and joint inputs, no disturbance and no dissipation (neither is in the law's model). The law
-is then stepped at ``(t_(k+d), x_hat)``. With an exact model the prediction is the plant's state at
-``t_(k+d)`` (tests/test_delay_predictor.py), so the loop is the undelayed one shifted by ``d``.
+with the estimated elements at ``theta_p`` (M = M0 + sum theta_i M_i, spec 2.4), the rotor and
+joint inputs, no dissipation (not in the law's model), plus ``Q_hat``, the lumped generalised force
+the model missed over the previous horizon (:meth:`DelayCompensatedLaw.model_error`). ``theta_p``
+is the predictor's own least-squares estimate (:meth:`DelayCompensatedLaw.identify`;
+``own_estimate=False``: the law's ``theta_hat``, which with the paper's update does not learn and
+ran the delayed loop away, docs/controller.md). The law is then stepped at ``(t_(k+d), x_hat)``.
+With an exact model the prediction is the plant's state at ``t_(k+d)``
+(tests/test_delay_predictor.py), so the loop is the undelayed one shifted by ``d``.
 
 **The delay is measured, not set.** ``PLANT_STATE_B.command_age`` = ``k`` minus the step that the
 command applied over ``[t_(k-1), t_k]`` answered (interfaces/mavlink/mrs_cosim.xml); that command
