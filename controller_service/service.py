@@ -58,6 +58,8 @@ from interfaces.controller_params import (PARAMS, ControllerParams, params_from_
                                           params_to_jsonable, write_params_file)
 from .laws import RD2_FAMILY, LawError, load_law_class, make_law
 from .laws.mavlink_params import law_param_table
+from .aerial import AerialManipulatorLaw
+from .predictor import DelayCompensatedLaw, PredictorState
 
 from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_STATUS,  # noqa: F401 (the service's API)
                                  CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, GCS_SYSTEM_ID, PLANT_SYSTEM_ID, VARIANTS)
@@ -123,7 +125,8 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
 
     Rotor k is flagged when the law desaturated the thrusts (FLAG_SATURATED) and u_fk sits on a
     thrust limit; FLAG_PROJECTED -> ESTIMATOR_PROJECTION; FLAG_BOUND_EXCEEDED ->
-    SAMPLING_BOUND_EXCEEDED. (FLAG_FROZEN and FLAG_TILT_LIMITED have no bit in the dialect.)
+    SAMPLING_BOUND_EXCEEDED; FLAG_TORQUE_LIMITED -> JOINT_TORQUE_LIMITED. (FLAG_FROZEN and
+    FLAG_TILT_LIMITED have no bit in the dialect.)
     """
     SF = codec.StatusFlag
     s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
@@ -136,11 +139,14 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
         s |= _ESTIMATOR_PROJECTION
     if flags & aerial.FLAG_BOUND_EXCEEDED:
         s |= _SAMPLING_BOUND_EXCEEDED
+    if flags & aerial.FLAG_TORQUE_LIMITED:
+        s |= _JOINT_TORQUE_LIMITED
     return SF(s)
 
 
 _ESTIMATOR_PROJECTION = int(codec.StatusFlag.ESTIMATOR_PROJECTION)
 _SAMPLING_BOUND_EXCEEDED = int(codec.StatusFlag.SAMPLING_BOUND_EXCEEDED)
+_JOINT_TORQUE_LIMITED = int(codec.StatusFlag.JOINT_TORQUE_LIMITED)
 _FAILSAFE = int(codec.StatusFlag.FAILSAFE)
 _NONFINITE_INPUT = int(codec.StatusFlag.NONFINITE_INPUT)
 _ARMED = int(codec.StatusFlag.ARMED)
@@ -256,7 +262,8 @@ class ControllerService:
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
         self._set_param_table(params)
-        self.state = self.law.initial_state()
+        self.predictor = self._make_predictor(self.law)
+        self.state = (self.predictor or self.law).initial_state()
         self.armed = bool(opts.armed)
         self._assembler = codec.StateAssembler()
         self._last_key: Optional[tuple[int, float]] = None
@@ -308,22 +315,35 @@ class ControllerService:
                 raise ServiceError(f"controller parameters rejected: {exc}") from None
         self.param_by_id = {spec.id: spec for spec in self.param_table}
 
+    def _make_predictor(self, law: AerialManipulatorLaw) -> Optional[DelayCompensatedLaw]:
+        """The state predictor over the link's measured delay (controller_service/predictor.py) when
+        ``delay_compensation`` is 'auto' (underactuated variant; its command is the plant input)."""
+        if not isinstance(law, AerialManipulatorLaw) or law.p.delay_compensation != "auto" \
+                or law.p.variant != "underactuated":
+            return None   # plugin laws and the fully actuated variant: no prediction
+        return DelayCompensatedLaw(law)
+
     def set_params(self, params: ControllerParams) -> None:
         """Rebuild the law with ``params`` atomically: the new law is built first, and on any failure
         ServiceError is raised with the old law and options untouched.
 
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
+        predictor = self._make_predictor(law)
         variant_changed = params.variant != self.params.variant
         if params.law != self.params.law:
             self._set_param_table(params)
-        self.law, self.params = law, params
+        self.law, self.params, self.predictor = law, params, predictor
         if variant_changed:
             self.reset()
+        elif predictor is None and isinstance(self.state, PredictorState):
+            self.state = self.state.law
+        elif predictor is not None and not isinstance(self.state, PredictorState):
+            self.state = predictor.wrap(self.state)
 
     def reset(self) -> None:
         """Integrators, theta_hat (to theta_hat0) and the step bookkeeping back to the start."""
-        self.state = self.law.initial_state()
+        self.state = (self.predictor or self.law).initial_state()
         self._assembler.reset()
         self._last_key = None
         self._last_reply = []
@@ -564,7 +584,10 @@ class ControllerService:
             status |= _FAILSAFE | _NONFINITE_INPUT
         else:
             try:
-                u, new_state, tel = self.law.step(st.time_s, x, self.state)
+                if self.predictor is not None:   # acts on the state predicted over the link's delay
+                    u, new_state, tel = self.predictor.step(st.time_s, x, self.state, st.step, st.command_age)
+                else:
+                    u, new_state, tel = self.law.step(st.time_s, x, self.state)
             except Exception as exc:  # noqa: BLE001 - any law failure gets the failsafe command
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1

@@ -279,6 +279,10 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
         _real("COMPOSITE_FILTER", "composite_filter_rad_s", TINY, 1e3, "rad/s", "composite: filter bandwidth lambda_f"),
         _real("COMPOSITE_GAIN", "composite_gain", TINY, 1e3, "1/s", "composite: rate of the prediction term"),
         _real("COMPOSITE_MEMORY", "composite_memory_s", TINY, 1e4, "s", "composite: forgetting time of the LS information"),
+        _real("JOINT_TORQUE_LIM", "joint_torque_limit", TINY, 100.0, "N.m",
+              "actuator limit |u_tau_i| (integrals and update frozen while clamped; 0: off)", optional=True),
+        _enum("DELAY_COMP", "delay_compensation", ("auto", "off"),
+              "predict the state over the link's measured delay (Smith predictor) or not"),
     ]
     return tuple(t)
 
