@@ -108,7 +108,10 @@ class DelayCompensatedLaw:
         self._bodies = self._estimated_bodies()
         self._x = np.zeros(self.asm.nx)
         self._id_terms = am.nominal_assembly(self.plant, projection=False).element_set(theta_elements(self.plant))
-        self.excitation_period_s = 2 * math.pi / min(law.p.omega_c)   # the reference's period (4 pi s)
+        moving = [w for w in law.p.omega_c if w > 0]
+        if not moving:
+            raise ValueError("the reference has no frequency above 0 (omega_c): no excitation period to identify over")
+        self.excitation_period_s = 2 * math.pi / min(moving)   # the reference's period (4 pi s)
 
     # the law's interface, for the service
     @property

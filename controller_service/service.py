@@ -329,7 +329,10 @@ class ControllerService:
 
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
-        predictor = self._make_predictor(law)
+        try:
+            predictor = self._make_predictor(law)
+        except Exception as exc:  # noqa: BLE001 - a predictor the options cannot build refuses them
+            raise ServiceError(f"controller parameters rejected: the delay predictor: {type(exc).__name__}: {exc}") from None
         variant_changed = params.variant != self.params.variant
         if params.law != self.params.law:
             self._set_param_table(params)
