@@ -10,18 +10,28 @@ MC_LAWS = (
     ("adaptive_pid", {"controller.law": "adaptive_pid", "controller.c_w": 0}),
     ("pd", {"controller.law": "pd", "controller.c_w": 0, "controller.adaptation": "off"}),
 )
+#: Laws a Monte Carlo file can fly besides MC_LAWS (``laws=``): RD2 with composite adaptation
+#: (docs/controller.md, "Composite adaptation").
+MC_EXTRA_LAWS = (
+    ("rd2_composite", {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"}),
+)
 
 
 def montecarlo_sweep_text(seeds: int = 20, *, mass_range=(0.1, 0.4), offset_range=(0.005, 0.045),
                           base: str = "paper_disturbed.yaml", duration_s: float = 20.0, master_seed: int = 2027,
-                          name: str = "montecarlo", overrides: Optional[dict] = None) -> str:
+                          name: str = "montecarlo", overrides: Optional[dict] = None,
+                          laws: Optional[tuple] = None) -> str:
     """A sweep file: ``seeds`` payloads (mass, offset) drawn uniformly with numpy's PCG64 from
     ``master_seed``, each flown by RD2 (c_w = 0.1), adaptive PID (c_w = 0) and PD.
 
-    The ranges keep the true theta inside the projection box of spec 3.0 (theta_m1 = -m d / l4
+    The ranges keep the true theta inside the projection box of model §3.0 (theta_m1 = -m d / l4
     >= -0.2 kg). Each run's ``seed`` is its payload index (it also seeds any noise or link fault
     the base enables). ``overrides`` go to the sweep's ``overrides`` (every run), e.g.
-    ``{"disturbance.harmonic.enabled": False}`` for the undisturbed variant."""
+    ``{"disturbance.harmonic.enabled": False}`` for the undisturbed variant. ``laws`` (names of
+    MC_LAWS or MC_EXTRA_LAWS, default the three of MC_LAWS) selects the laws; the payloads do not
+    depend on it."""
+    table = dict(MC_LAWS + MC_EXTRA_LAWS)
+    chosen = [(law, table[law]) for law in (laws or [n for n, _ in MC_LAWS])]
     rng = np.random.default_rng(master_seed)
     masses = rng.uniform(*mass_range, size=seeds)
     offsets = rng.uniform(*offset_range, size=seeds)
@@ -31,9 +41,10 @@ def montecarlo_sweep_text(seeds: int = 20, *, mass_range=(0.1, 0.4), offset_rang
         f"#   mrs sweep --write-montecarlo {name}.yaml --seeds {seeds} --duration {duration_s:g}{sets}",
         f"# (sweeps/montecarlo.py, montecarlo_sweep_text; numpy PCG64 seed {master_seed}); do not edit by hand.",
         f"# {seeds} payloads: mass ~ U{tuple(mass_range)} kg, offset beyond the tip ~ U{tuple(offset_range)} m;",
-        "# each flown by RD2 (c_w = 0.1), adaptive PID (c_w = 0) and the PD baseline, same disturbance.",
+        ("# each flown by RD2 (c_w = 0.1), adaptive PID (c_w = 0) and the PD baseline, same disturbance."
+         if laws is None else f"# each flown by {', '.join(n for n, _ in chosen)}, same disturbance."),
         f"name: {name}",
-        f"description: Payload Monte Carlo, {seeds} seeds x (rd2, adaptive_pid, pd), base {base}"
+        f"description: Payload Monte Carlo, {seeds} seeds x ({', '.join(n for n, _ in chosen)}), base {base}"
         + (f", {', '.join(f'{k}={v}' for k, v in overrides.items())}." if overrides else "."),
         f"base: {base}",
         f"duration_s: {duration_s:g}",
@@ -43,7 +54,7 @@ def montecarlo_sweep_text(seeds: int = 20, *, mass_range=(0.1, 0.4), offset_rang
         lines += [f"  {k}: {json.dumps(v)}" for k, v in overrides.items()]
     lines.append("grid:")
     for i in range(seeds):
-        for law, ov in MC_LAWS:
+        for law, ov in chosen:
             entry = {"name": f"{name}_{law}_s{i:02d}", "seed": i,
                      "plant.parameters.payload_mass": round(float(masses[i]), 6),
                      "plant.parameters.payload_offset": round(float(offsets[i]), 6), **ov}

@@ -8,7 +8,7 @@ from .sweepdata import find_sweeps
 from .claims import evaluate_claims
 from .evidence import DATA_DIR
 from .format import ROOT
-from .reproduce import DirtyTree, reproduce
+from .reproduce import DirtyTree, UnknownSweep, reproduce
 from .reproduction import write_reproduction
 
 
@@ -39,6 +39,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the report says so")
     r.add_argument("--workers", type=int, default=None, help="with --run: LocalCluster workers")
     r.add_argument("--seeds", type=int, default=20, help="with --run: Monte Carlo payloads (default 20)")
+    r.add_argument("--sweeps", nargs="+", default=None, metavar="NAME",
+                   help="with --run: run and export only these sweeps of PAPER_SWEEPS (the others keep their "
+                        "committed data; reproduce.json records the addition and the report names both codes)")
     return p
 
 
@@ -63,8 +66,8 @@ def _reproduction(args) -> int:
         try:
             reproduce(runs_root=args.runs, out=args.out, figures=figures, in_process=args.in_process,
                       workers=args.workers, quick=args.quick, seeds=args.seeds, allow_dirty=args.allow_dirty,
-                      log=lambda m: print(m, flush=True))
-        except DirtyTree as exc:
+                      log=lambda m: print(m, flush=True), only=args.sweeps)
+        except (DirtyTree, UnknownSweep) as exc:
             print(f"make reproduce: error: {exc}", file=sys.stderr)
             return 2
         src = DATA_DIR

@@ -19,6 +19,7 @@ class PaperSweep(NamedTuple):
     file: Optional[str]              # the sweep file; None: generated (mrs sweep --write-montecarlo)
     overrides: Optional[dict] = None  # applied to every run (mrs sweep --set)
     traces: bool = True              # export the down-sampled traces of every run (the figures need them)
+    laws: Optional[tuple] = None     # generated Monte Carlo only: the laws (sweeps.montecarlo; default its three)
 
 
 #: Sweeps the reproduction needs.
@@ -32,6 +33,10 @@ PAPER_SWEEPS = (
                traces=False),
     PaperSweep("sweep_attref", "attref", "scenarios/sweep_attref.yaml"),
     PaperSweep("sweep_attref_nominal", "attref_nominal", "scenarios/sweep_attref_nominal.yaml"),
+    # beside the paper's update: composite adaptation (docs/controller.md, "Composite adaptation")
+    PaperSweep("sweep_fig4_composite", "fig4_composite", "scenarios/sweep_fig4.yaml",
+               {"controller.adaptation": "composite"}),
+    PaperSweep("montecarlo_composite", "montecarlo_composite", None, traces=False, laws=("rd2_composite",)),
 )
 #: --quick durations (s): the under-actuated sweeps, the fully actuated run, the Monte Carlo runs. The
 #: under-actuated runs keep a steady-state window (the second half) of at least 1.2 common periods of the
