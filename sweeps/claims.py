@@ -19,6 +19,7 @@ CITES = {
                     "joint-rate rule)", "python benchmarks/cw_ensemble.py --c-w 0 0.1 0.2 --shifts 13"),
     "adaptation": ("Adaptation under the disturbance: drift, and the fix adopted",
                    "python benchmarks/disturbance_phase.py --set leakage_sigma=0"),
+    "composite": ("Excitation: what the paper's trajectory identifies", "python benchmarks/excitation_gramian.py"),
     "fully_actuated": ("Measured (in-process closed loop, true plant of model §2, 200 Hz, x(0) = 0, r_x(0) = 2 m)",
                        "python benchmarks/fully_actuated_estimate.py --duration 600 --rate 2000"),
 }

@@ -138,10 +138,17 @@ def reproduce(*, runs_root: Optional[Path] = None, data_dir: Path = DATA_DIR, ou
 
 def add_to_meta(meta: dict, added: dict) -> dict:
     """reproduce.json after a run of some sweeps only (``added``: that run's record): the earlier record
-    stays as it was, the run is appended to ``additions`` and its sweeps' durations join ``durations_s``."""
+    stays as it was, the run is appended to ``additions`` (an earlier addition loses the sweeps it redid)
+    and its sweeps' durations join ``durations_s``."""
     out = dict(meta)
     out["durations_s"] = {**(meta.get("durations_s") or {}), **(added.get("durations_s") or {})}
     keep = ("command", "code", "started", "sweeps_wall_s", "exit_codes", "in_process", "quick", "cpu_count",
             "workers", "versions", "runs_resumed")
-    out["additions"] = [*(meta.get("additions") or []), {k: added.get(k) for k in keep}]
+    new = set(added.get("exit_codes") or {})
+    earlier = []
+    for a in meta.get("additions") or []:  # an earlier addition keeps only the sweeps this run did not redo
+        a = dict(a, exit_codes={k: v for k, v in (a.get("exit_codes") or {}).items() if k not in new})
+        if a["exit_codes"]:
+            earlier.append(a)
+    out["additions"] = [*earlier, {k: added.get(k) for k in keep}]
     return out

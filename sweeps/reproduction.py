@@ -25,6 +25,7 @@ from .provenance import code_label
 from .report import _plot_boxes
 from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
+from . import adaptation_compare
 
 
 # ------------------------------------------------------------------------------------------------
@@ -290,6 +291,13 @@ def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
                       + (f" ({meta['runs_resumed']} run(s) resumed from an earlier invocation)"
                          if meta.get("runs_resumed") else ""))
     L += [runs_line + ".", ""]
+    for add in meta.get("additions") or []:
+        names = sorted((add.get("exit_codes") or {}).keys())
+        L += [f"**Mixed code.** The sweeps {', '.join(f'`{n}`' for n in names)} were added later, with code "
+              f"`{add.get('code')}`, by `{add.get('command')}` ({'in-process' if add.get('in_process') else 'HIL'}, "
+              f"started {add.get('started')}, {_f(add.get('sweeps_wall_s'), 4)} s wall); the other sweeps are "
+              f"those of code `{meta.get('code')}`. The column `code` of \"Runs used\" gives each sweep's code; "
+              "numbers compared across the two come from different code versions.", ""]
     if meta.get("quick"):
         durs = meta.get("durations_s") or {}
         L += ["**Quick runs.** These runs are shorter than the paper's (`--quick`): "
@@ -326,6 +334,8 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
     fig_dir = Path(figures) if figures else runs_root / "reproduction_figures"
     try:
         figs = _figures(sweeps, fig_dir)
+        if (p := adaptation_compare.figure(sweeps, fig_dir)) is not None:
+            figs["fig7_composite"] = p
     except Exception as exc:  # noqa: BLE001 - the verdicts are the product; a plot bug must not hide them
         figs = {}
         print(f"mrs report: warning: figures failed: {type(exc).__name__}: {exc}", file=sys.stderr)
@@ -385,6 +395,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
                 L += [f"Errors in the figure: {ref}.", ""]
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
+    L += adaptation_compare.section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
     used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",

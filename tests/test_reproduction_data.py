@@ -124,3 +124,27 @@ def test_committed_report_is_generated_from_committed_data(tmp_path):
     if made_with == metadata.version("matplotlib"):
         for p in pngs:
             assert (tmp_path / "docs" / "reproduction" / p).read_bytes() == (FIGURES / p).read_bytes(), p
+
+
+def test_partial_run_records_its_code_beside_the_earlier_one():
+    """make reproduce --sweeps A B: reproduce.json keeps the first run's record and adds the partial run
+    under `additions`; a later partial run takes over the sweeps it redoes."""
+    from sweeps.reproduce import add_to_meta
+
+    base = {"code": "aaa", "exit_codes": {"sweep_fig4": 0, "montecarlo": 0}, "durations_s": {"sweep_fig4": {"run": 40}}}
+    one = add_to_meta(base, {"code": "bbb", "exit_codes": {"sweep_fig4_composite": 0, "montecarlo_composite": 0},
+                             "durations_s": {"sweep_fig4_composite": {"run": 40}}})
+    assert one["code"] == "aaa" and one["exit_codes"] == base["exit_codes"]
+    assert [a["code"] for a in one["additions"]] == ["bbb"]
+    assert set(one["durations_s"]) == {"sweep_fig4", "sweep_fig4_composite"}
+    two = add_to_meta(one, {"code": "ccc", "exit_codes": {"sweep_fig4_composite": 0}})
+    assert [(a["code"], sorted(a["exit_codes"])) for a in two["additions"]] == [
+        ("bbb", ["montecarlo_composite"]), ("ccc", ["sweep_fig4_composite"])]
+
+
+def test_committed_report_says_mixed_code_when_the_data_holds_several():
+    codes = {str(r.get("code")) for d in find_sweeps(DATA_DIR).values() for r in d.rows if r.get("code")}
+    text = COMMITTED.read_text()
+    assert (len(codes) > 1) == ("**Mixed code.**" in text)
+    for c in codes:
+        assert f"`{c}`" in text
