@@ -58,6 +58,7 @@ class ControllerParams:
     composite_filter_rad_s: float = 2.0      # composite: bandwidth lambda_f of the filter lambda_f / (s + lambda_f) (rad/s)
     composite_gain: float = 2.0              # composite: rate of the prediction term's estimate (1/s)
     composite_memory_s: float = 4 * math.pi  # composite: forgetting time of the least-squares information (s)
+    law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property
     def h(self) -> float:
@@ -91,8 +92,9 @@ def params_from_scenario(controller_config) -> ControllerParams:
 
     Names are equal except ``reference.a_A`` / ``reference.omega_c`` / ``reference.blend_s``
     (-> ``a_A`` / ``omega_c`` / ``reference_blend_s``);
-    ``address`` and ``signing_key`` configure the link, not the law. Options the schema does not
-    expose keep the ControllerParams defaults.
+    ``address`` and ``signing_key`` configure the link, not the law; ``law_params`` becomes
+    ``law_options`` (sorted (name, value) pairs). Options the schema does not expose keep the
+    ControllerParams defaults.
     """
     d = controller_config.model_dump()
     for k in _NOT_LAW_KEYS:
@@ -101,6 +103,10 @@ def params_from_scenario(controller_config) -> ControllerParams:
     for (section, key), name in _RENAMED.items():
         nested.setdefault(section, d.pop(section, {}) or {})
         d[name] = nested[section][key]
+    d["law_options"] = tuple(sorted((d.pop("law_params", None) or {}).items()))
+    if ".py:" in d.get("law", ""):       # a law file: absolute, so the spawned service finds it too
+        path, _, cls = d["law"].rpartition(":")
+        d["law"] = f"{Path(path).resolve()}:{cls}"
     return ControllerParams.from_dict(d)
 
 
