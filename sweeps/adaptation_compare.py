@@ -192,6 +192,9 @@ def _montecarlo_table(sweeps: dict) -> list:
             "sweeps/montecarlo.py) flown by RD2 with each update"
             + (f"; {'/'.join(sorted({_f(x, 4) for x in durs}))} s runs" if durs else "")
             + ". Median [10th, 90th percentile] over the runs that finished; window: the second half of each run.")
+    mc_codes = sorted({str(r.get("code")) for _u, nm, _l in MC if (d := sweeps.get(nm)) for r in d.rows if r.get("code")})
+    head += (f" Both sweeps: code `{mc_codes[0]}`." if len(mc_codes) == 1 else
+             f" Code versions: {', '.join(f'`{c}`' for c in mc_codes)}.")
     return [head, "", _md_table(hdr, rows), ""]
 
 
@@ -206,6 +209,11 @@ def section(sweeps: dict, figs: dict, rel) -> list:
     rows = _rows(sweeps)
     if not rows:
         return L + ["Not run (`make reproduce`).", ""]
+    codes = {ulab: sorted({str(r.get("code")) for (u, _c), (_d, r) in rows.items() if u == ulab}) for ulab, _ in UPDATES}
+    flat = sorted({c for v in codes.values() for c in v})
+    L += [(f"Both updates' runs were made with code `{flat[0]}`." if len(flat) == 1 else
+           "The updates' runs come from different code versions: " + "; ".join(
+               f"{u} {', '.join(f'`{c}`' for c in v)}" for u, v in codes.items()) + "."), ""]
     L += [_estimate_table(rows), ""]
     L += [f"- {x}" for x in _reach_lines(rows) + _tracking_line(rows)] + [""]
     table, verdicts = _fig7_per_update(sweeps)

@@ -283,7 +283,8 @@ def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
          "numbers, and whether we agree, part by part. Where we do not, the reason is given as far as the "
          "measurements show it; a statement these runs do not measure is marked *Cited* with the section of "
          "docs/controller.md and the command that measures it.", ""]
-    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in codes) or "`?`")
+    first = [meta["code"]] if meta.get("additions") and meta.get("code") else codes  # the additions: below
+    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in first) or "`?`")
     if meta:
         runs_line += (f" by `{meta.get('command')}` on the {'in-process' if meta.get('in_process') else 'HIL'} path, "
                       f"started {meta.get('started')} on {meta.get('cpu_count')} cores; the sweeps took "
@@ -293,7 +294,7 @@ def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
     L += [runs_line + ".", ""]
     for add in meta.get("additions") or []:
         names = sorted((add.get("exit_codes") or {}).keys())
-        L += [f"**Mixed code.** The sweeps {', '.join(f'`{n}`' for n in names)} were added later, with code "
+        L += [f"**Mixed code.** The sweeps {', '.join(f'`{n}`' for n in names)} were (re)run later, with code "
               f"`{add.get('code')}`, by `{add.get('command')}` ({'in-process' if add.get('in_process') else 'HIL'}, "
               f"started {add.get('started')}, {_f(add.get('sweeps_wall_s'), 4)} s wall); the other sweeps are "
               f"those of code `{meta.get('code')}`. The column `code` of \"Runs used\" gives each sweep's code; "
