@@ -392,6 +392,9 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
             L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
         if fig_for[cid] in figs:
             L += [f"![{c['figure']}]({rel(figs[fig_for[cid]])})", ""]
+            if cid == "fig7" and "sweep_fig4_composite" in sweeps:
+                L += ["The same runs with composite adaptation: \"The paper's update and composite adaptation side "
+                      "by side\" (Beyond the paper).", ""]
             if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
                 L += [f"Errors in the figure: {ref}.", ""]
     L += ["## Beyond the paper", ""]
