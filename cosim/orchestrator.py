@@ -119,7 +119,7 @@ class Orchestrator:
         self.mode = scenario.timing.mode
         self.disturbance = Disturbance.from_scenario(scenario)
         self.faults = LinkFaults.from_scenario(scenario)
-        self.fmu_path = Path(scenario.plant.fmu)
+        self.fmu_path = scenario.fmu_path()   # beside the scenario file or in the project root
         self.controller: Optional[ControllerProcess] = None
         self.link: Optional[MavlinkLink] = None
         self.fmu: Optional[PlantFmu] = None
@@ -129,6 +129,7 @@ class Orchestrator:
         self._tlog = None
         self._tlog_pending: list = []
         self._fmu_log = None
+        self._signing = None
         from interfaces.contract import plant_inputs
 
         self._plant_inputs = plant_inputs   # the in-process loop's mapping (same numbers)
@@ -196,6 +197,11 @@ class Orchestrator:
             if self._binding is None:
                 self.prepare()
             self._mod = mavlink_dialect.load()
+            from cosim.session import run_signing
+
+            self._signing = run_signing(self.scn)
+            if self._signing.warning:
+                res.warnings.append(self._signing.warning)
             self._open_link()
             self._fmu_log = open(self.out / "fmu.log", "w")
             self.fmu = PlantFmu(self.fmu_path, self._md, self._binding, self._parameter_values(),
@@ -234,21 +240,26 @@ class Orchestrator:
 
     # ------------------------------------------------------------------ setup
     def _open_link(self) -> None:
-        key = self.scn.controller.signing_key
+        key = self._signing.key_file if self._signing is not None else None
         lo = LinkOptions(bind=("127.0.0.1", 0), system_id=PLANT_SYSTEM_ID, component_id=PLANT_COMPONENT_ID,
                          signing_key_file=key, signing_link_id=0, spin_s=self.opts.spin_s)
         self.link = MavlinkLink(lo)
-        if self.opts.write_tlog:
-            from interfaces.tlog import TlogWriter, link_direction_id, now_usec
+        from cosim.latency import LockstepLatency, stamp
+        from interfaces.tlog import TlogWriter, link_direction_id, now_usec
 
+        latency = LockstepLatency(self.result.record.latency_us)   # the definition mrs inspect uses
+        pending = self._tlog_pending if self.opts.write_tlog else None
+        if pending is not None:
             self._tlog = TlogWriter(self.out / "telemetry.tlog")
-            ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
-            pending = self._tlog_pending
+        ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
 
-            def hook(direction: str, frame: bytes, msg: Any) -> None:
-                pending.append((frame, ids[direction], now_usec()))   # stamped now, written while waiting
+        def hook(direction: str, frame: bytes, msg: Any) -> None:
+            t = stamp(now_usec())
+            latency.on_frame(direction, msg, t)
+            if pending is not None:
+                pending.append((frame, ids[direction], t))   # stamped now, written while waiting
 
-            self.link.add_hook(hook)
+        self.link.add_hook(hook)
 
     def _start_controller(self) -> None:
         from interfaces.controller_params import write_params_file
@@ -258,18 +269,19 @@ class Orchestrator:
             scheme, host, port = addr.split(":")
             if scheme not in ("udp", "udpout"):
                 raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
-            self.link.peer = (host, int(port))
+            self.link.restrict((host, int(port)), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
             self.result.controller_address = f"udp:{host}:{port}"
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
                 "--params", str(pfile), "--spin-us", f"{self.opts.controller_spin_s * 1e6:g}"]
-        if self.scn.controller.signing_key:
-            argv += ["--signing-key", str(self.scn.controller.signing_key)]
+        if self._signing is not None and self._signing.key_file is not None:
+            argv += ["--signing-key", str(self._signing.key_file)]
         argv += list(self.opts.controller_args)
         self.controller = ControllerProcess(argv, self.out / "controller.log")
         host, port = self.controller.start(self.opts.startup_timeout_s)
-        self.link.peer = (host, port)
+        # the session: frames from anyone but this controller are dropped and counted (foreign)
+        self.link.restrict((host, port), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self.result.controller_address = f"udp:{host}:{port}"
 
     def _command_long(self, command: int, *params: float):
@@ -311,7 +323,11 @@ class Orchestrator:
                        and not self.controller.alive() else f"no COMMAND_ACK within {self.opts.handshake_timeout_s:g} s")
                 raise ControllerLostError(f"controller at {where} did not answer the {what} command: {why}")
             if self._acks[cmd] != mod.MAV_RESULT_ACCEPTED:
-                raise ControllerLostError(f"controller at {where} refused the {what} command (MAV_RESULT {self._acks[cmd]})")
+                n_text = len(self.result.statustexts)
+                self._drain(lambda: False, 0.3)        # the STATUSTEXT saying why follows the ACK
+                why = "".join(self.result.statustexts[n_text:])
+                raise ControllerLostError(f"controller at {where} refused the {what} command (MAV_RESULT "
+                                          f"{self._acks[cmd]})" + (f": {why}" if why else ""))
         ts = time.time_ns()
         t0 = time.monotonic()
         if self._request(mod.MAVLink_timesync_message(0, ts), lambda: ts in self._timesync, 1.0, retry_s=1.0):
@@ -323,7 +339,7 @@ class Orchestrator:
 
     def _compare_params(self) -> None:
         """Attached controller: warn where its parameters differ from the scenario's (float32)."""
-        from controller_service.service import PARAMS   # the parameter table (docs/architecture.md: the one crossing left)
+        from interfaces.controller_params import PARAMS   # the one parameter table
 
         req = self._mod.MAVLink_param_request_list_message(CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self._request(req, lambda: len(self._param_values) >= len(PARAMS), 2.0, retry_s=1.0)
@@ -359,7 +375,6 @@ class Orchestrator:
                 return
             self._replied.add(s)
             rec = self.result.record
-            rec.latency_us[s] = (now - info[1]) * 1e6
             rec.cycle_time_us[s] = msg.cycle_time_us
             plan = self.faults.plan(s, "incoming") if self.faults.active else None
             if plan is not None and plan.drop:
@@ -792,6 +807,8 @@ class Orchestrator:
                 self._tlog.close()
         if self._fmu_log is not None:
             self._fmu_log.close()
+        if self._signing is not None:
+            self._signing.close()
         if getattr(self, "_lost_reason", None) and res.exit_code in (0, 3):
             res.exit_code, res.reason = 3, self._lost_reason
         if res.failsafe is None and res.exit_code == 3 and not res.reason:

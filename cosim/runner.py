@@ -1,7 +1,7 @@
 """Run one scenario and write its outputs: ``telemetry.tlog``, ``timeseries.csv``, ``summary.json``, plots.
 
     outcome = run_scenario("scenarios/paper_disturbed.yaml", "runs/demo", duration_s=2.0)
-    outcome.exit_code, outcome.summary["rms_position_error_m"]
+    outcome.exit_code, outcome.summary["rms_paper_position_error_m"]
 
 Two paths, one set of outputs:
 
@@ -16,11 +16,21 @@ diverged) still leaves every file complete and readable, with the reason in ``su
 ``timeseries.csv`` holds only deterministic values (two lockstep runs give identical files);
 wall-clock measurements go to ``timing.csv`` and the summary.
 
+Two error definitions, each under its own name (``timeseries.csv`` columns and ``summary.json`` keys):
+
+* ``paper``: against the paper's reference r (Sec. 4.1; at t = 0 r_rho = (2, 0, 0) m), recomputed
+  in double from the state: ``e_paper_rho1_*``, ``e_paper_delta_*``, ``rms_paper_position_error_m``,
+  ``rms_paper_joint_error_rad``, ``max_paper_joint_error_rad``;
+* ``track``: against the reference the controller tracks (the smooth start blends from x(t0) into r
+  over ``controller.reference.blend_s``, then equals r), the controller's own telemetry
+  (CONTROLLER_TELEMETRY, float32 on the wire): ``e_track_rho1_*``, ``e_track_delta_*``,
+  ``e_track_att_*`` and ``rms_track_attitude_error_rad`` (the attitude reference is the
+  controller's; there is no paper attitude error).
+
 Metrics (``summary.json``): errors over the steady-state window (``metrics.steady_state_start_s``,
-default the second half), RMS as in ``closed_loop.steady_state_metrics`` (root of the mean squared
-vector norm); position and joint errors are recomputed in double from the state and the
-reference (the same definition as the controller's); the attitude error is the controller's
-(CONTROLLER_TELEMETRY, float32 on the wire). Thrust and torque extremes are over the whole run.
+default the second half), RMS of the vector norm (:func:`rms_norm`). Thrust and torque extremes
+are over the whole run. ``theta_hat_final`` is the controller's estimate at the end,
+``theta_true`` the plant's value (``PlantParams.theta_true()``), in the units ``theta_units``.
 """
 from __future__ import annotations
 
@@ -35,10 +45,19 @@ import numpy as np
 
 from interfaces import contract
 
-SUMMARY_KEYS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
+SUMMARY_KEYS = ("rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad", "max_paper_joint_error_rad",
                 "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
                 "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max")
 THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
+#: What the ambiguous-looking summary keys mean (written into summary.json as ``key_notes``).
+KEY_NOTES = {
+    "paper": "errors against the paper's reference r (Sec. 4.1), recomputed in double from the state",
+    "track": "errors against the reference the controller tracks (smooth start from x(t0) into r over "
+             "controller.reference.blend_s), the controller's telemetry",
+    "theta_hat_final": "the controller's estimate at the end of the run (CONTROLLER_TELEMETRY)",
+    "theta_true": "the plant's true value, PlantParams.theta_true() (not known to the controller)",
+    "window": "rms_* and max_paper_joint_error_rad: t >= steady_state_start_s; thrust, torque: the whole run",
+}
 THETA_UNITS = ("kg", "kg", "kg", "kg.m2")
 
 
@@ -104,19 +123,22 @@ def run_in_process(scn, progress: Optional[Callable[[int, int], None]] = None):
 # ------------------------------------------------------------------------------------------------
 # metrics
 # ------------------------------------------------------------------------------------------------
-def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position error rho1 - r_rho and joint error delta - r_delta (double), rows of ``t``/``x``."""
+def paper_reference(params, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r_rho (n, 3) and r_delta (n, 3): the paper's reference (Sec. 4.1) at the times ``t`` (n,)."""
     from controller_service.reference import PaperReference
 
     ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
-    i_rho = contract.state_slice("rho1")
+    r_rho = np.array([ref.position(float(tk), 0)[0] for tk in t]).reshape(len(t), 3)
+    r_delta = np.array([ref.joints(float(tk), 0)[0] for tk in t]).reshape(len(t), 3)
+    return r_rho, r_delta
+
+
+def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Errors against the paper's reference (double), rows of ``t`` (n,) / ``x`` (n, 38):
+    position rho1 - r_rho (n, 3) and joints delta - r_delta (n, 3)."""
+    r_rho, r_delta = paper_reference(params, t)
     i_delta = [contract.STATE_INDEX[f"delta_{i}"] for i in (1, 2, 3)]
-    pe = np.empty((len(t), 3))
-    je = np.empty((len(t), 3))
-    for k, tk in enumerate(t):
-        pe[k] = x[k, i_rho] - ref.position(float(tk), 0)[0]
-        je[k] = x[k, i_delta] - ref.joints(float(tk), 0)[0]
-    return pe, je
+    return x[:, contract.state_slice("rho1")] - r_rho, x[:, i_delta] - r_delta
 
 
 def _finite(v: Any) -> Any:
@@ -135,12 +157,24 @@ def _finite(v: Any) -> Any:
     return v
 
 
+def rms_norm(a: np.ndarray) -> float:
+    """Root of the mean squared vector norm of the finite rows of ``a`` (n, k); NaN when none is."""
+    ok = np.all(np.isfinite(a), axis=1)
+    return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else math.nan
+
+
 def _pct(a: np.ndarray) -> dict:
     a = a[np.isfinite(a)]
     if not len(a):
         return {"n": 0}
     return {"n": int(len(a)), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
             "max": float(a.max()), "mean": float(a.mean())}
+
+
+def _foreign_warning(link_counters: Optional[dict]) -> list[str]:
+    n = int((link_counters or {}).get("foreign", 0))
+    return [f"{n} frames from other senders than the controller of this run reached the orchestrator and were "
+            f"dropped (link_counters.foreign); none was applied"] if n else []
 
 
 def summarize(scn, res) -> dict:
@@ -161,9 +195,7 @@ def summarize(scn, res) -> dict:
     nan = math.nan
 
     def rms(a):
-        a = a[sel]
-        ok = np.all(np.isfinite(a), axis=1)
-        return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else nan
+        return rms_norm(a[sel])
 
     act = rec.act[:m]
     theta_rows = rec.tel_theta[:m]
@@ -176,10 +208,10 @@ def summarize(scn, res) -> dict:
     sim_s = m * h
     je_sel = je[sel]
     summary = {
-        "rms_position_error_m": rms(pe),
-        "rms_joint_error_rad": rms(je),
-        "rms_attitude_error_rad": rms(rec.tel_attitude[:m]),
-        "max_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
+        "rms_paper_position_error_m": rms(pe),
+        "rms_paper_joint_error_rad": rms(je),
+        "rms_track_attitude_error_rad": rms(rec.tel_attitude[:m]),
+        "max_paper_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
         "max_rotor_thrust_N": float(act[:, 0:4].max()) if m else nan,
         "min_rotor_thrust_N": float(act[:, 0:4].min()) if m else nan,
         "max_joint_torque_Nm": float(np.abs(act[:, 4:7]).max()) if m else nan,
@@ -205,6 +237,8 @@ def summarize(scn, res) -> dict:
         "rate_hz": scn.controller.rate_hz,
         "steady_state_start_s": scn.steady_state_start_s,
         "theta_names": list(THETA_NAMES),
+        "theta_units": list(THETA_UNITS),
+        "key_notes": dict(KEY_NOTES),
         "failsafe": res.failsafe,
         "startup_s": res.startup_s,
         "latency_us": _pct(rec.latency_us[:m]),
@@ -215,7 +249,8 @@ def summarize(scn, res) -> dict:
         "timesync_rtt_us": res.timesync_rtt_us,
         "fmu": res.fmu_path,
         "controller_address": res.controller_address,
-        "warnings": list(res.warnings) + list(scn.warnings()),
+        "foreign_frames": int((res.link_counters or {}).get("foreign", 0)),
+        "warnings": list(res.warnings) + list(scn.warnings()) + _foreign_warning(res.link_counters),
         "statustexts": res.statustexts[-20:],
     }
     if res.mode == "realtime":
@@ -245,13 +280,19 @@ def _columns(rec, params) -> list[tuple[str, str, np.ndarray]]:
     cols += [("cmd_step", "1", rec.cmd_step[:m]), ("cmd_status", "1", rec.cmd_status[:m]),
              ("cmd_lost", "1", rec.lost[:m].astype(int)), ("cmd_late", "1", rec.late[:m].astype(int)),
              ("failsafe", "1", rec.failsafe[:m].astype(int))]
-    tel = [("e_rho1_x", "m"), ("e_rho1_y", "m"), ("e_rho1_z", "m")]
-    for i, (nm, un) in enumerate(tel):
-        cols.append((nm, un, rec.tel_position[:m, i]))
-    for i in range(3):
-        cols.append((f"e_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
+    # errors against the paper's reference r (double, from x) and against the reference the
+    # controller tracks (its smooth start; the controller's telemetry, float32 on the wire)
+    pe, je = reference_errors(params, rec.t[:m], rec.x[:m])
     for i, a in enumerate("xyz"):
-        cols.append((f"e_att_{a}", "rad", rec.tel_attitude[:m, i]))
+        cols.append((f"e_paper_rho1_{a}", "m", pe[:, i]))
+    for i in range(3):
+        cols.append((f"e_paper_delta_{i + 1}", "rad", je[:, i]))
+    for i, a in enumerate("xyz"):
+        cols.append((f"e_track_rho1_{a}", "m", rec.tel_position[:m, i]))
+    for i in range(3):
+        cols.append((f"e_track_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
+    for i, a in enumerate("xyz"):
+        cols.append((f"e_track_att_{a}", "rad", rec.tel_attitude[:m, i]))
     for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
         cols.append((f"{nm}_hat", un, rec.tel_theta[:m, i]))
     cols += [("s_W", "1", rec.tel_s_w[:m]), ("hg", "1", rec.tel_hg[:m]), ("ctrl_flags", "1", rec.tel_flags[:m]),
@@ -293,77 +334,10 @@ def write_timing(path: Path, rec) -> Path:
 
 
 def write_plots(out: Path, scn, res) -> list[Path]:
-    """tracking_errors.png, inputs.png, theta_hat.png (matplotlib, Agg backend)."""
-    import matplotlib
+    """The run's PNGs (``cosim.plots``: tracking, errors, inputs, theta_hat, trajectory, disturbance)."""
+    from cosim.plots import write_plots as _write
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from interfaces.controller_params import params_from_scenario
-    from dynamics.modules import PlantParams
-
-    rec = res.record
-    m = rec.m
-    if m == 0:
-        return []
-    t = rec.t[:m]
-    params = params_from_scenario(scn.controller)
-    plant = PlantParams.from_dict(scn.plant.parameter_values())
-    pe, je = reference_errors(params, t, rec.x[:m])
-    files = []
-    title = f"{scn.name} ({'in-process' if res.in_process else res.mode})"
-
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for i, a in enumerate("xyz"):
-        ax[0].plot(t, pe[:, i], label=f"rho1_{a}")
-        ax[2].plot(t, rec.tel_attitude[:m, i], label=f"att_{a}")
-    for i in range(3):
-        ax[1].plot(t, je[:, i], label=f"delta_{i + 1}")
-    for a, lab in zip(ax, ("position error [m]", "joint error [rad]", "attitude error [rad]")):
-        a.set_ylabel(lab)
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "tracking_errors.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for i in range(4):
-        ax[0].plot(t, rec.act[:m, i], label=f"u_f{i + 1}")
-    ax[0].axhline(plant.thrust_max, color="k", ls="--", lw=0.8)
-    ax[0].axhline(plant.thrust_min, color="k", ls="--", lw=0.8)
-    for i in range(3):
-        ax[1].plot(t, rec.act[:m, 4 + i], label=f"u_tau{i + 1}")
-    ax[0].set_ylabel("rotor thrust [N]")
-    ax[1].set_ylabel("joint torque [N.m]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "inputs.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    truth = plant.theta_true()
-    for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
-        ax[i].plot(t, rec.tel_theta[:m, i], label=f"{nm} estimate")
-        ax[i].axhline(truth[i], color="k", ls="--", lw=0.8, label="true")
-        ax[i].set_ylabel(f"{nm} [{un}]")
-        ax[i].grid(True, alpha=0.3)
-        ax[i].legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    ax[0].set_title(title)
-    fig.tight_layout()
-    files.append(out / "theta_hat.png")
-    fig.savefig(files[-1], dpi=90)
-    plt.close(fig)
-    return files
+    return _write(out, scn, res)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -371,27 +345,38 @@ def write_plots(out: Path, scn, res) -> list[Path]:
 # ------------------------------------------------------------------------------------------------
 def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, duration_s: Optional[float] = None,
                  in_process: bool = False, overrides: Optional[dict] = None,
-                 progress: Optional[Callable[[int, int], None]] = None, options=None) -> RunOutcome:
+                 progress: Optional[Callable[[int, int], None]] = None, options=None,
+                 force: bool = True) -> RunOutcome:
     """Load, validate and run one scenario; write every output into ``out_dir``.
 
     Raises ScenarioError (invalid file: nothing is written), FileNotFoundError / FmuMappingError
-    (the FMU is missing or does not provide the contract: nothing is run). Run-time failures are
+    (the FMU is missing or does not provide the contract: nothing is run), OutputDirError
+    (``out_dir`` is not empty and ``force`` is False; ``mrs run`` passes ``--force``). The folder
+    is prepared by :func:`cosim.outputs.prepare_out_dir` (earlier outputs removed, in-progress
+    marker); summary.json is written last, atomically, then the marker is removed. Run-time failures are
     reported in the outcome (``exit_code``, ``reason``) with all outputs written.
     """
     from cosim.orchestrator import Orchestrator, OrchestratorOptions
+    from cosim.outputs import prepare_out_dir
     from scenarios.schema import load_scenario
 
     over = dict(overrides or {})
     notes = []
     if duration_s is not None:
         # a shortened run whose metrics window would start after its end: use the second half
-        start = load_scenario(scenario, over).metrics.steady_state_start_s
+        full = load_scenario(scenario, over)
+        start = full.metrics.steady_state_start_s
         if start is not None and start >= duration_s and "metrics.steady_state_start_s" not in over:
             over["metrics.steady_state_start_s"] = None
             notes.append(f"--duration {duration_s:g}: metrics.steady_state_start_s ({start:g} s) is after the end; "
                          f"the metrics window is the second half instead")
+        elif start is None and duration_s != full.duration_s:
+            notes.append(f"--duration {duration_s:g}: the metrics window is the second half of this run "
+                         f"(t >= {0.5 * duration_s:g} s), not of the scenario's {full.duration_s:g} s "
+                         f"(t >= {0.5 * full.duration_s:g} s)")
         over["duration_s"] = float(duration_s)
     scn = load_scenario(scenario, over)
+    notes += _window_notes(scn)
     out = Path(out_dir)
     orch = None
     if not in_process:
@@ -400,9 +385,7 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
             opts.progress = progress
         orch = Orchestrator(scn, out, opts)
         orch.prepare()                     # FMU missing / unmappable: raise before anything runs
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("telemetry.tlog", "timing.csv", "controller.log", "controller_params.json", "fmu.log"):
-        (out / stale).unlink(missing_ok=True)
+    prepare_out_dir(out, force, scn.name)
     outcome = RunOutcome(1, "", out, fmu_loaded=orch is not None)
     res = None
     try:
@@ -415,7 +398,20 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
     return outcome
 
 
+def _window_notes(scn) -> list[str]:
+    """A warning when the metrics window starts inside the smooth start (the reference blend):
+    its errors are then the start-up transient, not the steady state the metrics' names promise."""
+    blend = scn.controller.reference.blend_s
+    start = scn.steady_state_start_s
+    if blend and start < blend:
+        return [f"the metrics window starts at t = {start:g} s, inside the {blend:g} s smooth start "
+                f"(controller.reference.blend_s): its errors include the start-up transient"]
+    return []
+
+
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
+    """Every output; summary.json last and atomically, then the in-progress marker goes."""
+    from cosim.outputs import finish_out_dir, write_atomic
     from interfaces.controller_params import params_from_scenario
 
     params = params_from_scenario(scn.controller)
@@ -423,8 +419,6 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     if not res.in_process:
         files.append(write_timing(out / "timing.csv", res.record))
     summary = summarize(scn, res)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    files.append(out / "summary.json")
     if res.error_detail:
         (out / "error.txt").write_text(res.error_detail)
         files.append(out / "error.txt")
@@ -433,10 +427,12 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
             files += write_plots(out, scn, res)
         except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
             summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     for extra in ("telemetry.tlog", "controller.log", "fmu.log", "controller_params.json"):
         if (out / extra).exists():
             files.append(out / extra)
+    write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    files.append(out / "summary.json")
+    finish_out_dir(out)
     outcome.summary = summary
     outcome.files = files
 

@@ -2,22 +2,26 @@
 
 Reads a .tlog (``interfaces/tlog.py``) and reports
 
-* per message type: count and rate (``(count - 1) / (last - first)`` of its log timestamps);
+* per message type: count and rate ``(count - 1) / (last - first)``, per second of *simulated*
+  time (each record at the latest ``time_s`` logged up to it: 200 Hz for the state of a 200 Hz
+  loop, however fast the run went) and per second of log (wall-clock) time;
 * sequence gaps per (system, component): frames lost (a jump of the 8-bit ``seq``), duplicates
   (same ``seq`` twice in a row) and reorders (a backwards jump of more than half the range);
 * lockstep latency: for every step, the time from its plant state being complete (the later of
   the PLANT_STATE_A and PLANT_STATE_B records of that step) to the first ACTUATOR_COMMAND echoing
   that step; p50 / p99 (numpy's linear-interpolation percentiles) and max, in microseconds of log
-  time (4 us resolution: the low two timestamp bits are the record's link id);
+  time (4 us resolution: the low two timestamp bits are the record's link id); the same
+  definition as ``latency_us`` in a run's ``summary.json`` (``cosim/latency.py``);
 * the lockstep timeline: steps with a state, answered, missing (no command), duplicated (more than
   one command), commands for steps never seen, and holes in the state step sequence.
 
 ``--csv DIR`` writes ``<TYPE>.csv`` per message type (columns ``log_time_us``, ``log_time_s``
 (relative to the first record), ``link_id``, ``src_system``, ``src_component``, ``seq``, then the
 fields, arrays one column per element named from the contract where possible, e.g. ``rho1_x``)
-and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position, joint angles, rotor
-thrusts and joint torques against simulation time (matplotlib, Agg backend): into one PNG when the
-argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
+and ``lockstep.csv`` (one row per step). ``--plot`` draws UAV position and joint angles against the
+paper's reference (joints wrapped), the errors against it, rotor thrusts and joint torques with
+their bounds, against simulation time (``inspection/plots.py``; matplotlib, Agg backend): into one
+PNG when the argument has an image suffix, else one PNG per signal group into that folder. ``--link ID``
 (repeatable) keeps only records of those 2-bit link ids (e.g. one side of a log holding both).
 
 Run as ``python -m inspection.inspect`` (or through ``mrs``), not by file path: by path,
@@ -39,22 +43,31 @@ from typing import Any, Optional
 
 import numpy as np
 
-_IMAGE_SUFFIXES = {".png", ".svg", ".pdf", ".jpg", ".jpeg"}
-
-
 class InspectError(ValueError):
     """The log cannot be inspected (not a tlog, truncated, unreadable, empty)."""
 
 
 @dataclass
 class TypeStats:
+    """Count of one message type; its first and last log time (us) and simulation time (s)."""
+
     name: str
     count: int = 0
     first_us: int = 0
     last_us: int = 0
+    first_sim_s: float = float("nan")
+    last_sim_s: float = float("nan")
 
     @property
-    def rate_hz(self) -> float:
+    def sim_rate_hz(self) -> float:
+        """Messages per second of *simulated* time: ``(count - 1) / (last - first)`` of the simulation
+        time at each record (the record's own ``time_s``, or the latest ``time_s`` logged before it)."""
+        span = self.last_sim_s - self.first_sim_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
+
+    @property
+    def log_rate_hz(self) -> float:
+        """Messages per second of log (wall-clock) time: a lockstep run goes faster than real time."""
         span = (self.last_us - self.first_us) * 1e-6
         return (self.count - 1) / span if self.count > 1 and span > 0 else float("nan")
 
@@ -144,6 +157,7 @@ class InspectReport:
     latency: LatencyStats
     lockstep: LockstepStats
     timeline: list[StepRow]
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -151,12 +165,14 @@ class InspectReport:
 
 
 def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
-    """``(record, message)`` of every record (of the link ids ``links`` only, if given)."""
+    """``(record, message)`` of every record (of the link ids ``links`` only, if given), decoded by
+    pymavlink: for ``--csv`` and ``--plot``, which need every field. A torn last record is left out
+    (:func:`analyze` reports it)."""
     from interfaces import tlog
     from interfaces.mavlink_dialect import DialectError
 
     try:
-        items = [(r, m) for r, m in tlog.read_messages(path) if links is None or r.link_id in links]
+        items = [(r, m) for r, m in tlog.read_messages(path, strict=False) if links is None or r.link_id in links]
     except tlog.TlogFormatError as exc:
         raise InspectError(str(exc)) from None
     except DialectError as exc:
@@ -166,45 +182,108 @@ def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
     return items
 
 
-def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> InspectReport:
-    """Read the tlog at ``path`` and compute the report (see the module docstring)."""
-    items = _load(path) if items is None else items
-    types: dict[str, TypeStats] = {}
-    seqs: dict[tuple[int, int], SeqStats] = {}
-    bad = unknown = 0
+def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None, links: Optional[set[int]] = None) -> InspectReport:
+    """Read the tlog at ``path`` and compute the report (see the module docstring).
+
+    Without ``items`` the file is streamed once (inspection/scan.py: constant memory, no pymavlink
+    objects); a torn last record is ignored and named in ``report.warnings``. With ``items``
+    (decoded ``(record, message)`` pairs) those are used."""
+    from interfaces import tlog
+    from interfaces.mavlink_dialect import DialectError
+
+    from .scan import light_from_messages, light_records
+
+    scanner = None
+    try:
+        if items is None:
+            scanner = tlog.RecordScanner(path)
+            report = _accumulate(path, light_records(scanner, links))
+        else:
+            report = _accumulate(path, light_from_messages(items))
+    except tlog.TlogFormatError as exc:
+        raise InspectError(str(exc)) from None
+    except DialectError as exc:
+        raise InspectError(f"MAVLink dialect unavailable: {exc}") from None
+    if report.records == 0:
+        raise InspectError(f"{path}: empty log (no records" + (f" with link id in {sorted(links)})" if links else ")"))
+    if scanner is not None and scanner.torn:
+        report.warnings.append(scanner.torn)
+    return report
+
+
+def _accumulate(path: str, light) -> InspectReport:
+    """The report from :data:`inspection.scan.Light` tuples, in one pass (plain lists in the loop,
+    the report's dataclasses built at the end: ~0.5 M records of a 600 s log)."""
+    per_type: dict[str, list] = {}      # type -> [count, first_us, last_us, first_sim_s, last_sim_s]
+    per_seq: dict[tuple, list] = {}     # (system, component) -> [frames, lost, dup, reordered, last seq, link ids]
+    n = bad = unknown = 0
+    t_min = t_max = None
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
-    for rec, msg in items:
-        mtype = msg.get_type()
+    nan = float("nan")
+    sim = nan   # the simulation time of the latest record that carries one (for rates per simulated second)
+    for t_us, link_id, mtype, sysid, comp, seq, step, time_s in light:
+        n += 1
+        if t_min is None or t_us < t_min:
+            t_min = t_us
+        if t_max is None or t_us > t_max:
+            t_max = t_us
         if mtype == "BAD_DATA":
             bad += 1
             continue
-        if mtype.startswith("UNKNOWN"):
-            unknown += 1  # counted per type below; its header was not decoded, so no sequence stats
-        ts = types.get(mtype)
+        if time_s is not None and math.isfinite(time_s) and not time_s < sim:   # NaN sim: the first one
+            sim = time_s
+        ts = per_type.get(mtype)
         if ts is None:
-            ts = types[mtype] = TypeStats(mtype, 0, rec.t_usec, rec.t_usec)
-        ts.count += 1
-        ts.first_us = min(ts.first_us, rec.t_usec)
-        ts.last_us = max(ts.last_us, rec.t_usec)
-        if mtype.startswith("UNKNOWN"):
+            ts = per_type[mtype] = [0, t_us, t_us, nan, nan]
+        ts[0] += 1
+        if t_us < ts[1]:
+            ts[1] = t_us
+        elif t_us > ts[2]:
+            ts[2] = t_us
+        if sim == sim:                 # not NaN
+            if ts[3] != ts[3]:
+                ts[3] = sim
+            ts[4] = sim
+        if seq is None or mtype[0] == "U" and mtype.startswith("UNKNOWN"):
+            unknown += 1  # its header is not decoded by pymavlink: no sequence stats
             continue
-        hdr = msg.get_header()
-        key = (hdr.srcSystem, hdr.srcComponent)
-        st = seqs.get(key)
-        if st is None:
-            st = seqs[key] = SeqStats(*key)
-        st.push(hdr.seq)
-        st.link_ids.add(rec.link_id)
-        if mtype in ("PLANT_STATE_A", "PLANT_STATE_B"):
-            h = halves.setdefault(msg.step, [-1, -1, msg.time_s])
+        sq = per_seq.get((sysid, comp))
+        if sq is None:
+            sq = per_seq[(sysid, comp)] = [0, 0, 0, 0, None, set()]
+        sq[0] += 1
+        if sq[4] is not None:          # SeqStats.push, inline
+            d = (seq - sq[4]) & 0xFF
+            if d == 1:
+                pass
+            elif d == 0:
+                sq[2] += 1
+            elif d > 128:
+                sq[3] += 1
+            else:
+                sq[1] += d - 1
+        sq[4] = seq
+        if link_id not in sq[5]:
+            sq[5].add(link_id)
+        if step is None:
+            continue
+        if mtype == "ACTUATOR_COMMAND":
+            commands[step].append(t_us)
+        else:
+            h = halves.setdefault(step, [-1, -1, time_s])
             slot = 0 if mtype == "PLANT_STATE_A" else 1
             if h[slot] < 0:
-                h[slot] = rec.t_usec
-        elif mtype == "ACTUATOR_COMMAND":
-            commands[msg.step].append(rec.t_usec)
+                h[slot] = t_us
+    types = {k: TypeStats(k, *v) for k, v in per_type.items()}
+    seqs = [SeqStats(k[0], k[1], v[0], v[1], v[2], v[3], v[4], v[5]) for k, v in per_seq.items()]
+    timeline, lock, lat = _lockstep(halves, commands)
+    return InspectReport(path, n, bad, unknown, t_min or 0, t_max or 0, types,
+                         sorted(seqs, key=lambda s: (s.system, s.component)), LatencyStats.of(lat), lock, timeline)
 
+
+def _lockstep(halves: dict, commands: dict) -> tuple[list, "LockstepStats", np.ndarray]:
+    """Timeline rows, lockstep counts and state -> command latencies of the steps seen."""
     timeline: list[StepRow] = []
     complete = {s: h for s, h in halves.items() if h[0] >= 0 and h[1] >= 0}
     for s in sorted(set(complete) | set(commands)):
@@ -230,10 +309,7 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> Inspect
         missing_steps=[r.step for r in with_state if r.n_commands == 0],
         duplicated_steps=[r.step for r in with_state if r.n_commands > 1],
     )
-    t_all = [rec.t_usec for rec, _ in items]
-    return InspectReport(path, len(items), bad, unknown, min(t_all), max(t_all), types,
-                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
-                         LatencyStats.of(lat), lock, timeline)
+    return timeline, lock, lat
 
 
 def _fmt(v: float, spec: str = ".1f") -> str:
@@ -251,9 +327,10 @@ def format_report(r: InspectReport) -> str:
            + (f", {r.bad_frames} bad frames" if r.bad_frames else "")
            + (f", {r.unknown_frames} of unknown types" if r.unknown_frames else "")]
     out.append("")
-    out.append(f"{'message':<28}{'count':>8}{'rate Hz':>11}")
+    out.append(f"{'message':<28}{'count':>8}{'Hz (sim)':>11}{'Hz (log)':>11}   "
+               "(per second of simulated time; of log time)")
     for t in sorted(r.types.values(), key=lambda t: t.name):
-        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.rate_hz):>11}")
+        out.append(f"{t.name:<28}{t.count:>8}{_fmt(t.sim_rate_hz):>11}{_fmt(t.log_rate_hz):>11}")
     out.append("")
     out.append(f"{'sequence (sys, comp)':<28}{'frames':>8}{'lost':>8}{'dup':>6}{'reord':>7}  links")
     for s in r.sequences:
@@ -342,86 +419,15 @@ def write_csv(items: list[tuple[Any, Any]], r: InspectReport, directory: Path) -
 
 
 # --- plots --------------------------------------------------------------------------------------
-def _series(items: list[tuple[Any, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]]:
-    """group -> (sim time (n,), values (n, k), names) for the plotted signal groups."""
-    from interfaces import contract
-    from interfaces.codec import Q_SLICE
+def plot(items: list[tuple[Any, Any]], out: Path, log: Optional[Path] = None) -> list[Path]:
+    """Draw the log's signals into ``out`` (``inspection/plots.py``: one image, or one PNG per group
+    in folder ``out``); ``log`` locates the run's ``controller_params.json`` (the reference)."""
+    from inspection.plots import plot as _plot
 
-    q_names = contract.STATE_NAMES[Q_SLICE]
-    pos_idx = [q_names.index(n) for n in ("rho1_x", "rho1_y", "rho1_z")]
-    joint_idx = [q_names.index(n) for n in ("delta_1", "delta_2", "delta_3")]
-    thrust_idx = [contract.ACTUATOR_NAMES.index(f"u_f{i}") for i in (1, 2, 3, 4)]
-    torque_idx = [contract.ACTUATOR_NAMES.index(f"u_tau{i}") for i in (1, 2, 3)]
-    states: dict[int, tuple[float, list[float]]] = {}
-    cmds: dict[int, tuple[float, list[float]]] = {}
-    for _, msg in items:
-        t = msg.get_type()
-        if t == "PLANT_STATE_A":
-            states.setdefault(msg.step, (msg.time_s, msg.q))
-        elif t == "ACTUATOR_COMMAND":
-            cmds.setdefault(msg.step, (msg.time_s, msg.u))
-    out = {}
-    if states:
-        ts = np.array([states[s][0] for s in sorted(states)])
-        q = np.array([states[s][1] for s in sorted(states)])
-        out["position"] = (ts, q[:, pos_idx], ("rho1_x", "rho1_y", "rho1_z"))
-        out["joints"] = (ts, q[:, joint_idx], ("delta_1", "delta_2", "delta_3"))
-    if cmds:
-        tc = np.array([cmds[s][0] for s in sorted(cmds)])
-        u = np.array([cmds[s][1] for s in sorted(cmds)])
-        out["thrust"] = (tc, u[:, thrust_idx], tuple(contract.ACTUATOR_NAMES[i] for i in thrust_idx))
-        out["torque"] = (tc, u[:, torque_idx], tuple(contract.ACTUATOR_NAMES[i] for i in torque_idx))
-    return out
-
-
-_LABELS = {"position": ("UAV position (world)", "m"), "joints": ("joint angles", "rad"),
-           "thrust": ("rotor thrust commands", "N"), "torque": ("joint torque commands", "N.m")}
-
-
-def plot(items: list[tuple[Any, Any]], out: Path) -> list[Path]:
-    """Draw the main signals into ``out`` (one image, or one per group in folder ``out``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    series = _series(items)
-    if not series:
-        raise InspectError("nothing to plot: no PLANT_STATE_A or ACTUATOR_COMMAND messages")
-
-    def draw(ax, group):
-        t, v, names = series[group]
-        for k, n in enumerate(names):
-            ax.plot(t, v[:, k], label=n, lw=1.0)
-        title, unit = _LABELS[group]
-        ax.set_title(title, fontsize=9)
-        ax.set_ylabel(unit)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-
-    written = []
-    if out.suffix.lower() in _IMAGE_SUFFIXES:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig, axes = plt.subplots(len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True, squeeze=False)
-        for ax, group in zip(axes[:, 0], series):
-            draw(ax, group)
-        axes[-1, 0].set_xlabel("simulation time (s)")
-        fig.tight_layout()
-        fig.savefig(out, dpi=100)
-        plt.close(fig)
-        written.append(out)
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        for group in series:
-            fig, ax = plt.subplots(figsize=(8, 3))
-            draw(ax, group)
-            ax.set_xlabel("simulation time (s)")
-            fig.tight_layout()
-            p = out / f"{group}.png"
-            fig.savefig(p, dpi=100)
-            plt.close(fig)
-            written.append(p)
-    return written
+    try:
+        return _plot(items, Path(out), Path(log) if log is not None else Path(out))
+    except ValueError as exc:
+        raise InspectError(str(exc)) from None
 
 
 # --- CLI ----------------------------------------------------------------------------------------
@@ -446,14 +452,17 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``mrs inspect``; prints the report, returns 0, or prints one error line and returns 2."""
     try:
-        items = _load(args.log, set(args.link) if getattr(args, "link", None) else None)
-        report = analyze(args.log, items)
+        links = set(args.link) if getattr(args, "link", None) else None
+        report = analyze(args.log, links=links)
+        for w in report.warnings:
+            print(f"mrs inspect: warning: {w}", file=sys.stderr)
         print(format_report(report))
+        items = _load(args.log, links) if (args.csv or args.plot) else None
         if args.csv:
             files = write_csv(items, report, Path(args.csv))
             print(f"wrote {len(files)} CSV files to {args.csv}")
         if args.plot:
-            files = plot(items, Path(args.plot))
+            files = plot(items, Path(args.plot), Path(args.log))
             print("wrote " + ", ".join(map(str, files)))
     except InspectError as exc:
         print(f"mrs inspect: error: {exc}", file=sys.stderr)

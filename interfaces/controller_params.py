@@ -14,6 +14,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Optional, Union
 
+from interfaces.params import RD2_PARAMS, SCENARIO_PATHS, ParamSpec, read_only_rows
+
 
 @dataclass(frozen=True)
 class ControllerParams:
@@ -81,10 +83,13 @@ class ControllerParams:
         return cls(**conv)
 
 
+#: Every parameter of the controller service, in PARAM_VALUE index order: the RD2 table of
+#: interfaces/params.py (ids, types, ranges), then read-only rows for options added to
+#: ControllerParams without a row (interfaces/params.py says how to add one).
+PARAMS: tuple[ParamSpec, ...] = RD2_PARAMS + tuple(read_only_rows(ControllerParams(), RD2_PARAMS))
+
 #: Scenario ``controller`` keys that are not options of the law.
 _NOT_LAW_KEYS = ("address", "signing_key")
-#: Scenario key paths whose ControllerParams name differs.
-_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c", ("reference", "blend_s"): "reference_blend_s"}
 
 
 def params_from_scenario(controller_config) -> ControllerParams:
@@ -100,7 +105,7 @@ def params_from_scenario(controller_config) -> ControllerParams:
     for k in _NOT_LAW_KEYS:
         d.pop(k, None)
     nested = {}
-    for (section, key), name in _RENAMED.items():
+    for name, (section, key) in SCENARIO_PATHS.items():
         nested.setdefault(section, d.pop(section, {}) or {})
         d[name] = nested[section][key]
     d["law_options"] = tuple(sorted((d.pop("law_params", None) or {}).items()))

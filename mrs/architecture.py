@@ -47,11 +47,7 @@ LAW_USERS: dict[str, frozenset] = {
     "cosim/runner.py": frozenset({"controller_service.service", "controller_service.reference"}),
 }
 #: Crossings that are known and owed (module -> imported module), each with its reason. Empty is the goal.
-KNOWN_CROSSINGS: dict[tuple[str, str], str] = {
-    ("cosim/orchestrator.py", "controller_service.service"):
-        "the attached-controller check compares against the service's parameter table (PARAMS); the table "
-        "moves to interfaces with its ranges",
-}
+KNOWN_CROSSINGS: dict[tuple[str, str], str] = {}
 #: Names of the truth model that the controller package must not use.
 TRUTH_NAMES = frozenset({"true_assembly", "theta_true"})
 

@@ -36,12 +36,15 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from interfaces import params as _params
 from interfaces.contract import (
     BY_NAME,
     DISTURBANCE_NAMES,
@@ -57,13 +60,20 @@ __all__ = [
     "LinkConfig", "FailsafeConfig", "MetricsConfig", "OutputConfig",
     "Problem", "ScenarioError", "load_scenario", "parse_scenario", "parse_override",
     "apply_overrides", "read_yaml", "validate_with_lines", "json_schema", "json_schema_text",
-    "export_json_schema", "DEFAULT_FMU", "SEED_MAX",
+    "export_json_schema", "DEFAULT_FMU", "SEED_MAX", "MAX_STEPS", "read_text_file",
 ]
 
 Loc = tuple  # a key path: tuple[str | int, ...]
 
 DEFAULT_FMU = "build/AerialManipulator.fmu"
+#: The repository's top folder: relative FMU paths fall back to it (scenarios/ lives directly below).
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 SEED_MAX = 2**63 - 1
+#: Most control periods a run may have: 2 h at 200 Hz, 12 min at 2 kHz (a run keeps a record of
+#: RECORD_BYTES_PER_STEP per period: cosim/record.py RunRecord, 763 B with 7 inputs, measured with
+#: ``sum(a.nbytes for a in vars(RunRecord(1000, 7)).values() if isinstance(a, np.ndarray)) / 1000``).
+MAX_STEPS = 1_440_000
+RECORD_BYTES_PER_STEP = 763
 _PLANT_STEP_S = 0.5e-3  # default plant integration step (spec 3); only used for a warning
 
 # ----------------------------------------------------------------------------------------------
@@ -148,8 +158,9 @@ class PlantConfig(_Strict):
     """The true plant: which FMU, its physical parameters and initial state (spec 2)."""
 
     fmu: str = Field(DEFAULT_FMU, min_length=1, description=(
-        "Path of the plant FMU (FMI 2.0 co-simulation). Relative paths are relative to the "
-        "working directory of the run (the project root). Default: the FMU `mrs fmu build` makes."))
+        "Path of the plant FMU (FMI 2.0 co-simulation). A relative path is looked up beside the "
+        "scenario file first, then in the project root (not the working directory, so a run works "
+        "from any folder). Default: the FMU `mrs fmu build` makes."))
     parameters: dict[PhysicalParameterName, float] = Field({}, description=(
         "Overrides of the true plant's physical parameters (interfaces.contract "
         "PHYSICAL_PARAMETER_NAMES, contract units). Absent names keep the spec values."))
@@ -393,6 +404,23 @@ class ControllerConfig(_Strict):
                                  at=(i,), i=i, x=x, lo=lo, hi=hi)
         return v
 
+    @model_validator(mode="wrap")
+    @classmethod
+    def _parameter_table_ranges(cls, v: Any, handler: Any) -> Any:
+        """Every value against its row of the one parameter table (interfaces/params.py: the
+        ranges the controller's MAVLink parameters and ``--set`` share), reported together with
+        the type errors; a value the type check already refuses is not reported twice."""
+        extra = _table_problems(v) if isinstance(v, dict) else []
+        try:
+            out = handler(v)
+        except ValidationError as e:
+            typed = {tuple(err["loc"]) for err in e.errors()}
+            extra = [(loc, msg) for loc, msg in extra if loc not in typed]
+            if not extra:
+                raise
+            return _with_extra_errors(handler, v, extra, "controller")
+        return _with_extra_errors(lambda _: out, v, extra, "controller") if extra else out
+
     @property
     def period_s(self) -> float:
         """Control period h = 1 / rate_hz (s)."""
@@ -405,6 +433,24 @@ class ControllerConfig(_Strict):
     def C_R2(self) -> float:
         """Scalar of C_R2 = C_R2() * I7."""
         return self.C_R2_scale * self.C_R_scale
+
+
+def _table_problems(section: dict) -> list[tuple[Loc, str]]:
+    """(key path, message) of the ``controller`` values their parameter-table row refuses."""
+    out: list[tuple[Loc, str]] = []
+    for field in _params.by_field(_params.RD2_PARAMS):
+        node: Any = section
+        path = _params.scenario_path(field)
+        for key in path:
+            node = node.get(key, _ABSENT) if isinstance(node, dict) else _ABSENT
+        if node is _ABSENT:
+            continue
+        for index, message in _params.option_problems(field, node):
+            out.append((path + index, message))
+    return out
+
+
+_ABSENT = object()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -436,7 +482,7 @@ class HarmonicConfig(_Strict):
     enabled: bool = Field(True, description="Apply the harmonic disturbance [paper: on in the disturbed runs].")
     scale: NonNegFloat = Field(1.0, description="Common multiplier on all amplitudes [choice].")
     amplitudes: HarmonicAmplitudes = Field(default_factory=HarmonicAmplitudes, description="Per-group amplitudes.")
-    frequencies_rad_s: list[PositiveFloat] = Field([5.0, 7.5, 10.0], min_length=1, description=(
+    frequencies_rad_s: list[PositiveFloat] = Field([5.0, 7.5, 10.0], min_length=1, max_length=64, description=(
         "Frequencies omega_i of s(t) (rad/s) [paper: 5, 7.5, 10]."))
 
 
@@ -461,8 +507,9 @@ class DisturbanceConfig(_Strict):
     """The disturbance w fed to the plant's inputs (DISTURBANCE_NAMES order)."""
 
     harmonic: HarmonicConfig = Field(default_factory=HarmonicConfig, description="Spec 2.5 harmonic set.")
-    steps: list[StepConfig] = Field([], description="Steps/pulses, summed per channel.")
-    noise: list[NoiseConfig] = Field([], description="Gaussian noise, at most one entry per channel.")
+    steps: list[StepConfig] = Field([], max_length=1000, description="Steps/pulses, summed per channel (at most 1000).")
+    noise: list[NoiseConfig] = Field([], max_length=len(DISTURBANCE_NAMES), description=(
+        "Gaussian noise, at most one entry per channel."))
 
     @field_validator("noise")
     @classmethod
@@ -487,6 +534,10 @@ class LinkConfig(_Strict):
         "Which directions the faults apply to, seen from the orchestrator: outgoing = state to "
         "the controller, incoming = commands from it."))
     seed: Optional[Seed] = Field(None, description="Fault seed; absent: the scenario seed.")
+    signing: Literal["on", "off"] = Field("on", description=(
+        "MAVLink 2 signing of the link: on (default) signs a spawned controller's link with a fresh "
+        "per-run key (or controller.signing_key when given); off: unsigned, for ground-station tooling. "
+        "An unsigned loopback link is open to every local process (docs/hil.md)."))
 
     @field_validator("directions")
     @classmethod
@@ -538,6 +589,32 @@ class Scenario(_Strict):
     metrics: MetricsConfig = Field(default_factory=MetricsConfig, description="Steady-state window.")
     output: OutputConfig = Field(default_factory=OutputConfig, description="Outputs.")
 
+    @field_validator("link")
+    @classmethod
+    def _signing_off_has_no_key(cls, v: LinkConfig, info: ValidationInfo) -> LinkConfig:
+        ctrl = info.data.get("controller")
+        if v.signing == "off" and ctrl is not None and ctrl.signing_key:
+            raise _check("signing is off but controller.signing_key is set: remove one of them", at=("signing",))
+        return v
+
+    @field_validator("controller")
+    @classmethod
+    def _run_length(cls, v: ControllerConfig, info: ValidationInfo) -> ControllerConfig:
+        """duration_s x rate_hz: at least one control period, at most MAX_STEPS (checked before
+        anything is allocated: a run keeps a record of ~763 B per period)."""
+        d = info.data.get("duration_s")
+        if d is None:
+            return v
+        n = math.floor(d * v.rate_hz + 1e-6)
+        if n < 1:
+            raise _check("duration_s ({d} s) x rate_hz ({r} Hz) is {n} control periods: a run needs at least one "
+                         "(duration_s >= {h:g} s)", at=("rate_hz",), d=d, r=v.rate_hz, n=n, h=1.0 / v.rate_hz)
+        if n > MAX_STEPS:
+            raise _check("duration_s ({d} s) x rate_hz ({r} Hz) is {n} control periods, more than the {m} a run may "
+                         "have (about {gb:.1f} GB of run record); shorten the run", at=("rate_hz",), d=d,
+                         r=v.rate_hz, n=n, m=MAX_STEPS, gb=MAX_STEPS * RECORD_BYTES_PER_STEP / 1e9)
+        return v
+
     @field_validator("metrics")
     @classmethod
     def _window_inside_run(cls, v: MetricsConfig, info: ValidationInfo) -> MetricsConfig:
@@ -546,6 +623,18 @@ class Scenario(_Strict):
             raise _check("steady_state_start_s ({s}) must be below duration_s ({d})",
                          at=("steady_state_start_s",), s=v.steady_state_start_s, d=d)
         return v
+
+    _source_dir: Optional[str] = PrivateAttr(default=None)   # folder of the file it was loaded from
+
+    def fmu_path(self) -> Path:
+        """``plant.fmu`` resolved: an absolute path as given; a relative one beside the scenario file
+        when a file is there, else in the project root (where ``mrs fmu build`` puts the default)."""
+        p = Path(self.plant.fmu).expanduser()
+        if p.is_absolute():
+            return p
+        if self._source_dir is not None and (Path(self._source_dir) / p).is_file():
+            return Path(self._source_dir) / p
+        return PROJECT_ROOT / p
 
     @property
     def steady_state_start_s(self) -> float:
@@ -681,6 +770,7 @@ def read_yaml(text: str, filename: str) -> tuple[Any, dict[Loc, int]]:
     from ruamel.yaml import YAML
     from ruamel.yaml.error import MarkedYAMLError, YAMLError
 
+    _refuse_aliases(text, filename)
     yaml = YAML(typ="rt")
     try:
         tree = yaml.load(text)
@@ -695,6 +785,31 @@ def read_yaml(text: str, filename: str) -> tuple[Any, dict[Loc, int]]:
     root_line = getattr(getattr(tree, "lc", None), "line", None)
     lines[()] = (root_line + 1) if isinstance(root_line, int) else 1
     return _plain(tree, (), lines), lines
+
+
+#: Largest scenario (or sweep) text read (bytes): a scenario is a page of keys.
+MAX_TEXT_BYTES = 1 << 20
+
+
+def _refuse_aliases(text: str, filename: str) -> None:
+    """Refuse YAML aliases (``*name``) before anything is built: a few lines of nested aliases
+    (a "billion laughs" file) expand to gigabytes. Scenario files have no use for them. The event
+    stream is read without building nodes, so this costs time linear in the text."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+    from ruamel.yaml.events import AliasEvent
+
+    if len(text) > MAX_TEXT_BYTES:
+        raise ScenarioError([Problem(filename, None, "", f"the file has {len(text)} characters; a scenario "
+                                                           f"file may have at most {MAX_TEXT_BYTES}")])
+    try:
+        for ev in YAML(typ="rt").parse(text):
+            if isinstance(ev, AliasEvent):
+                line = ev.start_mark.line + 1 if ev.start_mark is not None else None
+                raise ScenarioError([Problem(filename, line, "", f"YAML alias *{ev.anchor} is not allowed in "
+                                                                 f"scenario files (write the value out)")])
+    except YAMLError:
+        return   # a syntax error: the loader reports it with its line
 
 
 # ----------------------------------------------------------------------------------------------
@@ -788,6 +903,10 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
         raise ValueError(f"override {text!r} must look like KEY=VALUE, e.g. controller.c_w=0.2")
+    try:
+        _refuse_aliases(raw, f"override {key.strip()}")
+    except ScenarioError as exc:
+        raise ValueError(str(exc)) from None
     value = YAML(typ="safe", pure=True).load(raw) if raw.strip() else ""
     return key.strip(), _plain_value(value)
 
@@ -933,6 +1052,26 @@ def parse_scenario(text: str, filename: str = "<string>", overrides: Optional[di
     return validate_with_lines(Scenario, data, filename, lines, overrides)  # type: ignore[return-value]
 
 
+def read_text_file(path: Union[str, Path]) -> str:
+    """The text of a scenario or sweep file, or ScenarioError naming the file: unreadable, larger
+    than MAX_TEXT_BYTES, not UTF-8, or binary (NUL bytes)."""
+    filename = str(path)
+    try:
+        size = Path(path).stat().st_size
+        if size > MAX_TEXT_BYTES:
+            raise ScenarioError([Problem(filename, None, "", f"the file has {size} bytes; a scenario file may have "
+                                                               f"at most {MAX_TEXT_BYTES}")])
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as e:
+        raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError([Problem(filename, None, "", f"not a UTF-8 text file (byte {e.start}: "
+                                                           f"0x{e.object[e.start]:02x}); is it a scenario YAML?")]) from None
+    if "\x00" in text:
+        raise ScenarioError([Problem(filename, None, "", "not a text file (it holds NUL bytes); is it a scenario YAML?")])
+    return text
+
+
 def load_scenario(path: Union[str, Path], overrides: Optional[dict[str, Any]] = None) -> Scenario:
     """Load and validate a scenario file.
 
@@ -941,11 +1080,10 @@ def load_scenario(path: Union[str, Path], overrides: Optional[dict[str, Any]] = 
     override key). Raises ScenarioError listing every problem as ``FILE:LINE: key.path: message``.
     """
     filename = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError([Problem(filename, None, "", f"cannot read the file: {e.strerror or e}")]) from None
-    return parse_scenario(text, filename, overrides)
+    text = read_text_file(path)
+    scn = parse_scenario(text, filename, overrides)
+    scn._source_dir = str(Path(path).resolve().parent)
+    return scn
 
 
 # ----------------------------------------------------------------------------------------------

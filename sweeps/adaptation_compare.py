@@ -105,8 +105,8 @@ def _estimate_table(rows: dict) -> str:
                         *(f"{_f(r.get(f'{n}_mean_ss'))} ({_f(r.get(f'{n}_true'))}) [{_f(r.get(f'{n}_relerr_mean_ss'))}]"
                           for n in THETA_NAMES),
                         f"{len(hit)} of 4" + (f": {', '.join(hit)}" if hit else ""), _f(r.get("theta_err_rms_ss")),
-                        _f(r.get("rms_position_error_m")), _f(r.get("rms_joint_error_rad")),
-                        _f(r.get("rms_attitude_error_rad"))])
+                        _f(r.get("rms_paper_position_error_m")), _f(r.get("rms_paper_joint_error_rad")),
+                        _f(r.get("rms_track_attitude_error_rad"))])
     return _md_table(hdr, out)
 
 
@@ -152,8 +152,8 @@ def _tracking_line(rows: dict) -> list:
         a, b = rows.get((UPDATES[0][0], clab)), rows.get((UPDATES[1][0], clab))
         if a is None or b is None:
             continue
-        ja, jb = _num(a[1].get("rms_joint_error_rad")), _num(b[1].get("rms_joint_error_rad"))
-        pa, pb = _num(a[1].get("rms_position_error_m")), _num(b[1].get("rms_position_error_m"))
+        ja, jb = _num(a[1].get("rms_paper_joint_error_rad")), _num(b[1].get("rms_paper_joint_error_rad"))
+        pa, pb = _num(a[1].get("rms_paper_position_error_m")), _num(b[1].get("rms_paper_position_error_m"))
         out.append(f"tracking, {clab}: joint RMS {_f(ja)} rad (paper's update) vs {_f(jb)} rad (composite), "
                    f"{_f(jb / ja)}x; position RMS {_f(pa)} m vs {_f(pb)} m, {_f(pb / pa)}x")
     return out
@@ -182,8 +182,8 @@ def _montecarlo_table(sweeps: dict) -> list:
             durs.append(_num(rs[0].get("steps_planned")) / _num(rs[0].get("rate_hz")))
         bias = lambda n: _pct([_num(r.get(f"{n}_mean_ss")) - _num(r.get(f"{n}_true")) for r in ok])  # noqa: E731
         rows.append([ulab, f"`{nm}` ({law})", f"{len(ok)}/{len(rs)}",
-                     _pct([_num(r.get("rms_position_error_m")) for r in ok]),
-                     _pct([_num(r.get("rms_joint_error_rad")) for r in ok]),
+                     _pct([_num(r.get("rms_paper_position_error_m")) for r in ok]),
+                     _pct([_num(r.get("rms_paper_joint_error_rad")) for r in ok]),
                      _pct([_num(r.get("theta_err_rms_ss")) for r in ok]), bias("theta_M"), bias("theta_m2"),
                      _pct([_num(r.get("theta_M_relerr_mean_ss")) for r in ok])])
     hdr = ["update", "sweep (law)", "finished", "pos RMS [m]", "joint RMS [rad]", "theta err", "theta_M bias [kg]",

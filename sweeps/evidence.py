@@ -36,7 +36,7 @@ TRACE_POINTS = 1500
 TRACE_GROUPS = {
     "pos": ("e_paper_rho1_x", "e_paper_rho1_y", "e_paper_rho1_z"),
     "joint": ("e_paper_delta_1", "e_paper_delta_2", "e_paper_delta_3"),
-    "att": ("e_att_x", "e_att_y", "e_att_z"),
+    "att": ("e_track_att_x", "e_track_att_y", "e_track_att_z"),
     "theta": tuple(f"{n}_hat" for n in THETA_NAMES),
     "uf": ("u_f1", "u_f2", "u_f3", "u_f4"),
     "tau": ("u_tau1", "u_tau2", "u_tau3"),

@@ -42,6 +42,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     r.add_argument("--sweeps", nargs="+", default=None, metavar="NAME",
                    help="with --run: run and export only these sweeps of PAPER_SWEEPS (the others keep their "
                         "committed data; reproduce.json records the addition and the report names both codes)")
+    r.set_defaults(_reproduction_parser=r)
     return p
 
 

@@ -38,12 +38,12 @@ def test_committed_data_follows_the_chain_rule():
 
 
 @pytest.mark.parametrize("row, ok", [
-    ({"exit_code": 0, "rms_joint_error_rad": 0.49, "rms_position_error_m": 0.19, "max_joint_torque_Nm": 1.9}, True),
-    ({"exit_code": 1, "rms_joint_error_rad": 0.1, "rms_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
-    ({"exit_code": 0, "rms_joint_error_rad": 0.51, "rms_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
-    ({"exit_code": 0, "rms_joint_error_rad": 0.1, "rms_position_error_m": 0.21, "max_joint_torque_Nm": 0.5}, False),
-    ({"exit_code": 0, "rms_joint_error_rad": 0.1, "rms_position_error_m": 0.01, "max_joint_torque_Nm": 2.01}, False),
-    ({"exit_code": 0, "rms_joint_error_rad": float("nan"), "rms_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
+    ({"exit_code": 0, "rms_paper_joint_error_rad": 0.49, "rms_paper_position_error_m": 0.19, "max_joint_torque_Nm": 1.9}, True),
+    ({"exit_code": 1, "rms_paper_joint_error_rad": 0.1, "rms_paper_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
+    ({"exit_code": 0, "rms_paper_joint_error_rad": 0.51, "rms_paper_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
+    ({"exit_code": 0, "rms_paper_joint_error_rad": 0.1, "rms_paper_position_error_m": 0.21, "max_joint_torque_Nm": 0.5}, False),
+    ({"exit_code": 0, "rms_paper_joint_error_rad": 0.1, "rms_paper_position_error_m": 0.01, "max_joint_torque_Nm": 2.01}, False),
+    ({"exit_code": 0, "rms_paper_joint_error_rad": float("nan"), "rms_paper_position_error_m": 0.01, "max_joint_torque_Nm": 0.5}, False),
 ])
 def test_fail_criteria(row, ok):
     assert stress.judge(row)[0] is ok
@@ -54,8 +54,8 @@ def test_a_chain_stops_at_the_first_failure(monkeypatch):
 
     def fake(law, name, level, overrides, hil, opts):
         calls.append(level)
-        row = {"law": law, "stress": name, "level": level, "exit_code": 0, "rms_position_error_m": 0.01,
-               "rms_joint_error_rad": 0.2 * level, "max_joint_torque_Nm": 1.0}
+        row = {"law": law, "stress": name, "level": level, "exit_code": 0, "rms_paper_position_error_m": 0.01,
+               "rms_paper_joint_error_rad": 0.2 * level, "max_joint_torque_Nm": 1.0}
         row["pass"], row["why"] = stress.judge(row)
         return row
 

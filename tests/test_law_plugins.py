@@ -56,7 +56,7 @@ def test_user_law_flies_over_hil_in_one_command(tmp_path, on_path, tmp_path_fact
     assert json_law(out) == (LAW, [["k_j", 2.5]])
     # the law's own telemetry (errors against the smooth-start reference) came back over MAVLink
     header, data = read_csv(out / "timeseries.csv")
-    e = np.column_stack([col(header, data, f"e_rho1_{a}") for a in "xyz"])
+    e = np.column_stack([col(header, data, f"e_track_rho1_{a}") for a in "xyz"])
     assert np.all(np.isfinite(e)) and np.abs(e).max() < 0.5
     # and the same law in-process flies the same trajectory (float32 on the wire aside)
     ref = tmp_path / "in_process"

@@ -26,7 +26,7 @@ from sweeps.schema import load_sweep, parse_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "scenarios" / "paper_disturbed.yaml"
-BAD_K = [0.1, -0.75, 0.05, 0.05, 0.25]  # k_p < 0: validates, but the controller design rejects it
+BAD_K = [0.1, 0.01, 0.05, 0.05, 0.25]  # k_p = 0.01: in range, but the design gives a2 < 0 (below Eq 55)
 
 SWEEP = f"""\
 name: t_sweep
@@ -63,7 +63,7 @@ def test_sweep_completes_and_aggregates(swept):
     with open(out_dir / "results.csv", newline="") as f:
         header = next(csv.reader(f))
     for col in ("run", "status", "reason", "controller.c_w", "disturbance.harmonic.enabled", "controller.k",
-                "rms_position_error_m", "rms_joint_error_rad", "pos_osc", "joint_max_ss", "theta_err_rms_ss"):
+                "rms_paper_position_error_m", "rms_paper_joint_error_rad", "pos_osc", "joint_max_ss", "theta_err_rms_ss"):
         assert col in header, col
     rows = read_results(out_dir / "results.csv")
     assert [r["run"] for r in rows] == [f"t_sweep_{i:02d}" for i in range(4)]  # grid order, not completion order
@@ -71,7 +71,7 @@ def test_sweep_completes_and_aggregates(swept):
     assert len(ok) == 2
     for r in ok:
         assert r["sim_s"] == pytest.approx(1.0)
-        assert r["rms_position_error_m"] > 0 and r["rms_joint_error_rad"] > 0
+        assert r["rms_paper_position_error_m"] > 0 and r["rms_paper_joint_error_rad"] > 0
         assert 0 <= r["thrust_bound_frac"] <= 1
         assert r["theta_M_true"] == pytest.approx(2.0)
         assert (out_dir / r["run_dir"] / "summary.json").is_file()
@@ -90,7 +90,7 @@ def test_failed_run_reported_with_reason_while_others_finish(swept):
     rows = _rows(out_dir)
     bad = rows["t_sweep_02"]
     assert bad["status"] == "error"
-    assert "DesignError" in bad["reason"] and "must be positive" in bad["reason"]
+    assert "DesignError" in bad["reason"] and "must be > 0" in bad["reason"]
     st = json.loads((out_dir / "runs" / "t_sweep_02" / STATUS_FILE).read_text())
     assert st["status"] == "error" and "DesignError" in st["reason"]
     invalid = rows["t_sweep_03"]
@@ -98,7 +98,7 @@ def test_failed_run_reported_with_reason_while_others_finish(swept):
     assert "controller.c_w" in invalid["reason"] and "greater than or equal to 0" in invalid["reason"]
     assert not (out_dir / "runs" / "t_sweep_03").exists()  # an invalid run is never started
     report = (out_dir / "report.md").read_text()
-    assert "must be positive" in report and "greater than or equal to 0" in report
+    assert "must be > 0" in report and "greater than or equal to 0" in report
     assert rows["t_sweep_00"]["status"] == rows["t_sweep_01"]["status"] == "ok"
 
 
@@ -155,6 +155,28 @@ def test_invalid_sweep_runs_nothing(tmp_path, capsys):
     assert main(["sweep", str(p), "--out", str(tmp_path / "o"), "--in-process"]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("case", ["gird", "grid key", "missing"])
+def test_sweep_file_mistakes_are_one_clear_problem_at_the_sweep_line(tmp_path, capsys, case):
+    """A `gird:` typo is an unknown key of the sweep file (not three scenario errors); a typo in a
+    grid key is reported at the sweep file's line, exit 2, nothing run; a missing file is one line."""
+    from mrs.cli import main
+
+    p = tmp_path / "s.yaml"
+    body = {"gird": f"name: s\nbase: {BASE}\ngird:\n  controller.c_w: [0, 0.1]\n",
+            "grid key": f"name: s\nbase: {BASE}\ngrid:\n  controller.c_ww: [0, 0.1]\n", "missing": None}[case]
+    if body is not None:
+        p.write_text(body)
+    assert main(["sweep", str(p), "--out", str(tmp_path / "o"), "--in-process"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert not (tmp_path / "o").exists()
+    if case == "gird":
+        assert f"{p}:3: gird: unknown key (did you mean 'grid'?)" in err and len(err) == 3   # + grid missing
+    elif case == "grid key":
+        assert err[1:] == [f"{p}:4: grid.controller.c_ww: controller.c_ww: unknown key (did you mean 'c_w'?)"]
+    else:
+        assert err == [f"mrs sweep: error: {p}: no such file"]
 
 
 def _task(tmp_path: Path, **kw) -> dict:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from interfaces.params import ParamSpec
+from interfaces.params import ParamError, ParamSpec
 
 from interfaces.laws import check_option, resolve_options
 
@@ -20,7 +20,8 @@ class LawParam:
     def __init__(self, spec: ParamSpec, cls: type):
         self.spec, self.cls = spec, cls
         self.id, self.field, self.kind = spec.id, spec.field, spec.kind
-        self.read_only = spec.read_only
+        self.name = spec.field
+        self.read_only, self.structural = spec.read_only, spec.structural
 
     def _current(self, p) -> dict:
         return resolve_options(self.cls, dict(p.law_options or ()))
@@ -34,7 +35,15 @@ class LawParam:
         return float(v)
 
     def with_value(self, p, value: float):
-        """``p`` with this option set to ``value`` (a PARAM_SET float); ValueError naming the option."""
+        """``p`` with this option set to ``value`` (a PARAM_SET float); ParamError naming the option."""
+        try:
+            return self._with_value(p, value)
+        except ParamError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise ParamError(str(exc)) from None
+
+    def _with_value(self, p, value: float):
         if self.kind == "enum":
             i = int(round(value))
             if i != value or not 0 <= i < len(self.spec.choices):
