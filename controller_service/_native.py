@@ -52,6 +52,7 @@ class ConfigStruct(ctypes.Structure):
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
         ("cp_a_f", D), ("cp_a_m", D), ("cp_gain", D), ("cp_w_inv", D * NF), ("cp_D", D * NTH), ("cp_D_damp", D * ND),
         ("cp_floor", D),
+        ("tau_max", D),
     ]
 
 
@@ -163,6 +164,7 @@ class NativeLaw:
             c.cp_D_damp[:] = [float(v) for v in k.D_damp]
             c.cp_floor = float(k.floor)
         self._composite = law.comp is not None
+        c.tau_max = float(p.joint_torque_limit) if p.joint_torque_limit is not None else 0.0
         self._cfg = c
         self._lib = lib()
         self._terms = law._terms

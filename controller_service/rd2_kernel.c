@@ -35,6 +35,7 @@
 #define FLAG_FROZEN (1 << 3)
 #define FLAG_TILT_LIMITED (1 << 4)
 #define FLAG_G_SCALED (1 << 5)
+#define FLAG_TORQUE_LIMITED (1 << 6)
 
 #define ERR_NOT_PD 1
 #define ERR_SINGULAR 2
@@ -79,6 +80,7 @@ typedef struct {
     /* adaptation composite (controller_service/composite.py): a_f = 1 - exp(-lambda_f h),
      * a_m = 1 - exp(-h / memory_s), gain, whitening w_inv (free rows), scales D (theta), D_damp, floor */
     double cp_a_f, cp_a_m, cp_gain, cp_w_inv[NF], cp_D[NTH], cp_D_damp[ND], cp_floor;
+    double tau_max;         /* joint torque limit |u_tau_i| <= tau_max (N m; <= 0: off; aerial.py clamp_joint_torques) */
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -842,6 +844,18 @@ static int constrained_inverse(const double *Minv, const double *J, double *Minv
 }
 
 /* ------------------------------------------------------------------ the multi-loop law (aerial.py: _step_ua) */
+/* joint torques clipped to [-tau_max, tau_max] per joint (aerial.py: clamp_joint_torques); the number clipped */
+static int clamp_joint_torques(double *u_tau, double tau_max)
+{
+    int n = 0;
+    if (tau_max <= 0) return 0;
+    for (int i = 0; i < 3; i++) {
+        if (u_tau[i] > tau_max) { u_tau[i] = tau_max; n++; }
+        else if (u_tau[i] < -tau_max) { u_tau[i] = -tau_max; n++; }
+    }
+    return n;
+}
+
 static int step_ua(const Config *c, double t, const double *x, const double *M0, const double *H0,
                    const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
@@ -948,9 +962,10 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
         for (int i = 0; i < 7; i++) u[i] = r2.u_f[i] + lp[i];
     }
     int nsat = desaturate(u, c->thrust_min, c->thrust_max);
+    int nclamp = clamp_joint_torques(u + 4, c->tau_max);
     double enorm = knorm(&c->g1, r1.eps);   /* ||K1 eps||: the update (dead zone, e-modification) and telemetry */
-    int flags = nsat ? FLAG_SATURATED : 0;
-    /* ---------------- integrals and parameter update (outer loop only), frozen while saturated */
+    int flags = (nsat ? FLAG_SATURATED : 0) | (nclamp ? FLAG_TORQUE_LIMITED : 0);
+    /* ---------------- integrals and parameter update (outer loop only), frozen while an actuator is at its limit */
     memcpy(so, st, S_LEN * sizeof(double));
     double td_pred[NTH], Nb[NQ * NF];
     const double *tdp = NULL;
@@ -960,11 +975,12 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
         tdp = td_pred;
     }
     if (tilt_limited) flags |= FLAG_TILT_LIMITED;
-    if (nsat == 0 && !tilt_limited && c->law != 2) {
+    int at_limit = nsat || nclamp || tilt_limited;
+    if (!at_limit && c->law != 2) {
         for (int i = 0; i < 6; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP1[i];
         for (int i = 0; i < 7; i++) so[S_EI2 + i] = st[S_EI2 + i] + c->h * eP2[i];
         if (c->adaptation != 2) flags |= adapt(c, th, r1.theta_dot, enorm, r1.lam_a, tdp, so + S_TH);
-    } else if (nsat || tilt_limited) {
+    } else if (at_limit) {
         flags |= FLAG_FROZEN;
         if (tdp && c->law != 2) {   /* the tracking term frozen, the prediction term not (aerial.py) */
             static const double z[NTH] = {0};
@@ -1023,20 +1039,25 @@ static int step_fa(const Config *c, double t, const double *x, const double *M0,
                         c->pd_update, &r)))
         return err;
     memcpy(so, st, S_LEN * sizeof(double));
-    int flags = 0;
+    memcpy(u, r.u, 9 * sizeof(double));
+    int nclamp = clamp_joint_torques(u + 6, c->tau_max);
+    int flags = nclamp ? (FLAG_TORQUE_LIMITED | FLAG_FROZEN) : 0;
     double enorm = knorm(&c->g1, r.eps);
     double td_pred[NTH], Nb[NQ * NF];
     const double *tdp = NULL;
     if (c->adaptation == 3) {
         if ((err = composite_term(c, J, M0, H0, Mk, Hk, JuT, 9, qd, th, st + S_CP, so + S_CP, td_pred, Nb))) return err;
-        composite_command(Nb, JuT, 9, r.u, so + S_CP);
+        composite_command(Nb, JuT, 9, u, so + S_CP);
         tdp = td_pred;
     }
-    if (c->adaptation != 2) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, tdp, so + S_TH);
+    if (c->adaptation != 2) {
+        static const double z[NTH] = {0};   /* clamped: the tracking term frozen, the prediction term not (aerial.py) */
+        if (!nclamp) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, tdp, so + S_TH);
+        else if (tdp) flags |= adapt(c, th, z, enorm, r.lam_a, tdp, so + S_TH);
+    }
     if (r.hg > 1.0) flags |= FLAG_BOUND_EXCEEDED;
-    for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
+    if (!nclamp) for (int i = 0; i < 9; i++) so[S_EI1 + i] = st[S_EI1 + i] + c->h * eP[i];
     if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
-    memcpy(u, r.u, 9 * sizeof(double));
     for (int i = 0; i < 3; i++) { tel[i] = eP[i]; tel[3 + i] = eP[6 + i]; tel[6 + i] = 2 * ya[i]; }
     memcpy(tel + 9, so + S_TH, NTH * sizeof(double));
     tel[13] = c->s_W; tel[14] = r.hg; tel[15] = flags;
