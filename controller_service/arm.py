@@ -13,7 +13,7 @@ therefore sees a *constrained* assembly: ``nq = 9`` (base 6 + joints 3), ``J_lam
   ``[-0.0625, 0.3125, 7.8125e-4]`` (``PlantParams.theta_true()[1:]``).
 * Output ``y = delta`` (3), input ``u_tau`` (3): fully actuated, the square system
   ``[J_h; J_lambda]`` of Eq 25 is 9 x 9 and there are no internal states (``S_i`` is 0 x 9).
-* ``W`` (9 x 3): ``W_joint I`` on the joint rows (the spec's ``w_2tau`` block, 0.05), zero on the
+* ``W`` (9 x 3): ``W_joint I`` on the joint rows (model §2.5's ``w_2tau`` block, 0.05), zero on the
   base rows. Gains: Table 2's ``k``, ``K = diag(2,2,2)^0.5``, ``C_R = 1.5 I``, ``c1 = 2``,
   ``Gamma = 0.5 diag(1e2, 1e2, 1e5)`` (Table 2's entries for the three elements).
 * Reference (``reference``): ``"periodic"`` (default) ``r_delta = [w3 t, a sin(w2 t), a sin(w2 t)]``,

@@ -82,7 +82,7 @@ def load_law_class(name: str) -> type:
 
 
 def check_option(spec: ParamSpec, value: Any) -> Any:
-    """``value`` converted to the spec's kind and checked against its range; ValueError naming the option."""
+    """``value`` converted to the ParamSpec's kind and checked against its range; ValueError naming the option."""
     name = f"{spec.field} ({spec.id})"
     if spec.kind == "enum":
         if value not in spec.choices:

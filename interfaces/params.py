@@ -223,7 +223,7 @@ VARIANTS = ("underactuated", "fully_actuated")
 LAWS = ("rd2", "adaptive_pid", "pd")
 ADAPTATIONS = ("projection", "literal", "off", "composite")
 ATT_REF_DERIVATIVES = ("analytic", "filtered", "raw")
-THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of the spec
+THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of docs/model.md §2
 
 
 def _rd2_table() -> tuple[ParamSpec, ...]:

@@ -163,7 +163,7 @@ class PlantConfig(_Strict):
         "from any folder). Default: the FMU `mrs fmu build` makes."))
     parameters: dict[PhysicalParameterName, float] = Field({}, description=(
         "Overrides of the true plant's physical parameters (interfaces.contract "
-        "PHYSICAL_PARAMETER_NAMES, contract units). Absent names keep the spec values."))
+        "PHYSICAL_PARAMETER_NAMES, contract units). Absent names keep the values of docs/model.md §2."))
     variables: Optional[dict[ContractName, Annotated[str, Field(min_length=1)]]] = Field(None, description=(
         "For an external FMU: map contract name -> that FMU's variable name. Absent = the FMU "
         "uses the contract names (our FMU)."))
@@ -219,7 +219,7 @@ class PlantConfig(_Strict):
         return v
 
     def parameter_values(self) -> dict[str, float]:
-        """All physical parameters: the spec defaults updated by ``parameters``."""
+        """All physical parameters: the defaults of docs/model.md §2 updated by ``parameters``."""
         out = dict(_PHYS_DEFAULTS)
         out.update(self.parameters)
         return out
@@ -301,7 +301,7 @@ class ControllerConfig(_Strict):
     filter_tau_s: PositiveFloat = Field(0.02, description="Time constant of the 'filtered' option (s) [choice].")
     sampling_bound: Annotated[float, Field(gt=0, lt=2)] = Field(0.5, description=(
         "Target for h * c1 * lambda_max(R_eps^-1 K^T K) when computing s_W and enforced at run time "
-        "(spec 3.0 rule 1 with the sampled-design rule of thumb h w_c <= 0.5; the spec's 0.95 diverged "
+        "(spec 3.0 rule 1 with the sampled-design rule of thumb h w_c <= 0.5; the prototype's 0.95 diverged "
         "at c_w = 0.2, docs/controller.md) [choice]; a zero-order-hold loop needs < 2."))
     s_W: Optional[PositiveFloat] = Field(None, description=(
         "Scale of the torque blocks of W. Absent: computed at design time from sampling_bound."))

@@ -129,11 +129,6 @@ def test_no_file_names_the_old_design_notes_or_paths_outside_the_repository():
 BARE_RE = re.compile(r"\bspec's\b(?!\s+section\s+\d)|\bthe\s+spec\b(?!'s|\s+section\s+\d|\s+\d)", re.IGNORECASE)
 
 
-# Fails until scenarios/report.py, scenarios/schema.py and controller_service/arm.py say which section
-# they mean (and docs/REPRODUCTION.md, docs/scenario.schema.json are regenerated); then this mark
-# turns the pass into a failure, as a reminder to delete it. See the list with --runxfail.
-@pytest.mark.xfail(strict=True, reason="bare 'the spec' in report.py, schema.py, arm.py and the files "
-                                       "generated from them; run with --runxfail for the list")
 def test_no_mention_of_the_spec_without_a_section():
     """"the spec" alone names no place to read; say what is meant: "docs/model.md §3.0 rule 1",
     "the prototype of docs/model.md §3.0", "the defaults of docs/model.md §2"."""
