@@ -63,6 +63,8 @@ from .errors import (ControllerLostError, FmuMappingError, PlantInputError, Plan
 from .fmu_host import FmuBinding, PlantFmu, bind_fmu
 from .record import PHASES, RunRecord, RunResult
 
+#: the record rows of the last 2-3 x this many periods stay resident (RunRecord.release)
+RELEASE_EVERY = 1024
 
 
 @dataclass
@@ -181,8 +183,14 @@ class Orchestrator:
     def run(self) -> RunResult:
         """Run the scenario; every failure ends up in the returned RunResult (exit code, reason)."""
         n_tail = int(math.ceil(self.opts.failsafe_tail_s / self.h - 1e-9))
-        rec = RunRecord(self.n + n_tail, 9 if self.variant == "fully_actuated" else 7)
+        n_u = 9 if self.variant == "fully_actuated" else 7
+        try:   # spooled to an unlinked file in the output folder: memory flat in run length (RunRecord)
+            rec, spool_error = RunRecord(self.n + n_tail, n_u, spool=self.out), None
+        except OSError as exc:
+            rec, spool_error = RunRecord(self.n + n_tail, n_u), f"record kept in memory: cannot spool to {self.out}: {exc}"
         res = RunResult(rec, self.mode, self.variant, fmu_path=str(self.fmu_path))
+        if spool_error:
+            res.warnings.append(spool_error)
         self.result = res
         self._c = c = dict(states_sent=0, state_copies_sent=0, commands_received=0, commands_delivered=0,
                            duplicate_replies=0, unexpected_commands=0, mismatched_commands=0,
@@ -463,6 +471,8 @@ class Orchestrator:
         rec.w[k] = w
         rec.failsafe[k] = failsafe
         rec.m = k + 1
+        if k % RELEASE_EVERY == 0:   # rows long written: back to the page cache (late telemetry still lands)
+            rec.release(k - 3 * RELEASE_EVERY, k - 2 * RELEASE_EVERY)
         # a sum of floats is finite only if every term is (NaN and inf propagate): a cheap screen,
         # the exact check only when it fails (an overflowing sum of finite inputs passes it)
         if not math.isfinite(sum(zl)) and not np.isfinite(z).all():

@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import math
+import mmap
+import tempfile
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -17,43 +20,84 @@ from interfaces import contract
 PHASES = ("encode", "send", "tlog", "wait", "decode", "extras", "record", "fmu")
 
 
+#: The per-step fields of a RunRecord: (name, dtype, columns (None: one), fill value). ``n_u`` stands
+#: for the command's length (7 or 9). 8-byte fields first, then the flags (one byte each).
+_FIELDS = (
+    ("t", "f8", None, 0.0), ("x", "f8", contract.N_X, 0.0), ("u", "f8", "n_u", math.nan),
+    ("cmd_step", "i8", None, -1), ("cmd_status", "i8", None, 0),
+    ("act", "f8", len(contract.ACTUATOR_NAMES), 0.0), ("dist", "f8", len(contract.DISTURBANCE_NAMES), 0.0),
+    ("w", "f8", len(contract.DISTURBANCE_NAMES), 0.0),
+    ("tel_position", "f8", 3, math.nan), ("tel_joint", "f8", 3, math.nan), ("tel_attitude", "f8", 3, math.nan),
+    ("tel_theta", "f8", 4, math.nan), ("tel_s_w", "f8", None, math.nan), ("tel_hg", "f8", None, math.nan),
+    ("tel_flags", "i8", None, -1), ("residual", "f8", None, math.nan), ("energy", "f8", None, math.nan),
+    ("rotor_saturated", "f8", None, math.nan),
+    # wall-clock timing (not deterministic; kept out of timeseries.csv)
+    ("period_start_err_us", "f8", None, math.nan), ("latency_us", "f8", None, math.nan),
+    ("cycle_time_us", "f8", None, math.nan),
+    ("lost", "?", None, False), ("late", "?", None, False), ("failsafe", "?", None, False),
+)
+
+
 @dataclass
 class RunRecord:
     """Per-step arrays of one run (``m`` rows filled). Rows are control periods k = 0..m-1; x is
     the state at the start of the period, the inputs those applied over it, the residual and
-    rotor count after it; telemetry is the controller's report for the state of step k."""
+    rotor count after it; telemetry is the controller's report for the state of step k.
+
+    ``spool``: a folder; the rows then live in an unlinked scratch file there, mapped into memory
+    (one row of all fields after the other), and :meth:`release` hands rows already written back
+    to the page cache, so the process's resident memory stays flat in run length (the record
+    streams to disk). Without it the fields are plain arrays. Either way every field is an array
+    of ``n`` rows indexed by step."""
 
     n: int
     n_u: int
     m: int = 0
+    spool: Optional[Path] = None
 
     def __post_init__(self):
-        n, nan = self.n, np.nan
-        self.t = np.zeros(n)
-        self.x = np.zeros((n, contract.N_X))
-        self.u = np.full((n, self.n_u), nan)
-        self.cmd_step = np.full(n, -1, dtype=np.int64)
-        self.cmd_status = np.zeros(n, dtype=np.int64)
-        self.act = np.zeros((n, len(contract.ACTUATOR_NAMES)))
-        self.dist = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
-        self.w = np.zeros((n, len(contract.DISTURBANCE_NAMES)))
-        self.tel_position = np.full((n, 3), nan)
-        self.tel_joint = np.full((n, 3), nan)
-        self.tel_attitude = np.full((n, 3), nan)
-        self.tel_theta = np.full((n, 4), nan)
-        self.tel_s_w = np.full(n, nan)
-        self.tel_hg = np.full(n, nan)
-        self.tel_flags = np.full(n, -1, dtype=np.int64)
-        self.residual = np.full(n, nan)
-        self.energy = np.full(n, nan)
-        self.rotor_saturated = np.full(n, nan)
-        self.lost = np.zeros(n, dtype=bool)
-        self.late = np.zeros(n, dtype=bool)
-        self.failsafe = np.zeros(n, dtype=bool)
-        # wall-clock timing (not deterministic; kept out of timeseries.csv)
-        self.period_start_err_us = np.full(n, nan)
-        self.latency_us = np.full(n, nan)
-        self.cycle_time_us = np.full(n, nan)
+        self._map = None
+        if self.spool is None:
+            for name, dt, cols, fill in _FIELDS:
+                setattr(self, name, np.full(self._shape(cols), fill, dtype=dt))
+            return
+        self._rows = rows = _fill_spool(self._dtype(), self.n, self.spool)
+        for name, *_ in _FIELDS:
+            setattr(self, name, rows[name])
+
+    def _shape(self, cols) -> tuple:
+        cols = self.n_u if cols == "n_u" else cols
+        return (self.n,) if cols is None else (self.n, cols)
+
+    def _dtype(self) -> np.dtype:
+        return np.dtype([(name, dt, self._shape(cols)[1:]) for name, dt, cols, _ in _FIELDS], align=True)
+
+    def release(self, a: int, b: int) -> None:
+        """Rows a..b-1 are written: drop them from this process's memory (spooled records; they stay
+        in the file and come back on the next access). No-op for in-memory records."""
+        rows = getattr(self, "_rows", None)
+        if rows is None or b <= a:
+            return
+        size = rows.dtype.itemsize
+        lo = -(-max(a, 0) * size // mmap.PAGESIZE) * mmap.PAGESIZE
+        hi = min(b, self.n) * size // mmap.PAGESIZE * mmap.PAGESIZE
+        if hi > lo:
+            rows.base.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+
+
+def _fill_spool(dtype: np.dtype, n: int, folder: Path) -> np.ndarray:
+    """An unlinked file in ``folder`` holding ``n`` rows of ``dtype`` at their fill values (written
+    through the file, not the mapping: nothing becomes resident), mapped as a structured array."""
+    block = np.zeros(min(max(n, 1), 4096), dtype=dtype)
+    for name, _, _, fill in _FIELDS:
+        block[name] = fill
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=folder, prefix=".record-") as f:
+        for a in range(0, n, len(block)):
+            f.write(block[:min(len(block), n - a)].tobytes())
+        f.flush()
+        mm = mmap.mmap(f.fileno(), max(n, 1) * dtype.itemsize)   # the mapping keeps the file alive
+    return np.ndarray((n,), dtype=dtype, buffer=mm)
 
 
 @dataclass

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
@@ -35,11 +35,12 @@ import numpy as np
 
 from interfaces import contract
 
+from .record_io import (THETA_NAMES, THETA_UNITS, CompactRecord, plot_rows, reduce_record, write_timeseries,
+                        write_timing)
+
 SUMMARY_KEYS = ("rms_position_error_m", "rms_joint_error_rad", "rms_attitude_error_rad", "max_joint_error_rad",
                 "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "theta_hat_final", "theta_true",
                 "constraint_residual_max", "deadline_misses", "lost_packets", "sim_s", "wall_s", "rtf", "s_W", "hg_max")
-THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
-THETA_UNITS = ("kg", "kg", "kg", "kg.m2")
 
 
 @dataclass
@@ -153,46 +154,29 @@ def summarize(scn, res) -> dict:
     params = params_from_scenario(scn.controller)
     plant = PlantParams.from_dict(scn.plant.parameter_values())
     h = scn.controller.period_s
-    t, x = rec.t[:m], rec.x[:m]
-    pe, je = reference_errors(params, t, x)
-    sel = t >= scn.steady_state_start_s
-    if not np.any(sel):
-        sel = np.ones(m, dtype=bool)
+    r = reduce_record(rec, m, scn.steady_state_start_s, lambda t, x: reference_errors(params, t, x))
     nan = math.nan
-
-    def rms(a):
-        a = a[sel]
-        ok = np.all(np.isfinite(a), axis=1)
-        return float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else nan
-
-    act = rec.act[:m]
-    theta_rows = rec.tel_theta[:m]
-    ok_theta = np.all(np.isfinite(theta_rows), axis=1)
-    theta_final = theta_rows[ok_theta][-1].tolist() if ok_theta.any() else [nan] * 4
-    hg = rec.tel_hg[:m]
-    s_w = res.s_W if math.isfinite(res.s_W) else (float(rec.tel_s_w[:m][np.isfinite(rec.tel_s_w[:m])][0])
-                                                   if np.isfinite(rec.tel_s_w[:m]).any() else nan)
+    s_w = res.s_W if math.isfinite(res.s_W) else r["s_w"]
     c = res.counters
     sim_s = m * h
-    je_sel = je[sel]
     summary = {
-        "rms_position_error_m": rms(pe),
-        "rms_joint_error_rad": rms(je),
-        "rms_attitude_error_rad": rms(rec.tel_attitude[:m]),
-        "max_joint_error_rad": float(np.max(np.linalg.norm(je_sel, axis=1))) if len(je_sel) else nan,
-        "max_rotor_thrust_N": float(act[:, 0:4].max()) if m else nan,
-        "min_rotor_thrust_N": float(act[:, 0:4].min()) if m else nan,
-        "max_joint_torque_Nm": float(np.abs(act[:, 4:7]).max()) if m else nan,
-        "theta_hat_final": theta_final,
+        "rms_position_error_m": r["rms_pe"],
+        "rms_joint_error_rad": r["rms_je"],
+        "rms_attitude_error_rad": r["rms_att"],
+        "max_joint_error_rad": r["max_je"],
+        "max_rotor_thrust_N": r["thrust_max"],
+        "min_rotor_thrust_N": r["thrust_min"],
+        "max_joint_torque_Nm": r["torque_max"],
+        "theta_hat_final": r["theta_final"],
         "theta_true": plant.theta_true().tolist(),
-        "constraint_residual_max": float(np.nanmax(rec.residual[:m])) if np.isfinite(rec.residual[:m]).any() else nan,
+        "constraint_residual_max": r["residual_max"],
         "deadline_misses": int(c.get("deadline_misses", 0)),
         "lost_packets": int(c.get("dropped_outgoing", 0) + c.get("dropped_incoming", 0)),
         "sim_s": sim_s,
         "wall_s": res.wall_s,
         "rtf": sim_s / res.wall_s if res.wall_s > 0 else nan,
         "s_W": s_w,
-        "hg_max": float(np.nanmax(hg)) if np.isfinite(hg).any() else nan,
+        "hg_max": r["hg_max"],
         # details
         "scenario": scn.name,
         "exit_code": res.exit_code,
@@ -207,8 +191,8 @@ def summarize(scn, res) -> dict:
         "theta_names": list(THETA_NAMES),
         "failsafe": res.failsafe,
         "startup_s": res.startup_s,
-        "latency_us": _pct(rec.latency_us[:m]),
-        "controller_cycle_time_us": _pct(rec.cycle_time_us[:m]),
+        "latency_us": _pct(r["latency"]),
+        "controller_cycle_time_us": _pct(r["cycle"]),
         "counters": dict(c),
         "link_counters": res.link_counters,
         "controller_status": res.controller_status,
@@ -219,8 +203,7 @@ def summarize(scn, res) -> dict:
         "statustexts": res.statustexts[-20:],
     }
     if res.mode == "realtime":
-        err = rec.period_start_err_us[:m]
-        summary["period_jitter_us"] = _pct(np.abs(err))
+        summary["period_jitter_us"] = _pct(r["period_err"])
         summary["overruns"] = int(c.get("overruns", 0))
     return _finite(summary)
 
@@ -228,70 +211,6 @@ def summarize(scn, res) -> dict:
 # ------------------------------------------------------------------------------------------------
 # files
 # ------------------------------------------------------------------------------------------------
-def _columns(rec, params) -> list[tuple[str, str, np.ndarray]]:
-    """(name, unit, values) of every timeseries.csv column, rows 0..m-1."""
-    m = rec.m
-    cols: list[tuple[str, str, np.ndarray]] = [("step", "1", np.arange(m)), ("t", "s", rec.t[:m])]
-    for i, v in enumerate(contract.STATE):
-        cols.append((v.name, v.unit, rec.x[:m, i]))
-    for i, v in enumerate(contract.ACTUATOR_INPUTS):
-        cols.append((v.name, v.unit, rec.act[:m, i]))
-    for i, v in enumerate(contract.DISTURBANCE_INPUTS):
-        cols.append((v.name, v.unit, rec.dist[:m, i]))
-    if rec.n_u == 9:
-        for i, (nm, un) in enumerate([("u_vf_x", "N"), ("u_vf_y", "N"), ("u_vf_z", "N"),
-                                      ("u_vtau_x", "N.m"), ("u_vtau_y", "N.m"), ("u_vtau_z", "N.m")]):
-            cols.append((nm, un, rec.u[:m, i]))
-    cols += [("cmd_step", "1", rec.cmd_step[:m]), ("cmd_status", "1", rec.cmd_status[:m]),
-             ("cmd_lost", "1", rec.lost[:m].astype(int)), ("cmd_late", "1", rec.late[:m].astype(int)),
-             ("failsafe", "1", rec.failsafe[:m].astype(int))]
-    tel = [("e_rho1_x", "m"), ("e_rho1_y", "m"), ("e_rho1_z", "m")]
-    for i, (nm, un) in enumerate(tel):
-        cols.append((nm, un, rec.tel_position[:m, i]))
-    for i in range(3):
-        cols.append((f"e_delta_{i + 1}", "rad", rec.tel_joint[:m, i]))
-    for i, a in enumerate("xyz"):
-        cols.append((f"e_att_{a}", "rad", rec.tel_attitude[:m, i]))
-    for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
-        cols.append((f"{nm}_hat", un, rec.tel_theta[:m, i]))
-    cols += [("s_W", "1", rec.tel_s_w[:m]), ("hg", "1", rec.tel_hg[:m]), ("ctrl_flags", "1", rec.tel_flags[:m]),
-             ("constraint_residual_norm", "1", rec.residual[:m]), ("rotor_saturated", "1", rec.rotor_saturated[:m]),
-             ("energy_J", "J", rec.energy[:m])]
-    return cols
-
-
-def write_timeseries(path: Path, rec, params, decimation: int = 1) -> Path:
-    """timeseries.csv: header ``name [unit]``, one row per control period (every ``decimation``-th),
-    doubles with 17 significant digits (exact), NaN where a value is missing (e.g. lost telemetry)."""
-    cols = _columns(rec, params)
-    header = ",".join(f"{n} [{u}]" for n, u, _ in cols)
-    if rec.m == 0:
-        path.write_text(header + "\n")
-        return path
-    data = np.column_stack([np.asarray(v, dtype=np.float64) for _, _, v in cols])[::max(1, decimation)]
-    ints = {i for i, (n, _, _) in enumerate(cols) if n in ("step", "cmd_step", "cmd_status", "cmd_lost", "cmd_late",
-                                                              "failsafe", "ctrl_flags", "rotor_saturated")}
-    fmt = ["%d" if i in ints else "%.17g" for i in range(len(cols))]
-    # integer columns may hold NaN (rotor_saturated of an external FMU): write those as floats
-    for i in list(ints):
-        if not np.all(np.isfinite(data[:, i])):
-            fmt[i] = "%.17g"
-    with open(path, "w") as f:
-        f.write(header + "\n")
-        np.savetxt(f, data, fmt=fmt, delimiter=",")
-    return path
-
-
-def write_timing(path: Path, rec) -> Path:
-    """timing.csv: the wall-clock measurements of each period (not deterministic)."""
-    m = rec.m
-    data = np.column_stack([np.arange(m), rec.latency_us[:m], rec.cycle_time_us[:m], rec.period_start_err_us[:m]])
-    with open(path, "w") as f:
-        f.write("step [1],state_to_command_latency [us],controller_cycle_time [us],period_start_error [us]\n")
-        np.savetxt(f, data, fmt=["%d", "%.3f", "%.3f", "%.3f"], delimiter=",")
-    return path
-
-
 def write_plots(out: Path, scn, res) -> list[Path]:
     """tracking_errors.png, inputs.png, theta_hat.png (matplotlib, Agg backend)."""
     import matplotlib
@@ -415,6 +334,19 @@ def run_scenario(scenario: Union[str, Path], out_dir: Union[str, Path], *, durat
     return outcome
 
 
+def _plot_record(scn, rec) -> CompactRecord:
+    """The rows the plots draw, held in memory: all of them, or for a long run their M4 envelope
+    (record_io.plot_rows) over the plotted signals (errors, inputs, theta_hat)."""
+    from interfaces.controller_params import params_from_scenario
+
+    params = params_from_scenario(scn.controller)
+
+    def signals(a: int, b: int) -> np.ndarray:
+        pe, je = reference_errors(params, rec.t[a:b], rec.x[a:b])
+        return np.column_stack((pe, je, rec.tel_attitude[a:b], rec.act[a:b], rec.tel_theta[a:b]))
+    return CompactRecord(rec, plot_rows(rec, rec.m, signals))
+
+
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     from interfaces.controller_params import params_from_scenario
 
@@ -430,7 +362,7 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
         files.append(out / "error.txt")
     if scn.output.plots:
         try:
-            files += write_plots(out, scn, res)
+            files += write_plots(out, scn, replace(res, record=_plot_record(scn, res.record)))
         except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
             summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
             (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
