@@ -37,6 +37,11 @@ class ControllerProcess:
 
     def start(self, timeout_s: float) -> tuple[str, int]:
         """Start it and wait (at most ``timeout_s``) for its ``listening on`` line; (host, port)."""
+        self.spawn()
+        return self.wait_ready(timeout_s)
+
+    def spawn(self) -> None:
+        """Start the process and return at once (its start-up then overlaps the caller's work)."""
         self._log = open(self.log_path, "wb")
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
@@ -44,6 +49,9 @@ class ControllerProcess:
         # stops cleanly), and PR_SET_PDEATHSIG in case the orchestrator dies without cleaning up
         self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=env, preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+
+    def wait_ready(self, timeout_s: float) -> tuple[str, int]:
+        """Wait (at most ``timeout_s``) for the spawned service's ``listening on`` line; (host, port)."""
         deadline = time.monotonic() + timeout_s
         while True:
             text = self.log_text()

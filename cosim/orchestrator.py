@@ -205,6 +205,7 @@ class Orchestrator:
                 self.prepare()
             self._mod = mavlink_dialect.load()
             self._open_link()
+            self._spawn_controller()       # its start-up overlaps the FMU's instantiation
             self._fmu_log = open(self.out / "fmu.log", "w")
             self.fmu = PlantFmu(self.fmu_path, self._md, self._binding, self._parameter_values(),
                                 log=lambda s: (self._fmu_log.write(s + "\n"), self._fmu_log.flush()))
@@ -258,16 +259,11 @@ class Orchestrator:
 
             self.link.add_hook(hook)
 
-    def _start_controller(self) -> None:
+    def _spawn_controller(self) -> None:
+        """Start the controller service process (unless attaching to one); _start_controller waits for it."""
         from interfaces.controller_params import write_params_file
 
-        addr = self.scn.controller.address
-        if addr:
-            scheme, host, port = addr.split(":")
-            if scheme not in ("udp", "udpout"):
-                raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
-            self.link.peer = (host, int(port))
-            self.result.controller_address = f"udp:{host}:{port}"
+        if self.scn.controller.address:
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
@@ -276,7 +272,20 @@ class Orchestrator:
             argv += ["--signing-key", str(self.scn.controller.signing_key)]
         argv += list(self.opts.controller_args)
         self.controller = ControllerProcess(argv, self.out / "controller.log")
-        host, port = self.controller.start(self.opts.startup_timeout_s)
+        self.controller.spawn()
+
+    def _start_controller(self) -> None:
+        addr = self.scn.controller.address
+        if addr:
+            scheme, host, port = addr.split(":")
+            if scheme not in ("udp", "udpout"):
+                raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
+            self.link.peer = (host, int(port))
+            self.result.controller_address = f"udp:{host}:{port}"
+            return
+        if self.controller is None:
+            self._spawn_controller()
+        host, port = self.controller.wait_ready(self.opts.startup_timeout_s)
         self.link.peer = (host, port)
         self.result.controller_address = f"udp:{host}:{port}"
 

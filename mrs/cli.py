@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import Optional
 
 # subcommand -> module providing add_parser(subparsers) and run(args) -> int
 _COMMANDS = {
@@ -31,7 +32,9 @@ _COMMANDS = {
 _NOT_YET: set = set()
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+def build_parser(only: Optional[str] = None) -> tuple[argparse.ArgumentParser, dict]:
+    """The parser and handlers of every subcommand, or of ``only`` (a subcommand name): then only
+    its module is imported (``mrs run`` does not pay for the sweep, report and inspection imports)."""
     parser = argparse.ArgumentParser(
         prog="mrs",
         description="mrs-cosim: HIL-style co-simulation of the RD2 robust adaptive controller on a "
@@ -40,6 +43,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     handlers = {}
     for name, modname in _COMMANDS.items():
+        if only is not None and name != only:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -60,8 +65,14 @@ def _not_yet(name: str) -> int:
     return 1
 
 
+def _command_of(argv: list) -> Optional[str]:
+    """The subcommand named by ``argv`` (its first argument), if it names one."""
+    return argv[0] if argv and argv[0] in _COMMANDS else None
+
+
 def main(argv=None) -> int:
-    parser, handlers = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser, handlers = build_parser(_command_of(argv))
     args, extra = parser.parse_known_args(argv)
     if extra and args.command not in _NOT_YET:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
