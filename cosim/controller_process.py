@@ -41,7 +41,13 @@ class ControllerProcess:
         return self.wait_ready(timeout_s)
 
     def spawn(self) -> None:
-        """Start the process and return at once (its start-up then overlaps the caller's work)."""
+        """Start the process and return at once (its start-up then overlaps the caller's work).
+        With :func:`use_warm_controllers` on, a ``controller_service.cli`` service is the warm
+        process started ahead instead (same arguments, same log; a fresh process all the same)."""
+        warm = _WARM if _WARM is not None and _WARM.serves(self.argv) else None
+        if warm is not None:
+            self.proc = warm.take(self.argv[3:], self.log_path)
+            return
         self._log = open(self.log_path, "wb")
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
@@ -102,3 +108,61 @@ class ControllerProcess:
             return json.loads(m.group(1))
         except json.JSONDecodeError:
             return None
+
+
+class WarmControllers:
+    """One controller service process kept ready for the next run (``controller_service.zygote``:
+    imports done, waiting for its arguments); each run takes it and the next one starts at once,
+    so a run no longer waits for the service's imports. Every run still gets its own process."""
+
+    def __init__(self, python: str = sys.executable):
+        self.python = python
+        self._next: Optional[subprocess.Popen] = None
+
+    def serves(self, argv: list) -> bool:
+        return list(argv[:3]) == [self.python, "-m", "controller_service.cli"]
+
+    def _start(self) -> subprocess.Popen:
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        return subprocess.Popen([self.python, "-m", "controller_service.zygote"], stdin=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                                preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+
+    def take(self, args: list, log_path: Path) -> subprocess.Popen:
+        """The ready process, told to serve with ``args`` (logging to ``log_path``); the next one starts."""
+        proc = self._next if self._next is not None and self._next.poll() is None else self._start()
+        self._next = self._start()
+        req = {"argv": list(args), "log": str(Path(log_path).resolve()), "cwd": os.getcwd()}
+        proc.stdin.write((json.dumps(req) + "\n").encode())
+        proc.stdin.close()
+        return proc
+
+    def close(self) -> None:
+        """Let the ready process go (end of its input: it exits)."""
+        if self._next is not None:
+            try:
+                self._next.stdin.close()
+                self._next.wait(5.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self._next.kill()
+            self._next = None
+
+
+_WARM: Optional[WarmControllers] = None
+
+
+def use_warm_controllers(python: str = sys.executable) -> WarmControllers:
+    """Turn warm controller processes on for this process (a sweep's warm worker); idempotent."""
+    global _WARM
+    if _WARM is None or _WARM.python != python:
+        _WARM = WarmControllers(python)
+    return _WARM
+
+
+def stop_warm_controllers() -> None:
+    """Turn warm controller processes off again (the ready one exits)."""
+    global _WARM
+    if _WARM is not None:
+        _WARM.close()
+        _WARM = None

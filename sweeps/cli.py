@@ -26,6 +26,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="use an existing Dask cluster (its workers need this project and the same filesystem)")
     p.add_argument("--in-process", action="store_true",
                    help="in-process closed loop in the worker instead of the HIL path (FMU + controller service)")
+    p.add_argument("--warm", action="store_true",
+                   help="HIL runs inside the worker processes (start-up paid once per worker, not once per run)")
     p.add_argument("--resume", action="store_true",
                    help="skip runs whose outputs exist with the same configuration (status ok or failed)")
     p.add_argument("--rerun-failed", action="store_true", help="with --resume: re-run 'failed' runs too")
@@ -79,7 +81,7 @@ def run(args) -> int:
         outcome = run_sweep(args.sweep, args.out, workers=args.workers, scheduler=args.scheduler,
                             in_process=args.in_process, resume=args.resume, rerun_failed=args.rerun_failed,
                             duration_s=args.duration, overrides=overrides, timeout_s=args.timeout, only=args.only,
-                            report=not args.no_report, log=log, command=list(sys.argv))
+                            report=not args.no_report, log=log, command=list(sys.argv), warm=args.warm)
     except ScenarioError as exc:
         print(f"mrs sweep: invalid sweep ({len(exc.problems)} problem(s)), nothing was run:\n{exc}", file=sys.stderr)
         return 2

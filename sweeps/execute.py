@@ -132,6 +132,10 @@ def execute_run(task: dict) -> dict:
     try:
         if task["in_process"]:
             code, reason = _run_in_worker(task, run_dir)
+        elif task.get("warm"):
+            from .warm import run_hil_warm
+
+            code, reason = run_hil_warm(task, run_dir)
         else:
             code, reason = _run_hil_subprocess(task, run_dir)
         status["exit_code"] = code

@@ -121,11 +121,13 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
               scheduler: Optional[str] = None, in_process: bool = False, resume: bool = False,
               rerun_failed: bool = False, duration_s: Optional[float] = None, overrides: Optional[dict] = None,
               timeout_s: Optional[float] = None, only: Optional[list] = None, report: bool = True,
-              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None) -> SweepOutcome:
+              log: Optional[Callable[[str], None]] = None, command: Optional[list] = None,
+              warm: bool = False) -> SweepOutcome:
     """Plan, run (Dask) and aggregate a sweep; see the module docstring.
 
     Raises ScenarioError for an invalid sweep or base scenario (nothing is run).
-    ``only``: run names to (re-)run; the other runs are left as they are.
+    ``only``: run names to (re-)run; the other runs are left as they are. ``warm``: HIL runs in the
+    worker process itself (sweeps.warm: start-up paid once per worker), not as ``mrs run`` children.
     """
     log = log or (lambda s: None)
     t_start = time.monotonic()
@@ -148,7 +150,7 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
         "varied_keys": plan.varied_keys, "path": "in-process" if in_process else "hil",
         "options": {"workers": workers, "scheduler": scheduler, "in_process": in_process, "resume": resume,
                     "rerun_failed": rerun_failed, "duration_s": duration_s, "overrides": overrides or {},
-                    "timeout_s": timeout_s, "only": only},
+                    "timeout_s": timeout_s, "only": only, "warm": warm},
         "command": command, "cwd": os.getcwd(), "git": git_info, "host": platform.node(),
         "cpu_count": os.cpu_count(), "loadavg_start": _loadavg(), "started": _now(), "finished": None,
         "runs": [{"index": r.index, "name": r.name, "label": r.label, "overrides": r.overrides, "varied": r.varied,
@@ -204,7 +206,7 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
                 task = {"name": pr.name, "index": pr.index, "label": pr.label, "base": str(Path(plan.base).resolve()),
                         "overrides": pr.overrides, "varied": pr.varied, "run_dir": str(pr.run_dir),
                         "in_process": in_process, "fingerprint": pr.fingerprint, "timeout_s": timeout_s,
-                        "cwd": os.getcwd(), "notes": pr.notes, "code": code_version}
+                        "cwd": os.getcwd(), "notes": pr.notes, "code": code_version, "warm": warm}
                 fut = client.submit(execute_run, task, key=f"mrs-run-{pr.name}-{uuid.uuid4().hex[:8]}", pure=False)
                 futures[fut] = pr
             for fut in as_completed(list(futures)):
