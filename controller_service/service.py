@@ -11,15 +11,23 @@ sockets, no clocks) in the protocol of docs/hil.md:
   complete state at each tick (sleep to ~1 ms before the tick, then spin).
 * **Idempotent.** A repeated state of the step already answered (a duplicated datagram, a
   retransmission) gets the cached reply again; the law is never stepped twice for one step. A
-  state older than the last answered step is dropped (``stale_states``), except step 0, which
-  starts a new run (the controller state is reset, STATUSTEXT says so).
+  state older than the last answered step is dropped (``stale_states``), except step 0 while
+  disarmed, which starts a new run (the controller state is reset, STATUSTEXT says so). A state
+  more than STEP_WINDOW_S of periods after the last one is rejected (``jumped_states``).
+* **Sessions.** The peer that armed the service owns the run: reset, arm/disarm and PARAM_SET
+  from any other peer are refused ("busy") until it disarms or is silent for SESSION_TTL_S; the
+  first state half after arming fixes the plant's address, and halves from elsewhere are dropped.
+* **No input ends it.** :meth:`ControllerService.handle` is the message boundary: any exception
+  is caught, counted (``handler_errors``) and reported; PARAM_SET values are checked against the
+  one parameter table (``interfaces/params.py``) and the law is rebuilt atomically or not at all.
 * **Robust.** Non-finite states and law exceptions are answered with the failsafe command (the
   last command, else hover with zero joint torques from the nominal mass plus ``theta_hat[0]``)
   and the FAILSAFE (+ NONFINITE_INPUT) status bits. Garbage is dropped and counted by
   :class:`interfaces.link.MavlinkLink`; frames from systems outside ``accept_systems`` too.
 * **Standard messages.** HEARTBEAT at ``heartbeat_hz`` (wall clock) to every peer heard from in
   the last 10 s (``MAV_TYPE_ONBOARD_CONTROLLER``, armed bit, ``custom_mode`` = variant index);
-  the PARAM protocol over :data:`PARAMS` (a set rebuilds the law; the next command uses it);
+  the PARAM protocol over :data:`PARAMS` (a set is checked, then rebuilds the law; the next
+  command uses it; structural parameters are refused while armed);
   COMMAND_LONG -> COMMAND_ACK for arm/disarm (``MAV_CMD_COMPONENT_ARM_DISARM``), reset
   (``MAV_CMD_USER_1``), status report (``MAV_CMD_USER_2``: STATUSTEXT + one NAMED_VALUE_INT per
   counter) and variant switch (``MAV_CMD_DO_SET_MODE``, ``param2`` = 0 underactuated,
@@ -42,11 +50,13 @@ import numpy as np
 from dynamics.modules import PlantParams
 from interfaces import codec, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
+from interfaces.params import ParamError, ParamSpec, float32_decimal, options_problems  # noqa: F401
 
 from . import aerial
-from .aerial import AerialManipulatorLaw
-from interfaces.controller_params import (ControllerParams, params_from_scenario, params_to_jsonable,  # noqa: F401
-                                          write_params_file)
+from interfaces.controller_params import (PARAMS, ControllerParams, params_from_scenario,  # noqa: F401
+                                          params_to_jsonable, write_params_file)
+from .laws import RD2_FAMILY, LawError, load_law_class, make_law
+from .laws.mavlink_params import law_param_table
 
 from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_STATUS,  # noqa: F401 (the service's API)
                                  CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, GCS_SYSTEM_ID, PLANT_SYSTEM_ID, VARIANTS)
@@ -54,6 +64,11 @@ from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_ST
 #: Systems whose frames the service accepts by default: the plant and a ground station.
 DEFAULT_ACCEPT_SYSTEMS = frozenset({PLANT_SYSTEM_ID, GCS_SYSTEM_ID})
 _PEER_TTL_S = 10.0
+#: A session (the peer that armed the service) lapses when its owner has been silent this long.
+SESSION_TTL_S = 10.0
+#: States may advance at most this much simulated time past the last one answered (a window of
+#: ceil(STEP_WINDOW_S * rate_hz) steps); a state beyond it is rejected, not adopted.
+STEP_WINDOW_S = 1.0
 _STATUSTEXT_LEN = 50
 
 
@@ -94,117 +109,12 @@ def load_params_file(path: Union[str, Path]) -> tuple[ControllerParams, PlantPar
 
 
 # ------------------------------------------------------------------------------------------------
-# parameter table (PARAM protocol)
+# parameter table (PARAM protocol): interfaces.params owns it
 # ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ParamSpec:
-    """One MAVLink parameter: ``id`` (<= 16 chars) -> ControllerParams ``field`` [``index``].
-
-    ``kind``: "real" (MAV_PARAM_TYPE_REAL32), "enum" or "bool" (MAV_PARAM_TYPE_INT32 with the
-    value *cast* to float, ArduPilot style: a ground station shows 2.0, never a bit pattern),
-    ``choices`` the enum's strings. ``read_only``: a PARAM_SET is refused (rate_hz: the period is the plant's).
-    For ``s_W``, 0 means "computed at design time" (None).
-    """
-
-    id: str
-    field: str
-    index: Optional[tuple] = None
-    kind: str = "real"
-    choices: tuple = ()
-    read_only: bool = False
-
-    def get(self, p: ControllerParams) -> float:
-        v = getattr(p, self.field)
-        for i in self.index or ():
-            v = v[i]
-        if self.kind == "enum":
-            return float(self.choices.index(v))
-        if self.kind == "bool":
-            return 1.0 if v else 0.0
-        return 0.0 if v is None else float(v)
-
-    def with_value(self, p: ControllerParams, value: float) -> ControllerParams:
-        if self.kind == "enum":
-            i = int(round(value))
-            if i != value or not 0 <= i < len(self.choices):
-                raise ValueError(f"{self.id}: expected one of 0..{len(self.choices) - 1} "
-                                 f"({', '.join(f'{j}={c}' for j, c in enumerate(self.choices))}), got {value!r}")
-            new: Any = self.choices[i]
-        elif self.kind == "bool":
-            if value not in (0.0, 1.0):
-                raise ValueError(f"{self.id}: expected 0 or 1, got {value!r}")
-            new = value == 1.0
-        else:
-            if not math.isfinite(value):
-                raise ValueError(f"{self.id}: {value!r} is not finite")
-            new = None if (self.field == "s_W" and value == 0.0) else float(value)
-        if not self.index:
-            return replace(p, **{self.field: new})
-        cur = getattr(p, self.field)
-
-        def put(t, idx):
-            t = list(t)
-            t[idx[0]] = new if len(idx) == 1 else put(t[idx[0]], idx[1:])
-            return tuple(t)
-        return replace(p, **{self.field: put(cur, self.index)})
-
-
-def _param_table() -> tuple[ParamSpec, ...]:
-    out: list[ParamSpec] = []
-    out.append(ParamSpec("VARIANT", "variant", kind="enum", choices=VARIANTS))
-    out.append(ParamSpec("LAW", "law", kind="enum", choices=("rd2", "adaptive_pid", "pd")))
-    out.append(ParamSpec("ADAPTATION", "adaptation", kind="enum", choices=("projection", "literal", "off", "composite")))
-    out.append(ParamSpec("ATT_REF_DERIV", "attitude_reference_derivative", kind="enum",
-                         choices=("analytic", "filtered", "raw")))
-    out.append(ParamSpec("RATE_HZ", "rate_hz", read_only=True))
-    for pid, name in (("C_W", "c_w"), ("C1", "c1"), ("C_R1_SCALE", "C_R1_scale"), ("C_R2_SCALE", "C_R2_scale"),
-                      ("C_R_SCALE", "C_R_scale"), ("FILTER_TAU_S", "filter_tau_s"), ("MAX_TILT_RAD", "max_tilt_rad"),
-                      ("MIN_LIFT_FRAC", "min_lift_fraction"), ("SAMPLING_BOUND", "sampling_bound"),
-                      ("C_W_DESIGN", "c_w_design"), ("S_W", "s_W")):
-        out.append(ParamSpec(pid, name))
-    for i, pid in enumerate(("K_I", "K_P", "K_1", "K_2", "K_3")):
-        out.append(ParamSpec(pid, "k", (i,)))
-    defaults = ControllerParams()
-    for prefix, name in (("K1_DIAG", "K1_diag"), ("K2_DIAG", "K2_diag"), ("K_FA_DIAG", "K_fa_diag"),
-                         ("GAMMA", "Gamma_diag"), ("THETA_HAT0", "theta_hat0"), ("REF_A", "a_A"), ("REF_OMEGA", "omega_c")):
-        for i in range(len(getattr(defaults, name))):
-            out.append(ParamSpec(f"{prefix}_{i}", name, (i,)))
-    for i in range(len(defaults.theta_bounds)):
-        out.append(ParamSpec(f"THETA_LO_{i}", "theta_bounds", (i, 0)))
-        out.append(ParamSpec(f"THETA_HI_{i}", "theta_bounds", (i, 1)))
-    # options added to ControllerParams later: exposed under their upper-cased names
-    covered = {s.field for s in out}
-    for f in fields(ControllerParams):
-        if f.name in covered:
-            continue
-        v = getattr(defaults, f.name)
-        pid = f.name.upper()[:16]
-        if isinstance(v, bool):
-            out.append(ParamSpec(pid, f.name, kind="bool"))
-        elif isinstance(v, (int, float)):
-            out.append(ParamSpec(pid, f.name))
-        elif isinstance(v, tuple) and all(isinstance(e, (int, float)) and not isinstance(e, bool) for e in v):
-            out.extend(ParamSpec(f"{pid[:13]}_{i}", f.name, (i,)) for i in range(len(v)))
-    ids = [s.id for s in out]
-    assert len(set(ids)) == len(ids) and all(len(i) <= 16 for i in ids)
-    return tuple(out)
-
-
-#: Every parameter, in PARAM_VALUE index order.
-PARAMS: tuple[ParamSpec, ...] = _param_table()
+#: Every parameter, in PARAM_VALUE index order (interfaces.controller_params.PARAMS).
 PARAM_BY_ID: dict[str, ParamSpec] = {s.id: s for s in PARAMS}
-
-
-def float32_decimal(value: float) -> float:
-    """The double closest to the shortest decimal that rounds to the same float32 as ``value``.
-
-    PARAM_SET carries float32: a ground station setting 0.2 sends 0.2000000029802322; reading
-    it back as 0.2 keeps the law's numbers what the operator typed.
-    """
-    f = np.float32(value)
-    if not np.isfinite(f):
-        return float(f)
-    return float(np.format_float_positional(f, unique=True, trim="-"))
+PARAM_INDEX: dict[str, int] = {s.id: i for i, s in enumerate(PARAMS)}
+assert len(PARAM_BY_ID) == len(PARAMS) and all(len(i) <= 16 for i in PARAM_BY_ID)
 
 
 def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFlag:
@@ -240,19 +150,12 @@ assert [int(codec.StatusFlag(1 << i)) for i in range(4)] == [int(codec.StatusFla
 # link adapter: remember where each message came from
 # ------------------------------------------------------------------------------------------------
 class AddressedLink(MavlinkLink):
-    """A :class:`MavlinkLink` whose accepted messages carry their sender's address (``msg._mrs_addr``)
-    and which can send to a given address (:meth:`send_to`).
+    """A :class:`MavlinkLink` that can send to a given address (:meth:`send_to`); every accepted
+    message carries its sender's address (``msg._mrs_addr``, set by the link).
 
-    The service answers several peers (the plant, ground stations) on one socket; the plain link
-    follows the latest sender, so a ground station's request could redirect the plant's commands.
-    (Candidate for interfaces/link.py: a ``source`` on received messages and ``send_many(to=)``.)
+    The service answers several peers (the plant, ground stations) on one socket; each request is
+    answered at the address it came from.
     """
-
-    def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        n = len(self._queue)
-        super()._handle_datagram(data, addr)
-        for i in range(n, len(self._queue)):
-            self._queue[i]._mrs_addr = addr
 
     def send_to(self, msgs, address: tuple[str, int], coalesce: bool = True) -> bool:
         self._peer = address
@@ -298,7 +201,10 @@ class ServiceCounters:
     repeated_states: int = 0     # a state of the step already answered: cached reply sent again
     stale_states: int = 0        # older than the last answered step: dropped
     skipped_states: int = 0      # paced: superseded by a newer state before the tick
-    new_runs: int = 0            # step 0 after a later step: state reset
+    new_runs: int = 0            # step 0 after a later step while disarmed: state reset
+    jumped_states: int = 0       # a step beyond the window after the last one (or the first of a run): rejected
+    foreign_states: int = 0      # armed: a state half from another address than the session's plant: dropped
+    busy_refusals: int = 0       # reset / arm / PARAM_SET from a peer other than the session's owner
     nonfinite_states: int = 0
     law_errors: int = 0
     failsafe_commands: int = 0
@@ -309,6 +215,8 @@ class ServiceCounters:
     command_long: int = 0
     command_unsupported: int = 0
     not_for_us: int = 0          # PARAM / COMMAND_LONG addressed to another system/component
+    handler_errors: int = 0      # exceptions caught at the message boundary (the message is ignored)
+    commands_denied: int = 0     # COMMAND_LONG refused (bad parameters, structural while armed, busy)
     heartbeats: int = 0
     timesync: int = 0
     ticks: int = 0               # paced: schedule ticks
@@ -318,7 +226,9 @@ class ServiceCounters:
 _STATUS_NAMES = {  # NAMED_VALUE_INT names (<= 10 chars)
     "states": "states", "commands": "commands", "repeated_states": "rep_states", "stale_states": "stale",
     "nonfinite_states": "nonfinite", "law_errors": "law_err", "params_set": "par_set",
-    "params_rejected": "par_rej", "command_long": "cmd_long", "datagrams_received": "rx_dgram",
+    "params_rejected": "par_rej", "command_long": "cmd_long", "handler_errors": "hdl_err",
+    "commands_denied": "cmd_deny",
+    "jumped_states": "jumped", "foreign_states": "foreign_st", "busy_refusals": "busy", "datagrams_received": "rx_dgram",
     "datagrams_dropped": "rx_drop", "frames_received": "rx_frames", "bad_crc": "bad_crc",
     "bad_prefix": "bad_prefix", "truncated": "truncated", "bad_other": "bad_other", "unknown": "unknown",
     "wrong_system": "wrong_sys", "unsigned": "unsigned", "bad_signature": "bad_sig", "replayed": "replayed",
@@ -344,6 +254,7 @@ class ControllerService:
         self._wrench_field = "wrench" in self._mod.MAVLink_actuator_command_message.fieldnames
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
+        self._set_param_table(params)
         self.state = self.law.initial_state()
         self.armed = bool(opts.armed)
         self._assembler = codec.StateAssembler()
@@ -353,6 +264,8 @@ class ControllerService:
         self._pending: Optional[tuple[codec.PlantState, tuple]] = None  # paced: newest complete state
         self._tel_pending = None
         self._peers: dict[tuple[str, int], float] = {}
+        self._owner: Optional[tuple] = None          # (address, system, component) that armed us
+        self._state_source: Optional[tuple] = None   # the address the session's states come from
         self._tlog = None
         lo = LinkOptions(bind=tuple(opts.listen), system_id=opts.system_id, component_id=opts.component_id,
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
@@ -365,23 +278,43 @@ class ControllerService:
             self.link.add_hook(self._tlog.link_hook(0))
 
     # ------------------------------------------------------------------ law
-    def _make_law(self, params: ControllerParams) -> AerialManipulatorLaw:
+    def _make_law(self, params: ControllerParams):
         if params.variant == "fully_actuated" and not self._wrench_field:
             raise ServiceError(
                 "variant fully_actuated: its command has 9 entries [u_vf, u_vtau, u_tau] and the dialect's "
                 "ACTUATOR_COMMAND carries 7 (u); the virtual wrench needs an ACTUATOR_COMMAND.wrench[6] "
                 "extension (see docs/hil.md); use `mrs run --in-process` for this variant")
+        rd2_rows = PARAMS if params.law in RD2_FAMILY else tuple(r for r in PARAMS if r.field != "law")
+        problems = options_problems(params, rd2_rows)
+        if problems:
+            raise ServiceError("controller parameters rejected: " + "; ".join(problems))
         try:
-            return AerialManipulatorLaw(params, self.plant)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            raise ServiceError(f"controller parameters rejected: {exc}") from None
+            return make_law(params, self.plant)
+        except Exception as exc:  # noqa: BLE001 - any failure of the design refuses the options
+            raise ServiceError(f"controller parameters rejected: {type(exc).__name__}: {exc}"
+                               if not isinstance(exc, ValueError) else f"controller parameters rejected: {exc}") from None
+
+    def _set_param_table(self, params: ControllerParams) -> None:
+        """The PARAM protocol's table: the RD2 table for the RD2 family, else RATE_HZ and the law's
+        declared ParamSpecs (laws.mavlink_params adapter; docs/laws.md)."""
+        if params.law in RD2_FAMILY:
+            self.param_table = PARAMS
+        else:
+            try:
+                self.param_table = (PARAM_BY_ID["RATE_HZ"],) + law_param_table(load_law_class(params.law))
+            except (LawError, ValueError) as exc:
+                raise ServiceError(f"controller parameters rejected: {exc}") from None
+        self.param_by_id = {spec.id: spec for spec in self.param_table}
 
     def set_params(self, params: ControllerParams) -> None:
-        """Rebuild the law with ``params`` (raises ServiceError, leaving the old law in place).
+        """Rebuild the law with ``params`` atomically: the new law is built first, and on any failure
+        ServiceError is raised with the old law and options untouched.
 
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
         variant_changed = params.variant != self.params.variant
+        if params.law != self.params.law:
+            self._set_param_table(params)
         self.law, self.params = law, params
         if variant_changed:
             self.reset()
@@ -394,6 +327,25 @@ class ControllerService:
         self._last_reply = []
         self._last_u = None
         self._pending = None
+        self._state_source = None
+
+    # ------------------------------------------------------------------ sessions
+    @staticmethod
+    def _who(msg: Any, addr) -> tuple:
+        return (addr, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _busy_for(self, who: tuple) -> Optional[str]:
+        """Why ``who`` may not start or steer a run now (None: it may). The service is busy while
+        armed by another peer that was heard from within SESSION_TTL_S."""
+        own = self._owner
+        if not self.armed or own is None or own == who:
+            return None
+        heard = self._peers.get(own[0])
+        if heard is None or time.monotonic() - heard > SESSION_TTL_S:
+            return None     # the owner went silent: its session lapsed
+        (host, port), sysid, comp = own
+        return (f"busy: armed by udp:{host}:{port} (system {sysid}, component {comp}) for another run; "
+                f"it must disarm first")
 
     # ------------------------------------------------------------------ properties
     @property
@@ -460,7 +412,25 @@ class ControllerService:
 
     # ------------------------------------------------------------------ dispatch
     def handle(self, msg: Any) -> None:
-        """Process one accepted message."""
+        """Process one accepted message. The message boundary: no exception leaves it; each is
+        counted (``handler_errors``), logged and reported in a STATUSTEXT to the sender."""
+        try:
+            self._dispatch(msg)
+        except Exception as exc:  # noqa: BLE001 - no input may end the service
+            self._internal_error(msg, exc)
+
+    def _internal_error(self, msg: Any, exc: Exception) -> None:
+        self.counters.handler_errors += 1
+        n = self.counters.handler_errors
+        if n <= 3 or n & (n - 1) == 0:      # the first three, then at powers of two
+            try:
+                kind = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
+                self.statustext(f"{kind} ignored: {type(exc).__name__}: {exc} ({n} so far)", severity=3,
+                                to=getattr(msg, "_mrs_addr", None))
+            except Exception:  # noqa: BLE001 - reporting must not fail either
+                pass
+
+    def _dispatch(self, msg: Any) -> None:
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
         if addr is not None:
             new_peer = addr not in self._peers
@@ -469,6 +439,12 @@ class ControllerService:
                 self._heartbeat(time.monotonic(), only=addr)
         t = msg.get_type()
         if t in ("PLANT_STATE_A", "PLANT_STATE_B"):
+            if self.armed and self._owner is not None:
+                if self._state_source is None:
+                    self._state_source = addr        # the session's plant: the first state half after arming
+                elif addr != self._state_source:     # checked per half, before halves are matched
+                    self.counters.foreign_states += 1
+                    return
             st = self._assembler.push(msg)
             if st is None:
                 return
@@ -481,7 +457,7 @@ class ControllerService:
                 self._on_state(st, addr)
         elif t == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
-                for i in range(len(PARAMS)):
+                for i in range(len(self.param_table)):
                     self._send_param(i, addr)
         elif t == "PARAM_REQUEST_READ":
             if self._for_us(msg):
@@ -510,12 +486,20 @@ class ControllerService:
             return
         st, addr = self._pending
         self._pending = None
-        self._on_state(st, addr)
+        try:
+            self._on_state(st, addr)
+        except Exception as exc:  # noqa: BLE001 - the message boundary, as handle()
+            self._internal_error(st, exc)
 
     def _on_state(self, st: codec.PlantState, addr) -> None:
         key = (st.step, st.time_s)
         c = self.counters
-        if self._last_key is not None:
+        window = max(1, math.ceil(STEP_WINDOW_S * self.params.rate_hz))
+        if self._last_key is None:
+            if st.step > window:
+                self._reject_jump(st, "the first state of a run", window)
+                return
+        else:
             if key == self._last_key:
                 c.repeated_states += 1
                 c.commands += 1
@@ -523,12 +507,15 @@ class ControllerService:
                     self.link.send_to([m], addr)
                 return
             if st.step <= self._last_key[0]:
-                if st.step != 0:
+                if st.step != 0 or self.armed:
                     c.stale_states += 1
                     return
                 c.new_runs += 1
                 self.reset()
                 self.statustext("new run (state of step 0): controller state reset", severity=6)
+            elif st.step > self._last_key[0] + window:
+                self._reject_jump(st, f"step {self._last_key[0]}", window)
+                return
         reply = self._answer(st)
         self._last_key = key
         self._last_reply = reply
@@ -540,6 +527,13 @@ class ControllerService:
             self._tel_pending = None
             self._last_reply = reply + [tel_msg]
             self.link.send_to([tel_msg], addr)
+
+    def _reject_jump(self, st: codec.PlantState, after: str, window: int) -> None:
+        self.counters.jumped_states += 1
+        n = self.counters.jumped_states
+        if n <= 3 or n & (n - 1) == 0:
+            self.statustext(f"state of step {st.step} rejected: more than {window} steps after {after} "
+                            f"({n} so far)", severity=4)
 
     def _answer(self, st: codec.PlantState) -> list:
         """[ACTUATOR_COMMAND] for one state; the CONTROLLER_TELEMETRY is left in ``_tel_pending``
@@ -560,7 +554,7 @@ class ControllerService:
         else:
             try:
                 u, new_state, tel = self.law.step(st.time_s, x, self.state)
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            except Exception as exc:  # noqa: BLE001 - any law failure gets the failsafe command
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1
                 if self.counters.law_errors <= 3:
@@ -582,10 +576,10 @@ class ControllerService:
 
     def _telemetry(self, st: codec.PlantState, tel, status: int) -> Any:
         if tel is None:
-            th = self.state.theta_hat
+            th = getattr(self.state, "theta_hat", [math.nan] * 4)
             nan3 = [math.nan] * 3
             return codec.encode_telemetry_values(st.time_s, st.step, nan3, nan3, nan3, np.asarray(th, float),
-                                                 self.law.s_W, math.nan, status)
+                                                 getattr(self.law, "s_W", math.nan), math.nan, status)
         return codec.encode_telemetry_values(st.time_s, st.step, tel.position_error, tel.joint_error,
                                              tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg, status)
 
@@ -617,7 +611,8 @@ class ControllerService:
         """Hold the last command; before any, hover (nominal mass + theta_hat[0]) with zero torques."""
         if self._last_u is not None and len(self._last_u) == self._n_u():
             return self._last_u.copy()
-        m = self.law.m_nominal + float(self.state.theta_hat[0])
+        th = getattr(self.state, "theta_hat", None)
+        m = getattr(self.law, "m_nominal", aerial_nominal_mass(self.plant)) + (float(th[0]) if th is not None else 0.0)
         weight = m * self.plant.gravity
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
@@ -668,11 +663,11 @@ class ControllerService:
 
     # ------------------------------------------------------------------ parameters
     def _send_param(self, index: int, addr) -> None:
-        spec = PARAMS[index]
+        spec = self.param_table[index]
         mod = self._mod
         ptype = mod.MAV_PARAM_TYPE_REAL32 if spec.kind == "real" else mod.MAV_PARAM_TYPE_INT32
         msg = mod.MAVLink_param_value_message(spec.id.encode(), float(np.float32(spec.get(self.params))), ptype,
-                                              len(PARAMS), index)
+                                              len(self.param_table), index)
         self.counters.params_sent += 1
         self.link.send_to([msg], addr)
 
@@ -684,71 +679,114 @@ class ControllerService:
 
     def _on_param_read(self, msg, addr) -> None:
         if msg.param_index >= 0:
-            if msg.param_index < len(PARAMS):
+            if msg.param_index < len(self.param_table):
                 self._send_param(msg.param_index, addr)
             return
         pid = self._param_id(msg.param_id)
-        if pid in PARAM_BY_ID:
-            self._send_param(PARAMS.index(PARAM_BY_ID[pid]), addr)
+        if pid in self.param_by_id:
+            self._send_param(self.param_table.index(self.param_by_id[pid]), addr)
 
     def _on_param_set(self, msg, addr) -> None:
+        """Set one parameter, or refuse it: the PARAM_VALUE echo carries the value in force either
+        way (unchanged when refused) and a STATUSTEXT says why. Refused: unknown ids, read-only
+        ones, structural ones while armed, non-finite or out-of-range values (interfaces.params),
+        options the law's design rejects (the law is rebuilt atomically or not at all)."""
         pid = self._param_id(msg.param_id)
-        spec = PARAM_BY_ID.get(pid)
+        spec = self.param_by_id.get(pid)
         if spec is None:
             self.counters.params_rejected += 1
             self.statustext(f"PARAM_SET {pid}: no such parameter", severity=4, to=addr)
             return
-        index = PARAMS.index(spec)
-        value = float(msg.param_value) if spec.kind != "real" else float32_decimal(msg.param_value)
+        raw = msg.param_value
         problem = None
         try:
             if spec.read_only:
-                raise ValueError(f"{pid} is read-only")
-            new = spec.with_value(self.params, value)
+                raise ParamError(f"{pid} is read-only")
+            if spec.structural and self.armed:
+                raise ParamError(f"{pid} selects an algorithm: disarm first")
+            busy = self._busy_for(self._who(msg, addr))
+            if busy:
+                self.counters.busy_refusals += 1
+                raise ParamError(busy)
+            new = spec.with_value(self.params, raw)     # ParamError: type, non-finite, range
             if new != self.params:
-                self.set_params(new)
-        except (ValueError, ServiceError) as exc:
+                self.set_params(new)                    # ServiceError: the law's design refuses it
+        except (ParamError, ServiceError) as exc:
             self.counters.params_rejected += 1
-            problem = f"PARAM_SET {pid}={value:g} rejected: {exc}"
+            problem = f"PARAM_SET {pid}={raw:g} rejected: {exc}"
         else:
             self.counters.params_set += 1
-        self._send_param(index, addr)   # the value now in force (unchanged when rejected)
+        self._send_param(self.param_table.index(spec), addr)   # the value now in force (unchanged when rejected)
         if problem:
             self.statustext(problem, severity=4, to=addr)
 
     # ------------------------------------------------------------------ commands
     def _on_command(self, msg, addr) -> None:
+        """COMMAND_LONG -> COMMAND_ACK. Every parameter is checked before use (a NaN or inf is
+        DENIED, never converted); a refusal is explained in a STATUSTEXT after the ACK."""
         mod = self._mod
         self.counters.command_long += 1
         cmd = msg.command
-        result = mod.MAV_RESULT_ACCEPTED
-        after = None
-        if cmd == CMD_ARM_DISARM:
-            if msg.param1 in (0.0, 1.0):
-                self.armed = msg.param1 == 1.0
-            else:
-                result = mod.MAV_RESULT_DENIED
+        result, why, after = mod.MAV_RESULT_ACCEPTED, None, None
+        busy = self._busy_for(self._who(msg, addr)) if cmd in (CMD_ARM_DISARM, CMD_RESET) else None
+        if busy:
+            self.counters.busy_refusals += 1
+            result, why = mod.MAV_RESULT_TEMPORARILY_REJECTED, busy
+        elif cmd == CMD_ARM_DISARM:
+            result, why = self._cmd_arm(msg.param1, addr, msg)
         elif cmd == CMD_RESET:
-            self.reset()
+            result, why = self._cmd_reset(addr, msg)
         elif cmd == CMD_STATUS:
             after = lambda: self.report_status(addr)  # noqa: E731 - after the ACK
         elif cmd == CMD_SET_MODE:
-            i = int(msg.param2)
-            if i != msg.param2 or not 0 <= i < len(VARIANTS):
-                result = mod.MAV_RESULT_DENIED
-            else:
-                try:
-                    self.set_params(replace(self.params, variant=VARIANTS[i]))
-                except ServiceError as exc:
-                    result = mod.MAV_RESULT_UNSUPPORTED
-                    after = lambda e=exc: self.statustext(f"variant {VARIANTS[i]}: {e}", severity=4, to=addr)  # noqa: E731
+            result, why = self._cmd_set_mode(msg.param2)
         else:
             self.counters.command_unsupported += 1
             result = mod.MAV_RESULT_UNSUPPORTED
+        if result != mod.MAV_RESULT_ACCEPTED and cmd in (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE):
+            self.counters.commands_denied += 1
         ack = mod.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         self.link.send_to([ack], addr)
+        if why:
+            self.statustext(why, severity=4, to=addr)
         if after is not None:
             after()
+
+    def _cmd_arm(self, param1: float, addr, msg) -> tuple[int, Optional[str]]:
+        mod = self._mod
+        if param1 not in (0.0, 1.0):
+            return mod.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 1 (arm) or 0 (disarm), got {param1!r}"
+        self.armed = param1 == 1.0
+        who = self._who(msg, addr) if self.armed else None
+        if who != self._owner:
+            self._state_source = None
+        self._owner = who
+        return mod.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_reset(self, addr, msg) -> tuple[int, Optional[str]]:
+        self.reset()
+        return self._mod.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_set_mode(self, param2: float) -> tuple[int, Optional[str]]:
+        mod = self._mod
+        if not (math.isfinite(param2) and param2 == int(param2) and 0 <= int(param2) < len(VARIANTS)):
+            return mod.MAV_RESULT_DENIED, (f"set mode: param2 must be a variant index "
+                                           f"({', '.join(f'{i}={v}' for i, v in enumerate(VARIANTS))}), got {param2!r}")
+        variant = VARIANTS[int(param2)]
+        if variant == self.params.variant:
+            return mod.MAV_RESULT_ACCEPTED, None
+        if self.armed:
+            return mod.MAV_RESULT_TEMPORARILY_REJECTED, f"variant {variant}: switching selects an algorithm: disarm first"
+        try:
+            self.set_params(replace(self.params, variant=variant))
+        except ServiceError as exc:
+            return mod.MAV_RESULT_UNSUPPORTED, f"variant {variant}: {exc}"
+        return mod.MAV_RESULT_ACCEPTED, None
+
+
+def aerial_nominal_mass(p: PlantParams) -> float:
+    """UAV and arm without the unknown mass and payload (kg): the failsafe hover of a law without m_nominal."""
+    return p.m_uav + p.m_mount + p.m_link1 + p.m_link2 + p.m_link3
 
 
 def parse_listen(text: str) -> tuple[str, int]:
@@ -774,6 +812,6 @@ def parse_listen(text: str) -> tuple[str, int]:
 
 
 __all__ = ["AddressedLink", "CMD_ARM_DISARM", "CMD_RESET", "CMD_SET_MODE", "CMD_STATUS", "CONTROLLER_COMPONENT_ID",
-           "CONTROLLER_SYSTEM_ID", "ControllerService", "PARAMS", "PARAM_BY_ID", "ParamSpec", "ServiceCounters",
+           "CONTROLLER_SYSTEM_ID", "ControllerService", "PARAMS", "PARAM_BY_ID", "PARAM_INDEX", "ParamSpec", "ServiceCounters",
            "ServiceError", "ServiceOptions", "VARIANTS", "float32_decimal", "load_params_file", "params_from_scenario",
            "params_to_jsonable", "parse_listen", "status_bits", "write_params_file"]

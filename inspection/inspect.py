@@ -39,9 +39,6 @@ from typing import Any, Optional
 
 import numpy as np
 
-_IMAGE_SUFFIXES = {".png", ".svg", ".pdf", ".jpg", ".jpeg"}
-
-
 class InspectError(ValueError):
     """The log cannot be inspected (not a tlog, truncated, unreadable, empty)."""
 
@@ -144,6 +141,7 @@ class InspectReport:
     latency: LatencyStats
     lockstep: LockstepStats
     timeline: list[StepRow]
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -151,12 +149,14 @@ class InspectReport:
 
 
 def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
-    """``(record, message)`` of every record (of the link ids ``links`` only, if given)."""
+    """``(record, message)`` of every record (of the link ids ``links`` only, if given), decoded by
+    pymavlink: for ``--csv`` and ``--plot``, which need every field. A torn last record is left out
+    (:func:`analyze` reports it)."""
     from interfaces import tlog
     from interfaces.mavlink_dialect import DialectError
 
     try:
-        items = [(r, m) for r, m in tlog.read_messages(path) if links is None or r.link_id in links]
+        items = [(r, m) for r, m in tlog.read_messages(path, strict=False) if links is None or r.link_id in links]
     except tlog.TlogFormatError as exc:
         raise InspectError(str(exc)) from None
     except DialectError as exc:
@@ -166,45 +166,100 @@ def _load(path: str, links: Optional[set[int]] = None) -> list[tuple[Any, Any]]:
     return items
 
 
-def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> InspectReport:
-    """Read the tlog at ``path`` and compute the report (see the module docstring)."""
-    items = _load(path) if items is None else items
-    types: dict[str, TypeStats] = {}
-    seqs: dict[tuple[int, int], SeqStats] = {}
-    bad = unknown = 0
+def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None, links: Optional[set[int]] = None) -> InspectReport:
+    """Read the tlog at ``path`` and compute the report (see the module docstring).
+
+    Without ``items`` the file is streamed once (inspection/scan.py: constant memory, no pymavlink
+    objects); a torn last record is ignored and named in ``report.warnings``. With ``items``
+    (decoded ``(record, message)`` pairs) those are used."""
+    from interfaces import tlog
+    from interfaces.mavlink_dialect import DialectError
+
+    from .scan import light_from_messages, light_records
+
+    scanner = None
+    try:
+        if items is None:
+            scanner = tlog.RecordScanner(path)
+            report = _accumulate(path, light_records(scanner, links))
+        else:
+            report = _accumulate(path, light_from_messages(items))
+    except tlog.TlogFormatError as exc:
+        raise InspectError(str(exc)) from None
+    except DialectError as exc:
+        raise InspectError(f"MAVLink dialect unavailable: {exc}") from None
+    if report.records == 0:
+        raise InspectError(f"{path}: empty log (no records" + (f" with link id in {sorted(links)})" if links else ")"))
+    if scanner is not None and scanner.torn:
+        report.warnings.append(scanner.torn)
+    return report
+
+
+def _accumulate(path: str, light) -> InspectReport:
+    """The report from :data:`inspection.scan.Light` tuples, in one pass (plain lists in the loop,
+    the report's dataclasses built at the end: ~0.5 M records of a 600 s log)."""
+    per_type: dict[str, list] = {}      # type -> [count, first_us, last_us]
+    per_seq: dict[tuple, list] = {}     # (system, component) -> [frames, lost, dup, reordered, last seq, link ids]
+    n = bad = unknown = 0
+    t_min = t_max = None
     # step -> [t_A, t_B, sim time]; step -> list of command times
     halves: dict[int, list] = {}
     commands: dict[int, list[int]] = defaultdict(list)
-    for rec, msg in items:
-        mtype = msg.get_type()
+    for t_us, link_id, mtype, sysid, comp, seq, step, time_s in light:
+        n += 1
+        if t_min is None or t_us < t_min:
+            t_min = t_us
+        if t_max is None or t_us > t_max:
+            t_max = t_us
         if mtype == "BAD_DATA":
             bad += 1
             continue
-        if mtype.startswith("UNKNOWN"):
-            unknown += 1  # counted per type below; its header was not decoded, so no sequence stats
-        ts = types.get(mtype)
+        ts = per_type.get(mtype)
         if ts is None:
-            ts = types[mtype] = TypeStats(mtype, 0, rec.t_usec, rec.t_usec)
-        ts.count += 1
-        ts.first_us = min(ts.first_us, rec.t_usec)
-        ts.last_us = max(ts.last_us, rec.t_usec)
-        if mtype.startswith("UNKNOWN"):
+            ts = per_type[mtype] = [0, t_us, t_us]
+        ts[0] += 1
+        if t_us < ts[1]:
+            ts[1] = t_us
+        elif t_us > ts[2]:
+            ts[2] = t_us
+        if seq is None or mtype[0] == "U" and mtype.startswith("UNKNOWN"):
+            unknown += 1  # its header is not decoded by pymavlink: no sequence stats
             continue
-        hdr = msg.get_header()
-        key = (hdr.srcSystem, hdr.srcComponent)
-        st = seqs.get(key)
-        if st is None:
-            st = seqs[key] = SeqStats(*key)
-        st.push(hdr.seq)
-        st.link_ids.add(rec.link_id)
-        if mtype in ("PLANT_STATE_A", "PLANT_STATE_B"):
-            h = halves.setdefault(msg.step, [-1, -1, msg.time_s])
+        sq = per_seq.get((sysid, comp))
+        if sq is None:
+            sq = per_seq[(sysid, comp)] = [0, 0, 0, 0, None, set()]
+        sq[0] += 1
+        if sq[4] is not None:          # SeqStats.push, inline
+            d = (seq - sq[4]) & 0xFF
+            if d == 1:
+                pass
+            elif d == 0:
+                sq[2] += 1
+            elif d > 128:
+                sq[3] += 1
+            else:
+                sq[1] += d - 1
+        sq[4] = seq
+        if link_id not in sq[5]:
+            sq[5].add(link_id)
+        if step is None:
+            continue
+        if mtype == "ACTUATOR_COMMAND":
+            commands[step].append(t_us)
+        else:
+            h = halves.setdefault(step, [-1, -1, time_s])
             slot = 0 if mtype == "PLANT_STATE_A" else 1
             if h[slot] < 0:
-                h[slot] = rec.t_usec
-        elif mtype == "ACTUATOR_COMMAND":
-            commands[msg.step].append(rec.t_usec)
+                h[slot] = t_us
+    types = {k: TypeStats(k, *v) for k, v in per_type.items()}
+    seqs = [SeqStats(k[0], k[1], v[0], v[1], v[2], v[3], v[4], v[5]) for k, v in per_seq.items()]
+    timeline, lock, lat = _lockstep(halves, commands)
+    return InspectReport(path, n, bad, unknown, t_min or 0, t_max or 0, types,
+                         sorted(seqs, key=lambda s: (s.system, s.component)), LatencyStats.of(lat), lock, timeline)
 
+
+def _lockstep(halves: dict, commands: dict) -> tuple[list, "LockstepStats", np.ndarray]:
+    """Timeline rows, lockstep counts and state -> command latencies of the steps seen."""
     timeline: list[StepRow] = []
     complete = {s: h for s, h in halves.items() if h[0] >= 0 and h[1] >= 0}
     for s in sorted(set(complete) | set(commands)):
@@ -230,10 +285,7 @@ def analyze(path: str, items: Optional[list[tuple[Any, Any]]] = None) -> Inspect
         missing_steps=[r.step for r in with_state if r.n_commands == 0],
         duplicated_steps=[r.step for r in with_state if r.n_commands > 1],
     )
-    t_all = [rec.t_usec for rec, _ in items]
-    return InspectReport(path, len(items), bad, unknown, min(t_all), max(t_all), types,
-                         sorted(seqs.values(), key=lambda s: (s.system, s.component)),
-                         LatencyStats.of(lat), lock, timeline)
+    return timeline, lock, lat
 
 
 def _fmt(v: float, spec: str = ".1f") -> str:
@@ -342,89 +394,6 @@ def write_csv(items: list[tuple[Any, Any]], r: InspectReport, directory: Path) -
 
 
 # --- plots --------------------------------------------------------------------------------------
-def _series(items: list[tuple[Any, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray, tuple[str, ...]]]:
-    """group -> (sim time (n,), values (n, k), names) for the plotted signal groups."""
-    from interfaces import contract
-    from interfaces.codec import Q_SLICE
-
-    q_names = contract.STATE_NAMES[Q_SLICE]
-    pos_idx = [q_names.index(n) for n in ("rho1_x", "rho1_y", "rho1_z")]
-    joint_idx = [q_names.index(n) for n in ("delta_1", "delta_2", "delta_3")]
-    thrust_idx = [contract.ACTUATOR_NAMES.index(f"u_f{i}") for i in (1, 2, 3, 4)]
-    torque_idx = [contract.ACTUATOR_NAMES.index(f"u_tau{i}") for i in (1, 2, 3)]
-    states: dict[int, tuple[float, list[float]]] = {}
-    cmds: dict[int, tuple[float, list[float]]] = {}
-    for _, msg in items:
-        t = msg.get_type()
-        if t == "PLANT_STATE_A":
-            states.setdefault(msg.step, (msg.time_s, msg.q))
-        elif t == "ACTUATOR_COMMAND":
-            cmds.setdefault(msg.step, (msg.time_s, msg.u))
-    out = {}
-    if states:
-        ts = np.array([states[s][0] for s in sorted(states)])
-        q = np.array([states[s][1] for s in sorted(states)])
-        out["position"] = (ts, q[:, pos_idx], ("rho1_x", "rho1_y", "rho1_z"))
-        out["joints"] = (ts, q[:, joint_idx], ("delta_1", "delta_2", "delta_3"))
-    if cmds:
-        tc = np.array([cmds[s][0] for s in sorted(cmds)])
-        u = np.array([cmds[s][1] for s in sorted(cmds)])
-        out["thrust"] = (tc, u[:, thrust_idx], tuple(contract.ACTUATOR_NAMES[i] for i in thrust_idx))
-        out["torque"] = (tc, u[:, torque_idx], tuple(contract.ACTUATOR_NAMES[i] for i in torque_idx))
-    return out
-
-
-_LABELS = {"position": ("UAV position (world)", "m"), "joints": ("joint angles", "rad"),
-           "thrust": ("rotor thrust commands", "N"), "torque": ("joint torque commands", "N.m")}
-
-
-def plot(items: list[tuple[Any, Any]], out: Path) -> list[Path]:
-    """Draw the main signals into ``out`` (one image, or one per group in folder ``out``)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    series = _series(items)
-    if not series:
-        raise InspectError("nothing to plot: no PLANT_STATE_A or ACTUATOR_COMMAND messages")
-
-    def draw(ax, group):
-        t, v, names = series[group]
-        for k, n in enumerate(names):
-            ax.plot(t, v[:, k], label=n, lw=1.0)
-        title, unit = _LABELS[group]
-        ax.set_title(title, fontsize=9)
-        ax.set_ylabel(unit)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-
-    written = []
-    if out.suffix.lower() in _IMAGE_SUFFIXES:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig, axes = plt.subplots(len(series), 1, figsize=(8, 2.2 * len(series)), sharex=True, squeeze=False)
-        for ax, group in zip(axes[:, 0], series):
-            draw(ax, group)
-        axes[-1, 0].set_xlabel("simulation time (s)")
-        fig.tight_layout()
-        fig.savefig(out, dpi=100)
-        plt.close(fig)
-        written.append(out)
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        for group in series:
-            fig, ax = plt.subplots(figsize=(8, 3))
-            draw(ax, group)
-            ax.set_xlabel("simulation time (s)")
-            fig.tight_layout()
-            p = out / f"{group}.png"
-            fig.savefig(p, dpi=100)
-            plt.close(fig)
-            written.append(p)
-    return written
-
-
-# --- CLI ----------------------------------------------------------------------------------------
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``inspect`` on an ``argparse`` subparsers object; the parser's ``func`` is :func:`run`."""
     p = subparsers.add_parser("inspect", help="summarise a MAVLink .tlog (rates, gaps, lockstep latency)",
@@ -446,13 +415,18 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``mrs inspect``; prints the report, returns 0, or prints one error line and returns 2."""
     try:
-        items = _load(args.log, set(args.link) if getattr(args, "link", None) else None)
-        report = analyze(args.log, items)
+        links = set(args.link) if getattr(args, "link", None) else None
+        report = analyze(args.log, links=links)
+        for w in report.warnings:
+            print(f"mrs inspect: warning: {w}", file=sys.stderr)
         print(format_report(report))
+        items = _load(args.log, links) if (args.csv or args.plot) else None
         if args.csv:
             files = write_csv(items, report, Path(args.csv))
             print(f"wrote {len(files)} CSV files to {args.csv}")
         if args.plot:
+            from .plots import plot
+
             files = plot(items, Path(args.plot))
             print("wrote " + ", ".join(map(str, files)))
     except InspectError as exc:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Optional, Union
 
+from interfaces.params import RD2_PARAMS, SCENARIO_PATHS, ParamSpec, read_only_rows
+
 
 @dataclass(frozen=True)
 class ControllerParams:
@@ -58,6 +60,7 @@ class ControllerParams:
     composite_filter_rad_s: float = 2.0      # composite: bandwidth lambda_f of the filter lambda_f / (s + lambda_f) (rad/s)
     composite_gain: float = 2.0              # composite: rate of the prediction term's estimate (1/s)
     composite_memory_s: float = 4 * math.pi  # composite: forgetting time of the least-squares information (s)
+    law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property
     def h(self) -> float:
@@ -80,10 +83,13 @@ class ControllerParams:
         return cls(**conv)
 
 
+#: Every parameter of the controller service, in PARAM_VALUE index order: the RD2 table of
+#: interfaces/params.py (ids, types, ranges), then read-only rows for options added to
+#: ControllerParams without a row (interfaces/params.py says how to add one).
+PARAMS: tuple[ParamSpec, ...] = RD2_PARAMS + tuple(read_only_rows(ControllerParams(), RD2_PARAMS))
+
 #: Scenario ``controller`` keys that are not options of the law.
 _NOT_LAW_KEYS = ("address", "signing_key")
-#: Scenario key paths whose ControllerParams name differs.
-_RENAMED = {("reference", "a_A"): "a_A", ("reference", "omega_c"): "omega_c", ("reference", "blend_s"): "reference_blend_s"}
 
 
 def params_from_scenario(controller_config) -> ControllerParams:
@@ -91,16 +97,21 @@ def params_from_scenario(controller_config) -> ControllerParams:
 
     Names are equal except ``reference.a_A`` / ``reference.omega_c`` / ``reference.blend_s``
     (-> ``a_A`` / ``omega_c`` / ``reference_blend_s``);
-    ``address`` and ``signing_key`` configure the link, not the law. Options the schema does not
-    expose keep the ControllerParams defaults.
+    ``address`` and ``signing_key`` configure the link, not the law; ``law_params`` becomes
+    ``law_options`` (sorted (name, value) pairs). Options the schema does not expose keep the
+    ControllerParams defaults.
     """
     d = controller_config.model_dump()
     for k in _NOT_LAW_KEYS:
         d.pop(k, None)
     nested = {}
-    for (section, key), name in _RENAMED.items():
+    for name, (section, key) in SCENARIO_PATHS.items():
         nested.setdefault(section, d.pop(section, {}) or {})
         d[name] = nested[section][key]
+    d["law_options"] = tuple(sorted((d.pop("law_params", None) or {}).items()))
+    if ".py:" in d.get("law", ""):       # a law file: absolute, so the spawned service finds it too
+        path, _, cls = d["law"].rpartition(":")
+        d["law"] = f"{Path(path).resolve()}:{cls}"
     return ControllerParams.from_dict(d)
 
 

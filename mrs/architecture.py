@@ -42,16 +42,12 @@ PACKAGES = tuple(ALLOWED)
 #: The orchestration modules that may import the controller, and what: the in-process loops step a
 #: law directly (its public step, and the service's mapping of its flags onto the status bits).
 LAW_USERS: dict[str, frozenset] = {
-    "cosim/closed_loop.py": frozenset({"controller_service.aerial"}),
+    "cosim/closed_loop.py": frozenset({"controller_service.aerial", "controller_service.laws"}),
     "cosim/arm_loop.py": frozenset({"controller_service.arm"}),
     "cosim/runner.py": frozenset({"controller_service.service", "controller_service.reference"}),
 }
 #: Crossings that are known and owed (module -> imported module), each with its reason. Empty is the goal.
-KNOWN_CROSSINGS: dict[tuple[str, str], str] = {
-    ("cosim/orchestrator.py", "controller_service.service"):
-        "the attached-controller check compares against the service's parameter table (PARAMS); the table "
-        "moves to interfaces with its ranges",
-}
+KNOWN_CROSSINGS: dict[tuple[str, str], str] = {}
 #: Names of the truth model that the controller package must not use.
 TRUTH_NAMES = frozenset({"true_assembly", "theta_true"})
 
