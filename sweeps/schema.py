@@ -29,17 +29,9 @@ from typing import Annotated, Any, Optional, Union
 from pydantic import Discriminator, Field, PrivateAttr, Tag, field_validator
 from pydantic_core import PydanticCustomError
 
-from scenarios.schema import (
-    Problem,
-    Scenario,
-    ScenarioError,
-    _check,
-    _Strict,
-    _split_key,
-    load_scenario,
-    read_yaml,
-    validate_with_lines,
-)
+from scenarios.fields import _check, _Strict
+from scenarios.loading import _split_key
+from scenarios.schema import Problem, Scenario, ScenarioError, load_scenario, read_yaml, validate_with_lines
 
 __all__ = ["Sweep", "SweepRun", "load_sweep", "parse_sweep"]
 
