@@ -185,6 +185,51 @@ def state_slice(prefix: str) -> slice:
     return slice(idx[0], idx[-1] + 1)
 
 
+def _group_slice(names: tuple, prefix: str, what: str) -> slice:
+    """Slice of the consecutive entries of ``names`` named ``prefix`` plus one component suffix
+    (``_x``/``_y``/``_z``/``_w``, ``_1``.. or ``1``..)."""
+    import re
+    idx = [i for i, n in enumerate(names) if n.startswith(prefix) and re.fullmatch(r"_?[0-9]|_[wxyz]", n[len(prefix):])]
+    if not idx or idx != list(range(idx[0], idx[-1] + 1)):
+        raise KeyError(f"no consecutive {what} entries named {prefix}*")
+    return slice(idx[0], idx[-1] + 1)
+
+
+def coordinate_slice(prefix: str) -> slice:
+    """Slice of ``q`` (the first N_Q entries of ``x``) for a coordinate group: ``coordinate_slice("delta")``
+    -> slice(12, 15)."""
+    s = _group_slice(STATE_NAMES[:N_Q], prefix, "coordinate")
+    return s
+
+
+def velocity_slice(prefix: str) -> slice:
+    """Slice of ``q_dot`` (``x[N_Q:2 N_Q]``) for a velocity group: ``velocity_slice("delta_dot")`` ->
+    slice(12, 15), ``velocity_slice("omega1")`` -> slice(3, 6)."""
+    return _group_slice(STATE_NAMES[N_Q:2 * N_Q], prefix, "velocity")
+
+
+#: x = [q, q_dot, xi]: the three blocks of the state vector.
+Q_SLICE = slice(0, N_Q)
+Q_DOT_SLICE = slice(N_Q, 2 * N_Q)
+XI_SLICE = slice(2 * N_Q, N_X)
+
+
+def input_slice(prefix: str) -> slice:
+    """Slice of the plant's input vector ``z = [u (7), w (9)]`` (INPUTS order) for a group:
+    ``input_slice("u_f")`` -> slice(0, 4), ``input_slice("w_1f")`` -> slice(7, 10)."""
+    return _group_slice(tuple(v.name for v in INPUTS), prefix, "input")
+
+
+def named_slices(*spec: tuple) -> dict:
+    """{name: slice} of a vector stacked from named blocks ``(name, size)`` in order, e.g. a loop's
+    output ``named_slices(("rho1", 3), ("delta", 3))`` -> {"rho1": slice(0, 3), "delta": slice(3, 6)}."""
+    out, o = {}, 0
+    for name, n in spec:
+        out[name] = slice(o, o + n)
+        o += n
+    return out
+
+
 #: The fully actuated variant's command (paper Sec. 4.2): a virtual force at the UAV COM, a virtual
 #: body torque (sharing the input Jacobians of w_1f and w_1tau) and the joint torques; its rotors are off.
 FULLY_ACTUATED_COMMAND_NAMES: tuple[str, ...] = tuple(_xyz("u_vf") + _xyz("u_vtau") + [f"u_tau{i}" for i in (1, 2, 3)])
@@ -196,6 +241,12 @@ _FA_WRENCH = slice(_FA["u_vf_x"], _FA["u_vtau_z"] + 1)     # u_vf, u_vtau: onto 
 _FA_JOINTS = slice(_FA["u_tau1"], _FA["u_tau3"] + 1)
 _N_ROTORS = sum(1 for n in ACTUATOR_NAMES if n.startswith("u_f"))
 _N_JOINT_DIST = sum(1 for n in DISTURBANCE_NAMES if n.startswith("w_2tau"))
+
+
+def command_slice(variant: str, prefix: str) -> slice:
+    """Slice of a controller variant's command vector (COMMAND_NAMES) for a group:
+    ``command_slice("underactuated", "u_f")`` -> slice(0, 4), ``("fully_actuated", "u_tau")`` -> slice(6, 9)."""
+    return _group_slice(COMMAND_NAMES[variant], prefix, f"{variant} command")
 
 
 def plant_inputs(variant: str, u, w):
