@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -33,15 +34,14 @@ def measure(adaptation: str, duration: float, window) -> dict:
 
     lam = []
 
-    def recording_loop_law(m, g, *args, **kw):
-        # the outer loop's call is the one with the update options (aerial._step_ua)
-        if len(args) >= 13:
-            args = list(args)
-            args[12] = True               # adaptation_gain: compute lam_a (it does not change the law)
-            res = rd2.loop_law(m, g, *args, **kw)
+    def recording_loop_law(m, g, inp, opt):
+        # the outer loop's call (y1 = [rho1, delta], 6 outputs; the inner loop has 7) drives the update
+        if g.K.shape[0] == aerial.Y1["delta"].stop:
+            # adaptation_gain: compute lam_a (it does not change the law)
+            res = rd2.loop_law(m, g, inp, replace(opt, adaptation_gain=True))
             lam.append(res.lam_a)
             return res
-        return rd2.loop_law(m, g, *args, **kw)
+        return rd2.loop_law(m, g, inp, opt)
 
     aerial.loop_law = recording_loop_law
     try:

@@ -52,11 +52,12 @@ def record_states(params, n: int):
     nsub = int(round(h / plant_step))
     x = asm.initial_state()
     st = law.initial_state()
+    ws = law.workspace()
     out = []
     for k in range(n):
         t = k * h
         out.append((t, x.copy(), st))
-        u, st, _ = law.step(t, x, st)
+        u, st, _ = law.step(t, x, st, ws)
         act, dist = plant_inputs(params.variant, u, np.zeros(9))
         am.set_plant_loads(loads, asm, plant, act, dist)
         if asm.step(x, loads, plant_step, nsub) is None:
@@ -67,8 +68,9 @@ def record_states(params, n: int):
 def time_calls(law, samples, calls: int, no_gc: bool = False) -> np.ndarray:
     import gc
     step = law.step
+    ws = law.workspace()                         # the caller's scratch, as the service holds it
     for t, x, st in samples:                     # warm-up
-        step(t, x, st)
+        step(t, x, st, ws)
     dt = np.zeros(calls)
     m = len(samples)
     clock = time.perf_counter_ns
@@ -79,7 +81,7 @@ def time_calls(law, samples, calls: int, no_gc: bool = False) -> np.ndarray:
         for i in range(calls):
             t, x, st = samples[i % m]
             t0 = clock()
-            step(t, x, st)
+            step(t, x, st, ws)
             dt[i] = clock() - t0
     finally:
         if no_gc:
@@ -90,10 +92,11 @@ def time_calls(law, samples, calls: int, no_gc: bool = False) -> np.ndarray:
 def profile_calls(law, samples, calls: int, top: int) -> str:
     pr = cProfile.Profile()
     m = len(samples)
+    ws = law.workspace()
     pr.enable()
     for i in range(calls):
         t, x, st = samples[i % m]
-        law.step(t, x, st)
+        law.step(t, x, st, ws)
     pr.disable()
     s = io.StringIO()
     ps = pstats.Stats(pr, stream=s)

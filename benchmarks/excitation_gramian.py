@@ -72,7 +72,7 @@ def gramians(params, start: float, periods: int = 1) -> dict:
         act, dist = plant_inputs(params.variant, tr.u[i], np.zeros(9))
         am.set_plant_loads(loads, tru, plant, act, dist)
         qdd, _ = tru.accel(x, loads)
-        M0, H0, J, Jd, r, Mk, Hk = law._terms(x)
+        M0, H0, J, Jd, r, Mk, Hk = law.workspace().terms(x)
         M = M0 + np.einsum("k,kij->ij", th, Mk)
         MinvPhi, _ = constrained_inverse(np.linalg.inv(M), J)
         Z = Hk - np.einsum("kij,j->ik", Mk, qdd)

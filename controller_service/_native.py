@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dynamics import _native as _dyn
+from interfaces.contract import command_slice
 
 _SRC = Path(__file__).with_name("rd2_kernel.c")
 NQ, NL, NTH, NMAX = 15, 6, 4, 9
@@ -30,6 +31,7 @@ for _n, _k in _CP_LAYOUT:
     _CP_OFF[_n] = (S_CP + _o, S_CP + _o + _k)
     _o += _k
 S_LEN, T_LEN = S_CP + _o, 24
+_U_F = command_slice("underactuated", "u_f")    # the rotor thrusts of ControllerState.u_prev
 ERRORS = {1: "the model's mass matrix is not positive definite", 2: "singular matrix in the control law"}
 
 D = ctypes.c_double
@@ -165,47 +167,61 @@ class NativeLaw:
         self._composite = law.comp is not None
         self._cfg = c
         self._lib = lib()
-        self._terms = law._terms
         self.nu = 7 if c.variant == 0 else 9
         self.n1 = 6 if c.variant == 0 else 9
-        self._st = np.zeros(S_LEN)
-        self._so = np.zeros(S_LEN)
-        self._u = np.zeros(NMAX)
-        self._tel = np.zeros(T_LEN)
-        t = law._terms
-        self._ptrs = (t.M.ctypes.data, t.H.ctypes.data, t.J.ctypes.data, t.Jd.ctypes.data, t.Mk.ctypes.data,
-                      t.Hk_rows.ctypes.data, self._st.ctypes.data, self._so.ctypes.data, self._u.ctypes.data,
-                      self._tel.ctypes.data)
         self._cp = ctypes.addressof(c)
-        self._xp = t._x.ctypes.data   # the element terms keep a contiguous copy of x: the law reads it there
 
-    def step(self, t: float, x: np.ndarray, st):
+    def workspace(self, terms) -> "NativeScratch":
+        """The in/out buffers of one caller, around its model-term evaluator ``terms``
+        (dynamics.assembly.ElementTerms)."""
+        return NativeScratch(terms)
+
+    def step(self, t: float, x: np.ndarray, st, ws: "NativeScratch"):
         """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector, composite
-        FilterState or None): copies."""
-        s = self._st
+        FilterState or None): copies. ``ws``: the caller's :class:`NativeScratch`."""
+        s = ws.st
         s[:] = 0.0
         s[S_EI1:S_EI1 + self.n1] = st.e_I1
         s[S_EI2:S_EI2 + 7] = st.e_I2
         s[S_TH:S_TH + NTH] = st.theta_hat
         s[S_WD:S_WD + 3] = st.wd_ref_prev
-        if st.u_prev is not None and len(st.u_prev) >= 4:
-            s[S_UP:S_UP + 4] = st.u_prev[0:4]
+        if st.u_prev is not None and len(st.u_prev) >= _U_F.stop:
+            s[S_UP:S_UP + 4] = st.u_prev[_U_F]
             s[S_HASUP] = 1.0
         if st.ref_origin is not None:
             s[S_RO:S_RO + 8] = st.ref_origin
             s[S_HASRO] = 1.0
         if self._composite and st.composite is not None:
             _pack_filter(st.composite, s)
-        self._terms(x)
-        M, H, J, Jd, Mk, Hk, sp, so, up, tp = self._ptrs
-        err = self._lib.rd2_step(self._cp, float(t), self._xp, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
+        ws.terms(x)
+        M, H, J, Jd, Mk, Hk, sp, so, up, tp = ws.ptrs
+        err = self._lib.rd2_step(self._cp, float(t), ws.xp, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
         if err:
             raise np.linalg.LinAlgError(ERRORS.get(err, f"control law error {err}"))
-        so = self._so
-        return (self._u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
+        so = ws.so
+        return (ws.u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
                 so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(),
-                so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, self._tel.copy(),
+                so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, ws.tel.copy(),
                 _unpack_filter(so, self.nu) if self._composite else None)
+
+
+class NativeScratch:
+    """What one compiled step writes: the model terms' buffers (``terms``), the packed state in and
+    out, the command and the telemetry vector, with their addresses for the C call."""
+
+    __slots__ = ("terms", "st", "so", "u", "tel", "ptrs", "xp")
+
+    def __init__(self, terms):
+        self.terms = terms
+        self.st = np.zeros(S_LEN)
+        self.so = np.zeros(S_LEN)
+        self.u = np.zeros(NMAX)
+        self.tel = np.zeros(T_LEN)
+        t = terms
+        self.ptrs = (t.M.ctypes.data, t.H.ctypes.data, t.J.ctypes.data, t.Jd.ctypes.data, t.Mk.ctypes.data,
+                     t.Hk_rows.ctypes.data, self.st.ctypes.data, self.so.ctypes.data, self.u.ctypes.data,
+                     self.tel.ctypes.data)
+        self.xp = t._x.ctypes.data   # the element terms keep a contiguous copy of x: the law reads it there
 
 
 def _seg(s: np.ndarray, name: str) -> np.ndarray:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass, field, replace
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg import lapack as _lapack
@@ -22,20 +22,35 @@ from scipy.linalg import lapack as _lapack
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import qconj, qmul, skew, to_matrix
-from interfaces.contract import N_Q
+from interfaces.contract import (N_Q, N_X, Q_DOT_SLICE, Q_SLICE, STATE_INDEX, command_slice, coordinate_slice,
+                                 named_slices, state_slice, velocity_slice)
 from interfaces.controller_params import ControllerParams
 
 from . import _native
 from . import composite as _comp
-from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
-                  constrained_inverse)
+from .rd2 import (LoopGains, LoopInputs, LoopModel, LoopOptions, DesignError, loop_law, project_box, sampling_bound,
+                  solve_s_W, constrained_inverse)
 from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
                         body_rate_and_accel, limit_tilt, yaw_of)
 
-# index sets of q / q_dot (interfaces.contract order)
-I_RHO1 = np.arange(0, 3)
-I_OMEGA1 = np.arange(3, 6)
-I_DELTA = np.arange(12, 15)
+# index sets of q / q_dot, by name (interfaces.contract)
+I_RHO1 = np.r_[coordinate_slice("rho1")]
+I_OMEGA1 = np.r_[velocity_slice("omega1")]
+I_DELTA = np.r_[coordinate_slice("delta")]
+I_DELTA_DOT = np.r_[velocity_slice("delta_dot")]
+I_Z = STATE_INDEX["rho1_z"]                       # the UAV height in q
+I_XY = [STATE_INDEX["rho1_x"], STATE_INDEX["rho1_y"]]
+XI1 = state_slice("xi1")
+U_F = command_slice("underactuated", "u_f")      # the rotor thrusts of the underactuated command
+# the loops' outputs, inputs and error stacks by name (module docstring)
+Y1 = named_slices(("rho1", 3), ("delta", 3))                  # outer loop y1
+U1 = named_slices(("u_vf", 3), ("u_tau", 3))                 # outer loop u1
+E1 = named_slices(("e_I", 6), ("e_P", 6), ("e_D", 6))         # [e_I, e_P, e_D] of y1
+E1_D_RHO1 = slice(E1["e_D"].start + Y1["rho1"].start, E1["e_D"].start + Y1["rho1"].stop)
+Y2 = named_slices(("z", 1), ("delta", 3), ("xi_err", 3))      # inner loop y2
+YFA = named_slices(("rho1", 3), ("xi_err", 3), ("delta", 3))  # fully actuated y
+UFA = named_slices(("u_vf", 3), ("u_vtau", 3), ("u_tau", 3))  # fully actuated u
+RO = named_slices(("t0", 1), ("rho1", 3), ("delta", 3), ("yaw", 1))  # ControllerState.ref_origin
 
 FLAG_SATURATED = 1 << 0
 FLAG_PROJECTED = 1 << 1
@@ -67,6 +82,48 @@ class ControllerState:
     ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
     composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
     k: int = 0
+
+
+class ModelTerms(NamedTuple):
+    """The model at one sample (views of a workspace's buffers): M, H at theta_hat (certainty
+    equivalence) or nominal (literal), J_lambda, Jdot_lambda q_dot, r_lambda, the nominal M0, H0 and
+    the regressor M_k (n_theta x nq x nq), H_k (nq x n_theta)."""
+
+    M: np.ndarray
+    H: np.ndarray
+    J: np.ndarray
+    Jd: np.ndarray
+    r: np.ndarray
+    M0: np.ndarray
+    H0: np.ndarray
+    Mk: np.ndarray
+    Hk: np.ndarray
+
+
+class _Attitude(NamedTuple):
+    """The attitude reference of one sample (AerialManipulatorLaw._attitude_reference)."""
+
+    xi_r: np.ndarray          # reference quaternion (4)
+    w_r: np.ndarray           # its body rate (3) and rate derivative (3)
+    wd_r: np.ndarray
+    f_cmd: np.ndarray         # the tilt-limited thrust vector (3, world)
+    tilt_limited: bool
+    new: dict                 # ControllerState fields of the filtered/raw derivative modes
+
+
+class LawWorkspace:
+    """The scratch one :class:`AerialManipulatorLaw` step fills (Pinocchio's Data to the law's
+    Model): the model-term evaluator's buffers and, for the compiled law, its in/out buffers.
+
+    The law itself is immutable; a caller that steps it repeatedly owns one workspace
+    (``law.workspace()``) and passes it to ``step``; concurrent callers each own theirs."""
+
+    __slots__ = ("terms", "native")
+
+    def __init__(self, law: "AerialManipulatorLaw"):
+        self.terms = law.asm.element_set(law.elements)
+        nat = getattr(law, "_native", None)     # None while the law designs s_W (its constructor)
+        self.native = nat.workspace(self.terms) if nat is not None else None
 
 
 @dataclass
@@ -149,7 +206,6 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
-        self._terms = self.asm.element_set(self.elements)
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
         self.h = params.h
         self.cw = params.effective_c_w()
@@ -165,7 +221,10 @@ class AerialManipulatorLaw:
                 raise ValueError(f"controller.outer_robust_rows = {params.outer_robust_rows!r}: expected 'position' or 'all'")
             # the outer loop applies only u_vf; its u_tau is discarded (the inner loop's torques are
             # applied), so by default its robust term covers the position rows (docs/controller.md)
-            rows = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]) if params.outer_robust_rows == "position" else None
+            rows = None
+            if params.outer_robust_rows == "position":
+                rows = np.zeros(6)
+                rows[Y1["rho1"]] = 1.0
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw,
                                 params.c1, robust_rows=rows)
             self.K2_diag = self._separated_K2(s)
@@ -181,14 +240,13 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.adaptation_normalization = {nu}: expected >= 0 (0: off)")
         g_min = params.c1 * float(np.linalg.eigvalsh(self.g1.base_KRK)[0])
         self.lam_a_max = nu * g_min / self.h if nu > 0 else 0.0
-        # constant selectors
-        nq = self.asm.nq
-        self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
-        self.J_outer = np.zeros((6, nq)); self.J_outer[0:3, I_RHO1] = np.eye(3); self.J_outer[3:6, I_DELTA] = np.eye(3)
-        self._A_cl = np.zeros((18, 18)); self._A_cl[0:6, 6:12] = np.eye(6); self._A_cl[6:12, 12:18] = np.eye(6)
-        self.S_xy = np.zeros((2, nq)); self.S_xy[0, 0] = self.S_xy[1, 1] = 1.0
-        self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, 0:3] = np.eye(3); self.JuT1[I_DELTA, 3:6] = np.eye(3)
-        self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, 0:3] = np.eye(3); self.JuT_fa[I_OMEGA1, 3:6] = np.eye(3); self.JuT_fa[I_DELTA, 6:9] = np.eye(3)
+        # the loops' evaluation options, chosen once (rd2.LoopOptions): the loop that drives the
+        # update (outer / fully actuated) and the inner loop
+        literal = params.adaptation == "literal"
+        self.opt1 = LoopOptions(self.Gamma_inv, self.h, literal, self.cw, self.enforce, params.update_regressor == "desired",
+                                params.update_error == "pd", self.lam_a_max > 0)
+        self.opt2 = LoopOptions(self.Gamma_inv, self.h, literal, self.cw, self.enforce)
+        self._constant_selectors(self.asm.nq)
         self.s_W = float(params.s_W) if params.s_W is not None else self._design_s_W()
         self.W = am.paper_W(self.s_W)
         self._native = None
@@ -201,6 +259,20 @@ class AerialManipulatorLaw:
                 self._native = _native.NativeLaw(self)
             elif required:
                 raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
+
+    def _constant_selectors(self, nq: int) -> None:
+        """The loops' constant output and input Jacobians (q / q_dot indexed by name)."""
+        self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
+        self.J_outer = np.zeros((6, nq)); self.J_outer[Y1["rho1"], I_RHO1] = np.eye(3); self.J_outer[Y1["delta"], I_DELTA] = np.eye(3)
+        self._A_cl = np.zeros((18, 18)); self._A_cl[E1["e_I"], E1["e_P"]] = np.eye(6); self._A_cl[E1["e_P"], E1["e_D"]] = np.eye(6)
+        self.S_xy = np.zeros((2, nq)); self.S_xy[0, I_XY[0]] = self.S_xy[1, I_XY[1]] = 1.0
+        self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, U1["u_vf"]] = np.eye(3); self.JuT1[I_DELTA, U1["u_tau"]] = np.eye(3)
+        self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, UFA["u_vf"]] = np.eye(3)
+        self.JuT_fa[I_OMEGA1, UFA["u_vtau"]] = np.eye(3); self.JuT_fa[I_DELTA, UFA["u_tau"]] = np.eye(3)
+
+    def workspace(self) -> LawWorkspace:
+        """A new scratch workspace for :meth:`step` (one per caller that steps this law)."""
+        return LawWorkspace(self)
 
     @property
     def backend(self) -> str:
@@ -277,8 +349,8 @@ class AerialManipulatorLaw:
             return 1.0
         x = self.asm.initial_state()
         th = np.asarray(self.p.theta_hat0, float)
-        M, H, J, Jd, _ = self._model(x, th)
-        MinvPhi, _ = constrained_inverse(np.linalg.inv(M), J)
+        mt = self._model(self.workspace(), x, th)
+        MinvPhi, _ = constrained_inverse(np.linalg.inv(mt.M), mt.J)
         out = []
         for Jh, g in self._design_outputs():
             A_h_W = lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s)
@@ -301,22 +373,23 @@ class AerialManipulatorLaw:
     def _design_outputs(self):
         nq = self.asm.nq
         if self.p.variant == "underactuated":
-            J1 = np.zeros((6, nq)); J1[0:3, I_RHO1] = np.eye(3); J1[3:6, I_DELTA] = np.eye(3)
-            J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = 0.5 * np.eye(3)
+            J1 = np.zeros((6, nq)); J1[Y1["rho1"], I_RHO1] = np.eye(3); J1[Y1["delta"], I_DELTA] = np.eye(3)
+            J2 = np.zeros((7, nq)); J2[Y2["z"], I_Z] = 1.0; J2[Y2["delta"], I_DELTA] = np.eye(3)
+            J2[Y2["xi_err"], I_OMEGA1] = 0.5 * np.eye(3)
             return [(J1, self.g1), (J2, self.g2)]
-        J = np.zeros((9, nq)); J[0:3, I_RHO1] = np.eye(3); J[3:6, I_OMEGA1] = 0.5 * np.eye(3); J[6:9, I_DELTA] = np.eye(3)
+        J = np.zeros((9, nq)); J[YFA["rho1"], I_RHO1] = np.eye(3); J[YFA["xi_err"], I_OMEGA1] = 0.5 * np.eye(3)
+        J[YFA["delta"], I_DELTA] = np.eye(3)
         return [(J, self.g1)]
 
-    def _model(self, x, theta):
-        """M, H (at theta for certainty equivalence, nominal for the literal form), J, Jd, r; and regressor."""
-        M0, H0, J, Jd, r, Mk, Hk = self._terms(x)
-        self._Mk, self._Hk, self._M0, self._H0 = Mk, Hk, M0, H0
+    def _model(self, ws: LawWorkspace, x, theta) -> ModelTerms:
+        """The model terms at x (ModelTerms), evaluated into ``ws``."""
+        M0, H0, J, Jd, r, Mk, Hk = ws.terms(x)
         if self.p.adaptation != "literal":
             M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
             H = H0 + Hk @ theta
         else:
             M, H = M0.copy(), H0.copy()
-        return M, H, J, Jd, r
+        return ModelTerms(M, H, J, Jd, r, M0, H0, Mk, Hk)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> ControllerState:
@@ -325,20 +398,24 @@ class AerialManipulatorLaw:
                                wd_ref_prev=np.zeros(3))
 
     # ------------------------------------------------------------------ the law
-    def step(self, t: float, x: np.ndarray, state: ControllerState):
-        """One sample: (command u (7 underactuated: [u_f, u_tau]; 9 fully actuated), new state, Telemetry)."""
-        x = np.asarray(x, float)
-        if x.shape != (38,) or not np.all(np.isfinite(x)):
-            raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
-        if self._native is not None:
-            return self._step_native(t, x, state)
-        if self.p.variant == "fully_actuated":
-            return self._step_fa(t, x, state)
-        return self._step_ua(t, x, state)
+    def step(self, t: float, x: np.ndarray, state: ControllerState, ws: Optional[LawWorkspace] = None):
+        """One sample: (command u (7 underactuated: [u_f, u_tau]; 9 fully actuated), new state, Telemetry).
 
-    def _step_native(self, t, x, st: ControllerState):
+        ``ws``: the caller's workspace (``self.workspace()``); None makes one for this call."""
+        x = np.asarray(x, float)
+        if x.shape != (N_X,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"controller measurement must be {N_X} finite values (interfaces.contract.STATE_NAMES)")
+        if ws is None:
+            ws = self.workspace()
+        if self._native is not None:
+            return self._step_native(t, x, state, ws)
+        if self.p.variant == "fully_actuated":
+            return self._step_fa(t, x, state, ws)
+        return self._step_ua(t, x, state, ws)
+
+    def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
-        u, eI1, eI2, th, wd, u_prev, ro, tv, cf = self._native.step(t, x, st)
+        u, eI1, eI2, th, wd, u_prev, ro, tv, cf = self._native.step(t, x, st, ws.native)
         if self.p.variant == "underactuated":
             new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
                                         ref_origin=ro, k=st.k + 1, composite=cf)
@@ -348,58 +425,62 @@ class AerialManipulatorLaw:
                         tv[16:20], tv[20:23], float(tv[23]))
         return u, new_state, tel
 
-    def _step_ua(self, t, x, st: ControllerState):
-        p, h = self.p, self.h
-        nq = N_Q
-        q, qd = x[:nq], x[nq:2 * nq]
-        xi1 = x[30:34]
+    def _step_ua(self, t, x, st: ControllerState, ws: LawWorkspace):
+        """The multi-loop law (Fig 3): outer loop, attitude reference, inner loop, update."""
         th = st.theta_hat
-        M, H, J, Jd, _ = self._model(x, th)
-        Minv = _inv_spd(M)
-        shared = constrained_inverse(Minv, J)
-        literal = p.adaptation == "literal"
+        mt = self._model(ws, x, th)
+        Minv = _inv_spd(mt.M)
+        shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
-        zero3 = np.zeros(3)
-        # ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]
-        m1 = LoopModel(Minv, H, J, Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
-                       self._Hk, self._Mk, self.W, shared)
+        res1, eP1, eD1 = self._outer_loop(x, st, mt, Minv, shared, rp, rj)
+        att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw)
+        m2, res2, eP2, ya, u, nsat = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
+        return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, att, ref_origin)
+
+    def _outer_loop(self, x, st: ControllerState, mt: ModelTerms, Minv, shared, rp, rj):
+        """Outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]: (LoopResult, e_P1, e_D1)."""
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
+        m1 = LoopModel(Minv, mt.H, mt.J, mt.Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
+                       mt.Hk, mt.Mk, self.W, shared)
         y1 = np.concatenate([q[I_RHO1], q[I_DELTA]])
-        yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
+        yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA_DOT]])
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
-        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce,
-                        p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
-        u_vf = res1.u[0:3]
-        # ---------------- attitude reference from the yaw reference and the thrust direction of
-        # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
-        # acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
-        # feed the measured attitude back into its own reference (docs/controller.md).
+        res1 = loop_law(m1, self.g1, LoopInputs(st.e_I1, eP1, eD1, rdd1, st.theta_hat), self.opt1)
+        return res1, eP1, eD1
+
+    def _attitude_reference(self, x, st: ControllerState, res1, eP1, eD1, rp, ryaw) -> "_Attitude":
+        """The attitude reference from the yaw reference and the thrust direction of Eq 70:
+        m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
+        acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
+        feed the measured attitude back into its own reference (docs/controller.md)."""
+        p, h, th = self.p, self.h, st.theta_hat
         mhat = self.m_nominal + th[0] + th[1] + th[2]
         g = self.plant.gravity
-        f_raw = mhat * (rp[2] + res1.psi_2[0:3] + np.array([0.0, 0.0, g]))
+        f_raw = mhat * (rp[2] + res1.psi_2[Y1["rho1"]] + np.array([0.0, 0.0, g]))
         limiter = lambda v: limit_tilt(v, p.max_tilt_rad, p.min_lift_fraction * mhat * g)
         f_cmd = limiter(f_raw)
         tilt_limited = bool(np.any(np.abs(f_cmd - f_raw) > 1e-12))
-        e1 = np.concatenate([st.e_I1, eP1, eD1])
         mode = p.attitude_reference_derivative
         new = {}
         if mode == "analytic":
+            e1 = np.concatenate([st.e_I1, eP1, eD1])
             A_cl = self._A_cl.copy()
-            A_cl[12:18, :] = res1.Kpsi
+            A_cl[E1["e_D"], :] = res1.Kpsi
             # e1_dot with the measured e_P, e_D and, for the position rows, the acceleration of
             # Eq 70 from the measured attitude and the thrust applied over the last period
             # (Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
             ideal = A_cl @ e1
-            T_prev = float(np.sum(st.u_prev[0:4])) if st.u_prev is not None else mhat * g
-            acc = to_matrix(xi1)[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
+            T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g
+            acc = to_matrix(x[XI1])[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
             de = ideal.copy()
-            de[12:15] = acc - rp[2]
+            de[E1_D_RHO1] = acc - rp[2]
             psi_d = res1.Kpsi @ de
             dde = A_cl @ de
-            dde[12:15] = psi_d[0:3]
+            dde[E1_D_RHO1] = psi_d[Y1["rho1"]]
             psi_dd = res1.Kpsi @ dde
-            fd = mhat * (rp[3] + psi_d[0:3])
-            fdd = mhat * (rp[4] + psi_dd[0:3])
+            fd = mhat * (rp[3] + psi_d[Y1["rho1"]])
+            fdd = mhat * (rp[4] + psi_dd[Y1["rho1"]])
             xi_r, w_r, wd_r = analytic_attitude_reference(f_raw, fd, fdd, ryaw, limiter=limiter)
         else:
             xi_r = attitude_from_force(f_cmd, ryaw[0])
@@ -417,34 +498,50 @@ class AerialManipulatorLaw:
                 w_r = w_raw if st.w_ref_f is None else st.w_ref_f + a * (w_raw - st.w_ref_f)
                 wd_r = wd_raw if st.wd_ref_f is None else st.wd_ref_f + a * (wd_raw - st.wd_ref_f)
                 new["w_ref_f"], new["wd_ref_f"] = w_r, wd_r
-        # ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau]
-        ya, yda, Ja, ba = _att_error(xi1, xi_r, qd[I_OMEGA1], w_r, wd_r)
-        J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = Ja
+        return _Attitude(xi_r, w_r, wd_r, f_cmd, tilt_limited, new)
+
+    def _inner_loop(self, x, st: ControllerState, mt: ModelTerms, Minv, shared, rp, rj, res1, att: "_Attitude"):
+        """Inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau]; the thrusts desaturated.
+        (LoopModel, LoopResult, e_P2, attitude error y, command u, number of saturated rotors)."""
+        p = self.p
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
+        zero3 = np.zeros(3)
+        ya, yda, Ja, ba = _att_error(x[XI1], att.xi_r, qd[I_OMEGA1], att.w_r, att.wd_r)
+        J2 = np.zeros((7, N_Q)); J2[Y2["z"], I_Z] = 1.0; J2[Y2["delta"], I_DELTA] = np.eye(3); J2[Y2["xi_err"], I_OMEGA1] = Ja
         b2 = np.concatenate([[0.0], zero3, ba])
         # Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration
-        rho_dd_z = rp[2, 2] + res1.psi_2[2]
+        rho_dd_z = rp[2, 2] + res1.psi_2[Y1["rho1"]][2]
+        f_cmd = att.f_cmd
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
-        qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
-        m2 = LoopModel(Minv, H, J, Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
-                       self._Hk, self._Mk, self.W, shared)
-        y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
-        yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
+        qdd_i2 = (rho_dd_z + self.plant.gravity) * f_cmd[0:2] / fz
+        m2 = LoopModel(Minv, mt.H, mt.J, mt.Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
+                       mt.Hk, mt.Mk, self.W, shared)
+        y2 = np.concatenate([[q[I_Z]], q[I_DELTA], ya])
+        yd2 = np.concatenate([[qd[I_Z]], qd[I_DELTA_DOT], yda])
         r2 = np.concatenate([[rp[0, 2]], rj[0], zero3]); rd2 = np.concatenate([[rp[1, 2]], rj[1], zero3])
         rdd2 = np.concatenate([[rp[2, 2]], rj[2], zero3])
         eP2, eD2 = y2 - r2, yd2 - rd2
-        res2 = loop_law(m2, self.g2, st.e_I2, eP2, eD2, rdd2, th, self.Gamma_inv, h, literal, self.cw, self.enforce)
+        res2 = loop_law(m2, self.g2, LoopInputs(st.e_I2, eP2, eD2, rdd2, st.theta_hat), self.opt2)
         u = res2.u.copy()
         if p.law == "pd":
             u = self._pd(m2, res2, eP2, eD2)
-        u_f_sat, nsat = desaturate(u[0:4], self.plant.thrust_min, self.plant.thrust_max)
-        u[0:4] = u_f_sat
+        u_f_sat, nsat = desaturate(u[U_F], self.plant.thrust_min, self.plant.thrust_max)
+        u[U_F] = u_f_sat
+        return m2, res2, eP2, ya, u, nsat
+
+    def _update_ua(self, x, st: ControllerState, mt: ModelTerms, m2, res1, res2, eP1, eP2, ya, u, nsat,
+                   att: "_Attitude", ref_origin):
+        """Integrals and parameter update (outer loop only), frozen while saturated or tilt-limited;
+        flags, new state and telemetry: (u, ControllerState, Telemetry)."""
+        p, h, th = self.p, self.h, st.theta_hat
+        qd = x[Q_DOT_SLICE]
         flags = FLAG_SATURATED if nsat else 0
-        # ---------------- integrals and parameter update (outer loop only), frozen while saturated
+        tilt_limited = att.tilt_limited
         enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
         td_pred, comp_state = None, st.composite
         if self.comp is not None:
-            td_pred, comp_state, N = self._composite_term(st, J, m2.JuT, qd, th)
+            td_pred, comp_state, N = self._composite_term(st, mt, m2.JuT, qd, th)
             comp_state = _comp.with_command(comp_state, N, m2.JuT, u)
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
@@ -471,11 +568,12 @@ class AerialManipulatorLaw:
             flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
+        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=att.wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
                             composite=comp_state,
-                            reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
-                            if p.update_regressor == "measured" else None, **new)
-        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf, enorm)
+                            reg_prev=(res1.A_h, mt.Hk.copy(), mt.Mk.copy(), self.g1.KK @ res1.eps)
+                            if p.update_regressor == "measured" else None, **att.new)
+        tel = Telemetry(eP1[Y1["rho1"]], eP1[Y1["delta"]], 2 * ya, th_new, self.s_W, hg, flags, att.xi_r,
+                        res1.u[U1["u_vf"]], enorm)
         return u, new_state, tel
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
@@ -489,11 +587,11 @@ class AerialManipulatorLaw:
             return rp, rj, ryaw, st.ref_origin
         ro = st.ref_origin
         if ro is None:
-            ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[30:34], ryaw[0])]])
-        sig = blend_weights(t - ro[0], T)
-        rp = blend(rp, ro[1:4], sig)
-        rj = blend(rj, ro[4:7], sig)
-        ryaw = blend(ryaw[:, None], ro[7:8], sig)[:, 0]
+            ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[XI1], ryaw[0])]])
+        sig = blend_weights(t - ro[RO["t0"]][0], T)
+        rp = blend(rp, ro[RO["rho1"]], sig)
+        rj = blend(rj, ro[RO["delta"]], sig)
+        ryaw = blend(ryaw[:, None], ro[RO["yaw"]], sig)[:, 0]
         return rp, rj, ryaw, ro
 
     def _measured_update(self, qd, st):
@@ -539,12 +637,12 @@ class AerialManipulatorLaw:
                 return th_new, FLAG_PROJECTED
         return th_new, 0
 
-    def _composite_term(self, st: ControllerState, J, JuT, qd, th):
+    def _composite_term(self, st: ControllerState, mt: ModelTerms, JuT, qd, th):
         """(theta_dot of the prediction term, FilterState) at this sample, before this sample's
         command is known (controller_service/composite.py; ``JuT``: J_u^T of the applied command)."""
         fs = st.composite if st.composite is not None else _comp.initial_filter(len(th))
-        N = _comp.free_basis(J)
-        fs = _comp.filter_step(fs, N, self._M0, self._H0, self._Mk, self._Hk, JuT, qd, self.h, self.comp.lam_f)
+        N = _comp.free_basis(mt.J)
+        fs = _comp.filter_step(fs, N, mt.M0, mt.H0, mt.Mk, mt.Hk, JuT, qd, self.h, self.comp.lam_f)
         td, _, fs = _comp.prediction_update(fs, th, self.comp, self.h)
         return td, fs, N
 
@@ -564,33 +662,33 @@ class AerialManipulatorLaw:
         psi = B @ (self.g2.k[1] * eP + eD)
         return res.u_f + res.Lam_u_dag @ psi
 
-    def _step_fa(self, t, x, st: ControllerState):
+    def _step_fa(self, t, x, st: ControllerState, ws: LawWorkspace):
+        """The fully actuated law (Fig 8): y = [rho1, xi_err, delta], u = [u_vf, u_vtau, u_tau]."""
         p, h = self.p, self.h
-        nq = N_Q
-        q, qd = x[:nq], x[nq:2 * nq]
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
         th = st.theta_hat
-        M, H, J, Jd, _ = self._model(x, th)
-        Minv = _inv_spd(M)
+        mt = self._model(ws, x, th)
+        Minv = _inv_spd(mt.M)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 2)
         xi_r = np.array([np.cos(0.5 * ryaw[0]), 0.0, 0.0, np.sin(0.5 * ryaw[0])])  # roll = pitch = 0, the yaw reference
         w_r, wd_r = np.array([0.0, 0.0, ryaw[1]]), np.array([0.0, 0.0, ryaw[2]])
-        ya, yda, Ja, ba = _att_error(x[30:34], xi_r, qd[I_OMEGA1], w_r, wd_r)
-        Jh = np.zeros((9, nq)); Jh[0:3, I_RHO1] = np.eye(3); Jh[3:6, I_OMEGA1] = Ja; Jh[6:9, I_DELTA] = np.eye(3)
+        ya, yda, Ja, ba = _att_error(x[XI1], xi_r, qd[I_OMEGA1], w_r, wd_r)
+        Jh = np.zeros((9, N_Q)); Jh[YFA["rho1"], I_RHO1] = np.eye(3); Jh[YFA["xi_err"], I_OMEGA1] = Ja
+        Jh[YFA["delta"], I_DELTA] = np.eye(3)
         bh = np.concatenate([np.zeros(3), ba, np.zeros(3)])
-        m = LoopModel(Minv, H, J, Jd, self.JuT_fa, Jh, bh, np.zeros((0, nq)), np.zeros(0), self._Hk, self._Mk, self.W)
+        m = LoopModel(Minv, mt.H, mt.J, mt.Jd, self.JuT_fa, Jh, bh, np.zeros((0, N_Q)), np.zeros(0), mt.Hk, mt.Mk, self.W)
         y = np.concatenate([q[I_RHO1], ya, q[I_DELTA]])
-        yd = np.concatenate([qd[I_RHO1], yda, qd[I_DELTA]])
+        yd = np.concatenate([qd[I_RHO1], yda, qd[I_DELTA_DOT]])
         z3 = np.zeros(3)
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
-        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
-                       p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
+        res = loop_law(m, self.g1, LoopInputs(st.e_I1, eP, eD, rdd, th), self.opt1)
         flags = 0
         th_new = th
         enorm = float(np.linalg.norm(self.g1.K @ res.eps))
         td_pred, comp_state = None, st.composite
         if self.comp is not None:
-            td_pred, comp_state, N = self._composite_term(st, J, self.JuT_fa, qd, th)
+            td_pred, comp_state, N = self._composite_term(st, mt, self.JuT_fa, qd, th)
             comp_state = _comp.with_command(comp_state, N, self.JuT_fa, res.u)
         if p.adaptation != "off":
             th_new, f = self._adapt(th, res.theta_dot, res, enorm, td_pred)
@@ -599,7 +697,8 @@ class AerialManipulatorLaw:
             flags |= FLAG_BOUND_EXCEEDED
         new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin,
                             composite=comp_state)
-        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3], enorm)
+        tel = Telemetry(eP[YFA["rho1"]], eP[YFA["delta"]], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r,
+                        res.u[UFA["u_vf"]], enorm)
         return res.u, new_state, tel
 
 

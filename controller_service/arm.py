@@ -34,11 +34,15 @@ import numpy as np
 from dynamics.assembly import Assembly, WorldFixture
 from dynamics.modules import PlantParams, arm_module, theta_elements
 
-from .rd2 import LoopGains, LoopModel, loop_law, project_box
+from interfaces.contract import named_slices
 
-N_Q = 9            # base (rho_dot world 3, omega body 3) + joints 3
-N_X = 22           # q (9), q_dot (9), xi (4)
-I_DELTA = np.arange(6, 9)
+from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, loop_law, project_box
+
+#: the fixed-base arm's q (and q_dot): the base (rho world 3, phi body 3), then the joints
+Q_ARM = named_slices(("rho", 3), ("phi", 3), ("delta", 3))
+N_Q = Q_ARM["delta"].stop   # 9
+N_X = 2 * N_Q + 4           # q (9), q_dot (9), xi (4)
+I_DELTA = np.r_[Q_ARM["delta"]]
 
 FLAG_PROJECTED = 1 << 1
 FLAG_BOUND_EXCEEDED = 1 << 2
@@ -122,6 +126,7 @@ class ArmLaw:
                            params.C_R_scale * np.eye(3), params.c_w, params.c1)
         self.enforce = params.sampling_bound if params.enforce_sampling_bound else None
         self.Gamma_inv = np.diag(1.0 / np.asarray(params.Gamma_diag, float))
+        self.opt = LoopOptions(self.Gamma_inv, self.h, params.adaptation == "literal", params.c_w, self.enforce)
         self.bounds = np.asarray(params.theta_bounds, float)
         self.Jh = np.zeros((3, N_Q)); self.Jh[:, I_DELTA] = np.eye(3)
         self.JuT = self.Jh.T.copy()
@@ -174,8 +179,7 @@ class ArmLaw:
         r = self.reference(t)
         eP = x[I_DELTA] - r[0]
         eD = x[N_Q + I_DELTA] - r[1]
-        res = loop_law(m, self.g, state.e_I, eP, eD, r[2], th, self.Gamma_inv, h,
-                       p.adaptation == "literal", p.c_w, self.enforce)
+        res = loop_law(m, self.g, LoopInputs(state.e_I, eP, eD, r[2], th), self.opt)
         flags = 0
         th_new = th
         if p.adaptation != "off":
@@ -242,8 +246,7 @@ def set_point_Rinv(law: ArmLaw, delta, theta) -> np.ndarray:
     x = arm_initial_state(delta)
     m = law.model(x, np.asarray(theta, float))
     z = np.zeros(3)
-    res = loop_law(m, law.g, z, z, z, z, np.asarray(theta, float), law.Gamma_inv, law.h,
-                   law.p.adaptation == "literal", law.p.c_w, law.enforce)
+    res = loop_law(m, law.g, LoopInputs(z, z, z, z, np.asarray(theta, float)), law.opt)
     return res.Rinv
 
 

@@ -190,78 +190,117 @@ def constrained_inverse(Minv: np.ndarray, J: np.ndarray):
     return Minv - X @ MJ.T, X
 
 
-def loop_law(m: LoopModel, g: LoopGains, e_I: np.ndarray, e_P: np.ndarray, e_D: np.ndarray,
-             r_dd: np.ndarray, theta_hat: np.ndarray, Gamma_inv: np.ndarray, h: float,
-             literal: bool, c_w: Optional[float] = None, enforce_bound: Optional[float] = None,
-             desired_regressor: bool = False, pd_update: bool = False, adaptation_gain: bool = False) -> LoopResult:
+@dataclass(frozen=True)
+class LoopInputs:
+    """What one loop reads at one sample: the errors of Eq 48 (``e_I``, ``e_P``, ``e_D``, n_y each),
+    the reference acceleration ``r_ddot`` (n_y) and the estimate ``theta_hat`` (n_theta)."""
+
+    e_I: np.ndarray
+    e_P: np.ndarray
+    e_D: np.ndarray
+    r_ddot: np.ndarray
+    theta_hat: np.ndarray
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """How one loop evaluates the law, chosen once when the law is built (conventions: variants as
+    strategies, not flags threaded through the hot function).
+
+    ``Gamma_inv`` (n_theta x n_theta) and ``h`` (s) are the update gain and the control period;
+    ``literal``: Eq 59 as printed with the nominal model (else certainty equivalence, the model at
+    theta_hat); ``c_w``: the robust weight (None: the gains' own); ``enforce_bound``: the run-time
+    sampling bound on h c1 lambda_max(R^-1 K^T K) (None: off); ``desired_regressor``: the update's
+    regressor on the reference accelerations only; ``pd_update``: the update error k_p e_P + e_D
+    instead of eps; ``adaptation_gain``: also compute ``lam_a`` of :class:`LoopResult`."""
+
+    Gamma_inv: np.ndarray
+    h: float
+    literal: bool = False
+    c_w: Optional[float] = None
+    enforce_bound: Optional[float] = None
+    desired_regressor: bool = False
+    pd_update: bool = False
+    adaptation_gain: bool = False
+
+
+def _robust_Rinv(A_h: np.ndarray, m: LoopModel, g: LoopGains, c_w: float, o: LoopOptions):
+    """(R_eps^-1 of Eq 57, the scale s of G G^T) with G of Eq 50, s < 1 when the run-time bound acts."""
+    scale = 1.0
+    if not c_w > 0:
+        return g.base_Rinv, scale
+    G = g.robust_G(A_h @ m.W, c_w)                                  # Eq 50
+    GG = G @ G.T
+    if o.enforce_bound is not None:
+        # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
+        # the largest s in R^-1 = s GG + base: s <= 1 / lambda_max(D^-1/2 KKh GG KKh D^-1/2)
+        # (bound_whitener; exact, unlike Weyl's sum of the two largest eigenvalues, which let the
+        # largest base gain of one output cut G G^T in outputs far from the bound: docs/controller.md)
+        Dm = g.bound_whitener(o.enforce_bound / (o.h * g.c1))
+        if Dm is None:
+            scale = 0.0
+        else:
+            S = Dm @ (g.KKh @ GG @ g.KKh) @ Dm
+            if np.trace(S) > 1.0:  # trace >= lambda_max for a PSD matrix: cheap common case
+                l_G = float(np.linalg.eigvalsh(S)[-1])
+                if l_G > 1.0 + BOUND_TIE_RTOL:
+                    scale = 1.0 / l_G
+    return scale * GG + g.base_Rinv, scale                          # Eq 57
+
+
+def _regressor(m: LoopModel, qdd: np.ndarray) -> np.ndarray:
+    """Y + L(q_ddot) = H_k - [M_k q_ddot] (nq x n_theta), the regressor of Eq 28 at q_ddot."""
+    nth = m.Mk.shape[0]
+    return m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
+
+
+def loop_law(m: LoopModel, g: LoopGains, inp: LoopInputs, o: LoopOptions) -> LoopResult:
     """One evaluation of Eq 9b, 50, 57, 54/65, 28, 59, 60 and 61 for one loop."""
     ki, kp = g.k[0], g.k[1]
-    c_w = g.c_w if c_w is None else c_w
+    c_w = g.c_w if o.c_w is None else o.c_w
+    r_dd, theta_hat = inp.r_ddot, inp.theta_hat
     MinvPhi, X = m.MinvPhi_X if m.MinvPhi_X is not None else constrained_inverse(m.Minv, m.J_lam)
     A_h = m.Jh @ MinvPhi                          # J_h M^-1 Phi_lambda
     Lam_u = A_h @ m.JuT                           # Lambda_u (Eq 9c)
     Lud = weighted_pinv(Lam_u, g.O)
     drift = m.Jh @ (X @ (-m.Jd_lam)) if X.shape[1] else 0.0
     u_f = Lud @ ((r_dd - m.bh) - A_h @ m.H - drift)               # Eq 9b (r_lambda_ddot = 0)
-    eps = ki * e_I + kp * e_P + e_D                                 # Eq 48
-    scale = 1.0
-    if c_w > 0:
-        G = g.robust_G(A_h @ m.W, c_w)                              # Eq 50
-        GG = G @ G.T
-        if enforce_bound is not None:
-            # keep h c1 lambda_max(R^-1 K^T K) <= enforce_bound (spec 3.0 rule 1, at run time) with
-            # the largest s in R^-1 = s GG + base: s <= 1 / lambda_max(D^-1/2 KKh GG KKh D^-1/2)
-            # (bound_whitener; exact, unlike Weyl's sum of the two largest eigenvalues, which let the
-            # largest base gain of one output cut G G^T in outputs far from the bound: docs/controller.md)
-            Dm = g.bound_whitener(enforce_bound / (h * g.c1))
-            if Dm is None:
-                scale = 0.0
-            else:
-                S = Dm @ (g.KKh @ GG @ g.KKh) @ Dm
-                if np.trace(S) > 1.0:  # trace >= lambda_max for a PSD matrix: cheap common case
-                    l_G = float(np.linalg.eigvalsh(S)[-1])
-                    if l_G > 1.0 + BOUND_TIE_RTOL:
-                        scale = 1.0 / l_G
-        Rinv = scale * GG + g.base_Rinv                             # Eq 57
-    else:
-        Rinv = g.base_Rinv
+    eps = ki * inp.e_I + kp * inp.e_P + inp.e_D                     # Eq 48
+    Rinv, scale = _robust_Rinv(A_h, m, g, c_w, o)
     RKK = Rinv @ g.KK
     B = -g.c1 * RKK
     psi = B @ eps                                                   # Eq 54 with the c1 of Eq 65
     # accelerations of Eq 25 through the square system [J_h; S_i; J_lambda]
     C = np.vstack([m.Jh, m.Si, m.J_lam])
-    ny, ni = m.Jh.shape[0], m.Si.shape[0]
+    ni = m.Si.shape[0]
     rhs_ref = np.concatenate([r_dd - m.bh, m.qdd_i, -m.Jd_lam])
     rhs_o = np.concatenate([psi, np.zeros(ni + m.J_lam.shape[0])])
     sol = _solve(C, np.column_stack([rhs_ref, rhs_o]))
     qdd_pred = sol[:, 0] + sol[:, 1]
     # F + L_1(psi_PID) = J_h M^-1 Phi (Y + L_i + L_o(psi)), L(q_ddot) = -[M_k q_ddot]
-    nth = m.Mk.shape[0]
-    Z = m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ qdd_pred).reshape(nth, -1).T
-    FL = A_h @ Z                                                     # n_y x n_theta
-    if literal:
+    FL = A_h @ _regressor(m, qdd_pred)                               # n_y x n_theta
+    if o.literal:
         psi2 = psi - FL @ theta_hat                                  # Eq 59
     else:
         psi2 = psi                                                   # model evaluated at theta_hat
     u = u_f + Lud @ psi2                                             # Eq 60
-    eps_a = eps if not pd_update else kp * e_P + e_D
-    if desired_regressor:
+    eps_a = eps if not o.pd_update else kp * inp.e_P + inp.e_D
+    if o.desired_regressor:
         # desired-compensation form (Sadegh & Horowitz, IJRR 1990): the regressor on the reference
         # accelerations only, F of Eq 28d without L_1(psi_PID), so that the disturbance response in
         # eps does not correlate with its own regressor (docs/controller.md)
-        F_ref = A_h @ (m.Hk - (m.Mk.reshape(nth * m.Mk.shape[1], -1) @ sol[:, 0]).reshape(nth, -1).T)
-        Reg = F_ref
+        Reg = A_h @ _regressor(m, sol[:, 0])
     else:
         Reg = FL
-    theta_dot = Gamma_inv @ (Reg.T @ (g.KK @ eps_a))                 # Eq 61
+    theta_dot = o.Gamma_inv @ (Reg.T @ (g.KK @ eps_a))               # Eq 61
     lam_a = 0.0
-    if adaptation_gain:
+    if o.adaptation_gain:
         # gain of the adaptation loop theta -> eps -> theta (docs/controller.md, normalized update)
-        gs = np.sqrt(np.diag(Gamma_inv))
+        gs = np.sqrt(np.diag(o.Gamma_inv))
         lam_a = float(np.linalg.eigvalsh(gs[:, None] * (Reg.T @ g.KK @ Reg) * gs[None, :])[-1])
     lam_max = float(np.linalg.eigvalsh(g.KKh @ Rinv @ g.KKh)[-1])  # spectrum of R^-1 K^T K
     Kpsi = np.hstack([ki * B, kp * B, B])
-    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h, lam_a)
+    return LoopResult(u, u_f, psi, psi2, theta_dot, eps, o.h * g.c1 * lam_max, Rinv, Lud, Kpsi, scale, A_h, lam_a)
 
 
 def sampling_bound(A_h_W: np.ndarray, g: LoopGains, c_w: float, h: float) -> float:

@@ -40,7 +40,7 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 
 from dynamics.modules import PlantParams
-from interfaces import codec, mavlink_dialect
+from interfaces import codec, contract, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 
 from . import aerial
@@ -54,6 +54,12 @@ from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_ST
 #: Systems whose frames the service accepts by default: the plant and a ground station.
 DEFAULT_ACCEPT_SYSTEMS = frozenset({PLANT_SYSTEM_ID, GCS_SYSTEM_ID})
 _PEER_TTL_S = 10.0
+# the commands' layout by name (interfaces.contract.COMMAND_NAMES)
+_U_F = contract.command_slice("underactuated", "u_f")
+_N_ROTORS = _U_F.stop - _U_F.start
+_FA_WRENCH = slice(contract.command_slice("fully_actuated", "u_vf").start, contract.command_slice("fully_actuated", "u_vtau").stop)
+_FA_TAU = contract.command_slice("fully_actuated", "u_tau")
+_FA_VF_Z = contract.COMMAND_NAMES["fully_actuated"].index("u_vf_z")
 _STATUSTEXT_LEN = 50
 
 
@@ -218,7 +224,7 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
     s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
     if flags & aerial.FLAG_SATURATED and len(u) == 7:
         lo, hi = plant.thrust_min, plant.thrust_max
-        for i, f in enumerate(u[0:4]):
+        for i, f in enumerate(u[_U_F]):
             if f <= lo or f >= hi:
                 s |= 1 << i                       # ROTOR1_SATURATED .. ROTOR4_SATURATED
     if flags & aerial.FLAG_PROJECTED:
@@ -344,6 +350,7 @@ class ControllerService:
         self._wrench_field = "wrench" in self._mod.MAVLink_actuator_command_message.fieldnames
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
+        self._ws = self.law.workspace()        # the law's scratch, owned by the service
         self.state = self.law.initial_state()
         self.armed = bool(opts.armed)
         self._assembler = codec.StateAssembler()
@@ -382,7 +389,7 @@ class ControllerService:
         The controller state is kept (integrators, theta_hat) unless the variant changes."""
         law = self._make_law(params)
         variant_changed = params.variant != self.params.variant
-        self.law, self.params = law, params
+        self.law, self.params, self._ws = law, params, law.workspace()
         if variant_changed:
             self.reset()
 
@@ -559,7 +566,7 @@ class ControllerService:
             status |= _FAILSAFE | _NONFINITE_INPUT
         else:
             try:
-                u, new_state, tel = self.law.step(st.time_s, x, self.state)
+                u, new_state, tel = self.law.step(st.time_s, x, self.state, self._ws)
             except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1
@@ -596,9 +603,9 @@ class ControllerService:
                 msg.wrench = [0.0] * 6
             return msg
         # fully actuated: u = [u_vf (3), u_vtau (3), u_tau (3)]; rotors off (plant_inputs)
-        msg = codec.encode_command(st.time_s, st.step, np.concatenate([np.zeros(4), u[6:9]]),
+        msg = codec.encode_command(st.time_s, st.step, np.concatenate([np.zeros(_N_ROTORS), u[_FA_TAU]]),
                                    status=status, cycle_time_us=cycle_us)
-        msg.wrench = [float(v) for v in u[0:6]]
+        msg.wrench = [float(v) for v in u[_FA_WRENCH]]
         return msg
 
     def _status_bits(self, flags: int, u: np.ndarray) -> codec.StatusFlag:
@@ -610,7 +617,7 @@ class ControllerService:
     def _idle_command(self) -> np.ndarray:
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
-            u[0:4] = self.plant.thrust_min
+            u[_U_F] = self.plant.thrust_min
         return u
 
     def _failsafe_command(self) -> np.ndarray:
@@ -621,9 +628,9 @@ class ControllerService:
         weight = m * self.plant.gravity
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
-            u[0:4] = weight / 4.0
+            u[_U_F] = weight / _N_ROTORS
         else:
-            u[2] = weight
+            u[_FA_VF_Z] = weight
         return u
 
     # ------------------------------------------------------------------ heartbeat, statustext

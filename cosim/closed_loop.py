@@ -16,7 +16,7 @@ from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
 from controller_service.aerial import AerialManipulatorLaw
-from interfaces.contract import plant_inputs
+from interfaces.contract import N_X, plant_inputs
 from interfaces.controller_params import ControllerParams
 
 
@@ -57,9 +57,10 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
         raise ValueError(f"plant_step = {plant_step} must divide the control period {h}")
     x = asm.initial_state() if x0 is None else np.array(x0, float)
     st = law.initial_state()
+    ws = law.workspace()
     n = int(round(duration_s / h))
     nu = 9 if ctrl.variant == "fully_actuated" else 7
-    T = np.zeros(n); X = np.zeros((n, 38)); U = np.zeros((n, nu)); TH = np.zeros((n, 4))
+    T = np.zeros(n); X = np.zeros((n, N_X)); U = np.zeros((n, nu)); TH = np.zeros((n, 4))
     PE = np.zeros((n, 3)); JE = np.zeros((n, 3)); AE = np.zeros((n, 3)); HG = np.zeros(n); FL = np.zeros(n, int); RES = np.zeros(n); EPS = np.zeros(n)
     t0 = time.perf_counter()
     failed = None
@@ -67,7 +68,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
     for k in range(n):
         t = k * h
         try:
-            u, st, tel = law.step(t, x, st)
+            u, st, tel = law.step(t, x, st, ws)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             failed = f"controller failed at t = {t:.3f} s: {exc}"
             break

@@ -102,7 +102,7 @@ def test_generic_law_linearises_the_arm_outputs(monkeypatch):
         np.testing.assert_array_equal(u, r.u)
         loads.clear(); loads.damping[:] = 0.0; loads.gen_force[6:9] = u
         qdd, _ = true.accel(x, loads)
-        np.testing.assert_allclose(qdd[6:9], args[5] + r.psi_2, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(qdd[6:9], args[2].r_ddot + r.psi_2, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(qdd[0:6], 0.0, atol=1e-9)
 
 

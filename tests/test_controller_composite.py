@@ -79,9 +79,10 @@ def test_filtered_sampled_prediction_is_exact_to_the_trapezoid_rule():
     b = np.array([plant.damping_force, plant.damping_torque, plant.joint_friction])
     fs = comp.initial_filter(4)
     worst = 0.0
+    terms = law.workspace().terms
     for k in range(len(tr.t)):
         x = tr.x[k]
-        M0, H0, J, Jd, r, Mk, Hk = law._terms(x)
+        M0, H0, J, Jd, r, Mk, Hk = terms(x)
         JuT = am.input_jacobian_T(law.asm, plant, x)
         N = comp.free_basis(J)
         fs = comp.filter_step(fs, N, M0, H0, Mk, Hk, JuT, x[15:30], p.h, COMPOSITE.composite_filter_rad_s)

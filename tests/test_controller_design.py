@@ -109,7 +109,7 @@ def test_law_linearises_the_outputs_of_the_model(variant, monkeypatch):
             loads.gen_force[12:15] = r.u[6:9]
         loads.damping[:] = 0
         qdd, _ = asm.accel(x, loads)
-        r_dd = args[3]
+        r_dd = args[0].r_ddot
         np.testing.assert_allclose(m.Jh @ qdd + m.bh, r_dd + r.psi_2, rtol=1e-9, atol=1e-9)
 
 
