@@ -45,13 +45,17 @@ from typing import Optional
 
 import numpy as np
 
-# index sets of q_dot (interfaces.contract order): the free velocities nu and the arm base
-I_FREE = np.r_[0:6, 12:15]      # rho1_dot (3), omega1 (3), delta_dot (3)
-I_BASE = np.arange(6, 12)       # rho2_dot (3), omega2 (3): fixed to the UAV by the fixture
+from interfaces.contract import named_slices, velocity_slice
+
+# index sets of q_dot (by name, interfaces.contract): the free velocities nu and the arm base
+_FREE_NAMES = ("rho1_dot", "omega1", "delta_dot")
+I_FREE = np.r_[tuple(velocity_slice(n) for n in _FREE_NAMES)]
+I_BASE = np.r_[velocity_slice("rho2_dot"), velocity_slice("omega2")]   # fixed to the UAV by the fixture
 N_FREE = len(I_FREE)
+_NU = named_slices(*((n, velocity_slice(n).stop - velocity_slice(n).start) for n in _FREE_NAMES))  # nu = q_dot[I_FREE]
 #: viscous damping groups of the plant (translation of the UAV, its rotation, the joints), in free
 #: rows: the nuisance parameters of the prediction (module docstring)
-DAMPING_GROUPS = (np.arange(0, 3), np.arange(3, 6), np.arange(6, 9))
+DAMPING_GROUPS = tuple(np.r_[_NU[n]] for n in _FREE_NAMES)
 N_DAMP = len(DAMPING_GROUPS)
 
 

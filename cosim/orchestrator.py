@@ -63,6 +63,8 @@ from .errors import (ControllerLostError, FmuMappingError, PlantInputError, Plan
 from .fmu_host import FmuBinding, PlantFmu, bind_fmu
 from .record import PHASES, RunRecord, RunResult
 
+_U_F, _U_TAU = contract.input_slice("u_f"), contract.input_slice("u_tau")   # of the ACTUATOR_COMMAND's u
+
 
 
 @dataclass
@@ -170,11 +172,12 @@ class Orchestrator:
         p = self.plant_params
         if self.variant == "fully_actuated":
             m = 4.0 * am.hover_thrust(p, truth=True) / p.gravity
-            u = np.zeros(9)
-            u[2] = m * p.gravity
+            names = contract.COMMAND_NAMES["fully_actuated"]
+            u = np.zeros(len(names))
+            u[names.index("u_vf_z")] = m * p.gravity
             return u
-        u = np.zeros(7)
-        u[0:4] = am.hover_thrust(p, truth=True)
+        u = np.zeros(len(contract.ACTUATOR_NAMES))
+        u[_U_F] = am.hover_thrust(p, truth=True)
         return u
 
     # ------------------------------------------------------------------ run
@@ -409,7 +412,7 @@ class Orchestrator:
         u = np.array(msg.u, dtype=np.float64)
         if self.variant == "fully_actuated":
             w = np.array(getattr(msg, "wrench", [math.nan] * 6), dtype=np.float64)
-            return np.concatenate([w, u[4:7]])
+            return np.concatenate([w, u[_U_TAU]])
         return u
 
     # ------------------------------------------------------------------ per-step pieces

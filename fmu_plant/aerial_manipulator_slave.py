@@ -41,6 +41,10 @@ from interfaces import contract
 TOOL = "mrs-cosim"  # name of the per-variable <Annotations><Tool> carrying frame and state index
 STEP_TOLERANCE = 1e-9  # relative: dt must be nsub * step_size within this
 _MAX_CACHED_REFLISTS = 256
+# the input vector z = [u (7), w (9)] (contract.INPUTS order) and the velocity rows of the damping, by name
+_Z_UF, _Z_UTAU = contract.input_slice("u_f"), contract.input_slice("u_tau")
+_Z_W1F, _Z_W1TAU, _Z_W2TAU = contract.input_slice("w_1f"), contract.input_slice("w_1tau"), contract.input_slice("w_2tau")
+_V_RHO1, _V_OMEGA1 = contract.velocity_slice("rho1_dot"), contract.velocity_slice("omega1")
 
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output, "parameter": Fmi2Causality.parameter}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
@@ -343,8 +347,8 @@ class AerialManipulator(Fmi2Slave):
         loads = asm.loads()
         # set_plant_loads(..., dissipation=True), split: the damping is constant, so set it once
         o = asm.qoff[1] + 6
-        loads.damping[0:3] = p.damping_force
-        loads.damping[3:6] = p.damping_torque
+        loads.damping[_V_RHO1] = p.damping_force
+        loads.damping[_V_OMEGA1] = p.damping_torque
         loads.damping[o:o + 3] = p.joint_friction
         self._loads = loads
         self._B = asm.modules[0].rotor_wrench_map()   # 6 x 4, the map set_plant_loads uses
@@ -391,16 +395,17 @@ class AerialManipulator(Fmi2Slave):
         the rotor map computed once and plain floats instead of numpy calls on 3-vectors (each
         numpy call costs 1-6 us here). Returns the number of clipped rotor commands."""
         lo, hi = self._tmin, self._tmax
-        uf = z[0:4]
+        uf = z[_Z_UF]
         c = [lo if f < lo else (hi if f > hi else f) for f in uf]      # np.clip
         nsat = (c[0] != uf[0]) + (c[1] != uf[1]) + (c[2] != uf[2]) + (c[3] != uf[3])
         self._uf[:] = c
         np.matmul(self._B, self._uf, out=self._wrench)                  # B @ u_f, as set_plant_loads
         t = self._wrench.tolist()
         # ctypes views of the Loads struct (cheaper slice assignment than numpy views)
-        self._c_bw0[:] = [t[0] + z[10], t[1] + z[11], t[2] + z[12], t[3], t[4], t[5]]
-        self._c_bfw0[:] = z[7:10]
-        self._c_gf[self._o_arm:self._o_arm + 3] = [z[4] + z[13], z[5] + z[14], z[6] + z[15]]
+        wt, ut, wj = z[_Z_W1TAU], z[_Z_UTAU], z[_Z_W2TAU]
+        self._c_bw0[:] = [t[0] + wt[0], t[1] + wt[1], t[2] + wt[2], t[3], t[4], t[5]]
+        self._c_bfw0[:] = z[_Z_W1F]
+        self._c_gf[self._o_arm:self._o_arm + 3] = [ut[0] + wj[0], ut[1] + wj[1], ut[2] + wj[2]]
         return nsat
 
     def _update_outputs(self) -> None:
