@@ -6,13 +6,14 @@ inner loop ``y2 = [z, delta, xi_err]``, ``u2 = [u_f, u_tau]`` computes the rotor
 torques. Only the outer loop drives the parameter update (spec 3.0). Fully actuated (Fig 8):
 ``y = [rho1, xi_err, delta]``, ``u = [u_vf, u_vtau (body torque, Jacobian of w_1tau), u_tau]``.
 
-The law is a pure step: ``step(t, x, state) -> (command, new_state)`` with everything it remembers
-in :class:`ControllerState`; no sockets, no clocks.
+The law is a pure step: ``step(t, x, state, ws) -> (command, new_state, telemetry)`` with
+everything it remembers in :class:`ControllerState` and its per-step scratch in a
+:class:`LawWorkspace` the caller owns (the law is the immutable model, the workspace its data, as
+Pinocchio's Model/Data); no sockets, no clocks.
 """
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Optional
 
@@ -22,45 +23,22 @@ from scipy.linalg import lapack as _lapack
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import qconj, qmul, skew, to_matrix
-from interfaces.contract import (N_Q, N_X, Q_DOT_SLICE, Q_SLICE, STATE_INDEX, command_slice, coordinate_slice,
-                                 named_slices, state_slice, velocity_slice)
+from interfaces.contract import N_Q, N_X, Q_DOT_SLICE, Q_SLICE
 from interfaces.controller_params import ControllerParams
 
 from . import _native
 from . import composite as _comp
-from .rd2 import (LoopGains, LoopInputs, LoopModel, LoopOptions, DesignError, loop_law, project_box, sampling_bound,
-                  solve_s_W, constrained_inverse)
+from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
 from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
                         body_rate_and_accel, limit_tilt, yaw_of)
 
-# index sets of q / q_dot, by name (interfaces.contract)
-I_RHO1 = np.r_[coordinate_slice("rho1")]
-I_OMEGA1 = np.r_[velocity_slice("omega1")]
-I_DELTA = np.r_[coordinate_slice("delta")]
-I_DELTA_DOT = np.r_[velocity_slice("delta_dot")]
-I_Z = STATE_INDEX["rho1_z"]                       # the UAV height in q
-I_XY = [STATE_INDEX["rho1_x"], STATE_INDEX["rho1_y"]]
-XI1 = state_slice("xi1")
-U_F = command_slice("underactuated", "u_f")      # the rotor thrusts of the underactuated command
-# the loops' outputs, inputs and error stacks by name (module docstring)
-Y1 = named_slices(("rho1", 3), ("delta", 3))                  # outer loop y1
-U1 = named_slices(("u_vf", 3), ("u_tau", 3))                 # outer loop u1
-E1 = named_slices(("e_I", 6), ("e_P", 6), ("e_D", 6))         # [e_I, e_P, e_D] of y1
-E1_D_RHO1 = slice(E1["e_D"].start + Y1["rho1"].start, E1["e_D"].start + Y1["rho1"].stop)
-Y2 = named_slices(("z", 1), ("delta", 3), ("xi_err", 3))      # inner loop y2
-YFA = named_slices(("rho1", 3), ("xi_err", 3), ("delta", 3))  # fully actuated y
-UFA = named_slices(("u_vf", 3), ("u_vtau", 3), ("u_tau", 3))  # fully actuated u
-RO = named_slices(("t0", 1), ("rho1", 3), ("delta", 3), ("yaw", 1))  # ControllerState.ref_origin
+from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLAG_G_SCALED, FLAG_PROJECTED,  # noqa: F401
+                            FLAG_SATURATED, FLAG_TILT_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, RO, U1,
+                            U_F, UFA, XI1, Y1, Y2, YFA)
+from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
+from .aerial_update import UpdateRules
 
-FLAG_SATURATED = 1 << 0
-FLAG_PROJECTED = 1 << 1
-FLAG_BOUND_EXCEEDED = 1 << 2
-FLAG_FROZEN = 1 << 3
-FLAG_TILT_LIMITED = 1 << 4
-FLAG_G_SCALED = 1 << 5
 
-#: spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= 1 for the loop's own gains (a design error beyond)
-HARD_SAMPLING_BOUND = 1.0
 
 
 
@@ -186,7 +164,7 @@ def _inv_spd(M: np.ndarray) -> np.ndarray:
     return np.tril(inv) + np.tril(inv, -1).T
 
 
-class AerialManipulatorLaw:
+class AerialManipulatorLaw(DesignRules, UpdateRules):
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
     def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None, native: Optional[bool] = None):
@@ -278,108 +256,6 @@ class AerialManipulatorLaw:
     def backend(self) -> str:
         """'native' (compiled) or 'python': which implementation ``step`` runs."""
         return "native" if self._native is not None else "python"
-
-    # ------------------------------------------------------------------ design
-    def _separated_K2(self, C_R_scale: float) -> tuple:
-        """K2 with its attitude entries raised, if needed, so that the inner loop's attitude gain
-        c1 lambda(R^-1 K^T K) is at least ``time_scale_separation`` times the outer loop's position
-        gain (the multi-loop premise of Sec. 4.1: the attitude responds "almost instantaneously"
-        compared with the position loop; cascade design rule, docs/controller.md). Without G:
-        c1 ((k_p + 1/a3^2) + C_R KK) per row, so KK_att = (N g_outer / c1 - (k_p + 1/a3^2)) / C_R2."""
-        p = self.p
-        K2 = list(p.K2_diag)
-        N = p.time_scale_separation
-        if not N:
-            return tuple(K2)
-        base = self.g1.kp_a3
-        cr1 = C_R_scale * p.C_R1_scale
-        cr2 = C_R_scale * p.C_R2_scale
-        g_outer = p.c1 * (base + cr1 * max(p.K1_diag[0:3]))
-        kk_att = (N * g_outer / p.c1 - base) / cr2
-        for i in (4, 5, 6):
-            K2[i] = max(K2[i], kk_att)
-        return tuple(K2)
-
-    def _joint_rate_C_R2(self, C_R_scale: float) -> np.ndarray:
-        """Diagonal of C_R2, with the entries of the z and joint rows raised, if needed, so that their
-        gain c1 lambda(R^-1 K^T K) (without G) is g_j = 1 / (h kappa), kappa = joint_rate_kappa.
-        Rule (docs/controller.md): the sampled fast pole of a row, eps_k+1 = (1 - h g kappa) eps_k on a
-        plant kappa times lighter than the model in that row, does not alternate in sign for
-        h g kappa <= 1, a gain margin of 2 to the zero-order-hold limit h g kappa < 2. Per row,
-        g = c1 (k_p + 1/a3^2 + C_R KK), so C_R_j = (g_j / c1 - (k_p + 1/a3^2)) / KK_j."""
-        p = self.p
-        c = np.full(7, C_R_scale * p.C_R2_scale)
-        kappa = p.joint_rate_kappa
-        if not kappa:
-            return c
-        if kappa < 1:
-            raise ValueError(f"controller.joint_rate_kappa = {kappa}: expected >= 1 (or null)")
-        base = self.g1.kp_a3
-        g_j = 1.0 / (self.h * kappa)
-        for i in (0, 1, 2, 3):   # z and the joints; the attitude rows have the time-scale rule
-            c[i] = max(c[i], (g_j / p.c1 - base) / self.K2_diag[i])
-        return c
-
-    def _composite_gains(self) -> "_comp.CompositeGains":
-        """The prediction term's constants (docs/controller.md, composite adaptation): the prediction
-        error whitened by the controller's disturbance model, the printed W of Sec. 4.1 on the free
-        rows (1 N, 0.5 N m, 0.05 N m: weighted least squares with that noise scale), and the
-        parameters scaled by their projection box."""
-        p = self.p
-        for name in ("composite_filter_rad_s", "composite_gain", "composite_memory_s"):
-            v = getattr(p, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"controller.{name} = {v}: expected > 0")
-        if p.composite_gain * self.h > 1.0:
-            raise ValueError(f"controller.composite_gain = {p.composite_gain}: h * gain must be <= 1 "
-                             f"(h = {self.h} s), or the sampled update overshoots")
-        w = np.diag(am.paper_W(1.0))[_comp.I_FREE]
-        D = np.diff(self.bounds, axis=1)[:, 0]
-        if np.any(D <= 0):
-            raise ValueError("controller.theta_bounds: composite adaptation needs every box of positive width")
-        # damping coefficients scaled by the same disturbance scale per unit velocity (1 s)
-        D_damp = np.array([w[rows[0]] for rows in _comp.DAMPING_GROUPS])
-        return _comp.CompositeGains(p.composite_filter_rad_s, p.composite_gain, p.composite_memory_s, 1.0 / w, D, D_damp)
-
-    def _design_s_W(self) -> float:
-        """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=
-        sampling_bound at the initial configuration for c_w_design (the largest c_w of the study)."""
-        cw = max(self.p.c_w_design, self.cw)
-        if cw == 0:
-            return 1.0
-        x = self.asm.initial_state()
-        th = np.asarray(self.p.theta_hat0, float)
-        mt = self._model(self.workspace(), x, th)
-        MinvPhi, _ = constrained_inverse(np.linalg.inv(mt.M), mt.J)
-        out = []
-        for Jh, g in self._design_outputs():
-            A_h_W = lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s)
-            try:
-                out.append(solve_s_W(A_h_W, g, cw, self.h, self.p.sampling_bound))
-            except DesignError:
-                # the loop's own gains (and W's force blocks) already use the budget of the robust
-                # term: no torque blocks (s_W = 0; the run-time bound then removes G G^T). Gains
-                # beyond the hard rule h g <= 1 of spec 3.0 stay a design error.
-                hg0 = sampling_bound(A_h_W(0.0), g, cw, self.h)
-                if hg0 > HARD_SAMPLING_BOUND:
-                    raise DesignError(f"the sampling bound h c1 lambda_max = {hg0:.3g} exceeds {HARD_SAMPLING_BOUND} "
-                                      "(spec 3.0 rule 1) even without the robust term: lower C_R, K or c1, "
-                                      "or raise the control rate") from None
-                warnings.warn(f"h c1 lambda_max = {hg0:.3g} exceeds sampling_bound = {self.p.sampling_bound} without "
-                              "the robust term: s_W = 0 (no robust term)", stacklevel=3)
-                out.append(0.0)
-        return min(out)
-
-    def _design_outputs(self):
-        nq = self.asm.nq
-        if self.p.variant == "underactuated":
-            J1 = np.zeros((6, nq)); J1[Y1["rho1"], I_RHO1] = np.eye(3); J1[Y1["delta"], I_DELTA] = np.eye(3)
-            J2 = np.zeros((7, nq)); J2[Y2["z"], I_Z] = 1.0; J2[Y2["delta"], I_DELTA] = np.eye(3)
-            J2[Y2["xi_err"], I_OMEGA1] = 0.5 * np.eye(3)
-            return [(J1, self.g1), (J2, self.g2)]
-        J = np.zeros((9, nq)); J[YFA["rho1"], I_RHO1] = np.eye(3); J[YFA["xi_err"], I_OMEGA1] = 0.5 * np.eye(3)
-        J[YFA["delta"], I_DELTA] = np.eye(3)
-        return [(J, self.g1)]
 
     def _model(self, ws: LawWorkspace, x, theta) -> ModelTerms:
         """The model terms at x (ModelTerms), evaluated into ``ws``."""
@@ -593,67 +469,6 @@ class AerialManipulatorLaw:
         rj = blend(rj, ro[RO["delta"]], sig)
         ryaw = blend(ryaw[:, None], ro[RO["yaw"]], sig)[:, 0]
         return rp, rj, ryaw, ro
-
-    def _measured_update(self, qd, st):
-        """theta_dot of Eq 61 one period late, with the measured acceleration over that period.
-
-        The regressor F + L_1 needs the acceleration the plant actually had (Remark 3.2); the mean
-        acceleration over [t_k-1, t_k] is (q_dot_k - q_dot_k-1)/h, the response to the command
-        computed at t_k-1, so it is paired with the regressor and eps of t_k-1 (stored in the state).
-        """
-        if st.reg_prev is None:
-            return None
-        A_h, Hk, Mk, KKeps = st.reg_prev
-        qdd = (qd - st.qd_prev) / self.h
-        nth = Mk.shape[0]
-        Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
-        return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
-
-    def _adapt(self, th, td, res, e: float, td_pred=None):
-        """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
-        (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, normalization, then projection onto the box.
-        ``e`` = ||K1 eps|| of ``res``; ``td_pred``: the prediction term of composite adaptation,
-        added after those (which act on the tracking term; under composite no leakage: the
-        prediction term is the robustness, docs/controller.md). (theta_new, flags)."""
-        p = self.p
-        td = self._deadzone(e) * td
-        leak = self.comp is None
-        if leak and p.leakage_sigma > 0:
-            td = td - p.leakage_sigma * (th - self.theta0)
-        if leak and p.leakage_e > 0:
-            # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
-            # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
-            td = td - (p.leakage_e * e) * (th - self.theta0)
-        if self.lam_a_max > 0:
-            # normalized update: the step shrinks where the adaptation loop's gain lam_a would break
-            # h^2 lam_a <= nu h g_min (docs/controller.md; Ioannou & Sun 1996, Sec. 4.6)
-            td = td / (1.0 + res.lam_a / self.lam_a_max)
-        if td_pred is not None:
-            td = td + td_pred
-        th_new = th + self.h * td
-        if p.adaptation in ("projection", "composite"):
-            th_new, proj = project_box(th_new, self.bounds)
-            if proj:
-                return th_new, FLAG_PROJECTED
-        return th_new, 0
-
-    def _composite_term(self, st: ControllerState, mt: ModelTerms, JuT, qd, th):
-        """(theta_dot of the prediction term, FilterState) at this sample, before this sample's
-        command is known (controller_service/composite.py; ``JuT``: J_u^T of the applied command)."""
-        fs = st.composite if st.composite is not None else _comp.initial_filter(len(th))
-        N = _comp.free_basis(mt.J)
-        fs = _comp.filter_step(fs, N, mt.M0, mt.H0, mt.Mk, mt.Hk, JuT, qd, self.h, self.comp.lam_f)
-        td, _, fs = _comp.prediction_update(fs, th, self.comp, self.h)
-        return td, fs, N
-
-    def _deadzone(self, n: float) -> float:
-        """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
-        by max(0, 1 - d0 / ||K eps||) (``n`` = ||K eps||), so errors inside the ball the
-        disturbance alone sustains do not drive the estimate."""
-        d0 = self.p.adaptation_deadzone
-        if d0 <= 0:
-            return 1.0
-        return max(0.0, 1.0 - d0 / n) if n > 0 else 0.0
 
     def _pd(self, m: LoopModel, res, eP, eD):
         """Model-based PD of Eq 10 with the RD2 loop's gains at c_w = 0 and no integral/adaptation:
