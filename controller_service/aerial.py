@@ -29,11 +29,10 @@ from interfaces.controller_params import ControllerParams
 from . import _native
 from . import composite as _comp
 from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
-from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blend, blend_weights,
-                        body_rate_and_accel, limit_tilt, yaw_of)
+from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
 from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLAG_G_SCALED, FLAG_PROJECTED,  # noqa: F401
-                            FLAG_SATURATED, FLAG_TILT_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, RO, U1,
+                            FLAG_SATURATED, FLAG_TILT_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, U1,
                             U_F, UFA, XI1, Y1, Y2, YFA)
 from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
 from .aerial_update import UpdateRules
@@ -454,21 +453,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
         """(rp, rj, ryaw, ref_origin): the paper's references, blended from the state latched at the
-        first sample when reference_blend_s > 0 (reference.blend_weights)."""
-        rp = self.ref.position(t, pos_order)
-        rj = self.ref.joints(t, 2)
-        ryaw = self.ref.yaw(t, 2)
-        T = self.p.reference_blend_s
-        if not T or T <= 0:
-            return rp, rj, ryaw, st.ref_origin
-        ro = st.ref_origin
-        if ro is None:
-            ro = np.concatenate([[t], x[I_RHO1], x[I_DELTA], [yaw_of(x[XI1], ryaw[0])]])
-        sig = blend_weights(t - ro[RO["t0"]][0], T)
-        rp = blend(rp, ro[RO["rho1"]], sig)
-        rj = blend(rj, ro[RO["delta"]], sig)
-        ryaw = blend(ryaw[:, None], ro[RO["yaw"]], sig)[:, 0]
-        return rp, rj, ryaw, ro
+        first sample when reference_blend_s > 0 (reference.blended_references)."""
+        return blended_references(self.ref, self.p.reference_blend_s, t, x, st.ref_origin, pos_order)
 
     def _pd(self, m: LoopModel, res, eP, eD):
         """Model-based PD of Eq 10 with the RD2 loop's gains at c_w = 0 and no integral/adaptation:

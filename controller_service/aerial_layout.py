@@ -24,7 +24,6 @@ E1_D_RHO1 = slice(E1["e_D"].start + Y1["rho1"].start, E1["e_D"].start + Y1["rho1
 Y2 = named_slices(("z", 1), ("delta", 3), ("xi_err", 3))      # inner loop y2
 YFA = named_slices(("rho1", 3), ("xi_err", 3), ("delta", 3))  # fully actuated y
 UFA = named_slices(("u_vf", 3), ("u_vtau", 3), ("u_tau", 3))  # fully actuated u
-RO = named_slices(("t0", 1), ("rho1", 3), ("delta", 3), ("yaw", 1))  # ControllerState.ref_origin
 
 FLAG_SATURATED = 1 << 0
 FLAG_PROJECTED = 1 << 1

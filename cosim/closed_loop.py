@@ -15,9 +15,9 @@ import numpy as np
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
 
-from controller_service.aerial import AerialManipulatorLaw
 from interfaces.contract import N_X, plant_inputs
 from interfaces.controller_params import ControllerParams
+from controller_service.laws import bound_step, make_law
 
 
 def harmonic_disturbance(t: float) -> np.ndarray:
@@ -48,7 +48,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
                     disturbance: Optional[Callable[[float], np.ndarray]] = None, plant_step: float = 0.5e-3,
                     x0: Optional[np.ndarray] = None, progress: Optional[Callable[[float], None]] = None) -> Trace:
     plant = plant or PlantParams()
-    law = AerialManipulatorLaw(ctrl, plant)
+    law = make_law(ctrl, plant)
     asm = am.true_assembly(plant)
     loads = asm.loads()
     h = ctrl.h
@@ -57,7 +57,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
         raise ValueError(f"plant_step = {plant_step} must divide the control period {h}")
     x = asm.initial_state() if x0 is None else np.array(x0, float)
     st = law.initial_state()
-    ws = law.workspace()
+    step = bound_step(law)     # law.step with its scratch bound (an RD2 law's workspace)
     n = int(round(duration_s / h))
     nu = 9 if ctrl.variant == "fully_actuated" else 7
     T = np.zeros(n); X = np.zeros((n, N_X)); U = np.zeros((n, nu)); TH = np.zeros((n, 4))
@@ -68,7 +68,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
     for k in range(n):
         t = k * h
         try:
-            u, st, tel = law.step(t, x, st, ws)
+            u, st, tel = step(t, x, st)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             failed = f"controller failed at t = {t:.3f} s: {exc}"
             break
@@ -86,7 +86,7 @@ def run_closed_loop(ctrl: ControllerParams, duration_s: float, plant: Optional[P
     m = k + 1 if failed is None else k
     sl = slice(0, m)
     return Trace(T[sl], X[sl], U[sl], TH[sl], PE[sl], JE[sl], AE[sl], HG[sl], FL[sl], RES[sl], EPS[sl],
-                 time.perf_counter() - t0, law.s_W, failed)
+                 time.perf_counter() - t0, getattr(law, "s_W", float("nan")), failed)
 
 
 def steady_state_metrics(tr: Trace, start_s: float) -> dict:

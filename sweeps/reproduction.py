@@ -1,32 +1,29 @@
-"""Reports from sweep outputs: ``DIR/report.md`` of one sweep, and ``docs/REPRODUCTION.md``.
+"""docs/REPRODUCTION.md and its figures from the sweeps of :data:`PAPER_SWEEPS`.
 
-    mrs report sweep DIR                    # rewrite DIR/results.csv and DIR/report.md (+ PNGs)
-    mrs report reproduction --runs ROOT     # docs/REPRODUCTION.md from the sweeps under ROOT
-           [--out docs/REPRODUCTION.md] [--figures DIR] [--run [--in-process] [--quick] [--workers N]]
+    mrs report reproduction --from-data [docs/reproduction/data]   # from the committed data (sweeps.evidence)
+    mrs report reproduction --runs ROOT                            # from sweep output folders
+    make reproduce                                                 # run them, export the data, then --from-data
 
-``reproduction`` finds the sweep output folders under ROOT by the sweep name in their
-``sweep.json`` (sweep_fig4, sweep_cw, sweep_cr, fully_actuated, montecarlo, sweep_attref,
-sweep_attref_nominal), evaluates every claim of spec section 4 against the measured numbers with
-the rules in :data:`RULES` and writes, per claim, the paper's statement, our number, agree /
-partly / disagree / not measured, and the reason. The file is generated, never written by hand:
-it records the command, the commit and the runs it was made from. ``--run`` first runs (or
-resumes) every sweep it needs into ROOT (:data:`PAPER_SWEEPS`).
+Every claim of model §4 is evaluated part by part against the measured numbers with the rules in
+:data:`RULES` (sweeps/claims.py); the file states, per claim, the paper's statement, our numbers, a
+verdict per part and for the claim, and the reasons, each formatted from the data or cited (a section
+of docs/controller.md and the command that measures it). The output depends on the data only (no time
+stamp), so the committed file can be checked against its generator.
 """
 from __future__ import annotations
-import datetime as _dt
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 from typing import Optional, Union
 import numpy as np
-from sweeps.files import RUNS_SUBDIR
 from sweeps.metrics import THETA_ERR_FLOOR, THETA_NAMES
 
-from .format import ROOT, _f, _md_table, _num, _plt
-from .report import _error_norm_series, _plot_boxes
-from .sweepdata import PAPER_SWEEPS, QUICK_DURATIONS, RULES, SweepData, _complete, _short, find_sweeps
+from .evidence import REPRODUCE_FILE
+from .format import ROOT, _f, _md_table, _num, _plt, _read_json
+from .provenance import code_label
+from .report import _plot_boxes
+from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
 
 
@@ -34,9 +31,7 @@ from .claims import evaluate_claims
 # figures of the reproduction
 # ------------------------------------------------------------------------------------------------
 def _series_of(d: Optional[SweepData], r: Optional[dict]) -> Optional[dict]:
-    if d is None or r is None:
-        return None
-    return _error_norm_series(d.path / RUNS_SUBDIR / str(r["run"]))
+    return d.series(r) if d is not None else None
 
 
 def _figures(sweeps: dict, fig_dir: Path) -> dict:
@@ -83,8 +78,9 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
         fig.savefig(out["fig5"], dpi=80)
         plt.close(fig)
     cw, cr = sweeps.get("sweep_cw"), sweeps.get("sweep_cr")
-    if cw or cr:
+    if any(_series_of(d, r) is not None for d in (cw, cr) if d for r in d.rows):
         fig, ax = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
+        start = math.nan
         for row, (d, key, vals, lab) in enumerate(((cw, "controller.c_w", (0, 0.1, 0.2), "c_w"),
                                                    (cr, "controller.C_R_scale", (0.5, 1, 2), "C_R x"))):
             for v in vals:
@@ -94,6 +90,10 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                     continue
                 for j, k in enumerate(("pos", "joint", "att")):
                     ax[row, j].plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.7, label=f"{lab} {v}")
+                start = _num(r.get("steady_state_start_s"))
+            if d and math.isfinite(start):  # the metrics' window: the initial error lies before it
+                for j in range(3):
+                    ax[row, j].axvline(start, color="k", ls=":", lw=0.8)
             for j, t in enumerate(("|position error| [m]", "|joint error| [rad]", "|quaternion error| [rad]")):
                 ax[row, j].set_title(t, fontsize=9)
                 ax[row, j].grid(True, alpha=0.3)
@@ -101,7 +101,8 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                     ax[row, j].legend(fontsize=7)
         for j in range(3):
             ax[1, j].set_xlabel("t [s]")
-        fig.suptitle("Fig 6: error norms, upper row c_w, lower row C_R (disturbed)")
+        fig.suptitle("Fig 6: error norms, upper row c_w, lower row C_R (disturbed; dotted: start of the "
+                     "steady-state window)")
         fig.tight_layout()
         out["fig6"] = fig_dir / "fig6_error_norms.png"
         fig.savefig(out["fig6"], dpi=80)
@@ -147,7 +148,7 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
                 out[key] = p.rename(fig_dir / f"{nm}_by_law.png")
     for nm, key in (("sweep_attref", "attref"), ("sweep_attref_nominal", "attref_nominal")):
         d = sweeps.get(nm)
-        if not d:
+        if not d or all(_series_of(d, r) is None for r in d.rows):
             continue
         fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
         for r in d.rows:
@@ -185,7 +186,7 @@ def _pct(vals: list) -> str:
 def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
     L = ["### Monte Carlo over the payload: RD2 vs adaptive PID vs PD", ""]
     found = False
-    for nm, lab in (("montecarlo_nominal", "w = 0"), ("montecarlo", "disturbed (spec 2.5)")):
+    for nm, lab in (("montecarlo_nominal", "w = 0"), ("montecarlo", "disturbed")):
         mc = sweeps.get(nm)
         if not mc or not mc.rows:
             continue
@@ -198,8 +199,8 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
               f"{_f(min(offs))}-{_f(max(offs))} m beyond the tip), each flown by every law; "
               f"{_f(mc.rows[0].get('steps_planned') and _num(mc.rows[0].get('steps_planned')) / _num(mc.rows[0].get('rate_hz')), 4)}"
               f" s runs, {mc.path_kind}. Median [10th, 90th percentile] over the runs that finished; `theta err` is "
-              "the normalised estimate error RMS over the window (dominated by the small theta_m1 and theta_i of "
-              "short offsets), `bias` the window mean of theta_hat minus the true value.", ""]
+              "the normalised estimate error RMS over the window, `bias` the window mean of theta_hat minus the true "
+              "value.", ""]
         rows = []
         for law in laws:
             rs = [r for r in mc.rows if r.get("controller.law") == law]
@@ -226,16 +227,19 @@ def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:
         if key in figs:
             L += [f"![Monte Carlo {lab}]({rel(figs[key])})", ""]
     if not found:
-        L += ["Not run (`mrs sweep --write-montecarlo runs/paper/montecarlo.yaml` then `mrs sweep "
-              "runs/paper/montecarlo.yaml --out runs/paper/montecarlo`, or `mrs report reproduction --run`).", ""]
+        L += ["Not run (`make reproduce`).", ""]
     return L
 
 
 def _attref_section(sweeps: dict, figs: dict, rel) -> list:
+    tau = next((d.controller(r).get("filter_tau_s") for nm in ("sweep_attref_nominal", "sweep_attref")
+                if (d := sweeps.get(nm)) for r in d.rows
+                if r.get("controller.attitude_reference_derivative") == "filtered"), None)
     L = ["### Attitude-reference derivative: analytic vs the paper's numerical differentiation", "",
          "The paper names the non-smooth attitude reference from numerical differentiation as a possible cause "
          "of the Fig 4 oscillation. `analytic` is this project's default (differentiating the force law), "
-         "`raw` the paper's double differencing, `filtered` the spec's 20 ms filter on the differences.", ""]
+         "`raw` the paper's double differencing, `filtered` the differences through a first-order filter"
+         + (f" of {_f(1000 * tau)} ms (`controller.filter_tau_s` of the run)" if tau else "") + ".", ""]
     any_ = False
     for nm, key, lab in (("sweep_attref_nominal", "attref_nominal", "w = 0"), ("sweep_attref", "attref", "disturbed")):
         d = sweeps.get(nm)
@@ -252,26 +256,73 @@ def _attref_section(sweeps: dict, figs: dict, rel) -> list:
         if key in figs:
             L += [f"![{key}]({rel(figs[key])})", ""]
     if not any_:
-        L += ["Not run (`mrs sweep scenarios/sweep_attref.yaml --out runs/paper/attref`).", ""]
+        L += ["Not run (`make reproduce`).", ""]
     return L
 
 
 # ------------------------------------------------------------------------------------------------
 # the document
 # ------------------------------------------------------------------------------------------------
-def _git(*a) -> str:
-    try:
-        return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
+def _shown(p: Path) -> str:
+    """A path as the report shows it: relative to the repository when inside it."""
+    rp = Path(p).resolve()
+    return os.path.relpath(rp, ROOT) if rp.is_relative_to(ROOT) else str(p)
 
 
-def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, figures: Optional[Union[str, Path]] = None,
-                       command: Optional[str] = None) -> Path:
-    """Evaluate every claim from the sweeps under ``runs_root`` and write ``out`` (markdown)."""
+def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
+    """The header paragraphs: what the report was made from, the code of the runs, quick / DIRTY stamps."""
+    meta = _read_json(root / REPRODUCE_FILE) or {}
+    used = [sweeps[ps.name] for ps in PAPER_SWEEPS if ps.name in sweeps]
+    codes = sorted({str(r.get("code")) for d in used for r in d.rows if r.get("code")})
+    src = (f"the committed data in `{_shown(root)}` (per sweep: `manifest.json`, `results.csv` with every run's "
+           "metrics, `traces/` for the figures)" if from_data else f"the sweep outputs under `{_shown(root)}`")
+    L = [f"Generated by `mrs report reproduction {'--from-data' if from_data else '--runs ' + _shown(root)}` from "
+         f"{src}; `make reproduce` runs the sweeps, exports that data and regenerates this file and its figures. "
+         "For each claim of model §4 (docs/model.md; the paper's Section 4.2): the paper's statement, our measured "
+         "numbers, and whether we agree, part by part. Where we do not, the reason is given as far as the "
+         "measurements show it; a statement these runs do not measure is marked *Cited* with the section of "
+         "docs/controller.md and the command that measures it.", ""]
+    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in codes) or "`?`")
+    if meta:
+        runs_line += (f" by `{meta.get('command')}` on the {'in-process' if meta.get('in_process') else 'HIL'} path, "
+                      f"started {meta.get('started')} on {meta.get('cpu_count')} cores; the sweeps took "
+                      f"{_f(meta.get('sweeps_wall_s'), 4)} s wall"
+                      + (f" ({meta['runs_resumed']} run(s) resumed from an earlier invocation)"
+                         if meta.get("runs_resumed") else ""))
+    L += [runs_line + ".", ""]
+    if meta.get("quick"):
+        durs = meta.get("durations_s") or {}
+        L += ["**Quick runs.** These runs are shorter than the paper's (`--quick`): "
+              + ", ".join(f"`{nm}` {_f(v.get('run'), 4)} s instead of {_f(v.get('full'), 4)} s" for nm, v in durs.items())
+              + ". Every verdict below is about these quick runs.", ""]
+    elif any((d.manifest.get("options") or {}).get("duration_s") for d in used):
+        L += ["**Shortened runs.** Some sweeps ran with `--duration` (the `sim [s]` column of \"Runs used\").", ""]
+    if any("+DIRTY-" in c for c in codes):
+        L += ["**DIRTY.** Some runs were made from a work tree with uncommitted changes (`make reproduce "
+              "--allow-dirty`); `+DIRTY-` is followed by the hash of that diff. These numbers cannot be regenerated "
+              "from a commit.", ""]
+    return L
+
+
+def _parts_table(claims: dict) -> str:
+    rows = [[c["figure"], p["part"], p["measured"], _part_verdict(p["ok"])]
+            for c in claims.values() for p in c["part_rows"]]
+    return _md_table(["claim", "part", "measured", "verdict"], rows)
+
+
+def _part_verdict(ok) -> str:
+    return "not measured" if ok is None else ("agree" if ok else "disagree")
+
+
+def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
+                       figures: Optional[Union[str, Path]] = None) -> Path:
+    """Evaluate every claim from the sweeps under ``runs_root`` (run folders or the committed data of
+    :mod:`sweeps.evidence`) and write ``out`` (markdown) and its figures. Deterministic: the same data
+    give the same bytes (no time stamp of its own)."""
     runs_root = Path(runs_root)
     out = Path(out)
     sweeps = find_sweeps(runs_root)
+    from_data = any(d.is_data for d in sweeps.values())
     fig_dir = Path(figures) if figures else runs_root / "reproduction_figures"
     try:
         figs = _figures(sweeps, fig_dir)
@@ -283,34 +334,29 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
         return os.path.relpath(Path(p).resolve(), out.resolve().parent)
 
     claims = evaluate_claims(sweeps)
-    head = _git("rev-parse", "HEAD")[:12]
-    dirty = [ln[3:] for ln in _git("status", "--porcelain").splitlines() if ln.strip()]
     L = ["# Reproduction of the paper's Section 4", "",
-         "<!-- GENERATED FILE: do not edit by hand. Regenerate with the command below; change the rules in "
-         "sweeps/sweepdata.py and sweeps/claims.py. -->", "",
-         f"Generated by `{command or 'mrs report reproduction'}` on "
-         f"{_dt.datetime.now().astimezone().isoformat(timespec='seconds')} from the sweep outputs under "
-         f"`{runs_root}`; code at commit `{head or '?'}`"
-         + (f" with {len(dirty)} uncommitted file(s) in the tree" if dirty else "") + ". "
-         "For each claim of the spec's section 4 (the paper's Section 4.2): the paper's statement, our measured "
-         "number, and whether we agree. Where we do not, the reason is given as far as the measurements show it.",
-         ""]
+         "<!-- GENERATED FILE: do not edit by hand. Regenerate with `mrs report reproduction --from-data`; change "
+         "the rules in sweeps/sweepdata.py and sweeps/claims.py. -->", ""]
+    L += _provenance(sweeps, runs_root, from_data)
     if not sweeps:
-        L += [f"**No sweep outputs were found under `{runs_root}`**: every claim is *not measured*. Run "
-              f"`mrs report reproduction --runs {runs_root} --run` (or the sweeps of the table at the end).", ""]
+        L += [f"**No sweep outputs were found under `{_shown(runs_root)}`**: every claim is *not measured*. Run "
+              "`make reproduce`.", ""]
     L += ["## Summary", "",
-          _md_table(["claim", "the paper (spec section 4)", "measured (headline)", "verdict"],
+          _md_table(["claim", "the paper (model §4)", "measured (headline)", "verdict"],
                     [[c["figure"], c["statement"], c.get("headline") or "-", f"**{c['verdict']}**"]
                      for c in claims.values()]), ""]
+    L += ["## Verdicts per part", "",
+          "A claim is *agree* only when every part agrees, *disagree* when none does, *partly* otherwise.", "",
+          _parts_table(claims), ""]
     L += ["## How the verdicts are decided", "",
           "Metrics are computed from each run's `timeseries.csv` over its steady-state window "
           "(`metrics.steady_state_start_s`, default the second half of the run); definitions in `docs/sweeps.md`. "
-          "A claim with several parts is *agree* when every part agrees, *partly* when some do, *disagree* when "
-          "none does, *not measured* when its runs are missing. A run that stopped early counts against "
+          "A claim is *not measured* when its runs are missing; a run that stopped early counts against "
           "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
           _md_table(["rule", "value", "meaning"], [
               ["bounded_growth", RULES["bounded_growth"], "max error norm over the last third of the window / first third"],
-              ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period (4 pi s)"],
+              ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period "
+               "of the reference and the disturbance (column T of the Fig 4 table)"],
               ["disturbed_larger", RULES["disturbed_larger"], "disturbed / nominal position oscillation: \"significantly larger\""],
               ["torque_max_Nm", RULES["torque_max_Nm"], "max |tau| in the steady-state window"],
               ["cw0_joint_peak_rad", RULES["cw0_joint_peak_rad"], "joint-error norm peak with c_w = 0 (steady state)"],
@@ -324,7 +370,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
           f"with floors {list(THETA_ERR_FLOOR)} (kg, kg, kg, kg m^2) and takes the RMS over the four.", ""]
     fig_for = {"fig4": "fig4", "fig5": "fig5", "fig6": "fig6", "fig7": "fig7", "fig8": "fig8"}
     for cid, c in claims.items():
-        L += [f"## {c['figure']}: {c['verdict']}", "", f"**The paper (spec section 4):** {c['statement']}", "",
+        L += [f"## {c['figure']}: {c['verdict']}", "", f"**The paper (model §4):** {c['statement']}", "",
               f"Paper, Sec. 4.2: {c['quote']}", "", "**Measured:**", ""]
         L += [f"- {m}" for m in c["measured"]] + [""]
         if c["table"]:
@@ -335,30 +381,48 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *, fi
             L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
         if fig_for[cid] in figs:
             L += [f"![{c['figure']}]({rel(figs[fig_for[cid]])})", ""]
+            if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
+                L += [f"Errors in the figure: {ref}.", ""]
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
-    used = {nm for nm, _, _ in PAPER_SWEEPS} & set(sweeps)
+    used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",
-          _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started",
-                     "code (commit+sha1 of the uncommitted diff)"],
-                    [[nm, f"`{d.path}`", d.path_kind, len(d.rows),
+          _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started", "code"],
+                    [[nm, f"`{_shown(d.path)}`", d.path_kind, len(d.rows),
                       ", ".join(f"{v} {k}" for k, v in sorted(_count(d.rows).items())),
                       "/".join(sorted({_f(r.get('sim_s'), 4) for r in d.rows if r.get('sim_s') is not None})) or "-",
                       d.manifest.get("started"), _code_versions(d)]
                      for nm, d in sorted(sweeps.items()) if nm in used]) if used else "(none)", "",
-          *([f"Other sweep outputs under `{runs_root}` (not used here): "
+          _versions_line(sweeps, used),
+          "",
+          *([f"Other sweep outputs under `{_shown(runs_root)}` (not used here): "
              + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
-          "Missing sweeps are produced by `mrs report reproduction --runs ROOT --run` "
-          "(which runs, or resumes, each of: " + ", ".join(f"`{f or nm + ' (generated)'}`" for nm, _, f in PAPER_SWEEPS)
-          + ").", ""]
+          "`make reproduce` runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
+          + ".", ""]
     if figs:
-        inside = Path(fig_dir).resolve().is_relative_to(runs_root.resolve())
-        L += [f"Figures: `{fig_dir}`, written by this command"
-              + (" next to the runs (not in the repository; `--figures` puts them elsewhere)." if inside else "."), ""]
+        L += [f"Figures: `{rel(fig_dir)}/` (relative to this file), drawn by this command from the down-sampled "
+              "traces.", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(L) + "\n")
     return out
+
+
+def _error_reference(sweeps: dict) -> Optional[str]:
+    """What the error traces measure against, as the traces say (None without traces)."""
+    for nm in ("sweep_fig4", "sweep_cw", "sweep_cr"):
+        d = sweeps.get(nm)
+        tr = d.series(d.rows[0]) if d and d.rows else None
+        if tr is not None:
+            return tr.get("error_reference")
+    return None
+
+
+def _versions_line(sweeps: dict, used: set) -> str:
+    """The package versions the runs recorded (one line per distinct set)."""
+    sets = sorted({", ".join(f"{k} {v}" for k, v in sorted((sweeps[nm].manifest.get("versions") or {}).items()))
+                   for nm in used} - {""})
+    return ("Package versions of the runs: " + "; ".join(sets) + ".") if sets else "Package versions: not recorded."
 
 
 def _code_versions(d: SweepData) -> str:
@@ -366,7 +430,7 @@ def _code_versions(d: SweepData) -> str:
     vs = sorted({str(r.get("code")) for r in d.rows if r.get("code")})
     if not vs:
         g = d.manifest.get("git", {})
-        return ((g.get("commit") or "?")[:12] + ("+" + g["diff_sha1"] if g.get("diff_sha1") else "")) if g else "?"
+        return code_label(g.get("commit"), g.get("diff_sha1")) if g else "?"
     return ", ".join(f"`{v}`" for v in vs)
 
 
@@ -375,31 +439,3 @@ def _count(rows: list) -> dict:
     for r in rows:
         c[r.get("status") or "?"] = c.get(r.get("status") or "?", 0) + 1
     return c
-
-
-def run_paper_sweeps(runs_root: Path, *, in_process: bool, workers: Optional[int], quick: bool,
-                     seeds: int = 20, log=print) -> dict:
-    """Run (or resume) every sweep of PAPER_SWEEPS into ``runs_root/FOLDER``; name -> exit code."""
-    from sweeps.montecarlo import montecarlo_sweep_text
-    from sweeps.sweep import run_sweep
-
-    codes = {}
-    runs_root.mkdir(parents=True, exist_ok=True)
-    for name, folder, f in PAPER_SWEEPS:
-        if f is None:
-            dur = QUICK_DURATIONS["montecarlo"] if quick else 20.0
-            path = runs_root / f"{name}.yaml"
-            over = {"disturbance.harmonic.enabled": False} if name.endswith("_nominal") else None
-            path.write_text(montecarlo_sweep_text(seeds, base=os.path.relpath(ROOT / "scenarios" / "paper_disturbed.yaml",
-                                                                              runs_root.resolve()), duration_s=dur,
-                                                  name=name, overrides=over))
-            duration = None
-        else:
-            path = ROOT / f
-            duration = (QUICK_DURATIONS.get(name, QUICK_DURATIONS["default"]) if quick else None)
-        log(f"== {name}: {path} -> {runs_root / folder}")
-        out = run_sweep(path, runs_root / folder, workers=workers, in_process=in_process, resume=True,
-                        duration_s=duration, log=log, command=["mrs", "report", "reproduction", "--run"])
-        codes[name] = out.exit_code
-        log(f"== {name}: " + ", ".join(f"{v} {k}" for k, v in sorted(out.counts.items())))
-    return codes
