@@ -52,7 +52,7 @@ def _run(args):
     w = (tr.t >= 20.0) & (tr.t <= 30.0)
     d2 = float(np.mean(np.abs(np.diff(tr.u[w][:, 4:7], 2, axis=0)))) if np.count_nonzero(w) > 2 else np.nan
     dec = slice(None, None, 4)
-    return (label, phi, None, tr.theta_hat[sel].mean(0), m["rms_joint_error_rad"], m["rms_position_error_m"], d2,
+    return (label, phi, None, tr.theta_hat[sel].mean(0), m["rms_track_joint_error_rad"], m["rms_track_position_error_m"], d2,
             tr.t[dec] if keep else None, tr.theta_hat[dec] if keep else None)
 
 

@@ -6,6 +6,7 @@ bindings, so the plant side and the controller side cannot disagree on a number.
 from __future__ import annotations
 
 from . import mavlink_dialect
+from .params import VARIANTS as _VARIANTS
 
 _mav = mavlink_dialect.load()
 
@@ -24,4 +25,4 @@ CMD_RESET = int(_mav.MAV_CMD_USER_1)                      # reset integrators an
 CMD_STATUS = int(_mav.MAV_CMD_USER_2)                     # report the counters (STATUSTEXT + NAMED_VALUE_INT)
 CMD_SET_MODE = int(_mav.MAV_CMD_DO_SET_MODE)              # param2 = variant index (VARIANTS)
 #: The controller's variants, by MAV_CMD_DO_SET_MODE param2 and HEARTBEAT custom_mode.
-VARIANTS = ("underactuated", "fully_actuated")
+VARIANTS = _VARIANTS   # the variant enum of the one parameter table (interfaces/params.py)

@@ -39,6 +39,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "the report says so")
     r.add_argument("--workers", type=int, default=None, help="with --run: LocalCluster workers")
     r.add_argument("--seeds", type=int, default=20, help="with --run: Monte Carlo payloads (default 20)")
+    r.set_defaults(_reproduction_parser=r)
     return p
 
 

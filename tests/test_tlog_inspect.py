@@ -165,6 +165,19 @@ def test_mavlogdump_reads_our_log_through_the_wrapper(tmp_path, mod):
     assert set(r.stdout.split()) == {"PLANT_STATE_A", "PLANT_STATE_B", "ACTUATOR_COMMAND"}
 
 
+def test_readme_mavlogdump_command_decodes_our_messages(tmp_path, mod):
+    """The README's command as written (the dialect is the wrapper's default): no UNKNOWN_* record."""
+    path, xs = _dump_log(tmp_path, mod)
+    readme = (ROOT / "README.md").read_text()
+    line = next(ln for ln in readme.splitlines() if "interfaces.mavlink_dialect mavlogdump" in ln)
+    cmd = line[line.index("python -m"):].split("`")[0].split()
+    assert cmd[-1] == "runs/demo/telemetry.tlog"
+    r = subprocess.run([sys.executable, *cmd[1:-1], str(path)], cwd=ROOT, env=env_for_subprocess(),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "UNKNOWN" not in r.stdout and r.stdout.count("PLANT_STATE_A") == len(xs)
+
+
 def _pymavlink_overlay(dest: Path) -> Path:
     """A pymavlink whose dialects/v20 and generator folders are private, so that an MDEF run of
     mavutil generates mrs_cosim.py there and not into the shared site-packages."""
@@ -269,7 +282,9 @@ def test_inspect_counts_gaps_and_latencies(tmp_path, mod):
     r = mrs_inspect.analyze(str(path))
     assert r.records == exp["records"] and r.bad_frames == 0
     assert {t: s.count for t, s in r.types.items()} == exp["counts"]
-    assert r.types["PLANT_STATE_A"].rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].log_rate_hz == pytest.approx(1e6 / PERIOD_US)
+    assert r.types["PLANT_STATE_A"].sim_rate_hz == pytest.approx(1 / 0.005)   # per simulated second
+    assert r.types["HEARTBEAT"].sim_rate_hz == pytest.approx(3 / (200 * 0.005))  # 4 at steps 0 and 200
     seq = {(s.system, s.component): s for s in r.sequences}
     assert seq[(1, 1)].lost == 1 and seq[(1, 1)].duplicates == 0 and seq[(1, 1)].reordered == 0
     assert seq[(2, 191)].lost == len(LOST_TELEMETRY) and seq[(2, 191)].reordered == 0
@@ -287,6 +302,51 @@ def test_inspect_counts_gaps_and_latencies(tmp_path, mod):
     assert lk.orphan_commands == 1
     text = mrs_inspect.format_report(r)
     assert "PLANT_STATE_A" in text and "missing steps: 17, 100, 250" in text
+
+
+@pytest.mark.parametrize("cut", [1, 37, 100])
+def test_inspect_reads_a_log_with_a_torn_last_record(tmp_path, mod, capsys, cut):
+    """A log whose writer was killed mid-record (issue 12: mavutil read 11,579 of 11,580): every
+    whole record is reported, a one-line warning names the torn one, exit 0."""
+    path = tmp_path / "run.tlog"
+    exp = write_synthetic_log(path, mod)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) - cut])
+    whole = sum(1 for _ in tlog.iter_records(path, strict=False))
+    assert whole < exp["records"]
+    assert mrs_inspect.run(_args(path)) == 0
+    out, err = capsys.readouterr()
+    assert err.startswith("mrs inspect: warning:") and "is torn" in err and len(err.strip().splitlines()) == 1
+    assert "PLANT_STATE_A" in out
+    r = mrs_inspect.analyze(str(path))
+    assert r.records == whole and r.warnings
+
+
+def test_streamed_report_equals_the_pymavlink_decoded_one(tmp_path, mod):
+    """inspection/scan.py (header + CRC + step, no pymavlink objects) against pymavlink's decoder,
+    on a log with bad-CRC and unknown-id frames mixed in."""
+    path = tmp_path / "run.tlog"
+    write_synthetic_log(path, mod)
+    good = path.read_bytes()
+    recs = list(tlog.iter_records(path))
+    bad_crc = bytearray(recs[5].frame)
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(recs[6].frame)
+    unknown[7] = 0xEE      # message id 0x..EE: not in the dialect
+    with tlog.TlogWriter(path, append=True) as w:
+        w.write(bytes(bad_crc), 0, recs[-1].t_usec + 4)
+        w.write(bytes(unknown), 1, recs[-1].t_usec + 8)
+    assert len(path.read_bytes()) > len(good)
+    streamed = mrs_inspect.analyze(str(path))
+    decoded = mrs_inspect.analyze(str(path), list(tlog.read_messages(path)))
+    assert streamed.bad_frames == decoded.bad_frames == 1
+    assert streamed.unknown_frames == decoded.unknown_frames == 1
+    for f in ("records", "first_us", "last_us", "latency", "lockstep", "timeline"):
+        assert repr(getattr(streamed, f)) == repr(getattr(decoded, f)), f   # repr: NaN == NaN
+    assert {k: (v.count, v.first_us, v.last_us) for k, v in streamed.types.items()} == \
+        {k: (v.count, v.first_us, v.last_us) for k, v in decoded.types.items()}
+    assert [(s.system, s.component, s.frames, s.lost, s.duplicates, s.reordered, s.link_ids) for s in streamed.sequences] \
+        == [(s.system, s.component, s.frames, s.lost, s.duplicates, s.reordered, s.link_ids) for s in decoded.sequences]
 
 
 def _args(log, csv_dir=None, plot=None, link=None):
@@ -317,18 +377,14 @@ def test_inspect_cli_csv_and_plot(tmp_path, mod, capsys):
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a folder gets one image per group; --link 0 keeps only the plant's records
     assert mrs_inspect.run(_args(path, plot=tmp_path / "plots", link=[0])) == 0
-    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["joints.png", "position.png"]  # no telemetry: no errors
 
 
-@pytest.mark.parametrize("content", ["text", "truncated", "empty", "missing", "garbage"])
+@pytest.mark.parametrize("content", ["text", "empty", "missing", "garbage"])
 def test_inspect_bad_input_is_one_line(tmp_path, mod, capsys, content):
     path = tmp_path / "bad.tlog"
     if content == "text":
         path.write_text("timestamp,value\n1,2\n3,4\n")
-    elif content == "truncated":
-        write_synthetic_log(path, mod)
-        data = path.read_bytes()
-        path.write_bytes(data[: len(data) - 100])
     elif content == "empty":
         path.write_bytes(b"")
     elif content == "garbage":
