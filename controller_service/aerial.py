@@ -32,8 +32,8 @@ from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inve
 from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
 from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLAG_G_SCALED, FLAG_PROJECTED,  # noqa: F401
-                            FLAG_SATURATED, FLAG_TILT_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, U1,
-                            U_F, UFA, XI1, Y1, Y2, YFA)
+                            FLAG_SATURATED, FLAG_TILT_LIMITED, FLAG_TORQUE_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, U1,
+                            U_F, U_TAU, UFA, XI1, Y1, Y2, YFA)
 from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
 from .aerial_update import UpdateRules
 
@@ -154,6 +154,16 @@ def desaturate(u_f: np.ndarray, lo: float, hi: float):
     return np.clip(c + d, lo, hi), nsat
 
 
+def clamp_joint_torques(u_tau: np.ndarray, limit: Optional[float]):
+    """Joint torques within the actuator limit: each component clipped to [-limit, limit]
+    (independent joint drives, so per-component clipping is the actuator's own behaviour).
+    Returns the torques and the number clipped (0 when ``limit`` is None)."""
+    if limit is None:
+        return u_tau, 0
+    n = int(np.count_nonzero(np.abs(u_tau) > limit))
+    return (np.clip(u_tau, -limit, limit), n) if n else (u_tau, 0)
+
+
 def _inv_spd(M: np.ndarray) -> np.ndarray:
     """Inverse of the (block-diagonal, Eq 3) mass matrix through LAPACK's Cholesky routines."""
     c, info = _lapack.dpotrf(M, lower=1)
@@ -181,6 +191,10 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
                              "or 'composite'")
         if params.attitude_reference_derivative not in ("analytic", "filtered", "raw"):
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
+        if params.joint_torque_limit is not None and not params.joint_torque_limit > 0:
+            raise ValueError(f"controller.joint_torque_limit = {params.joint_torque_limit}: expected > 0 (N m) or null (off)")
+        if params.delay_compensation not in ("auto", "off"):
+            raise ValueError(f"controller.delay_compensation = {params.delay_compensation!r}: expected 'auto' or 'off'")
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
@@ -309,8 +323,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
         res1, eP1, eD1 = self._outer_loop(x, st, mt, Minv, shared, rp, rj)
         att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw)
-        m2, res2, eP2, ya, u, nsat = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
-        return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, att, ref_origin)
+        m2, res2, eP2, ya, u, nsat, nclamp = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
+        return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp, att, ref_origin)
 
     def _outer_loop(self, x, st: ControllerState, mt: ModelTerms, Minv, shared, rp, rj):
         """Outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]: (LoopResult, e_P1, e_D1)."""
@@ -402,15 +416,17 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             u = self._pd(m2, res2, eP2, eD2)
         u_f_sat, nsat = desaturate(u[U_F], self.plant.thrust_min, self.plant.thrust_max)
         u[U_F] = u_f_sat
-        return m2, res2, eP2, ya, u, nsat
+        u[U_TAU], nclamp = clamp_joint_torques(u[U_TAU], p.joint_torque_limit)
+        return m2, res2, eP2, ya, u, nsat, nclamp
 
-    def _update_ua(self, x, st: ControllerState, mt: ModelTerms, m2, res1, res2, eP1, eP2, ya, u, nsat,
+    def _update_ua(self, x, st: ControllerState, mt: ModelTerms, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp,
                    att: "_Attitude", ref_origin):
-        """Integrals and parameter update (outer loop only), frozen while saturated or tilt-limited;
+        """Integrals and parameter update (outer loop only), frozen while an actuator is at its limit
+        (conditional integration, anti-windup; docs/controller.md) or the tilt is limited;
         flags, new state and telemetry: (u, ControllerState, Telemetry)."""
         p, h, th = self.p, self.h, st.theta_hat
         qd = x[Q_DOT_SLICE]
-        flags = FLAG_SATURATED if nsat else 0
+        flags = (FLAG_SATURATED if nsat else 0) | (FLAG_TORQUE_LIMITED if nclamp else 0)
         tilt_limited = att.tilt_limited
         enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
@@ -420,7 +436,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             comp_state = _comp.with_command(comp_state, N, m2.JuT, u)
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
-        if nsat == 0 and not tilt_limited and p.law != "pd":
+        at_limit = bool(nsat or nclamp or tilt_limited)
+        if not at_limit and p.law != "pd":
             eI1 = st.e_I1 + h * eP1
             eI2 = st.e_I2 + h * eP2
             if p.adaptation != "off":
@@ -431,7 +448,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
                     td = res1.theta_dot
                 th_new, f = self._adapt(th, td, res1, enorm, td_pred)
                 flags |= f
-        elif nsat or tilt_limited:
+        elif at_limit:
             flags |= FLAG_FROZEN
             if td_pred is not None and p.law != "pd":
                 # the tracking term is frozen (conditional integration); the prediction term uses
@@ -484,23 +501,29 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
         res = loop_law(m, self.g1, LoopInputs(st.e_I1, eP, eD, rdd, th), self.opt1)
-        flags = 0
+        u = res.u.copy()
+        u[UFA["u_tau"]], nclamp = clamp_joint_torques(u[UFA["u_tau"]], p.joint_torque_limit)
+        flags = FLAG_TORQUE_LIMITED | FLAG_FROZEN if nclamp else 0
         th_new = th
         enorm = float(np.linalg.norm(self.g1.K @ res.eps))
         td_pred, comp_state = None, st.composite
         if self.comp is not None:
             td_pred, comp_state, N = self._composite_term(st, mt, self.JuT_fa, qd, th)
-            comp_state = _comp.with_command(comp_state, N, self.JuT_fa, res.u)
+            comp_state = _comp.with_command(comp_state, N, self.JuT_fa, u)   # the command applied
         if p.adaptation != "off":
-            th_new, f = self._adapt(th, res.theta_dot, res, enorm, td_pred)
-            flags |= f
+            if not nclamp:
+                th_new, f = self._adapt(th, res.theta_dot, res, enorm, td_pred)
+                flags |= f
+            elif td_pred is not None:   # clamped: the tracking term frozen, the prediction term not
+                th_new, f = self._adapt(th, np.zeros_like(th), res, enorm, td_pred)
+                flags |= f
         if res.hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=st.e_I1 + h * eP, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin,
-                            composite=comp_state)
+        e_I1 = st.e_I1 if nclamp else st.e_I1 + h * eP
+        new_state = replace(st, e_I1=e_I1, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin, composite=comp_state)
         tel = Telemetry(eP[YFA["rho1"]], eP[YFA["delta"]], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r,
                         res.u[UFA["u_vf"]], enorm)
-        return res.u, new_state, tel
+        return u, new_state, tel
 
 
 def step(t: float, measurement: np.ndarray, reference, controller_state: ControllerState, params: ControllerParams):

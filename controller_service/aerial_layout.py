@@ -16,6 +16,7 @@ I_Z = STATE_INDEX["rho1_z"]                       # the UAV height in q
 I_XY = [STATE_INDEX["rho1_x"], STATE_INDEX["rho1_y"]]
 XI1 = state_slice("xi1")
 U_F = command_slice("underactuated", "u_f")      # the rotor thrusts of the underactuated command
+U_TAU = command_slice("underactuated", "u_tau")  # its joint torques
 # the loops' outputs, inputs and error stacks by name (module docstring)
 Y1 = named_slices(("rho1", 3), ("delta", 3))                  # outer loop y1
 U1 = named_slices(("u_vf", 3), ("u_tau", 3))                 # outer loop u1
@@ -31,3 +32,4 @@ FLAG_BOUND_EXCEEDED = 1 << 2
 FLAG_FROZEN = 1 << 3
 FLAG_TILT_LIMITED = 1 << 4
 FLAG_G_SCALED = 1 << 5
+FLAG_TORQUE_LIMITED = 1 << 6
