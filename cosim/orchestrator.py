@@ -65,6 +65,8 @@ from .record import PHASES, RunRecord, RunResult
 
 _U_F, _U_TAU = contract.input_slice("u_f"), contract.input_slice("u_tau")   # of the ACTUATOR_COMMAND's u
 
+#: the record rows of the last 2-3 x this many periods stay resident (RunRecord.release)
+RELEASE_EVERY = 1024
 
 
 @dataclass
@@ -185,8 +187,14 @@ class Orchestrator:
     def run(self) -> RunResult:
         """Run the scenario; every failure ends up in the returned RunResult (exit code, reason)."""
         n_tail = int(math.ceil(self.opts.failsafe_tail_s / self.h - 1e-9))
-        rec = RunRecord(self.n + n_tail, 9 if self.variant == "fully_actuated" else 7)
+        n_u = 9 if self.variant == "fully_actuated" else 7
+        try:   # spooled to an unlinked file in the output folder: memory flat in run length (RunRecord)
+            rec, spool_error = RunRecord(self.n + n_tail, n_u, spool=self.out), None
+        except OSError as exc:
+            rec, spool_error = RunRecord(self.n + n_tail, n_u), f"record kept in memory: cannot spool to {self.out}: {exc}"
         res = RunResult(rec, self.mode, self.variant, fmu_path=str(self.fmu_path))
+        if spool_error:
+            res.warnings.append(spool_error)
         self.result = res
         self._c = c = dict(states_sent=0, state_copies_sent=0, commands_received=0, commands_delivered=0,
                            duplicate_replies=0, unexpected_commands=0, mismatched_commands=0,
@@ -206,6 +214,7 @@ class Orchestrator:
             if self._signing.warning:
                 res.warnings.append(self._signing.warning)
             self._open_link()
+            self._spawn_controller()       # its start-up overlaps the FMU's instantiation
             self._fmu_log = open(self.out / "fmu.log", "w")
             self.fmu = PlantFmu(self.fmu_path, self._md, self._binding, self._parameter_values(),
                                 log=lambda s: (self._fmu_log.write(s + "\n"), self._fmu_log.flush()))
@@ -264,16 +273,11 @@ class Orchestrator:
 
         self.link.add_hook(hook)
 
-    def _start_controller(self) -> None:
+    def _spawn_controller(self) -> None:
+        """Start the controller service process (unless attaching to one); _start_controller waits for it."""
         from interfaces.controller_params import write_params_file
 
-        addr = self.scn.controller.address
-        if addr:
-            scheme, host, port = addr.split(":")
-            if scheme not in ("udp", "udpout"):
-                raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
-            self.link.restrict((host, int(port)), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
-            self.result.controller_address = f"udp:{host}:{port}"
+        if self.scn.controller.address:
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
@@ -282,7 +286,20 @@ class Orchestrator:
             argv += ["--signing-key", str(self._signing.key_file)]
         argv += list(self.opts.controller_args)
         self.controller = ControllerProcess(argv, self.out / "controller.log")
-        host, port = self.controller.start(self.opts.startup_timeout_s)
+        self.controller.spawn()
+
+    def _start_controller(self) -> None:
+        addr = self.scn.controller.address
+        if addr:
+            scheme, host, port = addr.split(":")
+            if scheme not in ("udp", "udpout"):
+                raise RunError(f"controller.address {addr!r}: only udp:HOST:PORT (the service's listen address) is supported")
+            self.link.restrict((host, int(port)), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
+            self.result.controller_address = f"udp:{host}:{port}"
+            return
+        if self.controller is None:
+            self._spawn_controller()
+        host, port = self.controller.wait_ready(self.opts.startup_timeout_s)
         # the session: frames from anyone but this controller are dropped and counted (foreign)
         self.link.restrict((host, port), CONTROLLER_SYSTEM_ID, CONTROLLER_COMPONENT_ID)
         self.result.controller_address = f"udp:{host}:{port}"
@@ -486,6 +503,8 @@ class Orchestrator:
         rec.w[k] = w
         rec.failsafe[k] = failsafe
         rec.m = k + 1
+        if k % RELEASE_EVERY == 0:   # rows long written: back to the page cache (late telemetry still lands)
+            rec.release(k - 3 * RELEASE_EVERY, k - 2 * RELEASE_EVERY)
         # a sum of floats is finite only if every term is (NaN and inf propagate): a cheap screen,
         # the exact check only when it fails (an overflowing sum of finite inputs passes it)
         if not math.isfinite(sum(zl)) and not np.isfinite(z).all():

@@ -25,6 +25,7 @@ from .provenance import code_label
 from .report import _plot_boxes
 from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
+from . import adaptation_compare
 
 
 # ------------------------------------------------------------------------------------------------
@@ -283,7 +284,8 @@ def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
          "numbers, and whether we agree, part by part. Where we do not, the reason is given as far as the "
          "measurements show it; a statement these runs do not measure is marked *Cited* with the section of "
          "docs/controller.md and the command that measures it.", ""]
-    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in codes) or "`?`")
+    first = [meta["code"]] if meta.get("additions") and meta.get("code") else codes  # the additions: below
+    runs_line = "Runs made with code " + (", ".join(f"`{c}`" for c in first) or "`?`")
     if meta:
         runs_line += (f" by `{meta.get('command')}` on the {'in-process' if meta.get('in_process') else 'HIL'} path, "
                       f"started {meta.get('started')} on {meta.get('cpu_count')} cores; the sweeps took "
@@ -291,6 +293,13 @@ def _provenance(sweeps: dict, root: Path, from_data: bool) -> list:
                       + (f" ({meta['runs_resumed']} run(s) resumed from an earlier invocation)"
                          if meta.get("runs_resumed") else ""))
     L += [runs_line + ".", ""]
+    for add in meta.get("additions") or []:
+        names = sorted((add.get("exit_codes") or {}).keys())
+        L += [f"**Mixed code.** The sweeps {', '.join(f'`{n}`' for n in names)} were (re)run later, with code "
+              f"`{add.get('code')}`, by `{add.get('command')}` ({'in-process' if add.get('in_process') else 'HIL'}, "
+              f"started {add.get('started')}, {_f(add.get('sweeps_wall_s'), 4)} s wall); the other sweeps are "
+              f"those of code `{meta.get('code')}`. The column `code` of \"Runs used\" gives each sweep's code; "
+              "numbers compared across the two come from different code versions.", ""]
     if meta.get("quick"):
         durs = meta.get("durations_s") or {}
         L += ["**Quick runs.** These runs are shorter than the paper's (`--quick`): "
@@ -327,6 +336,8 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
     fig_dir = Path(figures) if figures else runs_root / "reproduction_figures"
     try:
         figs = _figures(sweeps, fig_dir)
+        if (p := adaptation_compare.figure(sweeps, fig_dir)) is not None:
+            figs["fig7_composite"] = p
     except Exception as exc:  # noqa: BLE001 - the verdicts are the product; a plot bug must not hide them
         figs = {}
         print(f"mrs report: warning: figures failed: {type(exc).__name__}: {exc}", file=sys.stderr)
@@ -385,10 +396,14 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
             L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
         if fig_for[cid] in figs:
             L += [f"![{c['figure']}]({rel(figs[fig_for[cid]])})", ""]
+            if cid == "fig7" and "sweep_fig4_composite" in sweeps:
+                L += ["The same runs with composite adaptation: \"The paper's update and composite adaptation side "
+                      "by side\" (Beyond the paper).", ""]
             if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
                 L += [f"Errors in the figure: {ref}.", ""]
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
+    L += adaptation_compare.section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
     used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
     L += ["## Runs used", "",
