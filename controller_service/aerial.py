@@ -6,15 +6,16 @@ inner loop ``y2 = [z, delta, xi_err]``, ``u2 = [u_f, u_tau]`` computes the rotor
 torques. Only the outer loop drives the parameter update (spec 3.0). Fully actuated (Fig 8):
 ``y = [rho1, xi_err, delta]``, ``u = [u_vf, u_vtau (body torque, Jacobian of w_1tau), u_tau]``.
 
-The law is a pure step: ``step(t, x, state) -> (command, new_state)`` with everything it remembers
-in :class:`ControllerState`; no sockets, no clocks.
+The law is a pure step: ``step(t, x, state, ws) -> (command, new_state, telemetry)`` with
+everything it remembers in :class:`ControllerState` and its per-step scratch in a
+:class:`LawWorkspace` the caller owns (the law is the immutable model, the workspace its data, as
+Pinocchio's Model/Data); no sockets, no clocks.
 """
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import dataclass, field, replace
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg import lapack as _lapack
@@ -22,31 +23,21 @@ from scipy.linalg import lapack as _lapack
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
 from dynamics.quaternion import qconj, qmul, skew, to_matrix
-from interfaces.contract import N_Q
+from interfaces.contract import N_Q, N_X, Q_DOT_SLICE, Q_SLICE
 from interfaces.controller_params import ControllerParams
 
 from . import _native
 from . import composite as _comp
-from .rd2 import (LoopGains, LoopModel, DesignError, loop_law, project_box, sampling_bound, solve_s_W,
-                  constrained_inverse)
-from .reference import (PaperReference, analytic_attitude_reference, attitude_from_force, blended_references,
-                        limit_tilt)
+from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
+from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
-# index sets of q / q_dot (interfaces.contract order)
-I_RHO1 = np.arange(0, 3)
-I_OMEGA1 = np.arange(3, 6)
-I_DELTA = np.arange(12, 15)
+from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLAG_G_SCALED, FLAG_PROJECTED,  # noqa: F401
+                            FLAG_SATURATED, FLAG_TILT_LIMITED, FLAG_TORQUE_LIMITED, I_DELTA, I_DELTA_DOT, I_OMEGA1, I_RHO1, I_XY, I_Z, U1,
+                            U_F, U_TAU, UFA, XI1, Y1, Y2, YFA)
+from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
+from .aerial_update import UpdateRules
 
-FLAG_SATURATED = 1 << 0
-FLAG_PROJECTED = 1 << 1
-FLAG_BOUND_EXCEEDED = 1 << 2
-FLAG_FROZEN = 1 << 3
-FLAG_TILT_LIMITED = 1 << 4
-FLAG_G_SCALED = 1 << 5
-FLAG_TORQUE_LIMITED = 1 << 6
 
-#: spec 3.0 rule 1: h c1 lambda_max(R_eps^-1 K^T K) <= 1 for the loop's own gains (a design error beyond)
-HARD_SAMPLING_BOUND = 1.0
 
 
 
@@ -68,6 +59,48 @@ class ControllerState:
     ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
     composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
     k: int = 0
+
+
+class ModelTerms(NamedTuple):
+    """The model at one sample (views of a workspace's buffers): M, H at theta_hat (certainty
+    equivalence) or nominal (literal), J_lambda, Jdot_lambda q_dot, r_lambda, the nominal M0, H0 and
+    the regressor M_k (n_theta x nq x nq), H_k (nq x n_theta)."""
+
+    M: np.ndarray
+    H: np.ndarray
+    J: np.ndarray
+    Jd: np.ndarray
+    r: np.ndarray
+    M0: np.ndarray
+    H0: np.ndarray
+    Mk: np.ndarray
+    Hk: np.ndarray
+
+
+class _Attitude(NamedTuple):
+    """The attitude reference of one sample (AerialManipulatorLaw._attitude_reference)."""
+
+    xi_r: np.ndarray          # reference quaternion (4)
+    w_r: np.ndarray           # its body rate (3) and rate derivative (3)
+    wd_r: np.ndarray
+    f_cmd: np.ndarray         # the tilt-limited thrust vector (3, world)
+    tilt_limited: bool
+    new: dict                 # ControllerState fields of the filtered/raw derivative modes
+
+
+class LawWorkspace:
+    """The scratch one :class:`AerialManipulatorLaw` step fills (Pinocchio's Data to the law's
+    Model): the model-term evaluator's buffers and, for the compiled law, its in/out buffers.
+
+    The law itself is immutable; a caller that steps it repeatedly owns one workspace
+    (``law.workspace()``) and passes it to ``step``; concurrent callers each own theirs."""
+
+    __slots__ = ("terms", "native")
+
+    def __init__(self, law: "AerialManipulatorLaw"):
+        self.terms = law.asm.element_set(law.elements)
+        nat = getattr(law, "_native", None)     # None while the law designs s_W (its constructor)
+        self.native = nat.workspace(self.terms) if nat is not None else None
 
 
 @dataclass
@@ -140,7 +173,7 @@ def _inv_spd(M: np.ndarray) -> np.ndarray:
     return np.tril(inv) + np.tril(inv, -1).T
 
 
-class AerialManipulatorLaw:
+class AerialManipulatorLaw(DesignRules, UpdateRules):
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
     def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None, native: Optional[bool] = None):
@@ -164,7 +197,6 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.delay_compensation = {params.delay_compensation!r}: expected 'auto' or 'off'")
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
-        self._terms = self.asm.element_set(self.elements)
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
         self.h = params.h
         self.cw = params.effective_c_w()
@@ -180,7 +212,10 @@ class AerialManipulatorLaw:
                 raise ValueError(f"controller.outer_robust_rows = {params.outer_robust_rows!r}: expected 'position' or 'all'")
             # the outer loop applies only u_vf; its u_tau is discarded (the inner loop's torques are
             # applied), so by default its robust term covers the position rows (docs/controller.md)
-            rows = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0]) if params.outer_robust_rows == "position" else None
+            rows = None
+            if params.outer_robust_rows == "position":
+                rows = np.zeros(6)
+                rows[Y1["rho1"]] = 1.0
             self.g1 = LoopGains(tuple(params.k), np.diag(np.sqrt(params.K1_diag)), s * params.C_R1_scale * np.eye(6), self.cw,
                                 params.c1, robust_rows=rows)
             self.K2_diag = self._separated_K2(s)
@@ -196,14 +231,13 @@ class AerialManipulatorLaw:
             raise ValueError(f"controller.adaptation_normalization = {nu}: expected >= 0 (0: off)")
         g_min = params.c1 * float(np.linalg.eigvalsh(self.g1.base_KRK)[0])
         self.lam_a_max = nu * g_min / self.h if nu > 0 else 0.0
-        # constant selectors
-        nq = self.asm.nq
-        self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
-        self.J_outer = np.zeros((6, nq)); self.J_outer[0:3, I_RHO1] = np.eye(3); self.J_outer[3:6, I_DELTA] = np.eye(3)
-        self._A_cl = np.zeros((18, 18)); self._A_cl[0:6, 6:12] = np.eye(6); self._A_cl[6:12, 12:18] = np.eye(6)
-        self.S_xy = np.zeros((2, nq)); self.S_xy[0, 0] = self.S_xy[1, 1] = 1.0
-        self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, 0:3] = np.eye(3); self.JuT1[I_DELTA, 3:6] = np.eye(3)
-        self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, 0:3] = np.eye(3); self.JuT_fa[I_OMEGA1, 3:6] = np.eye(3); self.JuT_fa[I_DELTA, 6:9] = np.eye(3)
+        # the loops' evaluation options, chosen once (rd2.LoopOptions): the loop that drives the
+        # update (outer / fully actuated) and the inner loop
+        literal = params.adaptation == "literal"
+        self.opt1 = LoopOptions(self.Gamma_inv, self.h, literal, self.cw, self.enforce, params.update_regressor == "desired",
+                                params.update_error == "pd", self.lam_a_max > 0)
+        self.opt2 = LoopOptions(self.Gamma_inv, self.h, literal, self.cw, self.enforce)
+        self._constant_selectors(self.asm.nq)
         self.s_W = float(params.s_W) if params.s_W is not None else self._design_s_W()
         self.W = am.paper_W(self.s_W)
         self._native = None
@@ -217,121 +251,34 @@ class AerialManipulatorLaw:
             elif required:
                 raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
 
+    def _constant_selectors(self, nq: int) -> None:
+        """The loops' constant output and input Jacobians (q / q_dot indexed by name)."""
+        self.S_omega1 = np.zeros((3, nq)); self.S_omega1[:, I_OMEGA1] = np.eye(3)
+        self.J_outer = np.zeros((6, nq)); self.J_outer[Y1["rho1"], I_RHO1] = np.eye(3); self.J_outer[Y1["delta"], I_DELTA] = np.eye(3)
+        self._A_cl = np.zeros((18, 18)); self._A_cl[E1["e_I"], E1["e_P"]] = np.eye(6); self._A_cl[E1["e_P"], E1["e_D"]] = np.eye(6)
+        self.S_xy = np.zeros((2, nq)); self.S_xy[0, I_XY[0]] = self.S_xy[1, I_XY[1]] = 1.0
+        self.JuT1 = np.zeros((nq, 6)); self.JuT1[I_RHO1, U1["u_vf"]] = np.eye(3); self.JuT1[I_DELTA, U1["u_tau"]] = np.eye(3)
+        self.JuT_fa = np.zeros((nq, 9)); self.JuT_fa[I_RHO1, UFA["u_vf"]] = np.eye(3)
+        self.JuT_fa[I_OMEGA1, UFA["u_vtau"]] = np.eye(3); self.JuT_fa[I_DELTA, UFA["u_tau"]] = np.eye(3)
+
+    def workspace(self) -> LawWorkspace:
+        """A new scratch workspace for :meth:`step` (one per caller that steps this law)."""
+        return LawWorkspace(self)
+
     @property
     def backend(self) -> str:
         """'native' (compiled) or 'python': which implementation ``step`` runs."""
         return "native" if self._native is not None else "python"
 
-    # ------------------------------------------------------------------ design
-    def _separated_K2(self, C_R_scale: float) -> tuple:
-        """K2 with its attitude entries raised, if needed, so that the inner loop's attitude gain
-        c1 lambda(R^-1 K^T K) is at least ``time_scale_separation`` times the outer loop's position
-        gain (the multi-loop premise of Sec. 4.1: the attitude responds "almost instantaneously"
-        compared with the position loop; cascade design rule, docs/controller.md). Without G:
-        c1 ((k_p + 1/a3^2) + C_R KK) per row, so KK_att = (N g_outer / c1 - (k_p + 1/a3^2)) / C_R2."""
-        p = self.p
-        K2 = list(p.K2_diag)
-        N = p.time_scale_separation
-        if not N:
-            return tuple(K2)
-        base = self.g1.kp_a3
-        cr1 = C_R_scale * p.C_R1_scale
-        cr2 = C_R_scale * p.C_R2_scale
-        g_outer = p.c1 * (base + cr1 * max(p.K1_diag[0:3]))
-        kk_att = (N * g_outer / p.c1 - base) / cr2
-        for i in (4, 5, 6):
-            K2[i] = max(K2[i], kk_att)
-        return tuple(K2)
-
-    def _joint_rate_C_R2(self, C_R_scale: float) -> np.ndarray:
-        """Diagonal of C_R2, with the entries of the z and joint rows raised, if needed, so that their
-        gain c1 lambda(R^-1 K^T K) (without G) is g_j = 1 / (h kappa), kappa = joint_rate_kappa.
-        Rule (docs/controller.md): the sampled fast pole of a row, eps_k+1 = (1 - h g kappa) eps_k on a
-        plant kappa times lighter than the model in that row, does not alternate in sign for
-        h g kappa <= 1, a gain margin of 2 to the zero-order-hold limit h g kappa < 2. Per row,
-        g = c1 (k_p + 1/a3^2 + C_R KK), so C_R_j = (g_j / c1 - (k_p + 1/a3^2)) / KK_j."""
-        p = self.p
-        c = np.full(7, C_R_scale * p.C_R2_scale)
-        kappa = p.joint_rate_kappa
-        if not kappa:
-            return c
-        if kappa < 1:
-            raise ValueError(f"controller.joint_rate_kappa = {kappa}: expected >= 1 (or null)")
-        base = self.g1.kp_a3
-        g_j = 1.0 / (self.h * kappa)
-        for i in (0, 1, 2, 3):   # z and the joints; the attitude rows have the time-scale rule
-            c[i] = max(c[i], (g_j / p.c1 - base) / self.K2_diag[i])
-        return c
-
-    def _composite_gains(self) -> "_comp.CompositeGains":
-        """The prediction term's constants (docs/controller.md, composite adaptation): the prediction
-        error whitened by the controller's disturbance model, the printed W of Sec. 4.1 on the free
-        rows (1 N, 0.5 N m, 0.05 N m: weighted least squares with that noise scale), and the
-        parameters scaled by their projection box."""
-        p = self.p
-        for name in ("composite_filter_rad_s", "composite_gain", "composite_memory_s"):
-            v = getattr(p, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"controller.{name} = {v}: expected > 0")
-        if p.composite_gain * self.h > 1.0:
-            raise ValueError(f"controller.composite_gain = {p.composite_gain}: h * gain must be <= 1 "
-                             f"(h = {self.h} s), or the sampled update overshoots")
-        w = np.diag(am.paper_W(1.0))[_comp.I_FREE]
-        D = np.diff(self.bounds, axis=1)[:, 0]
-        if np.any(D <= 0):
-            raise ValueError("controller.theta_bounds: composite adaptation needs every box of positive width")
-        # damping coefficients scaled by the same disturbance scale per unit velocity (1 s)
-        D_damp = np.array([w[rows[0]] for rows in _comp.DAMPING_GROUPS])
-        return _comp.CompositeGains(p.composite_filter_rad_s, p.composite_gain, p.composite_memory_s, 1.0 / w, D, D_damp)
-
-    def _design_s_W(self) -> float:
-        """Spec 3.0 rule 1: the torque blocks of W scaled so that h c1 lambda_max(R^-1 K^T K) <=
-        sampling_bound at the initial configuration for c_w_design (the largest c_w of the study)."""
-        cw = max(self.p.c_w_design, self.cw)
-        if cw == 0:
-            return 1.0
-        x = self.asm.initial_state()
-        th = np.asarray(self.p.theta_hat0, float)
-        M, H, J, Jd, _ = self._model(x, th)
-        MinvPhi, _ = constrained_inverse(np.linalg.inv(M), J)
-        out = []
-        for Jh, g in self._design_outputs():
-            A_h_W = lambda s, Jh=Jh: Jh @ MinvPhi @ am.paper_W(s)
-            try:
-                out.append(solve_s_W(A_h_W, g, cw, self.h, self.p.sampling_bound))
-            except DesignError:
-                # the loop's own gains (and W's force blocks) already use the budget of the robust
-                # term: no torque blocks (s_W = 0; the run-time bound then removes G G^T). Gains
-                # beyond the hard rule h g <= 1 of spec 3.0 stay a design error.
-                hg0 = sampling_bound(A_h_W(0.0), g, cw, self.h)
-                if hg0 > HARD_SAMPLING_BOUND:
-                    raise DesignError(f"the sampling bound h c1 lambda_max = {hg0:.3g} exceeds {HARD_SAMPLING_BOUND} "
-                                      "(spec 3.0 rule 1) even without the robust term: lower C_R, K or c1, "
-                                      "or raise the control rate") from None
-                warnings.warn(f"h c1 lambda_max = {hg0:.3g} exceeds sampling_bound = {self.p.sampling_bound} without "
-                              "the robust term: s_W = 0 (no robust term)", stacklevel=3)
-                out.append(0.0)
-        return min(out)
-
-    def _design_outputs(self):
-        nq = self.asm.nq
-        if self.p.variant == "underactuated":
-            J1 = np.zeros((6, nq)); J1[0:3, I_RHO1] = np.eye(3); J1[3:6, I_DELTA] = np.eye(3)
-            J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = 0.5 * np.eye(3)
-            return [(J1, self.g1), (J2, self.g2)]
-        J = np.zeros((9, nq)); J[0:3, I_RHO1] = np.eye(3); J[3:6, I_OMEGA1] = 0.5 * np.eye(3); J[6:9, I_DELTA] = np.eye(3)
-        return [(J, self.g1)]
-
-    def _model(self, x, theta):
-        """M, H (at theta for certainty equivalence, nominal for the literal form), J, Jd, r; and regressor."""
-        M0, H0, J, Jd, r, Mk, Hk = self._terms(x)
-        self._Mk, self._Hk, self._M0, self._H0 = Mk, Hk, M0, H0
+    def _model(self, ws: LawWorkspace, x, theta) -> ModelTerms:
+        """The model terms at x (ModelTerms), evaluated into ``ws``."""
+        M0, H0, J, Jd, r, Mk, Hk = ws.terms(x)
         if self.p.adaptation != "literal":
             M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
             H = H0 + Hk @ theta
         else:
             M, H = M0.copy(), H0.copy()
-        return M, H, J, Jd, r
+        return ModelTerms(M, H, J, Jd, r, M0, H0, Mk, Hk)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> ControllerState:
@@ -340,20 +287,24 @@ class AerialManipulatorLaw:
                                wd_ref_prev=np.zeros(3))
 
     # ------------------------------------------------------------------ the law
-    def step(self, t: float, x: np.ndarray, state: ControllerState):
-        """One sample: (command u (7 underactuated: [u_f, u_tau]; 9 fully actuated), new state, Telemetry)."""
-        x = np.asarray(x, float)
-        if x.shape != (38,) or not np.all(np.isfinite(x)):
-            raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
-        if self._native is not None:
-            return self._step_native(t, x, state)
-        if self.p.variant == "fully_actuated":
-            return self._step_fa(t, x, state)
-        return self._step_ua(t, x, state)
+    def step(self, t: float, x: np.ndarray, state: ControllerState, ws: Optional[LawWorkspace] = None):
+        """One sample: (command u (7 underactuated: [u_f, u_tau]; 9 fully actuated), new state, Telemetry).
 
-    def _step_native(self, t, x, st: ControllerState):
+        ``ws``: the caller's workspace (``self.workspace()``); None makes one for this call."""
+        x = np.asarray(x, float)
+        if x.shape != (N_X,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"controller measurement must be {N_X} finite values (interfaces.contract.STATE_NAMES)")
+        if ws is None:
+            ws = self.workspace()
+        if self._native is not None:
+            return self._step_native(t, x, state, ws)
+        if self.p.variant == "fully_actuated":
+            return self._step_fa(t, x, state, ws)
+        return self._step_ua(t, x, state, ws)
+
+    def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
-        u, eI1, eI2, th, wd, u_prev, ro, tv, cf = self._native.step(t, x, st)
+        u, eI1, eI2, th, wd, u_prev, ro, tv, cf = self._native.step(t, x, st, ws.native)
         if self.p.variant == "underactuated":
             new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
                                         ref_origin=ro, k=st.k + 1, composite=cf)
@@ -363,58 +314,62 @@ class AerialManipulatorLaw:
                         tv[16:20], tv[20:23], float(tv[23]))
         return u, new_state, tel
 
-    def _step_ua(self, t, x, st: ControllerState):
-        p, h = self.p, self.h
-        nq = N_Q
-        q, qd = x[:nq], x[nq:2 * nq]
-        xi1 = x[30:34]
+    def _step_ua(self, t, x, st: ControllerState, ws: LawWorkspace):
+        """The multi-loop law (Fig 3): outer loop, attitude reference, inner loop, update."""
         th = st.theta_hat
-        M, H, J, Jd, _ = self._model(x, th)
-        Minv = _inv_spd(M)
-        shared = constrained_inverse(Minv, J)
-        literal = p.adaptation == "literal"
+        mt = self._model(ws, x, th)
+        Minv = _inv_spd(mt.M)
+        shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
-        zero3 = np.zeros(3)
-        # ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]
-        m1 = LoopModel(Minv, H, J, Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
-                       self._Hk, self._Mk, self.W, shared)
+        res1, eP1, eD1 = self._outer_loop(x, st, mt, Minv, shared, rp, rj)
+        att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw)
+        m2, res2, eP2, ya, u, nsat, nclamp = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
+        return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp, att, ref_origin)
+
+    def _outer_loop(self, x, st: ControllerState, mt: ModelTerms, Minv, shared, rp, rj):
+        """Outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau]: (LoopResult, e_P1, e_D1)."""
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
+        m1 = LoopModel(Minv, mt.H, mt.J, mt.Jd, self.JuT1, self.J_outer, np.zeros(6), self.S_omega1, st.wd_ref_prev,
+                       mt.Hk, mt.Mk, self.W, shared)
         y1 = np.concatenate([q[I_RHO1], q[I_DELTA]])
-        yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA]])
+        yd1 = np.concatenate([qd[I_RHO1], qd[I_DELTA_DOT]])
         r1 = np.concatenate([rp[0], rj[0]]); rd1 = np.concatenate([rp[1], rj[1]]); rdd1 = np.concatenate([rp[2], rj[2]])
         eP1, eD1 = y1 - r1, yd1 - rd1
-        res1 = loop_law(m1, self.g1, st.e_I1, eP1, eD1, rdd1, th, self.Gamma_inv, h, literal, self.cw, self.enforce,
-                        p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
-        u_vf = res1.u[0:3]
-        # ---------------- attitude reference from the yaw reference and the thrust direction of
-        # Eq 70: m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
-        # acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
-        # feed the measured attitude back into its own reference (docs/controller.md).
+        res1 = loop_law(m1, self.g1, LoopInputs(st.e_I1, eP1, eD1, rdd1, st.theta_hat), self.opt1)
+        return res1, eP1, eD1
+
+    def _attitude_reference(self, x, st: ControllerState, res1, eP1, eD1, rp, ryaw) -> "_Attitude":
+        """The attitude reference from the yaw reference and the thrust direction of Eq 70:
+        m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
+        acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
+        feed the measured attitude back into its own reference (docs/controller.md)."""
+        p, h, th = self.p, self.h, st.theta_hat
         mhat = self.m_nominal + th[0] + th[1] + th[2]
         g = self.plant.gravity
-        f_raw = mhat * (rp[2] + res1.psi_2[0:3] + np.array([0.0, 0.0, g]))
+        f_raw = mhat * (rp[2] + res1.psi_2[Y1["rho1"]] + np.array([0.0, 0.0, g]))
         limiter = lambda v: limit_tilt(v, p.max_tilt_rad, p.min_lift_fraction * mhat * g)
         f_cmd = limiter(f_raw)
         tilt_limited = bool(np.any(np.abs(f_cmd - f_raw) > 1e-12))
-        e1 = np.concatenate([st.e_I1, eP1, eD1])
         mode = p.attitude_reference_derivative
         new = {}
         if mode == "analytic":
+            e1 = np.concatenate([st.e_I1, eP1, eD1])
             A_cl = self._A_cl.copy()
-            A_cl[12:18, :] = res1.Kpsi
+            A_cl[E1["e_D"], :] = res1.Kpsi
             # e1_dot with the measured e_P, e_D and, for the position rows, the acceleration of
             # Eq 70 from the measured attitude and the thrust applied over the last period
             # (Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
             ideal = A_cl @ e1
-            T_prev = float(np.sum(st.u_prev[0:4])) if st.u_prev is not None else mhat * g
-            acc = to_matrix(xi1)[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
+            T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g
+            acc = to_matrix(x[XI1])[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
             de = ideal.copy()
-            de[12:15] = acc - rp[2]
+            de[E1_D_RHO1] = acc - rp[2]
             psi_d = res1.Kpsi @ de
             dde = A_cl @ de
-            dde[12:15] = psi_d[0:3]
+            dde[E1_D_RHO1] = psi_d[Y1["rho1"]]
             psi_dd = res1.Kpsi @ dde
-            fd = mhat * (rp[3] + psi_d[0:3])
-            fdd = mhat * (rp[4] + psi_dd[0:3])
+            fd = mhat * (rp[3] + psi_d[Y1["rho1"]])
+            fdd = mhat * (rp[4] + psi_dd[Y1["rho1"]])
             xi_r, w_r, wd_r = analytic_attitude_reference(f_raw, fd, fdd, ryaw, limiter=limiter)
         else:
             xi_r = attitude_from_force(f_cmd, ryaw[0])
@@ -432,36 +387,52 @@ class AerialManipulatorLaw:
                 w_r = w_raw if st.w_ref_f is None else st.w_ref_f + a * (w_raw - st.w_ref_f)
                 wd_r = wd_raw if st.wd_ref_f is None else st.wd_ref_f + a * (wd_raw - st.wd_ref_f)
                 new["w_ref_f"], new["wd_ref_f"] = w_r, wd_r
-        # ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau]
-        ya, yda, Ja, ba = _att_error(xi1, xi_r, qd[I_OMEGA1], w_r, wd_r)
-        J2 = np.zeros((7, nq)); J2[0, 2] = 1.0; J2[1:4, I_DELTA] = np.eye(3); J2[4:7, I_OMEGA1] = Ja
+        return _Attitude(xi_r, w_r, wd_r, f_cmd, tilt_limited, new)
+
+    def _inner_loop(self, x, st: ControllerState, mt: ModelTerms, Minv, shared, rp, rj, res1, att: "_Attitude"):
+        """Inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau]; the thrusts desaturated.
+        (LoopModel, LoopResult, e_P2, attitude error y, command u, number of saturated rotors)."""
+        p = self.p
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
+        zero3 = np.zeros(3)
+        ya, yda, Ja, ba = _att_error(x[XI1], att.xi_r, qd[I_OMEGA1], att.w_r, att.wd_r)
+        J2 = np.zeros((7, N_Q)); J2[Y2["z"], I_Z] = 1.0; J2[Y2["delta"], I_DELTA] = np.eye(3); J2[Y2["xi_err"], I_OMEGA1] = Ja
         b2 = np.concatenate([[0.0], zero3, ba])
         # Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration
-        rho_dd_z = rp[2, 2] + res1.psi_2[2]
+        rho_dd_z = rp[2, 2] + res1.psi_2[Y1["rho1"]][2]
+        f_cmd = att.f_cmd
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
-        qdd_i2 = (rho_dd_z + g) * f_cmd[0:2] / fz
-        m2 = LoopModel(Minv, H, J, Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
-                       self._Hk, self._Mk, self.W, shared)
-        y2 = np.concatenate([[q[2]], q[I_DELTA], ya])
-        yd2 = np.concatenate([[qd[2]], qd[I_DELTA], yda])
+        qdd_i2 = (rho_dd_z + self.plant.gravity) * f_cmd[0:2] / fz
+        m2 = LoopModel(Minv, mt.H, mt.J, mt.Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
+                       mt.Hk, mt.Mk, self.W, shared)
+        y2 = np.concatenate([[q[I_Z]], q[I_DELTA], ya])
+        yd2 = np.concatenate([[qd[I_Z]], qd[I_DELTA_DOT], yda])
         r2 = np.concatenate([[rp[0, 2]], rj[0], zero3]); rd2 = np.concatenate([[rp[1, 2]], rj[1], zero3])
         rdd2 = np.concatenate([[rp[2, 2]], rj[2], zero3])
         eP2, eD2 = y2 - r2, yd2 - rd2
-        res2 = loop_law(m2, self.g2, st.e_I2, eP2, eD2, rdd2, th, self.Gamma_inv, h, literal, self.cw, self.enforce)
+        res2 = loop_law(m2, self.g2, LoopInputs(st.e_I2, eP2, eD2, rdd2, st.theta_hat), self.opt2)
         u = res2.u.copy()
         if p.law == "pd":
             u = self._pd(m2, res2, eP2, eD2)
-        u_f_sat, nsat = desaturate(u[0:4], self.plant.thrust_min, self.plant.thrust_max)
-        u[0:4] = u_f_sat
-        u[4:7], nclamp = clamp_joint_torques(u[4:7], p.joint_torque_limit)
+        u_f_sat, nsat = desaturate(u[U_F], self.plant.thrust_min, self.plant.thrust_max)
+        u[U_F] = u_f_sat
+        u[U_TAU], nclamp = clamp_joint_torques(u[U_TAU], p.joint_torque_limit)
+        return m2, res2, eP2, ya, u, nsat, nclamp
+
+    def _update_ua(self, x, st: ControllerState, mt: ModelTerms, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp,
+                   att: "_Attitude", ref_origin):
+        """Integrals and parameter update (outer loop only), frozen while an actuator is at its limit
+        (conditional integration, anti-windup; docs/controller.md) or the tilt is limited;
+        flags, new state and telemetry: (u, ControllerState, Telemetry)."""
+        p, h, th = self.p, self.h, st.theta_hat
+        qd = x[Q_DOT_SLICE]
         flags = (FLAG_SATURATED if nsat else 0) | (FLAG_TORQUE_LIMITED if nclamp else 0)
-        # ---------------- integrals and parameter update (outer loop only), frozen while an actuator
-        # is at its limit (conditional integration, anti-windup; docs/controller.md)
+        tilt_limited = att.tilt_limited
         enorm = float(np.linalg.norm(self.g1.K @ res1.eps))   # ||K1 eps||: the update and telemetry
         eI1, eI2, th_new = st.e_I1, st.e_I2, th
         td_pred, comp_state = None, st.composite
         if self.comp is not None:
-            td_pred, comp_state, N = self._composite_term(st, J, m2.JuT, qd, th)
+            td_pred, comp_state, N = self._composite_term(st, mt, m2.JuT, qd, th)
             comp_state = _comp.with_command(comp_state, N, m2.JuT, u)
         if tilt_limited:
             flags |= FLAG_TILT_LIMITED
@@ -489,78 +460,18 @@ class AerialManipulatorLaw:
             flags |= FLAG_G_SCALED
         if hg > 1.0:
             flags |= FLAG_BOUND_EXCEEDED
-        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
+        new_state = replace(st, e_I1=eI1, e_I2=eI2, theta_hat=th_new, wd_ref_prev=att.wd_r, u_prev=u.copy(), qd_prev=qd.copy(), k=st.k + 1, ref_origin=ref_origin,
                             composite=comp_state,
-                            reg_prev=(res1.A_h, self._Hk.copy(), self._Mk.copy(), self.g1.KK @ res1.eps)
-                            if p.update_regressor == "measured" else None, **new)
-        tel = Telemetry(eP1[0:3], eP1[3:6], 2 * ya, th_new, self.s_W, hg, flags, xi_r, u_vf, enorm)
+                            reg_prev=(res1.A_h, mt.Hk.copy(), mt.Mk.copy(), self.g1.KK @ res1.eps)
+                            if p.update_regressor == "measured" else None, **att.new)
+        tel = Telemetry(eP1[Y1["rho1"]], eP1[Y1["delta"]], 2 * ya, th_new, self.s_W, hg, flags, att.xi_r,
+                        res1.u[U1["u_vf"]], enorm)
         return u, new_state, tel
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
         """(rp, rj, ryaw, ref_origin): the paper's references, blended from the state latched at the
         first sample when reference_blend_s > 0 (reference.blended_references)."""
         return blended_references(self.ref, self.p.reference_blend_s, t, x, st.ref_origin, pos_order)
-
-    def _measured_update(self, qd, st):
-        """theta_dot of Eq 61 one period late, with the measured acceleration over that period.
-
-        The regressor F + L_1 needs the acceleration the plant actually had (Remark 3.2); the mean
-        acceleration over [t_k-1, t_k] is (q_dot_k - q_dot_k-1)/h, the response to the command
-        computed at t_k-1, so it is paired with the regressor and eps of t_k-1 (stored in the state).
-        """
-        if st.reg_prev is None:
-            return None
-        A_h, Hk, Mk, KKeps = st.reg_prev
-        qdd = (qd - st.qd_prev) / self.h
-        nth = Mk.shape[0]
-        Z = Hk - (Mk.reshape(nth * Mk.shape[1], -1) @ qdd).reshape(nth, -1).T
-        return self.Gamma_inv @ ((A_h @ Z).T @ KKeps)
-
-    def _adapt(self, th, td, res, e: float, td_pred=None):
-        """One Euler step of the update: dead zone, sigma-modification toward theta_hat0
-        (Ioannou & Sun 1996, Sec. 8.5.2), e-modification, normalization, then projection onto the box.
-        ``e`` = ||K1 eps|| of ``res``; ``td_pred``: the prediction term of composite adaptation,
-        added after those (which act on the tracking term; under composite no leakage: the
-        prediction term is the robustness, docs/controller.md). (theta_new, flags)."""
-        p = self.p
-        td = self._deadzone(e) * td
-        leak = self.comp is None
-        if leak and p.leakage_sigma > 0:
-            td = td - p.leakage_sigma * (th - self.theta0)
-        if leak and p.leakage_e > 0:
-            # e-modification (Narendra & Annaswamy, IEEE TAC 1987): the leakage grows with the error
-            # that drives the update, so it acts in the bursts of the joint errors (docs/controller.md)
-            td = td - (p.leakage_e * e) * (th - self.theta0)
-        if self.lam_a_max > 0:
-            # normalized update: the step shrinks where the adaptation loop's gain lam_a would break
-            # h^2 lam_a <= nu h g_min (docs/controller.md; Ioannou & Sun 1996, Sec. 4.6)
-            td = td / (1.0 + res.lam_a / self.lam_a_max)
-        if td_pred is not None:
-            td = td + td_pred
-        th_new = th + self.h * td
-        if p.adaptation in ("projection", "composite"):
-            th_new, proj = project_box(th_new, self.bounds)
-            if proj:
-                return th_new, FLAG_PROJECTED
-        return th_new, 0
-
-    def _composite_term(self, st: ControllerState, J, JuT, qd, th):
-        """(theta_dot of the prediction term, FilterState) at this sample, before this sample's
-        command is known (controller_service/composite.py; ``JuT``: J_u^T of the applied command)."""
-        fs = st.composite if st.composite is not None else _comp.initial_filter(len(th))
-        N = _comp.free_basis(J)
-        fs = _comp.filter_step(fs, N, self._M0, self._H0, self._Mk, self._Hk, JuT, qd, self.h, self.comp.lam_f)
-        td, _, fs = _comp.prediction_update(fs, th, self.comp, self.h)
-        return td, fs, N
-
-    def _deadzone(self, n: float) -> float:
-        """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled
-        by max(0, 1 - d0 / ||K eps||) (``n`` = ||K eps||), so errors inside the ball the
-        disturbance alone sustains do not drive the estimate."""
-        d0 = self.p.adaptation_deadzone
-        if d0 <= 0:
-            return 1.0
-        return max(0.0, 1.0 - d0 / n) if n > 0 else 0.0
 
     def _pd(self, m: LoopModel, res, eP, eD):
         """Model-based PD of Eq 10 with the RD2 loop's gains at c_w = 0 and no integral/adaptation:
@@ -569,35 +480,35 @@ class AerialManipulatorLaw:
         psi = B @ (self.g2.k[1] * eP + eD)
         return res.u_f + res.Lam_u_dag @ psi
 
-    def _step_fa(self, t, x, st: ControllerState):
+    def _step_fa(self, t, x, st: ControllerState, ws: LawWorkspace):
+        """The fully actuated law (Fig 8): y = [rho1, xi_err, delta], u = [u_vf, u_vtau, u_tau]."""
         p, h = self.p, self.h
-        nq = N_Q
-        q, qd = x[:nq], x[nq:2 * nq]
+        q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
         th = st.theta_hat
-        M, H, J, Jd, _ = self._model(x, th)
-        Minv = _inv_spd(M)
+        mt = self._model(ws, x, th)
+        Minv = _inv_spd(mt.M)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 2)
         xi_r = np.array([np.cos(0.5 * ryaw[0]), 0.0, 0.0, np.sin(0.5 * ryaw[0])])  # roll = pitch = 0, the yaw reference
         w_r, wd_r = np.array([0.0, 0.0, ryaw[1]]), np.array([0.0, 0.0, ryaw[2]])
-        ya, yda, Ja, ba = _att_error(x[30:34], xi_r, qd[I_OMEGA1], w_r, wd_r)
-        Jh = np.zeros((9, nq)); Jh[0:3, I_RHO1] = np.eye(3); Jh[3:6, I_OMEGA1] = Ja; Jh[6:9, I_DELTA] = np.eye(3)
+        ya, yda, Ja, ba = _att_error(x[XI1], xi_r, qd[I_OMEGA1], w_r, wd_r)
+        Jh = np.zeros((9, N_Q)); Jh[YFA["rho1"], I_RHO1] = np.eye(3); Jh[YFA["xi_err"], I_OMEGA1] = Ja
+        Jh[YFA["delta"], I_DELTA] = np.eye(3)
         bh = np.concatenate([np.zeros(3), ba, np.zeros(3)])
-        m = LoopModel(Minv, H, J, Jd, self.JuT_fa, Jh, bh, np.zeros((0, nq)), np.zeros(0), self._Hk, self._Mk, self.W)
+        m = LoopModel(Minv, mt.H, mt.J, mt.Jd, self.JuT_fa, Jh, bh, np.zeros((0, N_Q)), np.zeros(0), mt.Hk, mt.Mk, self.W)
         y = np.concatenate([q[I_RHO1], ya, q[I_DELTA]])
-        yd = np.concatenate([qd[I_RHO1], yda, qd[I_DELTA]])
+        yd = np.concatenate([qd[I_RHO1], yda, qd[I_DELTA_DOT]])
         z3 = np.zeros(3)
         r = np.concatenate([rp[0], z3, rj[0]]); rd = np.concatenate([rp[1], z3, rj[1]]); rdd = np.concatenate([rp[2], z3, rj[2]])
         eP, eD = y - r, yd - rd
-        res = loop_law(m, self.g1, st.e_I1, eP, eD, rdd, th, self.Gamma_inv, h, p.adaptation == "literal", self.cw, self.enforce,
-                       p.update_regressor == "desired", p.update_error == "pd", self.lam_a_max > 0)
+        res = loop_law(m, self.g1, LoopInputs(st.e_I1, eP, eD, rdd, th), self.opt1)
         u = res.u.copy()
-        u[6:9], nclamp = clamp_joint_torques(u[6:9], p.joint_torque_limit)
+        u[UFA["u_tau"]], nclamp = clamp_joint_torques(u[UFA["u_tau"]], p.joint_torque_limit)
         flags = FLAG_TORQUE_LIMITED | FLAG_FROZEN if nclamp else 0
         th_new = th
         enorm = float(np.linalg.norm(self.g1.K @ res.eps))
         td_pred, comp_state = None, st.composite
         if self.comp is not None:
-            td_pred, comp_state, N = self._composite_term(st, J, self.JuT_fa, qd, th)
+            td_pred, comp_state, N = self._composite_term(st, mt, self.JuT_fa, qd, th)
             comp_state = _comp.with_command(comp_state, N, self.JuT_fa, u)   # the command applied
         if p.adaptation != "off":
             if not nclamp:
@@ -610,7 +521,8 @@ class AerialManipulatorLaw:
             flags |= FLAG_BOUND_EXCEEDED
         e_I1 = st.e_I1 if nclamp else st.e_I1 + h * eP
         new_state = replace(st, e_I1=e_I1, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin, composite=comp_state)
-        tel = Telemetry(eP[0:3], eP[6:9], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r, res.u[0:3], enorm)
+        tel = Telemetry(eP[YFA["rho1"]], eP[YFA["delta"]], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r,
+                        res.u[UFA["u_vf"]], enorm)
         return u, new_state, tel
 
 

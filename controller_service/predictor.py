@@ -48,7 +48,7 @@ from dynamics import aerial_manipulator as am
 from dynamics.modules import theta_elements
 from interfaces.contract import BY_NAME
 
-from .aerial import AerialManipulatorLaw, ControllerState
+from .aerial import U_F, AerialManipulatorLaw, ControllerState
 
 #: Integration step of the prediction: the plant's own RK4 step (the contract's step_size).
 PREDICTION_STEP_S = float(BY_NAME["step_size"].start)
@@ -172,7 +172,7 @@ class DelayCompensatedLaw:
         a = (x[nq:2 * nq] - xp[nq:2 * nq]) / self.h
         M0, H0, J, _, _, Mk, Hk = self._id_terms(xp)
         u = np.array(applied[0], float)
-        u[0:4] = am.saturate(u[0:4], self.plant)[0]
+        u[U_F] = am.saturate(u[U_F], self.plant)[0]
         b = am.input_jacobian_T(self.asm, self.plant, xp) @ u + H0 - M0 @ a
         Phi = np.stack([Mk[i] @ a - Hk[:, i] for i in range(Mk.shape[0])], axis=1)
         N = np.linalg.svd(J)[2][J.shape[0]:].T        # orthonormal basis of null(J) (nq x nq - nlam)

@@ -49,14 +49,14 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 
 from dynamics.modules import PlantParams
-from interfaces import codec, mavlink_dialect
+from interfaces import codec, contract, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 from interfaces.params import ParamError, ParamSpec, float32_decimal, options_problems  # noqa: F401
 
 from . import aerial, ground_station
 from interfaces.controller_params import (PARAMS, ControllerParams, params_from_scenario,  # noqa: F401
                                           params_to_jsonable, write_params_file)
-from .laws import RD2_FAMILY, LawError, load_law_class, make_law
+from .laws import RD2_FAMILY, LawError, bound_step, load_law_class, make_law
 from .laws.mavlink_params import law_param_table
 from .aerial import AerialManipulatorLaw
 from .predictor import DelayCompensatedLaw, PredictorState
@@ -72,6 +72,12 @@ SESSION_TTL_S = 10.0
 #: States may advance at most this much simulated time past the last one answered (a window of
 #: ceil(STEP_WINDOW_S * rate_hz) steps); a state beyond it is rejected, not adopted.
 STEP_WINDOW_S = 1.0
+# the commands' layout by name (interfaces.contract.COMMAND_NAMES)
+_U_F = contract.command_slice("underactuated", "u_f")
+_N_ROTORS = _U_F.stop - _U_F.start
+_FA_WRENCH = slice(contract.command_slice("fully_actuated", "u_vf").start, contract.command_slice("fully_actuated", "u_vtau").stop)
+_FA_TAU = contract.command_slice("fully_actuated", "u_tau")
+_FA_VF_Z = contract.COMMAND_NAMES["fully_actuated"].index("u_vf_z")
 _STATUSTEXT_LEN = 50
 
 
@@ -132,7 +138,7 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
     s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
     if flags & aerial.FLAG_SATURATED and len(u) == 7:
         lo, hi = plant.thrust_min, plant.thrust_max
-        for i, f in enumerate(u[0:4]):
+        for i, f in enumerate(u[_U_F]):
             if f <= lo or f >= hi:
                 s |= 1 << i                       # ROTOR1_SATURATED .. ROTOR4_SATURATED
     if flags & aerial.FLAG_PROJECTED:
@@ -262,6 +268,7 @@ class ControllerService:
         self.params = params
         self.law = self._make_law(params)      # raises ServiceError
         self._set_param_table(params)
+        self._step = bound_step(self.law)      # law.step with its scratch (an RD2 law's workspace) bound
         self.predictor = self._make_predictor(self.law)
         self.state = (self.predictor or self.law).initial_state()
         self.armed = bool(opts.armed)
@@ -336,7 +343,7 @@ class ControllerService:
         variant_changed = params.variant != self.params.variant
         if params.law != self.params.law:
             self._set_param_table(params)
-        self.law, self.params, self.predictor = law, params, predictor
+        self.law, self.params, self.predictor, self._step = law, params, predictor, bound_step(law)
         if variant_changed:
             self.reset()
         elif predictor is None and isinstance(self.state, PredictorState):
@@ -590,7 +597,7 @@ class ControllerService:
                 if self.predictor is not None:   # acts on the state predicted over the link's delay
                     u, new_state, tel = self.predictor.step(st.time_s, x, self.state, st.step, st.command_age)
                 else:
-                    u, new_state, tel = self.law.step(st.time_s, x, self.state)
+                    u, new_state, tel = self._step(st.time_s, x, self.state)
             except Exception as exc:  # noqa: BLE001 - any law failure gets the failsafe command
                 self.counters.law_errors += 1
                 self.counters.failsafe_commands += 1
@@ -627,9 +634,9 @@ class ControllerService:
                 msg.wrench = [0.0] * 6
             return msg
         # fully actuated: u = [u_vf (3), u_vtau (3), u_tau (3)]; rotors off (plant_inputs)
-        msg = codec.encode_command(st.time_s, st.step, np.concatenate([np.zeros(4), u[6:9]]),
+        msg = codec.encode_command(st.time_s, st.step, np.concatenate([np.zeros(_N_ROTORS), u[_FA_TAU]]),
                                    status=status, cycle_time_us=cycle_us)
-        msg.wrench = [float(v) for v in u[0:6]]
+        msg.wrench = [float(v) for v in u[_FA_WRENCH]]
         return msg
 
     def _status_bits(self, flags: int, u: np.ndarray) -> codec.StatusFlag:
@@ -641,7 +648,7 @@ class ControllerService:
     def _idle_command(self) -> np.ndarray:
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
-            u[0:4] = self.plant.thrust_min
+            u[_U_F] = self.plant.thrust_min
         return u
 
     def _failsafe_command(self) -> np.ndarray:
@@ -653,9 +660,9 @@ class ControllerService:
         weight = m * self.plant.gravity
         u = np.zeros(self._n_u())
         if self._n_u() == 7:
-            u[0:4] = weight / 4.0
+            u[_U_F] = weight / _N_ROTORS
         else:
-            u[2] = weight
+            u[_FA_VF_Z] = weight
         return u
 
     # ------------------------------------------------------------------ heartbeat, statustext

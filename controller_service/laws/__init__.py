@@ -11,7 +11,7 @@ from typing import Any
 from interfaces.laws import (ENTRY_POINT_GROUP, LawError, check_option, load_law_class, registered_laws,
                              resolve_options)
 
-from .base import Law, LawSetup, LawTelemetry, nominal_plant
+from .base import Law, LawSetup, LawTelemetry, bound_step, nominal_plant
 
 #: The laws whose options are ControllerParams fields (served by the service's RD2 table).
 RD2_FAMILY = ("rd2", "adaptive_pid", "pd")
@@ -49,6 +49,6 @@ def law_param_specs(name: str) -> tuple:
     return tuple(getattr(load_law_class(name), "PARAMS", ()))
 
 
-__all__ = ["ENTRY_POINT_GROUP", "Law", "LawError", "LawSetup", "LawTelemetry", "RD2_FAMILY", "check_option",
+__all__ = ["ENTRY_POINT_GROUP", "Law", "LawError", "LawSetup", "LawTelemetry", "RD2_FAMILY", "bound_step", "check_option",
            "law_options", "law_param_specs", "law_setup", "load_law_class", "make_law", "nominal_plant",
            "registered_laws", "resolve_options"]

@@ -23,6 +23,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 import numpy as np
 
 from dynamics.modules import PlantParams
+from interfaces.contract import N_X
 from interfaces.laws import check_option, resolve_options  # noqa: F401 (part of the law interface)
 
 from ..reference import PaperReference
@@ -67,6 +68,17 @@ class Law(Protocol):
     def step(self, t: float, x: np.ndarray, state: Any) -> tuple: ...
 
 
+def bound_step(law):
+    """``law.step`` as ``step(t, x, state)`` for a caller that steps ``law`` repeatedly: a law with a
+    scratch workspace (``workspace()``, the RD2 family: aerial.LawWorkspace) gets one of the caller's
+    own bound in, so the law object stays immutable and nothing is allocated per step."""
+    make = getattr(law, "workspace", None)
+    if make is None:
+        return law.step
+    ws = make()
+    return lambda t, x, state: law.step(t, x, state, ws)
+
+
 def nominal_plant(p: PlantParams) -> PlantParams:
     """The physical parameters a law may use: ``p`` without the unknown extra mass and payload."""
     return replace(p, theta_M=0.0, payload_mass=0.0, payload_offset=0.0)
@@ -75,6 +87,6 @@ def nominal_plant(p: PlantParams) -> PlantParams:
 def check_measurement(x: np.ndarray) -> np.ndarray:
     """``x`` as 38 finite floats, else ValueError naming the contract."""
     x = np.asarray(x, float)
-    if x.shape != (38,) or not np.all(np.isfinite(x)):
-        raise ValueError("controller measurement must be 38 finite values (interfaces.contract.STATE_NAMES)")
+    if x.shape != (N_X,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"controller measurement must be {N_X} finite values (interfaces.contract.STATE_NAMES)")
     return x
