@@ -20,7 +20,7 @@ from typing import Optional
 from sweeps.metrics import THETA_NAMES
 
 from .claims import _claim_fig7, cite
-from .format import _f, _md_table, _num, _plt
+from .format import _f, _md_table, _num, _pct, _plt
 from .sweepdata import RULES, _complete, _verdict
 
 #: (label, sweep name) of the two updates, the paper's first.
@@ -159,14 +159,6 @@ def _tracking_line(rows: dict) -> list:
     return out
 
 
-def _pct(vals: list) -> str:
-    import numpy as np
-
-    v = [x for x in vals if math.isfinite(x)]
-    if not v:
-        return "-"
-    p10, p50, p90 = np.percentile(v, [10, 50, 90])
-    return f"{_f(p50)} [{_f(p10)}, {_f(p90)}]"
 
 
 def _montecarlo_table(sweeps: dict) -> list:

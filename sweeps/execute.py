@@ -92,9 +92,9 @@ def _kill_group(proc: subprocess.Popen) -> None:
             continue
 
 
-def _run_in_worker(task: dict, run_dir: Path) -> tuple[int, str]:
-    from cosim.runner import run_scenario
-
+def progress_watch(task: dict, run_dir: Path):
+    """The ``progress(k, n)`` callback of a run on a worker: raises RunTimeout past the task's
+    ``timeout_s`` of wall time, and every 10 s writes runs/NAME/progress.json (how far it is)."""
     timeout = task.get("timeout_s")
     t0 = time.monotonic()
     last = [t0]
@@ -103,13 +103,19 @@ def _run_in_worker(task: dict, run_dir: Path) -> tuple[int, str]:
         now = time.monotonic()
         if timeout is not None and now - t0 > timeout:
             raise RunTimeout(f"timeout: the run exceeded --timeout {timeout:g} s of wall time at step {k} of {n}")
-        if now - last[0] > 10.0:  # a long run shows how far it is (runs/NAME/progress.json)
+        if now - last[0] > 10.0:
             last[0] = now
             try:
                 _write_json_atomic(run_dir / "progress.json", {"step": k, "steps": n, "wall_s": now - t0})
             except OSError:
                 pass
+    return progress
 
+
+def _run_in_worker(task: dict, run_dir: Path) -> tuple[int, str]:
+    from cosim.runner import run_scenario
+
+    progress = progress_watch(task, run_dir)
     try:
         outcome = run_scenario(task["base"], run_dir, in_process=True, overrides=task["overrides"], progress=progress)
     finally:

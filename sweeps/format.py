@@ -60,3 +60,14 @@ def _plt():
 
 def _value_label(v: Any) -> str:
     return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
+
+
+def _pct(vals: list) -> str:
+    """The median and the 10-90 % band of the finite values: "p50 [p10, p90]" ("-" when none)."""
+    import numpy as np
+
+    v = [x for x in vals if math.isfinite(x)]
+    if not v:
+        return "-"
+    p10, p50, p90 = np.percentile(v, [10, 50, 90])
+    return f"{_f(p50)} [{_f(p10)}, {_f(p90)}]"

@@ -20,7 +20,7 @@ import numpy as np
 from sweeps.metrics import THETA_ERR_FLOOR, THETA_NAMES
 
 from .evidence import REPRODUCE_FILE
-from .format import ROOT, _f, _md_table, _num, _plt, _read_json
+from .format import ROOT, _f, _md_table, _num, _pct, _plt, _read_json
 from .provenance import code_label
 from .report import _plot_boxes
 from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
@@ -177,12 +177,6 @@ def _figures(sweeps: dict, fig_dir: Path) -> dict:
 # ------------------------------------------------------------------------------------------------
 # beyond the paper
 # ------------------------------------------------------------------------------------------------
-def _pct(vals: list) -> str:
-    v = [x for x in vals if math.isfinite(x)]
-    if not v:
-        return "-"
-    p10, p50, p90 = np.percentile(v, [10, 50, 90])
-    return f"{_f(p50)} [{_f(p10)}, {_f(p90)}]"
 
 
 def _montecarlo_section(sweeps: dict, figs: dict, rel) -> list:

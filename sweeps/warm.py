@@ -16,12 +16,9 @@ the step. So a warm run writes the same ``timeseries.csv``, byte for byte, as a 
 """
 from __future__ import annotations
 
-import os
-import time
 from pathlib import Path
 
-from .execute import RunTimeout
-from .files import _write_json_atomic
+from .execute import progress_watch
 
 
 def _absolute_fmu(task: dict) -> dict:
@@ -47,20 +44,7 @@ def run_hil_warm(task: dict, run_dir: Path) -> tuple[int, str]:
 
     use_warm_controllers()      # the controller service of the next run starts during this one
 
-    timeout = task.get("timeout_s")
-    t0 = time.monotonic()
-    last = [t0]
-
-    def progress(k: int, n: int) -> None:
-        now = time.monotonic()
-        if timeout is not None and now - t0 > timeout:
-            raise RunTimeout(f"timeout: the run exceeded --timeout {timeout:g} s of wall time at step {k} of {n}")
-        if now - last[0] > 10.0:
-            last[0] = now
-            try:
-                _write_json_atomic(run_dir / "progress.json", {"step": k, "steps": n, "wall_s": now - t0})
-            except OSError:
-                pass
+    progress = progress_watch(task, run_dir)
 
     try:
         outcome = run_scenario(task["base"], run_dir, overrides=_absolute_fmu(task),
