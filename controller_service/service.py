@@ -39,12 +39,10 @@ The mapping from a scenario's ``controller`` section onto :class:`ControllerPara
 """
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import asdict, dataclass, fields, replace
-from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from dataclasses import asdict
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -60,12 +58,13 @@ from .laws import RD2_FAMILY, LawError, bound_step, load_law_class, make_law
 from .laws.mavlink_params import law_param_table
 from .aerial import AerialManipulatorLaw
 from .predictor import DelayCompensatedLaw, PredictorState
+from .protocol_handlers import ProtocolHandlers, ServiceError  # noqa: F401 (the service's API)
+from .service_setup import (DEFAULT_ACCEPT_SYSTEMS, ServiceCounters, ServiceOptions,  # noqa: F401
+                            aerial_nominal_mass, load_params_file, parse_listen)
 
 from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_STATUS,  # noqa: F401 (the service's API)
                                  CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID, GCS_SYSTEM_ID, PLANT_SYSTEM_ID, VARIANTS)
 
-#: Systems whose frames the service accepts by default: the plant and a ground station.
-DEFAULT_ACCEPT_SYSTEMS = frozenset({PLANT_SYSTEM_ID, GCS_SYSTEM_ID})
 _PEER_TTL_S = 10.0
 #: A session (the peer that armed the service) lapses when its owner has been silent this long.
 SESSION_TTL_S = 10.0
@@ -78,43 +77,10 @@ _N_ROTORS = _U_F.stop - _U_F.start
 _FA_WRENCH = slice(contract.command_slice("fully_actuated", "u_vf").start, contract.command_slice("fully_actuated", "u_vtau").stop)
 _FA_TAU = contract.command_slice("fully_actuated", "u_tau")
 _FA_VF_Z = contract.COMMAND_NAMES["fully_actuated"].index("u_vf_z")
-_STATUSTEXT_LEN = 50
-
-
-class ServiceError(ValueError):
-    """The service cannot start with these options (bad params file, address, variant); says why."""
 
 
 
-def load_params_file(path: Union[str, Path]) -> tuple[ControllerParams, PlantParams]:
-    """ControllerParams and PlantParams from a scenario YAML or a JSON file.
 
-    JSON: ``{"controller": {ControllerParams names}, "plant": {PlantParams names}}`` (as
-    :func:`write_params_file` writes) or a flat mapping of ControllerParams names. YAML: a scenario
-    file (its ``controller`` section via :func:`params_from_scenario`, its ``plant.parameters``).
-    """
-    path = Path(path)
-    if path.suffix.lower() in (".yaml", ".yml"):
-        from scenarios.schema import load_scenario
-
-        scn = load_scenario(path)
-        return params_from_scenario(scn.controller), PlantParams.from_dict(scn.plant.parameter_values())
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise ServiceError(f"params file {path}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise ServiceError(f"params file {path}: not JSON: {exc}") from None
-    if not isinstance(data, dict):
-        raise ServiceError(f"params file {path}: expected a JSON object")
-    if "controller" in data or "plant" in data:
-        ctrl, plant = data.get("controller") or {}, data.get("plant") or {}
-    else:
-        ctrl, plant = data, {}
-    try:
-        return ControllerParams.from_dict(ctrl), PlantParams.from_dict(plant)
-    except (TypeError, ValueError) as exc:
-        raise ServiceError(f"params file {path}: {exc}") from None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -178,78 +144,8 @@ class AddressedLink(MavlinkLink):
 # ------------------------------------------------------------------------------------------------
 # the service
 # ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ServiceOptions:
-    """How the service listens and behaves.
 
-    listen: (host, port), port 0 picks a free one. allow_remote: permit a non-loopback address.
-    signing_key_file: MAVLink 2 signing (unsigned, wrongly signed, replayed frames rejected and
-    counted; a key file readable by group/others is refused). paced: own schedule at rate_hz
-    instead of answering each state at once. armed: start armed (else an ARM command is needed;
-    disarmed, the service answers with thrust_min and zero torques and does not step the law).
-    accept_systems: source system ids accepted. spin_s: busy-poll before sleeping in select.
-    tlog: write every frame sent and accepted to this .tlog file.
-    """
-
-    listen: tuple[str, int] = ("127.0.0.1", 0)
-    allow_remote: bool = False
-    signing_key_file: Optional[str] = None
-    paced: bool = False
-    armed: bool = False
-    system_id: int = CONTROLLER_SYSTEM_ID
-    component_id: int = CONTROLLER_COMPONENT_ID
-    accept_systems: Optional[frozenset] = DEFAULT_ACCEPT_SYSTEMS
-    heartbeat_hz: float = 1.0
-    spin_s: float = 0.001
-    tlog: Optional[str] = None
-
-
-@dataclass
-class ServiceCounters:
-    """What the service did (the link's own counters are reported beside these)."""
-
-    states: int = 0              # complete states received (both halves)
-    commands: int = 0            # ACTUATOR_COMMAND sent (including repeats)
-    law_steps: int = 0
-    repeated_states: int = 0     # a state of the step already answered: cached reply sent again
-    stale_states: int = 0        # older than the last answered step: dropped
-    skipped_states: int = 0      # paced: superseded by a newer state before the tick
-    new_runs: int = 0            # step 0 after a later step while disarmed: state reset
-    jumped_states: int = 0       # a step beyond the window after the last one (or the first of a run): rejected
-    foreign_states: int = 0      # armed: a state half from another address than the session's plant: dropped
-    busy_refusals: int = 0       # reset / arm / PARAM_SET from a peer other than the session's owner
-    nonfinite_states: int = 0
-    law_errors: int = 0
-    failsafe_commands: int = 0
-    disarmed_commands: int = 0
-    params_sent: int = 0
-    params_set: int = 0
-    params_rejected: int = 0
-    command_long: int = 0
-    command_unsupported: int = 0
-    not_for_us: int = 0          # PARAM / COMMAND_LONG addressed to another system/component
-    handler_errors: int = 0      # exceptions caught at the message boundary (the message is ignored)
-    commands_denied: int = 0     # COMMAND_LONG refused (bad parameters, structural while armed, busy)
-    heartbeats: int = 0
-    timesync: int = 0
-    ticks: int = 0               # paced: schedule ticks
-    late_ticks: int = 0          # paced: a tick started > 1 ms late
-
-
-_STATUS_NAMES = {  # NAMED_VALUE_INT names (<= 10 chars)
-    "states": "states", "commands": "commands", "repeated_states": "rep_states", "stale_states": "stale",
-    "nonfinite_states": "nonfinite", "law_errors": "law_err", "params_set": "par_set",
-    "params_rejected": "par_rej", "command_long": "cmd_long", "handler_errors": "hdl_err",
-    "commands_denied": "cmd_deny",
-    "jumped_states": "jumped", "foreign_states": "foreign_st", "busy_refusals": "busy", "datagrams_received": "rx_dgram",
-    "datagrams_dropped": "rx_drop", "frames_received": "rx_frames", "bad_crc": "bad_crc",
-    "bad_prefix": "bad_prefix", "truncated": "truncated", "bad_other": "bad_other", "unknown": "unknown",
-    "wrong_system": "wrong_sys", "unsigned": "unsigned", "bad_signature": "bad_sig", "replayed": "replayed",
-    "parse_errors": "parse_err", "parse_exceptions": "parse_exc",
-}
-
-
-class ControllerService:
+class ControllerService(ProtocolHandlers):
     """The controller service on one UDP socket; see the module docstring.
 
     >>> svc = ControllerService(ControllerParams(), PlantParams(), ServiceOptions())  # doctest: +SKIP
@@ -683,187 +579,6 @@ class ControllerService:
                 face = ground_station.autopilot_heartbeat(mod, armed=self.armed)
                 with ground_station.sending_as(self.link.mav, ground_station.MAV_COMP_ID_AUTOPILOT1):
                     self.link.send_to([face], addr)
-
-    def statustext(self, text: str, severity: int = 6, to: Optional[tuple] = None) -> None:
-        """STATUSTEXT to ``to`` (default: every live peer), split in 50-character chunks (MAVLink 2 id/chunk_seq)."""
-        mod = self._mod
-        self._log(text)
-        chunks = [text[i:i + _STATUSTEXT_LEN] for i in range(0, max(len(text), 1), _STATUSTEXT_LEN)] or [""]
-        ident = (hash(text) & 0xFFFF) or 1 if len(chunks) > 1 else 0
-        msgs = [mod.MAVLink_statustext_message(severity, c.encode("utf-8", "replace")[:_STATUSTEXT_LEN], ident, i)
-                for i, c in enumerate(chunks)]
-        for addr in ([to] if to else self._live_peers(time.monotonic())):
-            self.link.send_to(msgs, addr, coalesce=False)
-
-    def report_status(self, to: tuple) -> None:
-        """STATUSTEXT summary and one NAMED_VALUE_INT per counter to ``to``."""
-        st = self.status()
-        mod = self._mod
-        ms = int(time.monotonic() * 1000) & 0xFFFFFFFF
-        values = []
-        for key, name in _STATUS_NAMES.items():
-            v = st.get(key, st.get(f"link_{key}"))
-            if v is not None:
-                values.append(mod.MAVLink_named_value_int_message(ms, name.encode(), int(min(v, 2**31 - 1))))
-        self.link.send_to(values, to, coalesce=False)
-        self.statustext(f"states {st['states']} commands {st['commands']} dropped {self.link.counters.frames_rejected}",
-                        to=to)
-
-    # ------------------------------------------------------------------ parameters
-    def _send_param(self, index: int, addr) -> None:
-        spec = self.param_table[index]
-        mod = self._mod
-        ptype = mod.MAV_PARAM_TYPE_REAL32 if spec.kind == "real" else mod.MAV_PARAM_TYPE_INT32
-        msg = mod.MAVLink_param_value_message(spec.id.encode(), float(np.float32(spec.get(self.params))), ptype,
-                                              len(self.param_table), index)
-        self.counters.params_sent += 1
-        self.link.send_to([msg], addr)
-
-    @staticmethod
-    def _param_id(raw: Any) -> str:
-        if isinstance(raw, bytes):
-            raw = raw.decode("ascii", "replace")
-        return str(raw).split("\x00", 1)[0]
-
-    def _on_param_read(self, msg, addr) -> None:
-        if msg.param_index >= 0:
-            if msg.param_index < len(self.param_table):
-                self._send_param(msg.param_index, addr)
-            return
-        pid = self._param_id(msg.param_id)
-        if pid in self.param_by_id:
-            self._send_param(self.param_table.index(self.param_by_id[pid]), addr)
-
-    def _on_param_set(self, msg, addr) -> None:
-        """Set one parameter, or refuse it: the PARAM_VALUE echo carries the value in force either
-        way (unchanged when refused) and a STATUSTEXT says why. Refused: unknown ids, read-only
-        ones, structural ones while armed, non-finite or out-of-range values (interfaces.params),
-        options the law's design rejects (the law is rebuilt atomically or not at all)."""
-        pid = self._param_id(msg.param_id)
-        spec = self.param_by_id.get(pid)
-        if spec is None:
-            self.counters.params_rejected += 1
-            self.statustext(f"PARAM_SET {pid}: no such parameter", severity=4, to=addr)
-            return
-        raw = msg.param_value
-        problem = None
-        try:
-            if spec.read_only:
-                raise ParamError(f"{pid} is read-only")
-            if spec.structural and self.armed:
-                raise ParamError(f"{pid} selects an algorithm: disarm first")
-            busy = self._busy_for(self._who(msg, addr))
-            if busy:
-                self.counters.busy_refusals += 1
-                raise ParamError(busy)
-            new = spec.with_value(self.params, raw)     # ParamError: type, non-finite, range
-            if new != self.params:
-                self.set_params(new)                    # ServiceError: the law's design refuses it
-        except (ParamError, ServiceError) as exc:
-            self.counters.params_rejected += 1
-            problem = f"PARAM_SET {pid}={raw:g} rejected: {exc}"
-        else:
-            self.counters.params_set += 1
-        self._send_param(self.param_table.index(spec), addr)   # the value now in force (unchanged when rejected)
-        if problem:
-            self.statustext(problem, severity=4, to=addr)
-
-    # ------------------------------------------------------------------ commands
-    def _on_command(self, msg, addr) -> None:
-        """COMMAND_LONG -> COMMAND_ACK. Every parameter is checked before use (a NaN or inf is
-        DENIED, never converted); a refusal is explained in a STATUSTEXT after the ACK."""
-        mod = self._mod
-        self.counters.command_long += 1
-        cmd = msg.command
-        result, why, after = mod.MAV_RESULT_ACCEPTED, None, None
-        busy = self._busy_for(self._who(msg, addr)) if cmd in (CMD_ARM_DISARM, CMD_RESET) else None
-        if busy:
-            self.counters.busy_refusals += 1
-            result, why = mod.MAV_RESULT_TEMPORARILY_REJECTED, busy
-        elif cmd == CMD_ARM_DISARM:
-            result, why = self._cmd_arm(msg.param1, addr, msg)
-        elif cmd == CMD_RESET:
-            result, why = self._cmd_reset(addr, msg)
-        elif cmd == CMD_STATUS:
-            after = lambda: self.report_status(addr)  # noqa: E731 - after the ACK
-        elif cmd == CMD_SET_MODE:
-            result, why = self._cmd_set_mode(msg.param2)
-        elif cmd in (ground_station.CMD_REQUEST_MESSAGE, ground_station.CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            reply = ground_station.requested_message(mod, msg, self.options.system_id)
-            if reply is None:
-                self.counters.command_unsupported += 1
-                result = mod.MAV_RESULT_UNSUPPORTED
-            else:
-                after = lambda r=reply: self.link.send_to([r], addr)  # noqa: E731 - after the ACK
-        else:
-            self.counters.command_unsupported += 1
-            result = mod.MAV_RESULT_UNSUPPORTED
-        if result != mod.MAV_RESULT_ACCEPTED and cmd in (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE):
-            self.counters.commands_denied += 1
-        ack = mod.MAVLink_command_ack_message(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self.link.send_to([ack], addr)
-        if why:
-            self.statustext(why, severity=4, to=addr)
-        if after is not None:
-            after()
-
-    def _cmd_arm(self, param1: float, addr, msg) -> tuple[int, Optional[str]]:
-        mod = self._mod
-        if param1 not in (0.0, 1.0):
-            return mod.MAV_RESULT_DENIED, f"arm/disarm: param1 must be 1 (arm) or 0 (disarm), got {param1!r}"
-        self.armed = param1 == 1.0
-        who = self._who(msg, addr) if self.armed else None
-        if who != self._owner:
-            self._state_source = None
-        self._owner = who
-        return mod.MAV_RESULT_ACCEPTED, None
-
-    def _cmd_reset(self, addr, msg) -> tuple[int, Optional[str]]:
-        self.reset()
-        return self._mod.MAV_RESULT_ACCEPTED, None
-
-    def _cmd_set_mode(self, param2: float) -> tuple[int, Optional[str]]:
-        mod = self._mod
-        if not (math.isfinite(param2) and param2 == int(param2) and 0 <= int(param2) < len(VARIANTS)):
-            return mod.MAV_RESULT_DENIED, (f"set mode: param2 must be a variant index "
-                                           f"({', '.join(f'{i}={v}' for i, v in enumerate(VARIANTS))}), got {param2!r}")
-        variant = VARIANTS[int(param2)]
-        if variant == self.params.variant:
-            return mod.MAV_RESULT_ACCEPTED, None
-        if self.armed:
-            return mod.MAV_RESULT_TEMPORARILY_REJECTED, f"variant {variant}: switching selects an algorithm: disarm first"
-        try:
-            self.set_params(replace(self.params, variant=variant))
-        except ServiceError as exc:
-            return mod.MAV_RESULT_UNSUPPORTED, f"variant {variant}: {exc}"
-        return mod.MAV_RESULT_ACCEPTED, None
-
-
-def aerial_nominal_mass(p: PlantParams) -> float:
-    """UAV and arm without the unknown mass and payload (kg): the failsafe hover of a law without m_nominal."""
-    return p.m_uav + p.m_mount + p.m_link1 + p.m_link2 + p.m_link3
-
-
-def parse_listen(text: str) -> tuple[str, int]:
-    """``udp:HOST:PORT`` / ``udpin:HOST:PORT`` / ``HOST:PORT`` -> (host, port)."""
-    s = text.strip()
-    for prefix in ("udpin:", "udp:"):
-        if s.startswith(prefix):
-            s = s[len(prefix):]
-            break
-    else:
-        if s.count(":") != 1:
-            raise ServiceError(f"--listen {text!r}: expected udp:HOST:PORT (e.g. udp:127.0.0.1:14560)")
-    host, sep, port = s.rpartition(":")
-    if not sep or not host:
-        raise ServiceError(f"--listen {text!r}: expected udp:HOST:PORT (e.g. udp:127.0.0.1:14560)")
-    try:
-        p = int(port)
-    except ValueError:
-        raise ServiceError(f"--listen {text!r}: port {port!r} is not a number") from None
-    if not 0 <= p <= 65535:
-        raise ServiceError(f"--listen {text!r}: port {p} is not in 0..65535")
-    return host, p
 
 
 __all__ = ["AddressedLink", "CMD_ARM_DISARM", "CMD_RESET", "CMD_SET_MODE", "CMD_STATUS", "CONTROLLER_COMPONENT_ID",
