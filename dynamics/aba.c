@@ -48,6 +48,30 @@ static void symi_mul(const SymI *I, const double *v, double *f) {
     f[5] = c[2] + B[2] * v[0] + B[5] * v[1] + B[8] * v[2];
 }
 
+/* f = I v for a rigid-body inertia (C = m 1, B = [h]x: the zeros of symi_mul skipped, the other
+ * terms added in its order, so the same bits). */
+static void rigid_mul(const SymI *I, const double *v, double *f) {
+    double a[3];
+    const double *B = I->B, m = I->C[0];
+    sym3_mul(I->A, v, a);
+    f[0] = a[0] + B[1] * v[4] + B[2] * v[5];
+    f[1] = a[1] + B[3] * v[3] + B[5] * v[5];
+    f[2] = a[2] + B[6] * v[3] + B[7] * v[4];
+    f[3] = m * v[3] + B[3] * v[1] + B[6] * v[2];
+    f[4] = m * v[4] + B[1] * v[0] + B[7] * v[2];
+    f[5] = m * v[5] + B[2] * v[0] + B[5] * v[1];
+}
+
+/* body_inertia at the base itself (Rb = 1, o = 0): the parameters as they are (the same bits). */
+static void base_inertia(const double *in, SymI *I) {
+    const double m = in[0], *h = in + 1;
+    memcpy(I->A, in + 4, sizeof(I->A));
+    const double B[9] = {0, -h[2], h[1], h[2], 0, -h[0], -h[1], h[0], 0};
+    memcpy(I->B, B, sizeof(B));
+    I->C[0] = I->C[1] = I->C[2] = m;
+    I->C[3] = I->C[4] = I->C[5] = 0;
+}
+
 /* The rigid-body inertia of the 10 parameters in[] (about the body origin, body coordinates)
  * about the base origin in base coordinates, for the body at orientation Rb and origin o in the
  * base: h' = Rb h + m o, I' = Rb I Rb^T - [o]x[Rb h]x - [Rb h]x[o]x - m [o]x[o]x (the parallel-axis
@@ -86,38 +110,43 @@ static double dot6(const double *a, const double *b) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
 }
 
-/* Solve I y = b for the 6 x 6 SPD I (Cholesky). Returns 0 if I is not positive definite. */
+/* The inverse of the symmetric positive definite 3 x 3 S (packed xx, yy, zz, xy, xz, yz) by its
+ * adjugate, into Si (packed). Returns 0 if S is not positive definite (a leading minor <= 0). */
+static int sym3_inverse(const double *S, double *Si) {
+    const double a00 = S[1] * S[2] - S[5] * S[5], a01 = S[4] * S[5] - S[3] * S[2], a02 = S[3] * S[5] - S[4] * S[1];
+    const double a11 = S[0] * S[2] - S[4] * S[4], a12 = S[3] * S[4] - S[0] * S[5], a22 = S[0] * S[1] - S[3] * S[3];
+    const double det = S[0] * a00 + S[3] * a01 + S[4] * a02;
+    if (!(S[0] > 0 && a22 > 0 && det > 0)) return 0;
+    const double r = 1.0 / det;
+    Si[0] = a00 * r; Si[1] = a11 * r; Si[2] = a22 * r; Si[3] = a01 * r; Si[4] = a02 * r; Si[5] = a12 * r;
+    return 1;
+}
+
+/* Solve I y = b for the 6 x 6 SPD I = [[A, B], [B^T, C]] by blocks (the Schur complement of C):
+ *   K = B C^-1,  S = A - K B^T,  y_ang = S^-1 (b_ang - K b_lin),  y_lin = C^-1 (b_lin - B^T y_ang),
+ * with the 3 x 3 inverses by their adjugates: two divisions and short dependency chains instead of
+ * a 6 x 6 factorisation. I is SPD iff C and S are; returns 0 otherwise. */
 static int symi_solve(const SymI *I, const double *b, double *y) {
-    static const int s3[3][3] = {{0, 3, 4}, {3, 1, 5}, {4, 5, 2}};
-    double M[6][6], L[6][6];
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) {
-            M[i][j] = I->A[s3[i][j]];
-            M[3 + i][3 + j] = I->C[s3[i][j]];
-            M[i][3 + j] = M[3 + j][i] = I->B[3 * i + j];
-        }
-    for (int j = 0; j < 6; j++) {
-        double d = M[j][j];
-        for (int k = 0; k < j; k++) d -= L[j][k] * L[j][k];
-        if (!(d > 0)) return 0;
-        d = sqrt(d);
-        L[j][j] = d;
-        for (int i = j + 1; i < 6; i++) {
-            double s = M[i][j];
-            for (int k = 0; k < j; k++) s -= L[i][k] * L[j][k];
-            L[i][j] = s / d;
-        }
+    double Ci[6], K[9], S[6], Si[6], r[3], t[3];
+    const double *B = I->B;
+    if (!sym3_inverse(I->C, Ci)) return 0;
+    for (int i = 0; i < 3; i++) { /* K = B C^-1 */
+        const double *Bi = B + 3 * i;
+        K[3 * i + 0] = Bi[0] * Ci[0] + Bi[1] * Ci[3] + Bi[2] * Ci[4];
+        K[3 * i + 1] = Bi[0] * Ci[3] + Bi[1] * Ci[1] + Bi[2] * Ci[5];
+        K[3 * i + 2] = Bi[0] * Ci[4] + Bi[1] * Ci[5] + Bi[2] * Ci[2];
     }
-    for (int i = 0; i < 6; i++) {
-        double s = b[i];
-        for (int k = 0; k < i; k++) s -= L[i][k] * y[k];
-        y[i] = s / L[i][i];
-    }
-    for (int i = 5; i >= 0; i--) {
-        double s = y[i];
-        for (int k = i + 1; k < 6; k++) s -= L[k][i] * y[k];
-        y[i] = s / L[i][i];
-    }
+#define KBT(i, j) (K[3 * (i)] * B[3 * (j)] + K[3 * (i) + 1] * B[3 * (j) + 1] + K[3 * (i) + 2] * B[3 * (j) + 2])
+    S[0] = I->A[0] - KBT(0, 0); S[1] = I->A[1] - KBT(1, 1); S[2] = I->A[2] - KBT(2, 2);
+    S[3] = I->A[3] - KBT(0, 1); S[4] = I->A[4] - KBT(0, 2); S[5] = I->A[5] - KBT(1, 2);
+#undef KBT
+    if (!sym3_inverse(S, Si)) return 0;
+    m3v(K, b + 3, r);
+    for (int k = 0; k < 3; k++) r[k] = b[k] - r[k];
+    sym3_mul(Si, r, y);
+    m3tv(B, y, t);
+    for (int k = 0; k < 3; k++) t[k] = b[3 + k] - t[k];
+    sym3_mul(Ci, t, y + 3);
     return 1;
 }
 
@@ -128,10 +157,10 @@ static int is_identity(const double *R) {
 /* Joint axes S_i and body inertias I_i in base coordinates (body 0 is the base). */
 static void tree_geometry(const Module *M, const double *delta, double S[MB][6], SymI I[MB]) {
     double B[MB][9], o[MB][3]; /* body orientation and origin in base coordinates */
-    static const double Id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, zero[3] = {0, 0, 0};
+    static const double Id[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     memcpy(B[0], Id, sizeof(Id));
     memset(o[0], 0, sizeof(o[0]));
-    body_inertia(Id, zero, M->inertia[0], &I[0]);
+    base_inertia(M->inertia[0], &I[0]);
     for (int i = 1; i < M->nb; i++) {
         int pa = M->parent[i];
         double Rj[9], Rpb[9], t[3], z[3];
@@ -171,7 +200,7 @@ static int aba(const Assembly *R, const Loads *L, const double *xr, double *qdd)
     }
     for (int i = 0; i < nb; i++) { /* A2 */
         double Iv[6];
-        symi_mul(&IA[i], V[i], Iv);
+        rigid_mul(&IA[i], V[i], Iv); /* IA is still the rigid-body inertia here */
         crf(V[i], Iv, p[i]);
     }
     double fl[3];
