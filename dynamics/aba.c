@@ -106,8 +106,10 @@ static void body_inertia(const double *Rb, const double *o, const double *in, Sy
     I->C[3] = I->C[4] = I->C[5] = 0;
 }
 
+/* a . b for spatial 6-vectors: angular and linear halves summed apart, then added (two short
+ * dependency chains instead of one of six). */
 static double dot6(const double *a, const double *b) {
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
+    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) + (a[3] * b[3] + a[4] * b[4] + a[5] * b[5]);
 }
 
 /* The inverse of the symmetric positive definite 3 x 3 S (packed xx, yy, zz, xy, xz, yz) by its
