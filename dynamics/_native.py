@@ -69,6 +69,15 @@ class LoadsStruct(ctypes.Structure):
     ]
 
 
+class InputMapStruct(ctypes.Structure):
+    """comm_step.c InputMap: where the plant's inputs sit and what they drive."""
+    _fields_ = [
+        ("u_f", ctypes.c_int), ("u_tau", ctypes.c_int), ("w_1f", ctypes.c_int), ("w_1tau", ctypes.c_int),
+        ("w_2tau", ctypes.c_int), ("arm_joint", ctypes.c_int),
+        ("B", ctypes.c_double * 24), ("thrust_min", ctypes.c_double), ("thrust_max", ctypes.c_double),
+    ]
+
+
 def library_path(spec: NativeLib = native_build.KERNELS, folder: Path | None = None) -> Path:
     """The built library of ``spec`` in ``folder`` (default: this package's folder, where the kernels
     live); NativeBuildError if absent."""
@@ -124,6 +133,10 @@ def lib() -> ctypes.CDLL:
         L.am_tree_accel.argtypes = [ap, lp, dp, dp, dp]
         L.am_tree_applies.argtypes = [ap, dp]
         L.am_comm_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, ctypes.c_double, dp, dp, dp, dp, dp]
+        ip, c_int = ctypes.POINTER(InputMapStruct), ctypes.c_int
+        L.am_set_inputs.argtypes = [ip, dp, c_int, lp]
+        L.am_fmu_step.argtypes = [ip, dp, c_int, lp, ap, dp, ctypes.c_double, c_int, ctypes.c_double, dp, dp, dp, dp, dp,
+                                  ctypes.POINTER(c_int), ctypes.POINTER(c_int)]
         if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct):
             raise NativeBuildError("kernel struct layout does not match dynamics/_native.py")
         _LIB = L

@@ -1,6 +1,6 @@
 """The kernels of one plant on fixed buffers, for a caller that steps it every few microseconds
-(the FMU slave): ``Assembly.step``, ``terms(x)[4]``, ``energy`` and the one-call communication step
-of ``comm_step.c``, with the ctypes pointers made once."""
+(the FMU slave): ``Assembly.step``, ``terms(x)[4]``, ``energy``, and the one-call communication
+step of ``comm_step.c`` (inputs to loads, step, outputs), with the ctypes pointers made once."""
 from __future__ import annotations
 
 import ctypes
@@ -30,6 +30,30 @@ class BoundKernel:
         self._x_max = self.x_max.ctypes.data_as(P)
         self._keep = (asm, loads, x, lam, r, r_norm, energy)
         self.comm_step_fn = self._lib.am_comm_step
+
+    def bind_inputs(self, imap: _native.InputMapStruct, n_z: int) -> None:
+        """Where the inputs sit (``imap``, comm_step.c InputMap) and how many: ``self.z`` (a ctypes
+        array of ``n_z`` doubles) is then what :meth:`set_inputs` and :meth:`fmu_step` read."""
+        self._imap = ctypes.byref(imap)
+        self.z = (ctypes.c_double * n_z)()
+        self._n_z = n_z
+        self.nsat = ctypes.c_int(0)
+        self.bad = ctypes.c_int(-1)
+        self._keep_inputs = (imap,)
+        self._nsat_p, self._bad_p = ctypes.byref(self.nsat), ctypes.byref(self.bad)
+        self.fmu_step_fn = self._lib.am_fmu_step
+
+    def set_inputs(self) -> int:
+        """The loads from ``self.z`` (``am_set_inputs``): the clipped rotor commands, or -1 - i if
+        z[i] is not finite (loads untouched)."""
+        return self._lib.am_set_inputs(self._imap, self.z, self._n_z, self._l)
+
+    def fmu_step(self, h: float, nsub: int, limit: float) -> int:
+        """:meth:`set_inputs` and :meth:`comm_step` in one call (``am_fmu_step``): 1 done (``nsat``
+        holds the clipped rotor commands), 0 the integration failed, -1 diverged, -2 ``z[bad]`` is
+        not finite (nothing changed)."""
+        return self.fmu_step_fn(self._imap, self.z, self._n_z, self._l, self._a, self._x, h, nsub, limit, self._lam,
+                                self._r, self._r_norm, self._energy, self._x_max, self._nsat_p, self._bad_p)
 
     def step(self, h: float, nsub: int) -> bool:
         return bool(self._lib.am_tree_step(self._a, self._l, self._x, h, nsub, self._lam))

@@ -340,9 +340,14 @@ int am_body_poses(const Assembly *A, const double *x, double *out) {
 
 /* Total mechanical energy: 0.5 q_dot^T M q_dot - sum_b m_b g . p_com,b */
 double am_energy(const Assembly *A, const double *x) {
-    int nq = A->nq;
     double M[MQ * MQ];
     am_terms(A, x, M, 0, 0, 0, 0);
+    return am_energy_terms(A, x, M);
+}
+
+/* am_energy with the mass matrix M at x given (from am_terms). */
+double am_energy_terms(const Assembly *A, const double *x, const double *M) {
+    int nq = A->nq;
     const double *qd = x + nq;
     double T = 0;
     for (int i = 0; i < nq; i++)

@@ -51,6 +51,9 @@ int am_terms(const Assembly *A, const double *x, double *M, double *H, double *J
 int am_accel(const Assembly *A, const Loads *Ld, const double *x, double *qdd, double *lam);
 int am_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, double *lam);
 double am_energy(const Assembly *A, const double *x);
+double am_energy_terms(const Assembly *A, const double *x, const double *M);
+int am_tree_lambda(const Assembly *A, const Loads *L, const double *x, const double *M, const double *H,
+                   const double *J, double *lam);
 typedef int (*am_deriv_fn)(const Assembly *A, const Loads *L, const double *x, double *xd, double *lam);
 int am_deriv(const Assembly *A, const Loads *L, const double *x, double *xd, double *lam);
 int am_rk4(const Assembly *A, const Loads *L, double *x, double h, int nsub, am_deriv_fn f);

@@ -187,11 +187,12 @@ static int solve6T(const double *A, int ld, const double *b, double *y) {
 
 /* The multipliers of Eq R2 from the accelerations qdd at x: peel the constraint tree from its
  * leaves (a module with one unsolved constraint left gives that constraint's lambda). */
-static int multipliers(const Assembly *A, const Loads *L, const double *x, const double *qdd, double *lam) {
+/* multipliers with the terms M, H, J at x given (from am_terms). */
+static int multipliers_terms(const Assembly *A, const Loads *L, const double *x, const double *M, const double *H,
+                             const double *J, const double *qdd, double *lam) {
     int nq = A->nq;
-    double M[MQ * MQ], H[MQ], J[ML * MQ], Q[MQ], w[MM][6];
+    double Q[MQ], w[MM][6];
     int done[MC] = {0};
-    am_terms(A, x, M, H, J, 0, 0);
     am_gen_forces(A, L, x, Q);
     for (int m = 0; m < A->nmod; m++)
         for (int k = 0; k < 6; k++) {
@@ -219,6 +220,12 @@ static int multipliers(const Assembly *A, const Loads *L, const double *x, const
     return 1;
 }
 
+static int multipliers(const Assembly *A, const Loads *L, const double *x, const double *qdd, double *lam) {
+    double M[MQ * MQ], H[MQ], J[ML * MQ];
+    am_terms(A, x, M, H, J, 0, 0);
+    return multipliers_terms(A, L, x, M, H, J, qdd, lam);
+}
+
 /*
  * Accelerations q_ddot (nq) and multipliers lambda (nlam) by the fast path (Eq R1, R2).
  * Returns 1, or 0 if A is not one tree, x is off the manifold, or a matrix is singular.
@@ -234,6 +241,16 @@ int am_tree_accel(const Assembly *A, const Loads *L, const double *x, double *qd
     if (!am_tree_deriv(&R, &Lr, xr, xd, 0)) return 0;
     accel_from_tree(A, &T, xd + R.nq, qdd);
     return lam ? multipliers(A, L, x, qdd, lam) : 1;
+}
+
+/* lambda at x by the fast path (Eq R1, R2) with the terms M, H, J at x given (from am_terms: the
+ * FMU's communication step computes them once for lambda, the residual and the energy). Returns 0
+ * if the fast path does not apply at x or a matrix is singular. */
+int am_tree_lambda(const Assembly *A, const Loads *L, const double *x, const double *M, const double *H,
+                   const double *J, double *lam) {
+    double qdd[MQ];
+    if (!am_tree_accel(A, L, x, qdd, 0)) return 0;
+    return multipliers_terms(A, L, x, M, H, J, qdd, lam);
 }
 
 /* 1 if the fast path applies to A (one tree of fixtures) at x (on the manifold). */

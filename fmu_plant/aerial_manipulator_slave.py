@@ -19,7 +19,8 @@ logs and returns False (fmi2Discard); the state stays at the last good communica
 Speed: pythonfmu calls ``get_real``/``set_real`` with lists of value references; this class keeps
 every value in one list indexed by value reference and caches a slice or ``itemgetter`` per
 reference list, and binds the kernels' ctypes handles once (``dynamics.comm_step.BoundKernel``);
-a doStep is one compiled call (``dynamics/comm_step.c``). The module is copied into the FMU as
+a doStep is one compiled call (``dynamics/comm_step.c`` am_fmu_step: input check, inputs to loads,
+the step, the outputs). The module is copied into the FMU as
 ``mrs_aerial_manipulator_slave.py`` (a unique module name, see toolchain notes), beside the bundle of
 the packages it imports (``fmu_plant/bundle.py``): inside an FMU it imports its own copies.
 """
@@ -49,6 +50,7 @@ def _bundle_prefix() -> str:
 
 _PKG = _bundle_prefix()
 BoundKernel = importlib.import_module(_PKG + "dynamics.comm_step").BoundKernel
+InputMapStruct = importlib.import_module(_PKG + "dynamics._native").InputMapStruct
 true_assembly = importlib.import_module(_PKG + "dynamics.aerial_manipulator").true_assembly
 PlantParams = importlib.import_module(_PKG + "dynamics.modules").PlantParams
 contract = importlib.import_module(_PKG + "interfaces.contract")
@@ -56,9 +58,9 @@ contract = importlib.import_module(_PKG + "interfaces.contract")
 TOOL = "mrs-cosim"  # name of the per-variable <Annotations><Tool> carrying frame and state index
 STEP_TOLERANCE = 1e-9  # relative: dt must be nsub * step_size within this
 _MAX_CACHED_REFLISTS = 256
-# the input vector z = [u (7), w (9)] (contract.INPUTS order) and the velocity rows of the damping, by name
-_Z_UF, _Z_UTAU = contract.input_slice("u_f"), contract.input_slice("u_tau")
-_Z_W1F, _Z_W1TAU, _Z_W2TAU = contract.input_slice("w_1f"), contract.input_slice("w_1tau"), contract.input_slice("w_2tau")
+# the groups of the input vector z = [u (7), w (9)] (contract.INPUTS), in the order of comm_step.c's
+# InputMap, and the velocity rows of the damping, by name
+_INPUT_GROUPS = ("u_f", "u_tau", "w_1f", "w_1tau", "w_2tau")
 _V_RHO1, _V_OMEGA1 = contract.velocity_slice("rho1_dot"), contract.velocity_slice("omega1")
 
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output, "parameter": Fmi2Causality.parameter}
@@ -335,13 +337,10 @@ class AerialManipulator(Fmi2Slave):
         loads.damping[_V_OMEGA1] = p.damping_torque
         loads.damping[o:o + 3] = p.joint_friction
         self._loads = loads
-        self._B = asm.modules[0].rotor_wrench_map()   # 6 x 4, the map set_plant_loads uses
-        self._c_bw0 = loads._s.base_wrench_body[0]     # ctypes arrays sharing the struct's memory
-        self._c_bfw0 = loads._s.base_force_world[0]
-        self._c_gf = loads._s.gen_force
-        self._o_arm = o
-        self._uf = np.zeros(4)                         # clipped rotor thrusts
-        self._wrench = np.zeros(6)                     # B @ u_f
+        # where the inputs sit and what they drive, for the compiled input mapping (comm_step.c)
+        imap = InputMapStruct(*(contract.input_slice(g).start for g in _INPUT_GROUPS),
+                              o, thrust_min=p.thrust_min, thrust_max=p.thrust_max)
+        imap.B[:] = asm.modules[0].rotor_wrench_map().ravel().tolist()   # 6 x 4, the map set_plant_loads uses
 
         # One output buffer in contract order; x and lambda are views the kernel writes into.
         self._out = np.zeros(self._n_out_real)
@@ -360,6 +359,7 @@ class AerialManipulator(Fmi2Slave):
         self._x[:] = x0
         i_n, i_e = self._i_norm, self._i_energy
         self._k = BoundKernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
+        self._k.bind_inputs(imap, self._n_in)
         self._nsat = 0
         inputs = self._v[0:self._n_in]
         if all(map(math.isfinite, inputs)):
@@ -374,23 +374,11 @@ class AerialManipulator(Fmi2Slave):
         self._nsub_cache.clear()
 
     def _apply_inputs(self, z: list) -> int:
-        """The loads of ``set_plant_loads(loads, asm, p, u, w)`` for ``z = [u (7), w (9)]``: the
-        same floating-point operations (so the same bits; tests/test_fmu_physics.py checks), with
-        the rotor map computed once and plain floats instead of numpy calls on 3-vectors (each
-        numpy call costs 1-6 us here). Returns the number of clipped rotor commands."""
-        lo, hi = self._tmin, self._tmax
-        uf = z[_Z_UF]
-        c = [lo if f < lo else (hi if f > hi else f) for f in uf]      # np.clip
-        nsat = (c[0] != uf[0]) + (c[1] != uf[1]) + (c[2] != uf[2]) + (c[3] != uf[3])
-        self._uf[:] = c
-        np.matmul(self._B, self._uf, out=self._wrench)                  # B @ u_f, as set_plant_loads
-        t = self._wrench.tolist()
-        # ctypes views of the Loads struct (cheaper slice assignment than numpy views)
-        wt, ut, wj = z[_Z_W1TAU], z[_Z_UTAU], z[_Z_W2TAU]
-        self._c_bw0[:] = [t[0] + wt[0], t[1] + wt[1], t[2] + wt[2], t[3], t[4], t[5]]
-        self._c_bfw0[:] = z[_Z_W1F]
-        self._c_gf[self._o_arm:self._o_arm + 3] = [ut[0] + wj[0], ut[1] + wj[1], ut[2] + wj[2]]
-        return nsat
+        """The loads of ``set_plant_loads(loads, asm, p, u, w)`` for ``z = [u (7), w (9)]`` (finite),
+        compiled (``comm_step.c`` am_set_inputs: the same operations, B u_f summed in column order;
+        tests/test_fmu_physics.py compares). Returns the number of clipped rotor commands."""
+        self._k.z[:] = z
+        return self._k.set_inputs()
 
     def _update_outputs(self) -> None:
         """Outputs from x and lambda (the kernel wrote them into the buffer) into the value list."""
@@ -417,24 +405,23 @@ class AerialManipulator(Fmi2Slave):
             nsub = self._substeps(t, dt)
             if nsub is None:
                 return False
-        z = self._v[0:self._n_in]
-        if not all(map(math.isfinite, z)):
-            for name, val in zip(self._in_names, z):
-                if not math.isfinite(val):
-                    self._error(f"do_step at t={t}: input {name} = {val} is not finite; step discarded", Fmi2Status.discard)
-                    return False
-        nsat = self._apply_inputs(z)
-        done = self._k.comm_step(self._h, nsub, self._limit)  # the outputs (self._v) still hold t's on failure
+        k = self._k
+        k.z[:] = self._v[0:self._n_in]
+        done = k.fmu_step(self._h, nsub, self._limit)  # inputs to loads, step, outputs; self._v still holds t's on failure
         if done != 1:
             return self._step_failed(t, done)
-        self._nsat = nsat
+        self._nsat = nsat = k.nsat.value
         o = self._out0
         self._v[o:o + self._n_out_real] = self._out.tolist()
         self._v[self._vr_rotor_saturated] = nsat
         return True
 
     def _step_failed(self, t: float, code: int) -> bool:
-        if code == 0:
+        if code == -2:
+            i = self._k.bad.value
+            self._error(f"do_step at t={t}: input {self._in_names[i]} = {self._v[i]} is not finite; step discarded",
+                        Fmi2Status.discard)
+        elif code == 0:
             self._error(f"do_step at t={t}: integration failed (singular mass or constraint matrix, or a "
                         f"non-finite state); step discarded, state kept at t={t}", Fmi2Status.discard)
         else:
