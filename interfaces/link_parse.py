@@ -1,0 +1,168 @@
+"""Parsing one received datagram for :class:`interfaces.link.MavlinkLink`: every frame counted.
+
+The generic path is pymavlink's robust parser, reset before each datagram; the fast path decodes a
+datagram that holds only complete, CRC-valid frames of ``codec.FAST_MESSAGE_NAMES`` into the
+objects ``MAVLink.decode`` builds (``codec.MessageFormat``). Both hand each message to
+:meth:`DatagramParser._accept` (system and session filters, queue, hooks); what is dropped lands
+in one reason counter of ``LinkCounters``. The link's module docstring has the rules.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Any, Optional
+
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+
+
+class DatagramParser:
+    """The receiving half of :class:`interfaces.link.MavlinkLink` (a mixin): it uses the link's
+    ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_rx``, ``_crc16``,
+    ``_queue``, ``_hooks``, ``_session``, ``_peer`` / ``_peer_fixed`` and the per-datagram
+    ``_addr`` / ``_accepted``, all set by ``MavlinkLink.__init__``."""
+
+    def _handle_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        c = self.counters
+        c.datagrams_received += 1
+        c.bytes_received += len(data)
+        if not data:
+            c.empty += 1
+            c.datagrams_dropped += 1
+            return
+        frames = self._fast_frames(data) if self._fast else None
+        self._accepted = 0   # frames of this datagram accepted so far (counted by _accept)
+        self._addr = addr
+        try:
+            if frames is not None:
+                self._parse_fast(data, frames)
+            else:
+                self._parse_generic(data)
+        except self._mod.MAVError:
+            c.parse_errors += 1
+        except Exception:  # backstop: a parser bug must not take the link down
+            c.parse_exceptions += 1
+        if self._accepted:
+            c.datagrams_accepted += 1
+            if not self._peer_fixed:
+                self._peer = addr
+        else:
+            c.datagrams_dropped += 1
+
+    def _accept(self, m: Any) -> None:
+        """Count, queue and hook one decoded message (or count why it is dropped)."""
+        c = self.counters
+        accept_systems = self.options.accept_systems
+        mid = m.get_msgId()
+        if mid == self._bad_data_id:
+            self._count_bad(m)
+        elif mid == self._unknown_id:
+            c.unknown += 1
+        elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
+            c.wrong_system += 1
+        elif self._session is not None and (self._addr != self._session[0] or m.get_srcSystem() != self._session[1]
+                                            or m.get_srcComponent() != self._session[2]):
+            c.foreign += 1
+        else:
+            self._accepted += 1
+            c.frames_received += 1
+            m._mrs_addr = self._addr
+            self._queue.append(m)
+            if self._hooks:
+                frame = bytes(m.get_msgbuf())
+                for h in self._hooks:
+                    h("rx", frame, m)
+
+    def _parse_generic(self, data: bytes) -> None:
+        """pymavlink's robust parser on one datagram (any content: garbage, other messages)."""
+        mav = self.mav
+        # One datagram at a time: forget whatever the previous one left in the parser.
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = self._mod.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+        m = mav.parse_char(data)
+        while m is not None:
+            self._accept(m)
+            m = mav.parse_char(b"")
+        if mav.buf_len() > 0:
+            self.counters.truncated += 1
+
+    def _fast_frames(self, data: bytes) -> Optional[list]:
+        """The frames of a datagram that consists only of complete MAVLink 2 frames of the fast set
+        (codec.FAST_MESSAGE_NAMES) with a valid CRC, unsigned on a plain link and signed on a
+        signing one: ``[(format, start, crc offset, end, crc, header fields)]``. None for anything
+        else; the generic parser then handles the whole datagram and counts what is wrong with
+        it. Reads only, changes no state."""
+        n = len(data)
+        pos = 0
+        out = []
+        fast = self._fast_rx
+        crc16 = self._crc16
+        want_iflags = self._mod.MAVLINK_IFLAG_SIGNED if self.signing else 0
+        sig_len = self._mod.MAVLINK_SIGNATURE_BLOCK_LEN if self.signing else 0
+        while pos < n:
+            if n - pos < 12:
+                return None
+            hdr = _HEADER_V2.unpack_from(data, pos)  # magic, len, incompat, compat, seq, sys, comp, id
+            if hdr[0] != 0xFD or hdr[2] != want_iflags:
+                return None
+            crc_at = pos + 10 + hdr[1]
+            end = crc_at + 2 + sig_len
+            if end > n:
+                return None
+            fmt = fast.get(hdr[7] | hdr[8] << 16)
+            if fmt is None:
+                return None
+            crc = data[crc_at] | data[crc_at + 1] << 8
+            if crc16(fmt.crc_extra_byte, crc16(data[pos + 1:crc_at], 0xFFFF)) != crc:
+                return None
+            out.append((fmt, pos, crc_at, end, crc, hdr))
+            pos = end
+        return out
+
+    def _parse_fast(self, data: bytes, frames: list) -> None:
+        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode`` and
+        would: signature check first (in order, so a replay is caught the same way), then the same
+        message object, handed to :meth:`_accept` (system filter, queue, hooks); pymavlink's
+        counters too."""
+        mav = self.mav
+        header = self._mod.MAVLink_header
+        mav.total_bytes_received += len(data)
+        for fmt, pos, crc_at, end, crc, hdr in frames:
+            _, mlen, iflags, cflags, seq, sysid, compid, _, _ = hdr
+            msgbuf = bytearray(data[pos:end])
+            mav.total_packets_received += 1
+            if iflags:   # a signing link (else the frame took the generic path)
+                sg = mav.signing
+                sg.sig_count += 1
+                if not mav.check_signature(msgbuf, sysid, compid):
+                    sg.badsig_count += 1
+                    mav.total_receive_errors += 1
+                    self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
+                    continue
+                sg.goodsig_count += 1
+            if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
+                t = fmt.unpacker.unpack_from(data, pos + 10)
+            else:                  # trailing zeros were stripped by the sender: pad them back
+                t = fmt.unpacker.unpack(data[pos + 10:crc_at] + bytes(fmt.size - mlen))
+            signed = iflags != 0
+            self._accept(fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
+                                   signed, msgbuf[-13] if signed else None))
+
+    def _count_bad(self, m: Any) -> None:
+        c = self.counters
+        reason = str(m.reason)
+        if reason.startswith("invalid MAVLink CRC"):
+            c.bad_crc += 1
+        elif reason == "Bad prefix" or reason.startswith("invalid MAVLink prefix"):
+            c.bad_prefix += 1
+        elif reason == "Invalid signature":
+            data = m.data
+            signed = len(data) > 2 and data[0] == self._mod.PROTOCOL_MARKER_V2 and data[2] & self._mod.MAVLINK_IFLAG_SIGNED
+            if not signed:
+                c.unsigned += 1
+            elif getattr(self.mav, "last_signature_reject", "") == "replayed":
+                c.replayed += 1
+            else:
+                c.bad_signature += 1
+        else:
+            c.bad_other += 1
