@@ -14,15 +14,14 @@ Pinocchio's Model/Data); no sockets, no clocks.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple, Optional
+from dataclasses import replace
+from typing import Optional
 
 import numpy as np
-from scipy.linalg import lapack as _lapack
 
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
-from dynamics.quaternion import qconj, qmul, skew, to_matrix
+from dynamics.quaternion import qconj, qmul, to_matrix
 from interfaces.contract import N_Q, N_X, Q_DOT_SLICE, Q_SLICE
 from interfaces.controller_params import ControllerParams
 
@@ -36,141 +35,8 @@ from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLA
                             U_F, U_TAU, UFA, XI1, Y1, Y2, YFA)
 from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
 from .aerial_update import UpdateRules
-
-
-
-
-
-@dataclass(frozen=True)
-class ControllerState:
-    """What the law remembers between samples."""
-
-    e_I1: np.ndarray
-    e_I2: np.ndarray
-    theta_hat: np.ndarray
-    wd_ref_prev: np.ndarray
-    xi_ref_prev: Optional[np.ndarray] = None
-    w_ref_prev: Optional[np.ndarray] = None
-    w_ref_f: Optional[np.ndarray] = None
-    wd_ref_f: Optional[np.ndarray] = None
-    u_prev: Optional[np.ndarray] = None
-    qd_prev: Optional[np.ndarray] = None
-    reg_prev: Optional[tuple] = None
-    ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
-    composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
-    k: int = 0
-
-
-class ModelTerms(NamedTuple):
-    """The model at one sample (views of a workspace's buffers): M, H at theta_hat (certainty
-    equivalence) or nominal (literal), J_lambda, Jdot_lambda q_dot, r_lambda, the nominal M0, H0 and
-    the regressor M_k (n_theta x nq x nq), H_k (nq x n_theta)."""
-
-    M: np.ndarray
-    H: np.ndarray
-    J: np.ndarray
-    Jd: np.ndarray
-    r: np.ndarray
-    M0: np.ndarray
-    H0: np.ndarray
-    Mk: np.ndarray
-    Hk: np.ndarray
-
-
-class _Attitude(NamedTuple):
-    """The attitude reference of one sample (AerialManipulatorLaw._attitude_reference)."""
-
-    xi_r: np.ndarray          # reference quaternion (4)
-    w_r: np.ndarray           # its body rate (3) and rate derivative (3)
-    wd_r: np.ndarray
-    f_cmd: np.ndarray         # the tilt-limited thrust vector (3, world)
-    tilt_limited: bool
-    new: dict                 # ControllerState fields of the filtered/raw derivative modes
-
-
-class LawWorkspace:
-    """The scratch one :class:`AerialManipulatorLaw` step fills (Pinocchio's Data to the law's
-    Model): the model-term evaluator's buffers and, for the compiled law, its in/out buffers.
-
-    The law itself is immutable; a caller that steps it repeatedly owns one workspace
-    (``law.workspace()``) and passes it to ``step``; concurrent callers each own theirs."""
-
-    __slots__ = ("terms", "native")
-
-    def __init__(self, law: "AerialManipulatorLaw"):
-        self.terms = law.asm.element_set(law.elements)
-        nat = getattr(law, "_native", None)     # None while the law designs s_W (its constructor)
-        self.native = nat.workspace(self.terms) if nat is not None else None
-
-
-@dataclass
-class Telemetry:
-    """What one step reports (besides the command)."""
-
-    position_error: np.ndarray
-    joint_error: np.ndarray
-    attitude_error: np.ndarray
-    theta_hat: np.ndarray
-    s_W: float
-    hg: float
-    flags: int
-    xi_ref: np.ndarray
-    u_vf: np.ndarray
-    eps_norm: float = 0.0   # ||K eps|| of the loop that drives the update
-
-
-def _att_error(xi: np.ndarray, xi_r: np.ndarray, w: np.ndarray, w_r: np.ndarray, wd_r: np.ndarray):
-    """y = vec(q_e), q_e = conj(xi_r) (x) xi (w_e >= 0): y, y_dot, J_h (wrt omega body), b_h."""
-    qe = qmul(qconj(xi_r), xi)
-    if qe[0] < 0:
-        qe = -qe
-    pw = np.array([0.0, *w])
-    pwr = np.array([0.0, *w_r])
-    qe_d = 0.5 * qmul(qe, pw) - 0.5 * qmul(pwr, qe)
-    Jh = 0.5 * (qe[0] * np.eye(3) + skew(qe[1:]))
-    b = (0.5 * qmul(qe_d, pw) - 0.5 * qmul(np.array([0.0, *wd_r]), qe) - 0.5 * qmul(pwr, qe_d))[1:]
-    return qe[1:], qe_d[1:], Jh, b
-
-
-def desaturate(u_f: np.ndarray, lo: float, hi: float):
-    """Rotor thrusts within [lo, hi] keeping the body torques when possible (torque priority).
-
-    u_f = c 1 + d with d the differential part (zero sum, all three torques): first the collective c
-    is shifted into the feasible band; if the spread of d exceeds the band, d is scaled down to fit
-    (yaw last is not singled out: all torques scale together). Standard multirotor mixer
-    desaturation (e.g. Faessler, Falanga & Scaramuzza, IEEE RA-L 2017, Sec. III). Returns the thrusts
-    and the number of rotors whose original command was outside the band.
-    """
-    nsat = int(np.count_nonzero((u_f < lo) | (u_f > hi)))
-    if nsat == 0:
-        return u_f, 0
-    c = float(np.mean(u_f))
-    d = u_f - c
-    span = float(d.max() - d.min())
-    band = hi - lo
-    if span > band:
-        d = d * (band / span)
-    c = min(max(c, lo - d.min()), hi - d.max())
-    return np.clip(c + d, lo, hi), nsat
-
-
-def clamp_joint_torques(u_tau: np.ndarray, limit: Optional[float]):
-    """Joint torques within the actuator limit: each component clipped to [-limit, limit]
-    (independent joint drives, so per-component clipping is the actuator's own behaviour).
-    Returns the torques and the number clipped (0 when ``limit`` is None)."""
-    if limit is None:
-        return u_tau, 0
-    n = int(np.count_nonzero(np.abs(u_tau) > limit))
-    return (np.clip(u_tau, -limit, limit), n) if n else (u_tau, 0)
-
-
-def _inv_spd(M: np.ndarray) -> np.ndarray:
-    """Inverse of the (block-diagonal, Eq 3) mass matrix through LAPACK's Cholesky routines."""
-    c, info = _lapack.dpotrf(M, lower=1)
-    if info != 0:
-        raise np.linalg.LinAlgError("the model's mass matrix is not positive definite")
-    inv, info = _lapack.dpotri(c, lower=1)
-    return np.tril(inv) + np.tril(inv, -1).T
+from .aerial_state import ControllerState, LawWorkspace, ModelTerms, Telemetry, _Attitude  # noqa: F401
+from .aerial_math import _att_error, _inv_spd, clamp_joint_torques, desaturate  # noqa: F401
 
 
 class AerialManipulatorLaw(DesignRules, UpdateRules):
