@@ -8,18 +8,18 @@ lines are skipped and the last line is ``plant_rtf``.)
 
 Builds the FMU from the working tree into a temporary folder (unless --fmu is given), then runs
 60 simulated seconds at 5 ms communication steps (12 000 steps, step_size 0.5 ms -> 10 RK4
-substeps per step) three times through ``fmu_plant.host.PlantFMU`` (fmpy, preallocated ctypes
-buffers: one fmi2SetReal of the 16 inputs, fmi2DoStep, one fmi2GetReal of the 52 Real outputs per
-step). Prints:
+substeps per step) three times through ``cosim.fmu_host.PlantFmu.open`` (fmpy, preallocated ctypes
+buffers: one fmi2SetReal of the 16 inputs, fmi2DoStep, one fmi2GetReal of the 52 Real outputs and
+one fmi2GetInteger of ``rotor_saturated`` per step, SIGINT/SIGTERM held meanwhile). Prints:
 
-* us per doStep, setReal and getReal (medians of per-call timings), for PlantFMU and for fmpy's
+* us per doStep, setReal and getReal (medians of per-call timings), for PlantFmu and for fmpy's
   plain ``FMU2Slave.setReal/getReal`` (which build ctypes arrays on every call);
 * the in-process costs: ``Assembly.step(nsub=10)`` (the fast path, docs/dynamics.md Sec. 7) and
   ``Assembly.step_reference`` (the Lagrange-multiplier form), the slave's ``do_step`` called
   directly (no FMI), and us per dynamics evaluation = (step with nsub=20 minus nsub=10) / 40, i.e.
   the slope per RK4 derivative evaluation, without what happens once per call;
 * ``plant_rtf`` = simulated / wall time, median of the repeats, and ``plant_rtf_median_step`` =
-  5 ms / the median time of one ``PlantFMU.step`` (robust to the preemptions of a shared machine,
+  5 ms / the median time of one ``PlantFmu.step`` (robust to the preemptions of a shared machine,
   which put a few steps at milliseconds and dominate a wall-time mean);
 * MuJoCo (``mujoco`` package) on the same tree: the merged 9-DOF tree of the plant (floating base
   with the UAV and the arm base, three hinges; the same masses, inertias, placements and joint
@@ -112,15 +112,15 @@ def in_process_costs() -> dict:
 def run_plantfmu(fmu: Path, seconds: float) -> dict:
     from dynamics.aerial_manipulator import hover_thrust
     from dynamics.modules import PlantParams
-    from fmu_plant.host import PlantFMU
+    from cosim.fmu_host import PlantFmu
 
     n = int(round(seconds / DT))
     z = [hover_thrust(PlantParams())] * 4 + [0.0] * 12
-    with PlantFMU(fmu) as plant:
+    with PlantFmu.open(fmu) as plant:
         f = plant._fmu
         comp, ivr, ival, ovr, oval = f.component, plant._in_vr, plant._in_val, plant._out_vr, plant._out_val
         ni, no = len(ivr), len(ovr)
-        # the loop of PlantFMU.step, instrumented per call
+        # the FMI calls of PlantFmu.step, instrumented per call
         ts, td, tg = [], [], []
         pc = time.perf_counter
         t_wall = pc()
@@ -329,7 +329,7 @@ def main() -> int:
     for r in range(args.repeats):
         res = run_plantfmu(fmu, args.seconds)
         runs.append(res)
-        print(f"repeat {r + 1}: PlantFMU {args.seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x wall; "
+        print(f"repeat {r + 1}: PlantFmu {args.seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x wall; "
               f"median step {res['step_median_us']:.1f} us -> {res['rtf_median']:.1f} x; per call (median, instrumented "
               f"run): setReal {res['set_us']:.1f} us, doStep {res['do_step_us']:.1f} us, getReal {res['get_us']:.1f} us")
         if have_mj:

@@ -1,22 +1,36 @@
-"""The plant FMU for the orchestrator: the variable mapping onto the contract and a thin fmpy host.
+"""The one host of the plant FMU (fmpy): the variable mapping onto the contract and a thin host.
 
 :func:`bind_fmu` maps the FMU's variables onto the contract by name or through the scenario's
 ``plant.variables`` (every problem at once); :class:`PlantFmu` steps the FMU by value references
-from that binding (one fmi2SetReal, one fmi2DoStep, one fmi2GetReal per period).
+from that binding (one fmi2SetReal, one fmi2DoStep, one fmi2GetReal per period). The orchestrator
+builds it from a binding; tests, benchmarks and scripts open an FMU by contract names with
+:meth:`PlantFmu.open`::
+
+    with PlantFmu.open("build/AerialManipulator.fmu", parameters={"theta_M": 2.0}) as plant:
+        for k in range(n):
+            ok = plant.step(k * dt, dt, z)     # z: the 16 inputs in contract.INPUTS order
+            if not ok: ...                      # fmi2Discard: plant.messages says why
+            y = plant.outputs()                 # the Real outputs read, named by plant.output_names
+
+One explicit lifecycle (conventions 7): instantiate (FMI logging on), setupExperiment,
+enterInitializationMode, parameters, exitInitializationMode, then setReal/doStep/getReal, then
+terminate and freeInstance in ``close()`` (also on errors). pythonfmu's exit hook can abort the
+hosting process at exit (toolchain notes): a worker process that hosts the FMU should write its
+results first and end with ``os._exit``.
 """
 from __future__ import annotations
 
 import ctypes
 import difflib
 import math
+import shutil
 import signal
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
-from fmu_plant.host import fmi2_callbacks, release_fmu
 from interfaces import contract
 
 from .errors import FmuMappingError, PlantStepError
@@ -107,6 +121,35 @@ def bind_fmu(model_description: Any, fmu: str, variables: Optional[dict] = None,
     return FmuBinding(inputs, states, extras, params)
 
 
+def fmi2_callbacks(on_log: Callable[[int, str, str], None]):
+    """fmi2CallbackFunctions for fmpy's FMU2Slave whose logger calls ``on_log(status, category,
+    message)`` (decoded text), with fmpy's allocator. Returns (callbacks, keepalive): hold both
+    as long as the FMU instance lives (the C side keeps pointers to them)."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+
+    def log(_env, _instance, status, category, message):
+        on_log(int(status), (category or b"").decode("utf-8", "replace"), (message or b"").decode("utf-8", "replace"))
+
+    cb = fmi2CallbackFunctions()
+    keep = fmi2CallbackLoggerTYPE(log)
+    cb.logger = keep
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(ctypes.byref(cb))
+    return cb, (keep, log)
+
+
+def contract_inputs(u: Sequence[float], w: Sequence[float]) -> np.ndarray:
+    """The 16 input values from u (7: u_f1..4, u_tau1..3) and w (9), in contract.INPUTS order."""
+    u, w = np.asarray(u, float), np.asarray(w, float)
+    if u.shape != (7,) or w.shape != (9,):
+        raise ValueError(f"u must have shape (7,) and w shape (9,), got {u.shape} and {w.shape}")
+    return np.concatenate([u, w])
+
+
 def _one_line(text: str) -> str:
     """A log message on one line: its last line (a Python exception) first, then its first line."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
@@ -120,18 +163,20 @@ class PlantFmu:
     """A plant FMU hosted by fmpy's ``FMU2Slave``, driven by value references from a binding.
 
     ``step(t, dt, z)`` sets the 16 inputs (contract.INPUTS order; a list is cheapest), does one
-    step and reads the 38 state outputs and the optional extras; False on fmi2Discard
-    (``messages`` says why). ``close`` terminates, frees and deletes the extracted folder
-    (idempotent).
+    step and reads the 38 state outputs and after them ``outputs`` (names: the binding's extras by
+    contract name, other FMU variables by their own; default: the optional Real extras found); False on fmi2Discard (``messages``, ``(status, category, text)``
+    of every FMU log message, says why). ``close`` terminates, frees and deletes the extracted
+    folder (idempotent). Failures raise :class:`PlantStepError` with the FMU's reason.
     """
 
     def __init__(self, path: Path, md: Any, binding: FmuBinding, parameter_values: dict,
-                 instance_name: str = "plant", log: Optional[Callable[[str], None]] = None):
+                 instance_name: str = "plant", log: Optional[Callable[[str], None]] = None,
+                 outputs: Sequence[str] = ()):
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
         self.path = Path(path)
-        self.messages: list[str] = []
+        self.messages: list[tuple[int, str, str]] = []
         self._errors: list[str] = []       # the messages logged with status fmi2Error or fmi2Fatal
         self._log = log
         self._fmu = None
@@ -145,9 +190,12 @@ class PlantFmu:
             vr = ctypes.c_uint
             self._in_vr = (vr * 16)(*[v.valueReference for v in binding.inputs])
             self._in_val = (ctypes.c_double * 16)()
-            real_out = list(binding.states) + [binding.extras[n] for n in ("constraint_residual_norm", "energy_J")
-                                               if n in binding.extras]
-            self._extra_names = [n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras]
+            self._vars = {v.name: v for v in md.modelVariables}
+            after = tuple(outputs) or tuple(n for n in ("constraint_residual_norm", "energy_J") if n in binding.extras)
+            real_out = list(binding.states) + [binding.extras.get(n) or self._vars[n] for n in after]
+            #: names of the Real outputs read each step, in :meth:`outputs` order (the states by contract name)
+            self.output_names = contract.STATE_NAMES + after
+            self._extra_at = {n: contract.N_X + i for i, n in enumerate(after) if n in binding.extras}
             self._out_vr = (vr * len(real_out))(*[v.valueReference for v in real_out])
             self._out_val = (ctypes.c_double * len(real_out))()
             self._out = np.ctypeslib.as_array(self._out_val)
@@ -178,9 +226,34 @@ class PlantFmu:
             self.close()
             raise
 
+    @classmethod
+    def open(cls, path, parameters: Optional[Mapping[str, float]] = None, x0: Optional[Mapping[str, float]] = None,
+             instance_name: str = "plant", log: Optional[Callable[[str], None]] = None) -> "PlantFmu":
+        """The FMU at ``path`` bound by contract names (tests, benchmarks, scripts), reading every Real
+        output of the contract each step. ``parameters``: contract parameter names -> values; ``x0``:
+        state names -> initial values (the ``x0_<name>`` parameters)."""
+        from fmpy import read_model_description
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no FMU at {path} (build it with `mrs fmu build`)")
+        values = dict(parameters or {})
+        for name, value in (x0 or {}).items():
+            if name not in contract.STATE_INDEX:
+                raise ValueError(f"x0: {name!r} is not a state name of the contract")
+            values[f"x0_{name}"] = value
+        md = read_model_description(str(path))
+        binding = bind_fmu(md, str(path), parameters=tuple(values))
+        names = {v.name for v in md.modelVariables}
+        more = tuple(v.name for v in contract.OUTPUTS if v.type == "Real" and v.name not in contract.STATE_INDEX)
+        missing = [n for n in more if n not in names]
+        if missing:
+            raise FmuMappingError(str(path), [f"contract output(s) not found in the FMU: {', '.join(missing)}"])
+        return cls(path, md, binding, values, instance_name, log, outputs=more)
+
     def _make_callbacks(self):
-        def logger(status, _category, text):
-            self.messages.append(text)
+        def logger(status, category, text):
+            self.messages.append((status, category, text))
             if len(self.messages) > 200:
                 del self.messages[:100]
             if int(status) >= 3:           # fmi2Error, fmi2Fatal: the FMU's own reason
@@ -194,6 +267,7 @@ class PlantFmu:
     def _call(self, what: str, fn, *args):
         from fmpy.fmi1 import FMICallException
 
+        self._errors = []     # error_text() then says what this call logged
         try:
             return fn(*args)
         except FMICallException as exc:
@@ -201,16 +275,19 @@ class PlantFmu:
                                  + (self.last_message() or "no message from the FMU")) from None
 
     def last_message(self) -> str:
-        """The FMU's reason for a failure on one line: its last ERROR/FATAL message (else its last message)."""
-        return self.error_text() or (_one_line(self.messages[-1]) if self.messages else "")
+        """The FMU's reason for a failure on one line: its ERROR/FATAL messages (else its last message)."""
+        return self.error_text() or (_one_line(self.messages[-1][2]) if self.messages else "")
 
     def error_text(self) -> str:
-        """The last message the FMU logged with status fmi2Error or fmi2Fatal, on one line ("" if none).
+        """The last (up to three) messages the FMU logged with status fmi2Error or fmi2Fatal since the
+        last FMI call made through ``_call``, each on one line, oldest first, joined by " | " ("" if none).
 
         A Python FMU (pythonfmu) logs an exception as a generic first line ("Fatal py exception
         encountered: [exitInitializationMode] PyObject_CallMethod") followed by the exception; the
-        exception comes first here, the generic line after it in parentheses."""
-        return _one_line(self._errors[-1]) if self._errors else ""
+        exception comes first here, the generic line after it in parentheses. Our slave logs its
+        reason as an fmi2Error before it raises, and pythonfmu's fatal line that follows may then
+        say only "unknown error": so every error message of the call is kept, not just the last."""
+        return " | ".join(_one_line(e) for e in self._errors[-3:])
 
     def _read(self) -> None:
         comp = self._fmu.component
@@ -244,6 +321,23 @@ class PlantFmu:
             if held is not None:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
+    def outputs(self) -> np.ndarray:
+        """The Real outputs read at the last step, in :attr:`output_names` order (a view: copy to keep)."""
+        return self._out
+
+    def output(self, name: str) -> float:
+        """One Real output read at the last step, by its name in :attr:`output_names`."""
+        return float(self._out[self.output_names.index(name)])
+
+    def get(self, names: Iterable[str]) -> list:
+        """FMU variables by name, read now (Integer ones as int)."""
+        out = []
+        for name in names:
+            v = self._vars[name]
+            getter = self._fmu.getInteger if v.type == "Integer" else self._fmu.getReal
+            out.append(self._call(f"get({name})", getter, [v.valueReference])[0])
+        return out
+
     @property
     def state(self) -> np.ndarray:
         """x (38) after the last step (a view: copy to keep)."""
@@ -252,8 +346,9 @@ class PlantFmu:
     def extra(self, name: str) -> float:
         if name == "rotor_saturated":
             return float(self._sat_val[0]) if self._sat_vr is not None else math.nan
-        if name in self._extra_names:
-            return float(self._out[contract.N_X + self._extra_names.index(name)])
+        i = self._extra_at.get(name)
+        if i is not None:
+            return float(self._out[i])
         return math.nan
 
     def extras(self) -> tuple:
@@ -261,4 +356,23 @@ class PlantFmu:
         return tuple(self.extra(n) for n in OPTIONAL_OUTPUTS)
 
     def close(self) -> None:
-        release_fmu(self)
+        """terminate + freeInstance (once), then remove the extracted FMU. Idempotent."""
+        fmu, self._fmu = self._fmu, None
+        try:
+            if fmu is not None and self._instantiated:
+                try:
+                    fmu.terminate()
+                except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
+                    pass
+                fmu.freeInstance()
+        finally:
+            self._instantiated = False
+            d, self._unzipdir = getattr(self, "_unzipdir", None), None
+            if d:
+                shutil.rmtree(d, ignore_errors=True)
+
+    def __enter__(self) -> "PlantFmu":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

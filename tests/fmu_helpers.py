@@ -69,15 +69,15 @@ def run_worker(job: str, timeout: float = 300.0, tree: Path | None = None, **kw)
 
 
 def _job_fmpy_run(fmu: str, steps: int, dt: float, parameters: dict | None = None) -> dict:
-    from fmu_plant.host import PlantFMU
+    from cosim.fmu_host import PlantFmu
 
-    with PlantFMU(fmu, parameters=parameters) as plant:
+    with PlantFmu.open(fmu, parameters=parameters) as plant:
         ys, ok, nsat = [], [], []
         y0 = plant.outputs().tolist()
         for k in range(steps):
             ok.append(plant.step(k * dt, dt, inputs_at(k * dt)))
             ys.append(plant.outputs().tolist())
-            nsat.append(plant.rotor_saturated())
+            nsat.append(int(plant.extra("rotor_saturated")))
         return {"y0": y0, "y": ys, "ok": ok, "rotor_saturated": nsat, "names": list(plant.output_names),
                 "messages": plant.messages}
 
@@ -115,10 +115,11 @@ def _job_libcosim_run(fmu: str, steps: int, dt: float) -> dict:
 
 
 def _job_fmpy_errors(fmu: str) -> dict:
-    from fmu_plant.host import PlantFMU, PlantFMUError
+    from cosim.errors import PlantStepError
+    from cosim.fmu_host import PlantFmu
 
     out = {}
-    with PlantFMU(fmu) as plant:                       # NaN input
+    with PlantFmu.open(fmu) as plant:                  # NaN input
         z = inputs_at(0.0)
         z[8] = float("nan")                            # w_1f_y
         before = plant.outputs().tolist()
@@ -131,16 +132,16 @@ def _job_fmpy_errors(fmu: str) -> dict:
         out["bad_dt_messages"] = [list(m) for m in plant.messages[n:]]
         out["get"] = plant.get(["m_uav", "projection", "rotor_saturated"])
     try:                                               # negative mass
-        PlantFMU(fmu, parameters={"m_uav": -1.0}).close()
+        PlantFmu.open(fmu, parameters={"m_uav": -1.0}).close()
         out["neg_mass_error"] = None
-    except PlantFMUError as exc:
+    except PlantStepError as exc:
         out["neg_mass_error"] = str(exc)
     try:                                               # a non-unit initial quaternion
-        PlantFMU(fmu, x0={"xi1_w": 0.5}).close()
+        PlantFmu.open(fmu, x0={"xi1_w": 0.5}).close()
         out["x0_error"] = None
-    except PlantFMUError as exc:
+    except PlantStepError as exc:
         out["x0_error"] = str(exc)
-    with PlantFMU(fmu, parameters={"divergence_limit": 2.0}) as plant:    # divergence (spin-up)
+    with PlantFmu.open(fmu, parameters={"divergence_limit": 2.0}) as plant:    # divergence (spin-up)
         k, ok = 0, True
         while ok and k < 400:
             before = plant.outputs().tolist()
