@@ -78,6 +78,18 @@ class InputMapStruct(ctypes.Structure):
     ]
 
 
+class FmuStepStruct(ctypes.Structure):
+    """comm_step.c FmuStep: the buffers of one plant's communication step (pointers bound once)."""
+    _fields_ = [
+        ("imap", ctypes.c_void_p), ("A", ctypes.c_void_p), ("L", ctypes.c_void_p), ("z", ctypes.c_void_p),
+        ("n_z", ctypes.c_int),
+        ("x", ctypes.c_void_p), ("lam", ctypes.c_void_p), ("r", ctypes.c_void_p), ("r_norm", ctypes.c_void_p),
+        ("energy", ctypes.c_void_p), ("x_max", ctypes.c_void_p),
+        ("nsat", ctypes.c_int), ("bad", ctypes.c_int), ("path", ctypes.c_int),
+        ("L_step", LoadsStruct),
+    ]
+
+
 def library_path(spec: NativeLib = native_build.KERNELS, folder: Path | None = None) -> Path:
     """The built library of ``spec`` in ``folder`` (default: this package's folder, where the kernels
     live); NativeBuildError if absent."""
@@ -132,12 +144,11 @@ def lib() -> ctypes.CDLL:
         L.am_tree_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, dp]
         L.am_tree_accel.argtypes = [ap, lp, dp, dp, dp]
         L.am_tree_applies.argtypes = [ap, dp]
-        L.am_comm_step.argtypes = [ap, lp, dp, ctypes.c_double, ctypes.c_int, ctypes.c_double, dp, dp, dp, dp, dp]
-        ip, c_int = ctypes.POINTER(InputMapStruct), ctypes.c_int
-        L.am_set_inputs.argtypes = [ip, dp, c_int, lp]
-        L.am_fmu_step.argtypes = [ip, dp, c_int, lp, ap, dp, ctypes.c_double, c_int, ctypes.c_double, dp, dp, dp, dp, dp,
-                                  ctypes.POINTER(c_int), ctypes.POINTER(c_int)]
-        if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct):
+        L.am_set_inputs.argtypes = [ctypes.POINTER(InputMapStruct), dp, ctypes.c_int, lp]
+        L.am_fmu_step.argtypes = [ctypes.POINTER(FmuStepStruct), ctypes.c_double, ctypes.c_int, ctypes.c_double]
+        L.am_fmu_lambda.argtypes = [ctypes.POINTER(FmuStepStruct)]
+        if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct) \
+                or L.am_sizeof_fmu_step() != ctypes.sizeof(FmuStepStruct):
             raise NativeBuildError("kernel struct layout does not match dynamics/_native.py")
         _LIB = L
     return _LIB

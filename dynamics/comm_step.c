@@ -1,9 +1,10 @@
 /*
- * One FMI communication step of a plant in one compiled call (fmu_plant's doStep): the step of
- * am_tree_step (fast path where it applies, else the reference), the divergence check, and the
- * outputs the slave reports: lambda at the end, the constraint residual r_lambda and its
- * max-norm, and the energy. The same entry points the public API uses (Assembly.step, terms,
- * energy), so the results are those of the public API.
+ * One FMI communication step of a plant in one compiled call (fmu_plant's doStep): the inputs to
+ * loads (am_set_inputs), the step of am_tree_step (fast path where it applies, else the
+ * reference), the divergence check, and the outputs the slave reports every step: the constraint
+ * residual r_lambda, its max-norm and the energy. The multipliers lambda are computed when read
+ * (am_fmu_lambda: the orchestrator does not read them). The same entry points the public API uses
+ * (Assembly.step, terms, energy), so the results are those of the public API.
  */
 #include <math.h>
 #include <string.h>
@@ -11,47 +12,6 @@
 #include "kernels.h"
 
 int am_tree_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, double *lam);
-
-/*
- * Advance x by nsub steps of h under the loads L. On success (return 1) lam, r (nlam), r_norm and
- * energy hold the outputs at the new state. On failure x is restored and only x_max is written:
- * 0 = the integration failed (singular matrix or non-finite state), -1 = *x_max = max |x| > limit.
- *
- * The outputs take one am_terms call at the new state (M, H, J and r): lambda by the method the
- * step used (the fast path's multipliers, Eq R2, or the reference's am_deriv), the residual, and
- * the energy from the same M; the same numbers as am_tree_step(..., lam), am_terms(..., r) and
- * am_energy called one by one.
- */
-int am_comm_step(const Assembly *A, const Loads *L, double *x, double h, int nsub, double limit,
-                 double *lam, double *r, double *r_norm, double *energy, double *x_max) {
-    int n = 2 * A->nq + A->nxi;
-    double x0[2 * MQ + 4 * MM], lam1[ML], M[MQ * MQ], H[MQ], J[ML * MQ], xd[2 * MQ + 4 * MM];
-    memcpy(x0, x, sizeof(double) * n);
-    int path = am_tree_step(A, L, x, h, nsub, 0);
-    if (!path) {
-        memcpy(x, x0, sizeof(double) * n);
-        return 0;
-    }
-    double m = 0;
-    for (int i = 0; i < n; i++) m = fmax(m, fabs(x[i]));
-    *x_max = m;
-    if (!(m <= limit)) {
-        memcpy(x, x0, sizeof(double) * n);
-        return -1;
-    }
-    am_terms(A, x, M, H, J, 0, r);
-    int ok = path == 1 ? am_tree_lambda(A, L, x, M, H, J, lam1) : am_deriv(A, L, x, xd, lam1);
-    if (!ok) {
-        memcpy(x, x0, sizeof(double) * n);
-        return 0;
-    }
-    memcpy(lam, lam1, sizeof(double) * A->nlam);
-    double rn = 0;
-    for (int i = 0; i < A->nlam; i++) rn = fmax(rn, fabs(r[i]));
-    *r_norm = rn;
-    *energy = am_energy_terms(A, x, M);
-    return 1;
-}
 
 /*
  * Where the plant's inputs z sit (interfaces/contract.py INPUTS; the slave fills it from
@@ -95,18 +55,80 @@ int am_set_inputs(const InputMap *I, const double *z, int n_z, Loads *L) {
 }
 
 /*
- * The slave's doStep in one call: am_set_inputs, then am_comm_step. Returns what am_comm_step
- * returns (1 done, 0 failed, -1 diverged), or -2 with *bad = the index of a non-finite input
- * (nothing changed). *nsat: the clipped rotor commands (on 1).
+ * The buffers of one plant's communication step, bound once by the caller (dynamics.comm_step.
+ * BoundKernel): one pointer per call instead of sixteen arguments. nsat, bad and path are written
+ * by am_fmu_step; L_step is the copy of the loads of the last successful step, which lambda
+ * (am_fmu_lambda) belongs to.
  */
-int am_fmu_step(const InputMap *I, const double *z, int n_z, Loads *L, const Assembly *A, double *x, double h,
-                int nsub, double limit, double *lam, double *r, double *r_norm, double *energy, double *x_max,
-                int *nsat, int *bad) {
-    int s = am_set_inputs(I, z, n_z, L);
+typedef struct {
+    const InputMap *imap;
+    const Assembly *A;
+    Loads *L;
+    const double *z;
+    int n_z;
+    double *x, *lam, *r, *r_norm, *energy, *x_max;
+    int nsat, bad, path;
+    Loads L_step;
+} FmuStep;
+
+/*
+ * The slave's doStep: am_set_inputs, nsub steps of h, the divergence check, then r_lambda, its
+ * max-norm and the energy at the new state (one am_terms call for M and r). Returns 1 done
+ * (S->nsat: the clipped rotor commands), 0 the integration failed, -1 max |x| (*x_max) > limit,
+ * -2 z[S->bad] is not finite (nothing changed). On 0 and -1 x is restored; the loads are the new
+ * ones, L_step still those of the last good step.
+ */
+int am_fmu_step(FmuStep *S, double h, int nsub, double limit) {
+    const Assembly *A = S->A;
+    int n = 2 * A->nq + A->nxi;
+    int s = am_set_inputs(S->imap, S->z, S->n_z, S->L);
     if (s < 0) {
-        *bad = -1 - s;
+        S->bad = -1 - s;
         return -2;
     }
-    *nsat = s;
-    return am_comm_step(A, L, x, h, nsub, limit, lam, r, r_norm, energy, x_max);
+    double x0[2 * MQ + 4 * MM], M[MQ * MQ];
+    double *x = S->x;
+    memcpy(x0, x, sizeof(double) * n);
+    int path = am_tree_step(A, S->L, x, h, nsub, 0);
+    if (!path) {
+        memcpy(x, x0, sizeof(double) * n);
+        return 0;
+    }
+    double m = 0;
+    for (int i = 0; i < n; i++) m = fmax(m, fabs(x[i]));
+    *S->x_max = m;
+    if (!(m <= limit)) {
+        memcpy(x, x0, sizeof(double) * n);
+        return -1;
+    }
+    S->nsat = s;
+    S->path = path;
+    memcpy(&S->L_step, S->L, sizeof(Loads));
+    am_terms(A, x, M, 0, 0, 0, S->r);
+    double rn = 0;
+    for (int i = 0; i < A->nlam; i++) rn = fmax(rn, fabs(S->r[i]));
+    *S->r_norm = rn;
+    *S->energy = am_energy_terms(A, x, M);
+    return 1;
 }
+
+/*
+ * lambda at x under the loads of the last good step, by the method that step used (path 1: the
+ * fast path's multipliers, Eq R2, from one am_terms; 2: the reference's am_deriv): the numbers
+ * am_tree_step(..., lam) returns. Returns 0 if a matrix is singular (lam untouched).
+ */
+int am_fmu_lambda(FmuStep *S) {
+    const Assembly *A = S->A;
+    double M[MQ * MQ], H[MQ], J[ML * MQ], xd[2 * MQ + 4 * MM], lam1[ML];
+    int ok;
+    if (S->path == 1) {
+        am_terms(A, S->x, M, H, J, 0, 0);
+        ok = am_tree_lambda(A, &S->L_step, S->x, M, H, J, lam1);
+    } else {
+        ok = am_deriv(A, &S->L_step, S->x, xd, lam1);
+    }
+    if (ok) memcpy(S->lam, lam1, sizeof(double) * A->nlam);
+    return ok;
+}
+
+int am_sizeof_fmu_step(void) { return (int)sizeof(FmuStep); }

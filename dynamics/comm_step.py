@@ -29,40 +29,41 @@ class BoundKernel:
         self.x_max = np.zeros(1)
         self._x_max = self.x_max.ctypes.data_as(P)
         self._keep = (asm, loads, x, lam, r, r_norm, energy)
-        self.comm_step_fn = self._lib.am_comm_step
 
     def bind_inputs(self, imap: _native.InputMapStruct, n_z: int) -> None:
         """Where the inputs sit (``imap``, comm_step.c InputMap) and how many: ``self.z`` (a ctypes
         array of ``n_z`` doubles) is then what :meth:`set_inputs` and :meth:`fmu_step` read."""
-        self._imap = ctypes.byref(imap)
         self.z = (ctypes.c_double * n_z)()
         self._n_z = n_z
-        self.nsat = ctypes.c_int(0)
-        self.bad = ctypes.c_int(-1)
-        self._keep_inputs = (imap,)
-        self._nsat_p, self._bad_p = ctypes.byref(self.nsat), ctypes.byref(self.bad)
-        self.fmu_step_fn = self._lib.am_fmu_step
+        self._imap = imap
+        a = ctypes.addressof
+        S = _native.FmuStepStruct(imap=a(imap), A=a(self._keep[0]._s), L=a(self._keep[1]._s), z=a(self.z), n_z=n_z)
+        for name, arr in zip(("x", "lam", "r", "r_norm", "energy"), self._keep[2:]):
+            setattr(S, name, arr.ctypes.data)
+        S.x_max = self.x_max.ctypes.data
+        self.fmu = S                     # nsat, bad, path: written by fmu_step
+        self._S = ctypes.byref(S)
+        self.fmu_step_fn, self.fmu_lambda_fn = self._lib.am_fmu_step, self._lib.am_fmu_lambda
 
     def set_inputs(self) -> int:
         """The loads from ``self.z`` (``am_set_inputs``): the clipped rotor commands, or -1 - i if
         z[i] is not finite (loads untouched)."""
-        return self._lib.am_set_inputs(self._imap, self.z, self._n_z, self._l)
+        return self._lib.am_set_inputs(ctypes.byref(self._imap), self.z, self._n_z, self._l)
 
     def fmu_step(self, h: float, nsub: int, limit: float) -> int:
-        """:meth:`set_inputs` and :meth:`comm_step` in one call (``am_fmu_step``): 1 done (``nsat``
-        holds the clipped rotor commands), 0 the integration failed, -1 diverged, -2 ``z[bad]`` is
-        not finite (nothing changed)."""
-        return self.fmu_step_fn(self._imap, self.z, self._n_z, self._l, self._a, self._x, h, nsub, limit, self._lam,
-                                self._r, self._r_norm, self._energy, self._x_max, self._nsat_p, self._bad_p)
+        """:meth:`set_inputs`, the step and the residual and energy in one call (``am_fmu_step``):
+        1 done (``self.fmu.nsat`` clipped rotor commands), 0 the integration failed, -1 diverged
+        (x restored), -2 ``z[self.fmu.bad]`` is not finite (nothing changed). lambda is not
+        computed: :meth:`fmu_lambda`."""
+        return self.fmu_step_fn(self._S, h, nsub, limit)
+
+    def fmu_lambda(self) -> bool:
+        """lambda of the last successful :meth:`fmu_step` into the lambda buffer (``am_fmu_lambda``:
+        the numbers :meth:`step` returns)."""
+        return bool(self.fmu_lambda_fn(self._S))
 
     def step(self, h: float, nsub: int) -> bool:
         return bool(self._lib.am_tree_step(self._a, self._l, self._x, h, nsub, self._lam))
-
-    def comm_step(self, h: float, nsub: int, limit: float) -> int:
-        """``step``, divergence check and outputs in one call (``comm_step.c``): 1 done, 0 the
-        integration failed, -1 max |x| (``x_max``) > limit (x restored on failure)."""
-        return self.comm_step_fn(self._a, self._l, self._x, h, nsub, limit, self._lam, self._r, self._r_norm,
-                                 self._energy, self._x_max)
 
     def residual(self) -> None:
         self._lib.am_terms(self._a, self._x, None, None, None, None, self._r)

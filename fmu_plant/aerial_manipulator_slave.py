@@ -109,7 +109,9 @@ class AerialManipulator(Fmi2Slave):
         self._vr_rotor_saturated = self._vr("rotor_saturated")
         self._par0 = n_in + n_out
         self._in_names = [v.name for v in contract.INPUTS]
-        self._get_r: dict = {}   # tuple(value references) -> getter, per type
+        self._get_r: dict = {}   # tuple(value references) -> (getter, reads lambda), per type
+        self._lam_vr0 = self._vr("lambda_f_x")
+        self._lam_stale = False
         self._get_i: dict = {}
         self._set_r: dict = {}   # tuple(value references) -> (slice, refs, touches a parameter)
         self._set_i: dict = {}
@@ -195,7 +197,8 @@ class AerialManipulator(Fmi2Slave):
                 raise TypeError(f"variable {self._names[vr]} (valueReference={vr}) is an output and cannot be set")
 
     def _getter(self, vrs, want_real: bool):
-        """A function list -> list of the values of ``vrs`` (checked once, then cached)."""
+        """(function list -> list of the values of ``vrs``, whether they include a lambda output),
+        checked once, then cached."""
         key = tuple(vrs)
         self._checked(key, want_real, False)
         cache = self._get_r if want_real else self._get_i
@@ -210,8 +213,8 @@ class AerialManipulator(Fmi2Slave):
         else:
             g = itemgetter(*key)
             fn = lambda v: list(g(v))  # noqa: E731
-        cache[key] = fn
-        return fn
+        entry = cache[key] = (fn, want_real and any(self._lam_vr0 <= vr < self._lam_vr0 + 6 for vr in key))
+        return entry
 
     def _setter(self, vrs, want_real: bool):
         """(slice or None, value references, touches a parameter) for ``vrs`` (checked, cached)."""
@@ -228,7 +231,9 @@ class AerialManipulator(Fmi2Slave):
 
     def get_real(self, vrs):
         try:
-            fn = self._get_r.get(tuple(vrs)) or self._getter(vrs, True)
+            fn, reads_lam = self._get_r.get(tuple(vrs)) or self._getter(vrs, True)
+            if reads_lam and self._lam_stale:
+                self._fresh_lambda()
             return fn(self._v)
         except Exception:
             self._fail("get_real")
@@ -236,7 +241,7 @@ class AerialManipulator(Fmi2Slave):
 
     def get_integer(self, vrs):
         try:
-            fn = self._get_i.get(tuple(vrs)) or self._getter(vrs, False)
+            fn, _ = self._get_i.get(tuple(vrs)) or self._getter(vrs, False)
             return fn(self._v)
         except Exception:
             self._fail("get_integer")
@@ -356,6 +361,8 @@ class AerialManipulator(Fmi2Slave):
         self._x = self._out[0:n_x]
         self._r = self._out[r0:r0 + 6]
         self._lam = self._out[l0:l0 + 6]
+        self._i_lam = l0
+        self._lam_stale = False
         self._x[:] = x0
         i_n, i_e = self._i_norm, self._i_energy
         self._k = BoundKernel(asm, loads, self._x, self._lam, self._r, self._out[i_n:i_n + 1], self._out[i_e:i_e + 1])
@@ -410,15 +417,25 @@ class AerialManipulator(Fmi2Slave):
         done = k.fmu_step(self._h, nsub, self._limit)  # inputs to loads, step, outputs; self._v still holds t's on failure
         if done != 1:
             return self._step_failed(t, done)
-        self._nsat = nsat = k.nsat.value
+        self._nsat = nsat = k.fmu.nsat
         o = self._out0
         self._v[o:o + self._n_out_real] = self._out.tolist()
         self._v[self._vr_rotor_saturated] = nsat
+        self._lam_stale = True      # lambda of this step: computed when read (get_real)
         return True
+
+    def _fresh_lambda(self) -> None:
+        """lambda of the last good step into the value list (``BoundKernel.fmu_lambda``; the same
+        numbers as computing it in the step), once per step and only if it is read."""
+        if not self._k.fmu_lambda():
+            raise RuntimeError("the multipliers lambda could not be computed (singular constraint matrix)")
+        i = self._out0 + self._i_lam
+        self._v[i:i + 6] = self._lam.tolist()
+        self._lam_stale = False
 
     def _step_failed(self, t: float, code: int) -> bool:
         if code == -2:
-            i = self._k.bad.value
+            i = self._k.fmu.bad
             self._error(f"do_step at t={t}: input {self._in_names[i]} = {self._v[i]} is not finite; step discarded",
                         Fmi2Status.discard)
         elif code == 0:

@@ -121,6 +121,41 @@ def test_kernel_fast_path_is_the_public_api_bit_for_bit():
         s._x[6:9] += rng.normal(0, 1e-3, 3)  # off the manifold: non-trivial residuals next time
 
 
+def test_lambda_computed_when_read_is_the_step_s():
+    """The multipliers are computed when an output list that holds them is read (the orchestrator
+    reads the state, residual and energy only): read after any number of steps, or after a
+    discarded step, they are the multipliers of the last good step, bit for bit those of
+    Assembly.step under the same loads."""
+    p = PlantParams()
+    s = _slave()
+    s.exit_initialization_mode()
+    asm = true_assembly(p)
+    L = asm.loads()
+    lam_vr = [s._vr(v.name) for v in contract.OUTPUTS if v.group == "lambda"]
+    state_vr = [s._vr(n) for n in contract.STATE_NAMES]
+    x = s._x.copy()
+    for k in range(6):
+        z = H.inputs_at(0.1 * k)
+        s.set_real(IN, z)
+        assert s.do_step(0.005 * k, 0.005)
+        set_plant_loads(L, asm, p, np.array(z[:7]), np.array(z[7:]))
+        L.base_wrench_body[:] = s._loads.base_wrench_body   # B u_f at round-off (test above)
+        lam = asm.step(x, L, 5e-4, 10)
+        assert s.get_real(state_vr) == x.tolist()
+        if k in (0, 3):   # the other steps leave lambda unread
+            assert s.get_real(lam_vr) == lam.tolist()
+    z = H.inputs_at(0.6)
+    z[0] = math.nan
+    s.set_real(IN, z)
+    assert s.do_step(0.03, 0.005) is False              # discarded: the state and lambda are step 6's
+    z[0] = 0.0
+    s.set_real(IN, z)                                   # new loads, and a step that diverges
+    s._limit = 1e-3
+    assert s.do_step(0.03, 0.005) is False
+    assert s.get_real(lam_vr) == lam.tolist()
+    assert s.get_real(state_vr) == x.tolist()
+
+
 def test_get_set_paths():
     s = _slave()
     vr = {n: i for i, n in enumerate(s._names)}
