@@ -24,10 +24,15 @@ one fmi2GetInteger of ``rotor_saturated`` per step, SIGINT/SIGTERM held meanwhil
 * MuJoCo (``mujoco`` package) on the same tree: the merged 9-DOF tree of the plant (floating base
   with the UAV and the arm base, three hinges; the same masses, inertias, placements and joint
   friction) as MJCF, ``integrator="RK4"``, ``timestep`` 0.5 ms, contacts off, hover thrust as a
-  constant applied force, one ``mj_step(model, data, 10)`` per 5 ms (no Python per stage). Each
-  repeat runs both back to back; as the LAST line ``plant_rtf_over_mujoco: R x`` = the median of
-  the per-repeat ratios of the median-step real-time factors (the wall-time ratios are printed
-  per repeat).
+  constant applied force, one ``mj_step(model, data, 10)`` per 5 ms (no Python per stage);
+* the same FMU through ``PlantFmu`` bound as the orchestrator binds it (``bind_fmu``, default
+  outputs: the 38 states, the residual norm, the energy, rotor_saturated): the multipliers lambda
+  and r_lambda are not read, so the FMU does not compute lambda (it does so when read).
+Each repeat runs the three back to back; the ratios are those of the median-step real-time
+factors of the same repeat, medians over the repeats (the wall-time ratios are printed per
+repeat): ``plant_rtf_over_mujoco_every_output`` for ``PlantFmu.open`` (every Real output read, lambda
+computed each step), and as the LAST line ``plant_rtf_over_mujoco: R x`` for the orchestrator's
+binding, which is what a run pays. MuJoCo's step computes neither multipliers nor energy.
 
 The process ends with ``os._exit`` after flushing (pythonfmu's exit hook, toolchain notes).
 Exit status 1 if plant_rtf_median_step < 20.
@@ -149,6 +154,32 @@ def run_plantfmu(fmu: Path, seconds: float) -> dict:
             "step_median_us": _median_us(tp), "rtf_median": DT / statistics.median(tp),
             "set_us": _median_us(ts), "do_step_us": _median_us(td), "get_us": _median_us(tg),
             "set_mean_us": mean(ts), "do_step_mean_us": mean(td), "get_mean_us": mean(tg), "rho1_z": final_z}
+
+
+def run_orchestrator_reads(fmu: Path, seconds: float) -> dict:
+    """``PlantFmu.step`` bound as the orchestrator binds it (``cosim.orchestrator``: ``bind_fmu``,
+    default outputs): it reads the 38 states, the residual norm, the energy and rotor_saturated,
+    not lambda and r_lambda, which the FMU then does not compute (docs/fmu.md, Costs)."""
+    from fmpy import read_model_description
+
+    from cosim.fmu_host import PlantFmu, bind_fmu
+    from dynamics.aerial_manipulator import hover_thrust
+    from dynamics.modules import PlantParams
+
+    n = int(round(seconds / DT))
+    z = [hover_thrust(PlantParams())] * 4 + [0.0] * 12
+    md = read_model_description(str(fmu))
+    with PlantFmu(fmu, md, bind_fmu(md, str(fmu)), {}) as plant:
+        tp, pc = [], time.perf_counter
+        t0 = pc()
+        for k in range(n):
+            a = pc()
+            plant.step(k * DT, DT, z)
+            tp.append(pc() - a)
+        wall = pc() - t0
+        n_out = len(plant._out_vr)
+    return {"wall_s": wall, "rtf": seconds / wall, "step_median_us": _median_us(tp),
+            "rtf_median": DT / statistics.median(tp), "n_out": n_out}
 
 
 def _mj_inertial(params) -> str:
@@ -325,20 +356,26 @@ def main() -> int:
         print("mujoco not installed (pip install -e '.[bench]'): no MuJoCo reference in this run")
     if have_mj:
         print(f"MuJoCo model is the plant's tree: max |M_mujoco - G^T M G| = {mujoco_same_tree_check():.2g}")
-    runs, mj, ratios = [], [], []
+    runs, orch, mj, ratios, ratios_all = [], [], [], [], []
     for r in range(args.repeats):
         res = run_plantfmu(fmu, args.seconds)
         runs.append(res)
+        o = run_orchestrator_reads(fmu, args.seconds)
+        orch.append(o)
+        print(f"repeat {r + 1}: PlantFmu as the orchestrator binds it ({o['n_out']} Real outputs read, lambda not): "
+              f"median step {o['step_median_us']:.1f} us -> {o['rtf_median']:.1f} x; wall {o['rtf']:.1f} x")
         print(f"repeat {r + 1}: PlantFmu {args.seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x wall; "
               f"median step {res['step_median_us']:.1f} us -> {res['rtf_median']:.1f} x; per call (median, instrumented "
               f"run): setReal {res['set_us']:.1f} us, doStep {res['do_step_us']:.1f} us, getReal {res['get_us']:.1f} us")
         if have_mj:
             m = run_mujoco(args.seconds)
             mj.append(m)
-            ratios.append(res["rtf_median"] / m["rtf_median"])
+            ratios_all.append(res["rtf_median"] / m["rtf_median"])
+            ratios.append(o["rtf_median"] / m["rtf_median"])
             print(f"repeat {r + 1}: MuJoCo RK4 on the same tree (nv {m['nv']}) {args.seconds:g} s in {m['wall_s']:.2f} s "
                   f"-> {m['rtf']:.1f} x wall; median step {m['step_median_us']:.1f} us -> {m['rtf_median']:.1f} x; "
-                  f"ratio of the medians {ratios[-1]:.2f}, of the wall times {res['rtf'] / m['rtf']:.2f}")
+                  f"ratio of the medians: every output {ratios_all[-1]:.2f}, the orchestrator's {ratios[-1]:.2f}; "
+                  f"of the wall times {res['rtf'] / m['rtf']:.2f}, {o['rtf'] / m['rtf']:.2f}")
     rtf = statistics.median(r["rtf"] for r in runs)
     per_step = DT / rtf * 1e6
     mid = sorted(runs, key=lambda r: r["rtf"])[len(runs) // 2]
@@ -356,7 +393,11 @@ def main() -> int:
         print(f"mujoco_rtf (wall): {statistics.median(m['rtf'] for m in mj):.1f} x; from the median step: "
               f"{statistics.median(m['rtf_median'] for m in mj):.1f} x")
     print(f"plant_rtf_median_step: {med:.1f} x ({DT / med * 1e6:.1f} us per 5 ms step)")
+    med_o = statistics.median(r["rtf_median"] for r in orch)
+    print(f"plant_rtf_median_step, the orchestrator's outputs: {med_o:.1f} x ({DT / med_o * 1e6:.1f} us per 5 ms step)")
     if ratios:
+        print(f"plant_rtf_over_mujoco_every_output (all 52 Real outputs read, lambda computed): "
+              f"{statistics.median(ratios_all):.2f} x")
         print(f"plant_rtf_over_mujoco: {statistics.median(ratios):.2f} x")
     sys.stdout.flush()
     if tmp is not None:
