@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import ctypes
 import json
+import math
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
@@ -42,8 +44,8 @@ class ControllerProcess:
 
     def spawn(self) -> None:
         """Start the process and return at once (its start-up then overlaps the caller's work).
-        With :func:`use_warm_controllers` on, a ``controller_service.cli`` service is the warm
-        process started ahead instead (same arguments, same log; a fresh process all the same)."""
+        With :func:`use_warm_controllers` on, a ``controller_service.cli`` service is forked by the
+        warm server instead (same arguments, same log; a fresh process all the same)."""
         warm = _WARM if _WARM is not None and _WARM.serves(self.argv) else None
         if warm is not None:
             self.proc = warm.take(self.argv[3:], self.log_path)
@@ -86,8 +88,16 @@ class ControllerProcess:
         return None if self.proc is None else self.proc.poll()
 
     def stop(self, timeout_s: float = 3.0) -> Optional[dict]:
-        """SIGTERM (then SIGKILL after ``timeout_s``); the status the service printed, if any."""
-        if self.proc is not None and self.proc.poll() is None:
+        """SIGTERM (then SIGKILL after ``timeout_s``); the status the service printed, if any.
+        A warm service (:class:`ForkedService`) is not waited for once it has printed its status,
+        its last output: it finishes exiting while the next run starts (WarmControllers reaps it)."""
+        if isinstance(self.proc, ForkedService) and self.proc.poll() is None and _WARM is not None:
+            self.proc.terminate()
+            deadline = time.monotonic() + timeout_s
+            while self.proc.poll() is None and not _STATUS_RE.search(self.log_text()) and time.monotonic() < deadline:
+                time.sleep(0.002)
+            _WARM.reap_later(self.proc)
+        if self.proc is not None and self.proc.poll() is None and not isinstance(self.proc, ForkedService):
             try:
                 self.proc.terminate()
                 self.proc.wait(timeout_s)
@@ -110,59 +120,159 @@ class ControllerProcess:
             return None
 
 
+class ForkedService:
+    """A controller service forked by the warm server (``controller_service.zygote``) and adopted
+    by this process (the child subreaper): the part of ``subprocess.Popen`` that
+    :class:`ControllerProcess` uses (poll, wait, terminate, kill, returncode), by pid."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode: Optional[int] = None
+        self.stopped_at = math.inf
+
+    def poll(self) -> Optional[int]:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:       # not adopted (or reaped elsewhere): gone, status unknown
+                self.returncode = -1
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: Optional[float] = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"controller service pid {self.pid}", timeout)
+            time.sleep(0.002)
+        return self.returncode
+
+    def _signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def terminate(self) -> None:
+        self._signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self._signal(signal.SIGKILL)
+
+
+def _set_subreaper(on: bool = True) -> bool:
+    """Linux: orphaned descendants of this process are re-parented to it (PR_SET_CHILD_SUBREAPER),
+    so it can wait for the services the warm server forks. False where that is not available."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl(36, int(on)) == 0
+    except Exception:  # noqa: BLE001
+        return False
+
+
 class WarmControllers:
-    """One controller service process kept ready for the next run (``controller_service.zygote``:
-    imports done, waiting for its arguments); each run takes it and the next one starts at once,
-    so a run no longer waits for the service's imports. Every run still gets its own process."""
+    """A fork server of controller services for this process (``controller_service.zygote``, its
+    imports done once per worker): each run gets a fresh service process forked from it in
+    milliseconds, instead of a new interpreter importing numpy, scipy, the law and the dialect
+    (about 0.4 s of CPU a run). Linux only (fork and the child subreaper); elsewhere the cold
+    start of every run stays (``serves`` is False)."""
 
     def __init__(self, python: str = sys.executable):
         self.python = python
-        self._next: Optional[subprocess.Popen] = None
+        self._server: Optional[subprocess.Popen] = None
+        self._exiting: list[ForkedService] = []   # stopped services still exiting
+        self._ok = _set_subreaper(True)
+
+    def reap_later(self, proc: ForkedService) -> None:
+        """``proc`` was told to stop: reap it at the next take (SIGKILL it there if it is still
+        running 3 s after) or at close."""
+        proc.stopped_at = time.monotonic()
+        self._exiting.append(proc)
+
+    def _reap(self, wait_s: float = 0.0) -> None:
+        left = []
+        for proc in self._exiting:
+            if proc.poll() is None and time.monotonic() - proc.stopped_at > 3.0:
+                proc.kill()
+            if proc.poll() is None and wait_s > 0:
+                try:
+                    proc.wait(wait_s)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(wait_s)
+            if proc.poll() is None:
+                left.append(proc)
+        self._exiting = left
 
     def serves(self, argv: list) -> bool:
-        return list(argv[:3]) == [self.python, "-m", "controller_service.cli"]
+        return self._ok and list(argv[:3]) == [self.python, "-m", "controller_service.cli"]
 
-    def _start(self) -> subprocess.Popen:
-        env = dict(os.environ)
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        return subprocess.Popen([self.python, "-m", "controller_service.zygote"], stdin=subprocess.PIPE,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
-                                preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+    def start(self) -> None:
+        """Start the server if it is not running (its imports overlap the caller's work)."""
+        if self._ok and (self._server is None or self._server.poll() is not None):
+            env = dict(os.environ)
+            env.setdefault("PYTHONUNBUFFERED", "1")
+            self._server = subprocess.Popen([self.python, "-m", "controller_service.zygote"], stdin=subprocess.PIPE,
+                                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+                                            preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
 
-    def take(self, args: list, log_path: Path) -> subprocess.Popen:
-        """The ready process, told to serve with ``args`` (logging to ``log_path``); the next one starts."""
-        proc = self._next if self._next is not None and self._next.poll() is None else self._start()
-        self._next = self._start()
-        req = {"argv": list(args), "log": str(Path(log_path).resolve()), "cwd": os.getcwd()}
-        proc.stdin.write((json.dumps(req) + "\n").encode())
-        proc.stdin.close()
-        return proc
+    def take(self, args: list, log_path: Path, timeout_s: float = 30.0) -> ForkedService:
+        """A fresh service forked by the server, serving with ``args`` and logging to ``log_path``."""
+        self._reap()
+        self.start()
+        srv = self._server
+        req = {"argv": list(args), "log": str(Path(log_path).resolve()), "cwd": os.getcwd(), "parent": os.getpid()}
+        try:
+            srv.stdin.write((json.dumps(req) + "\n").encode())
+            srv.stdin.flush()
+            ready, _, _ = select.select([srv.stdout], [], [], timeout_s)
+            line = srv.stdout.readline() if ready else b""
+        except OSError as exc:
+            line, why = b"", str(exc)
+        else:
+            why = f"no answer within {timeout_s:g} s" if not ready else f"exit status {srv.poll()}"
+        if not line.strip():
+            self.close()
+            raise ControllerLostError(f"the warm controller server did not start a service ({why})")
+        return ForkedService(int(line))
 
     def close(self) -> None:
-        """Let the ready process go (end of its input: it exits)."""
-        if self._next is not None:
+        """Stop the server (end of its input: it exits) and reap the stopped services; a service
+        still running runs on until stopped."""
+        self._reap(wait_s=3.0)
+        if self._server is not None:
             try:
-                self._next.stdin.close()
-                self._next.wait(5.0)
+                self._server.stdin.close()
+                self._server.wait(5.0)
             except (OSError, subprocess.TimeoutExpired):
-                self._next.kill()
-            self._next = None
+                self._server.kill()
+                self._server.wait(5.0)
+            self._server = None
 
 
 _WARM: Optional[WarmControllers] = None
 
 
 def use_warm_controllers(python: str = sys.executable) -> WarmControllers:
-    """Turn warm controller processes on for this process (a sweep's warm worker); idempotent."""
+    """Turn warm controller processes on for this process (a sweep's warm worker) and start their
+    server; idempotent."""
     global _WARM
     if _WARM is None or _WARM.python != python:
+        if _WARM is not None:
+            _WARM.close()
         _WARM = WarmControllers(python)
+    _WARM.start()
     return _WARM
 
 
 def stop_warm_controllers() -> None:
-    """Turn warm controller processes off again (the ready one exits)."""
+    """Turn warm controller processes off again (the server exits)."""
     global _WARM
     if _WARM is not None:
         _WARM.close()
         _WARM = None
+        _set_subreaper(False)
