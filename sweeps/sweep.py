@@ -101,8 +101,10 @@ def _open_client(workers: int, scheduler: Optional[str], dashboard: Optional[str
 
     if scheduler:
         return Client(scheduler, timeout="30s"), None
-    # a run that kills its worker (a crash in compiled code) fails at once instead of killing 3 more
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+    # a run that kills its worker (a crash in compiled code) fails at once instead of killing 3 more;
+    # no statistical profiler in the workers: its thread takes the GIL every 10 ms to sample the
+    # stacks, beside a run's 5 ms lockstep loop in a warm or in-process worker
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=dashboard or DEFAULT_DASHBOARD,
                                silence_logs=logging.ERROR, memory_limit=0)
