@@ -48,6 +48,13 @@ static void symi_mul(const SymI *I, const double *v, double *f) {
     f[5] = c[2] + B[2] * v[0] + B[5] * v[1] + B[8] * v[2];
 }
 
+/* B = [h]x, written in place (a local array copied in stalls the loads that follow). */
+static void skew_into(const double *h, double *B) {
+    B[0] = 0; B[1] = -h[2]; B[2] = h[1];
+    B[3] = h[2]; B[4] = 0; B[5] = -h[0];
+    B[6] = -h[1]; B[7] = h[0]; B[8] = 0;
+}
+
 /* f = I v for a rigid-body inertia (C = m 1, B = [h]x: the zeros of symi_mul skipped, the other
  * terms added in its order, so the same bits). */
 static void rigid_mul(const SymI *I, const double *v, double *f) {
@@ -66,8 +73,7 @@ static void rigid_mul(const SymI *I, const double *v, double *f) {
 static void base_inertia(const double *in, SymI *I) {
     const double m = in[0], *h = in + 1;
     memcpy(I->A, in + 4, sizeof(I->A));
-    const double B[9] = {0, -h[2], h[1], h[2], 0, -h[0], -h[1], h[0], 0};
-    memcpy(I->B, B, sizeof(B));
+    skew_into(h, I->B);
     I->C[0] = I->C[1] = I->C[2] = m;
     I->C[3] = I->C[4] = I->C[5] = 0;
 }
@@ -100,8 +106,7 @@ static void body_inertia(const double *Rb, const double *o, const double *in, Sy
 #undef TRT
 #undef SHIFT
     for (int k = 0; k < 3; k++) hp[k] = Rh[k] + m * o[k];
-    const double B[9] = {0, -hp[2], hp[1], hp[2], 0, -hp[0], -hp[1], hp[0], 0};
-    memcpy(I->B, B, sizeof(B));
+    skew_into(hp, I->B);
     I->C[0] = I->C[1] = I->C[2] = m;
     I->C[3] = I->C[4] = I->C[5] = 0;
 }
