@@ -20,7 +20,10 @@ therefore sees a *constrained* assembly: ``nq = 9`` (base 6 + joints 3), ``J_lam
   the spec 3.1 joint reference with ``w3 = 1.5``, ``w2 = 1``, ``a = 1`` rad (configurable), or
   ``"regulation"``: the constant ``set_point``.
 
-The law is a pure step ``ArmLaw(params).step(t, x, state) -> (u, new_state, telemetry)``;
+The law is a pure step ``ArmLaw(params).step(t, x, state, ws) -> (u, new_state, telemetry)``, its
+per-step scratch in an :class:`ArmWorkspace` the caller owns (``law.workspace()``; the law is the
+immutable model, the workspace its data, as Pinocchio's Model/Data and the aerial law's
+``LawWorkspace``);
 :func:`cosim.arm_loop.run_arm_closed_loop` steps it with the true plant (RK4 at 0.5 ms, zero-order
 hold over the control period; joint friction on or off). See docs/controller_arm.md.
 """
@@ -107,8 +110,20 @@ def arm_elements(p: PlantParams) -> tuple:
     return tuple(e for e in theta_elements(p) if e[0] == "arm")
 
 
+class ArmWorkspace:
+    """The scratch one :class:`ArmLaw` step fills: the model-term evaluator's buffers (M0, H0,
+    J_lambda, ..., the regressor; ``Assembly.element_set``). A caller that steps the law repeatedly
+    owns one (``law.workspace()``) and passes it to ``step``; concurrent callers each own theirs."""
+
+    __slots__ = ("terms",)
+
+    def __init__(self, law: "ArmLaw"):
+        self.terms = law.asm.element_set(law.elements)
+
+
 class ArmLaw:
-    """The generic RD2 loop configured for the fixed-base arm. Immutable after construction."""
+    """The generic RD2 loop configured for the fixed-base arm. Immutable after construction (its
+    scratch lives in an :class:`ArmWorkspace`)."""
 
     def __init__(self, params: ArmParams = ArmParams(), plant: Optional[PlantParams] = None):
         if params.adaptation not in ("projection", "literal", "off"):
@@ -120,7 +135,6 @@ class ArmLaw:
         self.asm = fixed_arm_assembly(self.plant, payload=False, projection=False)
         assert self.asm.nq == N_Q and self.asm.nlam == 6
         self.elements = arm_elements(self.plant)
-        self._terms = self.asm.element_set(self.elements)
         self.h = params.h
         self.g = LoopGains(tuple(params.k), np.diag(np.sqrt(np.asarray(params.K_diag, float))),
                            params.C_R_scale * np.eye(3), params.c_w, params.c1)
@@ -148,12 +162,17 @@ class ArmLaw:
                          [w3, a * w * c, a * w * c],
                          [0.0, -a * w * w * s, -a * w * w * s]])
 
+    def workspace(self) -> ArmWorkspace:
+        """A new scratch workspace for :meth:`step` (one per caller that steps this law)."""
+        return ArmWorkspace(self)
+
     # ------------------------------------------------------------------ model
-    def model(self, x: np.ndarray, theta: np.ndarray, copy: bool = True) -> LoopModel:
-        """The loop's model terms at x: M, H at theta (certainty equivalence) or nominal (literal).
-        ``copy=False`` (the step's hot path) leaves views of the evaluator's buffers, which the next
-        evaluation overwrites."""
-        M0, H0, J, Jd, _, Mk, Hk = self._terms(x)
+    def model(self, x: np.ndarray, theta: np.ndarray, copy: bool = True,
+              ws: Optional[ArmWorkspace] = None) -> LoopModel:
+        """The loop's model terms at x: M, H at theta (certainty equivalence) or nominal (literal),
+        evaluated into ``ws`` (None: a workspace for this call). ``copy=False`` (the step's hot path)
+        leaves views of the workspace's buffers, which its next evaluation overwrites."""
+        M0, H0, J, Jd, _, Mk, Hk = (ws or self.workspace()).terms(x)
         if self.p.adaptation != "literal":
             M = M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape)
             H = H0 + Hk @ theta
@@ -168,14 +187,16 @@ class ArmLaw:
         return ArmState(e_I=np.zeros(3), theta_hat=np.asarray(self.p.theta_hat0, float).copy())
 
     # ------------------------------------------------------------------ the law
-    def step(self, t: float, x: np.ndarray, state: ArmState):
-        """One sample: (joint torques u (3), new state, ArmTelemetry)."""
+    def step(self, t: float, x: np.ndarray, state: ArmState, ws: Optional[ArmWorkspace] = None):
+        """One sample: (joint torques u (3), new state, ArmTelemetry).
+
+        ``ws``: the caller's workspace (``self.workspace()``); None makes one for this call."""
         x = np.asarray(x, float)
         if x.shape != (N_X,) or not np.all(np.isfinite(x)):
             raise ValueError(f"arm measurement must be {N_X} finite values [q (9), q_dot (9), xi (4)]")
         p, h = self.p, self.h
         th = state.theta_hat
-        m = self.model(x, th, copy=False)
+        m = self.model(x, th, copy=False, ws=ws)
         r = self.reference(t)
         eP = x[I_DELTA] - r[0]
         eD = x[N_Q + I_DELTA] - r[1]

@@ -65,7 +65,7 @@ def run_arm_closed_loop(params: ArmParams, duration_s: float, plant: Optional[Pl
     if nsub < 1 or abs(nsub * plant_step - h) > 1e-9 * h:
         raise ValueError(f"plant_step = {plant_step} must divide the control period {h}")
     x = arm_initial_state() if x0 is None else np.array(x0, float)
-    st = law.initial_state()
+    st, ws = law.initial_state(), law.workspace()
     loads.clear()
     loads.damping[:] = 0.0
     if friction:
@@ -80,7 +80,7 @@ def run_arm_closed_loop(params: ArmParams, duration_s: float, plant: Optional[Pl
     for k in range(n):
         t = k * h
         try:
-            u, st, tel = law.step(t, x, st)
+            u, st, tel = law.step(t, x, st, ws)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
             failed = f"controller failed at t = {t:.3f} s: {exc}"
             break

@@ -53,10 +53,10 @@ def test_regressor_is_exact_for_the_payload():
     """M_true = M0 + sum theta_k M_k, H_true = H0 + sum theta_k H_k at random states (spec 2.4)."""
     law = ArmLaw(ArmParams(), P)
     true = fixed_arm_assembly(P, payload=True, projection=False)
-    rng = np.random.default_rng(1)
+    rng, ws = np.random.default_rng(1), law.workspace()
     for _ in range(5):
         x = _random_state(rng)
-        M0, H0, _, _, _, Mk, Hk = law._terms(x)
+        M0, H0, _, _, _, Mk, Hk = ws.terms(x)
         Mt, Ht, _, _, _ = true.terms(x)
         np.testing.assert_allclose(M0 + np.tensordot(TH, Mk, axes=1), Mt, atol=1e-13)
         np.testing.assert_allclose(H0 + Hk @ TH, Ht, atol=1e-12)
@@ -67,9 +67,9 @@ def test_projection_box_keeps_the_model_mass_matrix_positive_definite():
     b = np.asarray(law.p.theta_bounds)
     rng = np.random.default_rng(2)
     corners = np.array(np.meshgrid(*b)).reshape(3, -1).T
-    worst = np.inf
+    worst, ws = np.inf, law.workspace()
     for _ in range(20):
-        M0, _, _, _, _, Mk, _ = law._terms(_random_state(rng))
+        M0, _, _, _, _, Mk, _ = ws.terms(_random_state(rng))
         for c in corners:
             worst = min(worst, np.linalg.eigvalsh(M0 + np.tensordot(c, Mk, axes=1))[0])
     assert worst > 0

@@ -94,3 +94,46 @@ def test_two_threads_on_one_law_equal_separate_laws(native):
     for (u, th_hat), (u_ref, th_ref) in zip(out, refs):
         np.testing.assert_array_equal(u, u_ref)
         np.testing.assert_array_equal(th_hat, th_ref)
+
+
+def _arm_states(seed: int, n: int = N_STEPS) -> list:
+    """Plausible arm measurements near rest (seeded): joint angles and rates, the base at rest."""
+    from controller_service.arm import arm_initial_state
+
+    rng = np.random.default_rng(seed)
+    return [arm_initial_state(rng.normal(0.0, 0.3, 3), rng.normal(0.0, 0.3, 3)) for _ in range(n)]
+
+
+def test_interleaved_arm_runs_on_one_law_equal_separate_laws():
+    """The fixed-base arm's law (controller_service/arm.py) keeps its scratch in an ArmWorkspace too."""
+    from controller_service.arm import ArmLaw, ArmParams
+
+    xs = [_arm_states(5), _arm_states(6)]
+
+    def alone(x_run):
+        law = ArmLaw(ArmParams())
+        st, ws, us = law.initial_state(), law.workspace(), []
+        for k, x in enumerate(x_run):
+            u, st, _ = law.step(k * law.h, x, st, ws)
+            us.append(u)
+        return np.array(us), st.theta_hat
+
+    refs = [alone(x) for x in xs]
+    law = ArmLaw(ArmParams())
+    before = {k: id(v) for k, v in vars(law).items()}
+    ws, st, us = [law.workspace(), law.workspace()], [law.initial_state(), law.initial_state()], [[], []]
+    for k in range(N_STEPS):
+        for i in (0, 1):
+            u, st[i], _ = law.step(k * law.h, xs[i][k], st[i], ws[i])
+            us[i].append(u)
+    for i in (0, 1):
+        np.testing.assert_array_equal(np.array(us[i]), refs[i][0])
+        np.testing.assert_array_equal(st[i].theta_hat, refs[i][1])
+    assert np.max(np.abs(refs[0][1] - refs[1][1])) > 0, "the two runs must differ for the test to mean anything"
+    assert {k: id(v) for k, v in vars(law).items()} == before
+    # the model terms of one caller (views of its workspace) survive another caller's step
+    m = law.model(xs[0][0], st[0].theta_hat, copy=False, ws=ws[0])
+    kept = (m.Mk.copy(), m.Hk.copy(), m.Jd_lam.copy())
+    law.step(0.0, xs[1][1], st[1], ws[1])
+    for now, then in zip((m.Mk, m.Hk, m.Jd_lam), kept):
+        np.testing.assert_array_equal(now, then)
