@@ -127,6 +127,33 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
     t_start = time.monotonic()
     out_dir = Path(out_dir).resolve()
     plan = plan_sweep(path, out_dir, in_process=in_process, duration_s=duration_s, overrides=overrides)
+    _prepare_out_dir(plan, out_dir)
+    workers = workers or default_workers(in_process)
+    options = {"workers": workers, "scheduler": scheduler, "in_process": in_process, "resume": resume,
+               "rerun_failed": rerun_failed, "duration_s": duration_s, "overrides": overrides or {},
+               "timeout_s": timeout_s, "only": only, "warm": warm}
+    git_info = _git_info(Path.cwd())
+    manifest = _manifest(plan, name, options, command, git_info)
+    statuses, todo = _select_runs(plan, manifest, only, resume, rerun_failed, log)
+    for note in sorted({nt for pr in plan.runs for nt in pr.notes}):
+        log(f"note: {note}")
+    _write_json_atomic(out_dir / MANIFEST_FILE, manifest)
+    interrupted, startup_s, runs_elapsed_s = _run_todo(plan, todo, statuses, out_dir, options, _code_version(git_info),
+                                                       dashboard, log)
+    manifest["finished"] = _now()
+    manifest["elapsed_s"] = time.monotonic() - t_start
+    manifest["loadavg_end"] = _loadavg()
+    manifest["startup_s"], manifest["runs_elapsed_s"] = startup_s, runs_elapsed_s
+    _write_json_atomic(out_dir / MANIFEST_FILE, manifest)
+    results = aggregate(out_dir, report=report)
+    counts, code = _counts(plan, statuses, interrupted)
+    rep = out_dir / "report.md"
+    return SweepOutcome(code, out_dir, counts, statuses, results, rep if rep.exists() else None,
+                        time.monotonic() - t_start, runs_elapsed_s, startup_s)
+
+
+def _prepare_out_dir(plan, out_dir: Path) -> None:
+    """``out_dir`` and its runs/ folder, with copies of the sweep and base files (best effort)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / RUNS_SUBDIR).mkdir(exist_ok=True)
     for src in {plan.source, plan.base}:
@@ -134,25 +161,34 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
             shutil.copyfile(src, out_dir / Path(src).name)
         except OSError:
             pass
-    workers = workers or default_workers(in_process)
-    git_info = _git_info(Path.cwd())
-    code_version = {"commit": git_info["commit"][:12], "dirty_files": len(git_info["dirty_files"]),
-                    "diff_sha1": git_info["diff_sha1"], "dirty": bool(git_info["dirty_files"])}
-    manifest = {
+
+
+def _code_version(git_info: dict) -> dict:
+    """The short code identity every run's status carries."""
+    return {"commit": git_info["commit"][:12], "dirty_files": len(git_info["dirty_files"]),
+            "diff_sha1": git_info["diff_sha1"], "dirty": bool(git_info["dirty_files"])}
+
+
+def _manifest(plan, name: Optional[str], options: dict, command: Optional[list], git_info: dict) -> dict:
+    """sweep.json at the start: the sweep, its options, where and with what it runs, every planned run."""
+    return {
         "sweep": name or plan.name, "description": plan.description, "kind": plan.kind,
         "source": str(Path(plan.source).resolve()), "base": str(Path(plan.base).resolve()),
-        "varied_keys": plan.varied_keys, "path": "in-process" if in_process else "hil",
-        "options": {"workers": workers, "scheduler": scheduler, "in_process": in_process, "resume": resume,
-                    "rerun_failed": rerun_failed, "duration_s": duration_s, "overrides": overrides or {},
-                    "timeout_s": timeout_s, "only": only, "warm": warm},
+        "varied_keys": plan.varied_keys, "path": "in-process" if options["in_process"] else "hil",
+        "options": options,
         "command": command, "cwd": os.getcwd(), "git": git_info, "versions": _versions(), "host": platform.node(),
         "cpu_count": os.cpu_count(), "loadavg_start": _loadavg(), "started": _now(), "finished": None,
         "runs": [{"index": r.index, "name": r.name, "label": r.label, "overrides": r.overrides, "varied": r.varied,
                   "fingerprint": r.fingerprint, "problems": r.problems, "notes": r.notes} for r in plan.runs],
     }
+
+
+def _select_runs(plan, manifest: dict, only: Optional[list], resume: bool, rerun_failed: bool,
+                 log: Callable[[str], None]) -> tuple[dict, list]:
+    """(statuses known without running: invalid, not selected by ``only``, kept by ``--resume``;
+    the runs to do)."""
     statuses: dict[str, dict] = {}
     todo: list[PlannedRun] = []
-    n = len(plan.runs)
     for pr in plan.runs:
         if pr.problems:
             statuses[pr.name] = {"name": pr.name, "status": "invalid", "reason": pr.problems}
@@ -172,77 +208,90 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
                 + (f": {st.get('reason')}" if st.get("reason") else ""))
             continue
         todo.append(pr)
-    for note in sorted({nt for pr in plan.runs for nt in pr.notes}):
-        log(f"note: {note}")
-    _write_json_atomic(out_dir / MANIFEST_FILE, manifest)
-    interrupted = False
-    startup_s = runs_elapsed_s = 0.0
+    return statuses, todo
+
+
+def _run_todo(plan, todo: list, statuses: dict, out_dir: Path, options: dict, code_version: dict,
+              dashboard: Optional[str], log: Callable[[str], None]) -> tuple[bool, float, float]:
+    """Run ``todo`` on the cluster, one task a run, filling ``statuses`` and rewriting results.csv as
+    each finishes. Returns (interrupted, cluster start-up s, first submission to last result s)."""
+    n, workers, scheduler, in_process = len(plan.runs), options["workers"], options["scheduler"], options["in_process"]
     done = n - len(todo)
     pending = {pr.name for pr in todo}
     aggregate(out_dir, report=False, queued=pending)
-    if todo:
-        log(f"{plan.name}: {len(todo)} run(s) to do of {n} on "
-            + (f"the cluster at {scheduler}" if scheduler else f"a LocalCluster of {workers} worker process(es)")
-            + f" ({'in-process' if in_process else 'HIL'})")
-        t_up = time.monotonic()
-        try:
-            client, cluster = _open_client(workers, scheduler, dashboard)
-        except (OSError, TimeoutError) as exc:
-            where = f"the Dask scheduler at {scheduler}" if scheduler else f"a LocalCluster of {workers} workers"
-            raise ClusterError(f"cannot use {where}: {type(exc).__name__}: {exc}") from exc
-        startup_s = time.monotonic() - t_up
-        t_submit = time.monotonic()
-        futures = {}
-        try:
-            from distributed import as_completed
+    if not todo:
+        return False, 0.0, 0.0
+    log(f"{plan.name}: {len(todo)} run(s) to do of {n} on "
+        + (f"the cluster at {scheduler}" if scheduler else f"a LocalCluster of {workers} worker process(es)")
+        + f" ({'in-process' if in_process else 'HIL'})")
+    t_up = time.monotonic()
+    try:
+        client, cluster = _open_client(workers, scheduler, dashboard)
+    except (OSError, TimeoutError) as exc:
+        where = f"the Dask scheduler at {scheduler}" if scheduler else f"a LocalCluster of {workers} workers"
+        raise ClusterError(f"cannot use {where}: {type(exc).__name__}: {exc}") from exc
+    startup_s = time.monotonic() - t_up
+    t_submit = time.monotonic()
+    runs_elapsed_s = 0.0
+    futures = {}
+    try:
+        from distributed import as_completed
 
-            for pr in todo:
-                task = {"name": pr.name, "index": pr.index, "label": pr.label, "base": str(Path(plan.base).resolve()),
-                        "overrides": pr.overrides, "varied": pr.varied, "run_dir": str(pr.run_dir),
-                        "in_process": in_process, "fingerprint": pr.fingerprint, "timeout_s": timeout_s,
-                        "cwd": os.getcwd(), "notes": pr.notes, "code": code_version, "warm": warm}
-                fut = client.submit(execute_run, task, key=f"mrs-run-{pr.name}-{uuid.uuid4().hex[:8]}", pure=False)
-                futures[fut] = pr
-            for fut in as_completed(list(futures)):
-                pr = futures[fut]
-                try:
-                    st = fut.result()
-                except Exception as exc:  # noqa: BLE001 - KilledWorker, CancelledError, ...
-                    why = f"{type(exc).__name__}: {exc}"
-                    if type(exc).__name__ == "KilledWorker":
-                        why = f"the worker process died while running this run ({why})"
-                    st = _status_skeleton({"name": pr.name, "index": pr.index, "label": pr.label,
-                                           "overrides": pr.overrides, "varied": pr.varied,
-                                           "fingerprint": pr.fingerprint, "in_process": in_process})
-                    st.update(status="error", reason=why, finished=_now())
-                    _write_json_atomic(pr.run_dir / STATUS_FILE, st)
-                statuses[pr.name] = st
-                done += 1
-                pending.discard(pr.name)
-                runs_elapsed_s = time.monotonic() - t_submit
-                log(_progress_line(done, n, st))
-                aggregate(out_dir, report=False, queued=pending)
-        except KeyboardInterrupt:
-            interrupted = True
-            log("interrupted: cancelling the remaining runs; finished runs are kept")
-            for fut in futures:
-                fut.cancel()
-        finally:
-            try:
-                client.close(timeout=10)
-            except Exception:  # noqa: BLE001
-                pass
-            if cluster is not None:
-                try:
-                    cluster.close(timeout=10)
-                except Exception:  # noqa: BLE001
-                    pass
-    manifest["finished"] = _now()
-    manifest["elapsed_s"] = time.monotonic() - t_start
-    manifest["loadavg_end"] = _loadavg()
-    manifest["startup_s"], manifest["runs_elapsed_s"] = startup_s, runs_elapsed_s
-    _write_json_atomic(out_dir / MANIFEST_FILE, manifest)
-    results = aggregate(out_dir, report=report)
+        for pr in todo:
+            task = {"name": pr.name, "index": pr.index, "label": pr.label, "base": str(Path(plan.base).resolve()),
+                    "overrides": pr.overrides, "varied": pr.varied, "run_dir": str(pr.run_dir),
+                    "in_process": in_process, "fingerprint": pr.fingerprint, "timeout_s": options["timeout_s"],
+                    "cwd": os.getcwd(), "notes": pr.notes, "code": code_version, "warm": options["warm"]}
+            fut = client.submit(execute_run, task, key=f"mrs-run-{pr.name}-{uuid.uuid4().hex[:8]}", pure=False)
+            futures[fut] = pr
+        for fut in as_completed(list(futures)):
+            pr = futures[fut]
+            st = statuses[pr.name] = _result_of(fut, pr, in_process)
+            done += 1
+            pending.discard(pr.name)
+            runs_elapsed_s = time.monotonic() - t_submit
+            log(_progress_line(done, n, st))
+            aggregate(out_dir, report=False, queued=pending)
+    except KeyboardInterrupt:
+        log("interrupted: cancelling the remaining runs; finished runs are kept")
+        for fut in futures:
+            fut.cancel()
+        return True, startup_s, runs_elapsed_s
+    finally:
+        _close_client(client, cluster)
+    return False, startup_s, runs_elapsed_s
+
+
+def _result_of(fut, pr: PlannedRun, in_process: bool) -> dict:
+    """The status a finished task returned, or an ``error`` status (written) when the task itself failed."""
+    try:
+        return fut.result()
+    except Exception as exc:  # noqa: BLE001 - KilledWorker, CancelledError, ...
+        why = f"{type(exc).__name__}: {exc}"
+        if type(exc).__name__ == "KilledWorker":
+            why = f"the worker process died while running this run ({why})"
+        st = _status_skeleton({"name": pr.name, "index": pr.index, "label": pr.label,
+                               "overrides": pr.overrides, "varied": pr.varied,
+                               "fingerprint": pr.fingerprint, "in_process": in_process})
+        st.update(status="error", reason=why, finished=_now())
+        _write_json_atomic(pr.run_dir / STATUS_FILE, st)
+        return st
+
+
+def _close_client(client, cluster) -> None:
+    try:
+        client.close(timeout=10)
+    except Exception:  # noqa: BLE001
+        pass
+    if cluster is not None:
+        try:
+            cluster.close(timeout=10)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _counts(plan, statuses: dict, interrupted: bool) -> tuple[dict, int]:
+    """({status: runs} (+ ``resumed``), the sweep's exit code)."""
     counts: dict[str, int] = {}
     for pr in plan.runs:
         s = statuses.get(pr.name, {}).get("status") or ("interrupted" if interrupted else "pending")
@@ -252,9 +301,7 @@ def run_sweep(path: Union[str, Path], out_dir: Union[str, Path], *, workers: Opt
     if resumed:
         counts["resumed"] = resumed  # of the above, kept from an earlier sweep (--resume)
     code = 130 if interrupted else (1 if bad else 0)
-    rep = out_dir / "report.md"
-    return SweepOutcome(code, out_dir, counts, statuses, results, rep if rep.exists() else None,
-                        time.monotonic() - t_start, runs_elapsed_s, startup_s)
+    return counts, code
 
 
 def _loadavg() -> Optional[list]:
