@@ -11,167 +11,19 @@ of docs/controller.md and the command that measures it). The output depends on t
 stamp), so the committed file can be checked against its generator.
 """
 from __future__ import annotations
-import math
 import os
 import sys
 from pathlib import Path
 from typing import Optional, Union
-import numpy as np
-from sweeps.metrics import THETA_ERR_FLOOR, THETA_NAMES
+from sweeps.metrics import THETA_ERR_FLOOR
 
 from .evidence import REPRODUCE_FILE
-from .format import ROOT, _f, _md_table, _num, _pct, _plt, _read_json
+from .format import ROOT, _f, _md_table, _num, _pct, _read_json
 from .provenance import code_label
-from .report import _plot_boxes
 from .sweepdata import PAPER_SWEEPS, RULES, SweepData, _complete, _short, find_sweeps
 from .claims import evaluate_claims
 from . import adaptation_compare
-
-
-# ------------------------------------------------------------------------------------------------
-# figures of the reproduction
-# ------------------------------------------------------------------------------------------------
-def _series_of(d: Optional[SweepData], r: Optional[dict]) -> Optional[dict]:
-    return d.series(r) if d is not None else None
-
-
-def _figures(sweeps: dict, fig_dir: Path) -> dict:
-    plt = _plt()
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    out: dict[str, Path] = {}
-    d4 = sweeps.get("sweep_fig4")
-    nom = d4.select(**{"disturbance.harmonic.scale": 0}) if d4 else None
-    dis = d4.select(**{"disturbance.harmonic.scale": 1}) if d4 else None
-    sn, sd = _series_of(d4, nom), _series_of(d4, dis)
-    if sn is not None or sd is not None:
-        fig, ax = plt.subplots(2, 3, figsize=(13, 6), sharex=True)
-        for row, (s, lab) in enumerate(((sn, "w = 0"), (sd, "disturbed"))):
-            for i, a in enumerate("xyz"):
-                if s is not None:
-                    ax[row, i].plot(s["t"], s["pos"][:, i], lw=0.7)
-                ax[row, i].set_title(f"{lab}: e_paper_rho1_{a} [m] (against the paper's r)", fontsize=9)
-                ax[row, i].grid(True, alpha=0.3)
-        for i in range(3):
-            ax[1, i].set_xlabel("t [s]")
-        fig.suptitle("Fig 4: position errors, nominal (upper) and disturbed (lower)")
-        fig.tight_layout()
-        out["fig4"] = fig_dir / "fig4_position_errors.png"
-        fig.savefig(out["fig4"], dpi=80)
-        plt.close(fig)
-    if sd is not None:
-        fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-        for i in range(4):
-            ax[0].plot(sd["t"], sd["uf"][:, i], lw=0.6, label=f"u_f{i + 1}")
-        ax[0].axhline(40, color="k", ls="--", lw=0.8)
-        for i in range(3):
-            ax[1].plot(sd["t"], sd["tau"][:, i], lw=0.6, label=f"u_tau{i + 1}")
-        for v in (-2, 2):
-            ax[1].axhline(v, color="k", ls="--", lw=0.8)
-        ax[0].set_ylabel("rotor thrust [N]")
-        ax[1].set_ylabel("joint torque [N m]")
-        for a in ax:
-            a.grid(True, alpha=0.3)
-            a.legend(fontsize=7, loc="upper right")
-        ax[1].set_xlabel("t [s]")
-        fig.suptitle("Fig 5: control inputs, disturbed")
-        fig.tight_layout()
-        out["fig5"] = fig_dir / "fig5_inputs.png"
-        fig.savefig(out["fig5"], dpi=80)
-        plt.close(fig)
-    cw, cr = sweeps.get("sweep_cw"), sweeps.get("sweep_cr")
-    if any(_series_of(d, r) is not None for d in (cw, cr) if d for r in d.rows):
-        fig, ax = plt.subplots(2, 3, figsize=(14, 7), sharex=True)
-        start = math.nan
-        for row, (d, key, vals, lab) in enumerate(((cw, "controller.c_w", (0, 0.1, 0.2), "c_w"),
-                                                   (cr, "controller.C_R_scale", (0.5, 1, 2), "C_R x"))):
-            for v in vals:
-                r = d.select(**{key: v}) if d else None
-                s = _series_of(d, r)
-                if s is None:
-                    continue
-                for j, k in enumerate(("pos", "joint", "att")):
-                    ax[row, j].plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.7, label=f"{lab} {v}")
-                start = _num(r.get("steady_state_start_s"))
-            if d and math.isfinite(start):  # the metrics' window: the initial error lies before it
-                for j in range(3):
-                    ax[row, j].axvline(start, color="k", ls=":", lw=0.8)
-            for j, t in enumerate(("|rho1 - r| (paper's reference) [m]", "|delta - r| (paper's reference) [rad]",
-                                   "|attitude error| (controller's) [rad]")):
-                ax[row, j].set_title(t, fontsize=9)
-                ax[row, j].grid(True, alpha=0.3)
-                if ax[row, j].get_legend_handles_labels()[0]:
-                    ax[row, j].legend(fontsize=7)
-        for j in range(3):
-            ax[1, j].set_xlabel("t [s]")
-        fig.suptitle("Fig 6: error norms, upper row c_w, lower row C_R (disturbed; dotted: start of the "
-                     "steady-state window)")
-        fig.tight_layout()
-        out["fig6"] = fig_dir / "fig6_error_norms.png"
-        fig.savefig(out["fig6"], dpi=80)
-        plt.close(fig)
-    if sn is not None or sd is not None:
-        fig, ax = plt.subplots(2, 4, figsize=(15, 6), sharex=True)
-        for row, (s, r, lab) in enumerate(((sn, nom, "w = 0"), (sd, dis, "disturbed"))):
-            for i, n in enumerate(THETA_NAMES):
-                if s is not None:
-                    ax[row, i].plot(s["t"], s["theta"][:, i], lw=0.7)
-                    ax[row, i].axhline(_num(r.get(f"{n}_true")), color="k", ls="--", lw=0.8)
-                ax[row, i].set_title(f"{lab}: {n}", fontsize=9)
-                ax[row, i].grid(True, alpha=0.3)
-        fig.suptitle("Fig 7: theta_hat (solid) against the true theta (dashed)")
-        fig.tight_layout()
-        out["fig7"] = fig_dir / "fig7_theta_hat.png"
-        fig.savefig(out["fig7"], dpi=80)
-        plt.close(fig)
-    fa = sweeps.get("fully_actuated")
-    if fa and fa.rows:
-        r = fa.rows[0]
-        s = _series_of(fa, r)
-        if s is not None and len(s["t"]):
-            start = _num(r.get("steady_state_start_s"))
-            sel = s["t"] >= (start if math.isfinite(start) else 0)
-            fig, ax = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
-            for i, n in enumerate(THETA_NAMES):
-                ax[i].plot(s["t"][sel], s["theta"][sel, i] - _num(r.get(f"{n}_true")), lw=0.7)
-                ax[i].axhline(0, color="k", lw=0.6)
-                ax[i].set_ylabel(f"{n} error")
-                ax[i].grid(True, alpha=0.3)
-            ax[-1].set_xlabel("t [s]")
-            fig.suptitle("Fig 8: estimate error theta_hat - theta, fully actuated, steady-state window")
-            fig.tight_layout()
-            out["fig8"] = fig_dir / "fig8_estimate_error.png"
-            fig.savefig(out["fig8"], dpi=80)
-            plt.close(fig)
-    for nm, key in (("montecarlo", "mc"), ("montecarlo_nominal", "mc_nominal")):
-        mc = sweeps.get(nm)
-        if mc and mc.rows:
-            p = _plot_boxes(fig_dir, mc.rows, "controller.law")
-            if p:
-                out[key] = p.rename(fig_dir / f"{nm}_by_law.png")
-    for nm, key in (("sweep_attref", "attref"), ("sweep_attref_nominal", "attref_nominal")):
-        d = sweeps.get(nm)
-        if not d or all(_series_of(d, r) is None for r in d.rows):
-            continue
-        fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
-        for r in d.rows:
-            s = _series_of(d, r)
-            if s is None:
-                continue
-            lab = f"{r.get('controller.attitude_reference_derivative')} ({r.get('status')})"
-            for j, k in enumerate(("pos", "att", "joint")):
-                ax[j].plot(s["t"], np.linalg.norm(s[k], axis=1), lw=0.7, label=lab)
-        for j, t in enumerate(("|position error| [m]", "|attitude error| [rad]", "|joint error| [rad]")):
-            ax[j].set_ylabel(t)
-            ax[j].grid(True, alpha=0.3)
-            if ax[j].get_legend_handles_labels()[0]:
-                ax[j].legend(fontsize=7)
-        ax[-1].set_xlabel("t [s]")
-        fig.suptitle(f"attitude-reference derivative ({'w = 0' if key.endswith('nominal') else 'disturbed'})")
-        fig.tight_layout()
-        out[key] = fig_dir / f"{key}.png"
-        fig.savefig(out[key], dpi=80)
-        plt.close(fig)
-    return out
+from .reproduction_figures import figures as _figures
 
 
 # ------------------------------------------------------------------------------------------------
@@ -328,13 +180,7 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
     sweeps = find_sweeps(runs_root)
     from_data = any(d.is_data for d in sweeps.values())
     fig_dir = Path(figures) if figures else runs_root / "reproduction_figures"
-    try:
-        figs = _figures(sweeps, fig_dir)
-        if (p := adaptation_compare.figure(sweeps, fig_dir)) is not None:
-            figs["fig7_composite"] = p
-    except Exception as exc:  # noqa: BLE001 - the verdicts are the product; a plot bug must not hide them
-        figs = {}
-        print(f"mrs report: warning: figures failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+    figs = _draw_figures(sweeps, fig_dir)
 
     def rel(p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), out.resolve().parent)
@@ -347,78 +193,110 @@ def write_reproduction(runs_root: Union[str, Path], out: Union[str, Path], *,
     if not sweeps:
         L += [f"**No sweep outputs were found under `{_shown(runs_root)}`**: every claim is *not measured*. Run "
               "`make reproduce`.", ""]
-    L += ["## Summary", "",
-          _md_table(["claim", "the paper (model §4)", "measured (headline)", "verdict"],
-                    [[c["figure"], c["statement"], c.get("headline") or "-", f"**{c['verdict']}**"]
-                     for c in claims.values()]), ""]
-    L += ["## Verdicts per part", "",
-          "A claim is *agree* only when every part agrees, *disagree* when none does, *partly* otherwise.", "",
-          _parts_table(claims), ""]
-    L += ["## How the verdicts are decided", "",
-          "Metrics are computed from each run's `timeseries.csv` over its steady-state window "
-          "(`metrics.steady_state_start_s`, default the second half of the run); definitions in `docs/sweeps.md`. "
-          "Position and joint errors, in the numbers and the figures, are against the paper's reference r "
-          "(`e_paper_*`, `rms_paper_*`: at t = 0 the hover start is 2 m from r in x), not the smooth-start "
-          "reference the controller tracks for its first seconds; the attitude error is the controller's. "
-          "A claim is *not measured* when its runs are missing; a run that stopped early counts against "
-          "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
-          _md_table(["rule", "value", "meaning"], [
-              ["bounded_growth", RULES["bounded_growth"], "max error norm over the last third of the window / first third"],
-              ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period "
-               "of the reference and the disturbance (column T of the Fig 4 table)"],
-              ["disturbed_larger", RULES["disturbed_larger"], "disturbed / nominal position oscillation: \"significantly larger\""],
-              ["torque_max_Nm", RULES["torque_max_Nm"], "max |tau| in the steady-state window"],
-              ["cw0_joint_peak_rad", RULES["cw0_joint_peak_rad"], "joint-error norm peak with c_w = 0 (steady state)"],
-              ["cw_double_reduction", RULES["cw_double_reduction"], "joint RMS ratio c_w 0.2 / 0.1: \"greatly reduces\""],
-              ["theta_near", RULES["theta_near"], "per parameter, abs(window mean - true) / scale: \"in the vicinity of the true value\""],
-              ["theta_converged / theta_trend", f"{RULES['theta_converged']} / {RULES['theta_trend']}",
-               "below / decaying at least this fast: converged"],
-              ["fa_small", RULES["fa_small"], "Fig 8: per parameter, abs(window mean - true) / scale over [300, 600] s: \"small\""],
-          ]), "",
-          "The normalised estimate error divides each component of theta_hat - theta by max(|theta_k|, floor) "
-          f"with floors {list(THETA_ERR_FLOOR)} (kg, kg, kg, kg m^2) and takes the RMS over the four.", ""]
-    fig_for = {"fig4": "fig4", "fig5": "fig5", "fig6": "fig6", "fig7": "fig7", "fig8": "fig8"}
+    L += _summary_sections(claims)
+    L += _rules_section()
     for cid, c in claims.items():
-        L += [f"## {c['figure']}: {c['verdict']}", "", f"**The paper (model §4):** {c['statement']}", "",
-              f"Paper, Sec. 4.2: {c['quote']}", "", "**Measured:**", ""]
-        L += [f"- {m}" for m in c["measured"]] + [""]
-        if c["table"]:
-            L += [c["table"], ""]
-        L += [f"**Verdict: {c['verdict']}.**" + ("" if c["reasons"] else
-                                                  (" Every part agrees." if c["verdict"] == "agree" else "")), ""]
-        if c["reasons"]:
-            L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
-        if fig_for[cid] in figs:
-            L += [f"![{c['figure']}]({rel(figs[fig_for[cid]])})", ""]
-            if cid == "fig7" and "sweep_fig4_composite" in sweeps:
-                L += ["The same runs with composite adaptation: \"The paper's update and composite adaptation side "
-                      "by side\" (Beyond the paper).", ""]
-            if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
-                L += [f"Errors in the figure: {ref}.", ""]
+        L += _claim_section(cid, c, sweeps, figs, rel)
     L += ["## Beyond the paper", ""]
     L += _montecarlo_section(sweeps, figs, rel)
     L += adaptation_compare.section(sweeps, figs, rel)
     L += _attref_section(sweeps, figs, rel)
-    used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
-    L += ["## Runs used", "",
-          _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started", "code"],
-                    [[nm, f"`{_shown(d.path)}`", d.path_kind, len(d.rows),
-                      ", ".join(f"{v} {k}" for k, v in sorted(_count(d.rows).items())),
-                      "/".join(sorted({_f(r.get('sim_s'), 4) for r in d.rows if r.get('sim_s') is not None})) or "-",
-                      d.manifest.get("started"), _code_versions(d)]
-                     for nm, d in sorted(sweeps.items()) if nm in used]) if used else "(none)", "",
-          _versions_line(sweeps, used),
-          "",
-          *([f"Other sweep outputs under `{_shown(runs_root)}` (not used here): "
-             + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
-          "`make reproduce` runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
-          + ".", ""]
-    if figs:
-        L += [f"Figures: `{rel(fig_dir)}/` (relative to this file), drawn by this command from the down-sampled "
-              "traces.", ""]
+    L += _runs_used_section(sweeps, runs_root, figs, fig_dir, rel)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(L) + "\n")
     return out
+
+
+def _draw_figures(sweeps: dict, fig_dir: Path) -> dict:
+    """The report's figures ({key: path}); a failure is a warning and no figures, never a lost report."""
+    try:
+        figs = _figures(sweeps, fig_dir)
+        if (p := adaptation_compare.figure(sweeps, fig_dir)) is not None:
+            figs["fig7_composite"] = p
+    except Exception as exc:  # noqa: BLE001 - the verdicts are the product; a plot bug must not hide them
+        figs = {}
+        print(f"mrs report: warning: figures failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+    return figs
+
+
+def _summary_sections(claims: dict) -> list:
+    return ["## Summary", "",
+            _md_table(["claim", "the paper (model §4)", "measured (headline)", "verdict"],
+                      [[c["figure"], c["statement"], c.get("headline") or "-", f"**{c['verdict']}**"]
+                       for c in claims.values()]), "",
+            "## Verdicts per part", "",
+            "A claim is *agree* only when every part agrees, *disagree* when none does, *partly* otherwise.", "",
+            _parts_table(claims), ""]
+
+
+def _rules_section() -> list:
+    """How the verdicts are decided: the metrics' window, the references, the thresholds of RULES."""
+    return ["## How the verdicts are decided", "",
+            "Metrics are computed from each run's `timeseries.csv` over its steady-state window "
+            "(`metrics.steady_state_start_s`, default the second half of the run); definitions in `docs/sweeps.md`. "
+            "Position and joint errors, in the numbers and the figures, are against the paper's reference r "
+            "(`e_paper_*`, `rms_paper_*`: at t = 0 the hover start is 2 m from r in x), not the smooth-start "
+            "reference the controller tracks for its first seconds; the attitude error is the controller's. "
+            "A claim is *not measured* when its runs are missing; a run that stopped early counts against "
+            "\"bounded\" claims. The thresholds (sweeps/sweepdata.py, `RULES`) turn the paper's words into numbers:", "",
+            _md_table(["rule", "value", "meaning"], [
+                ["bounded_growth", RULES["bounded_growth"], "max error norm over the last third of the window / first third"],
+                ["periodic_residual", RULES["periodic_residual"], "RMS(e(t) - e(t - T)) / RMS(e), T the common period "
+                 "of the reference and the disturbance (column T of the Fig 4 table)"],
+                ["disturbed_larger", RULES["disturbed_larger"], "disturbed / nominal position oscillation: \"significantly larger\""],
+                ["torque_max_Nm", RULES["torque_max_Nm"], "max |tau| in the steady-state window"],
+                ["cw0_joint_peak_rad", RULES["cw0_joint_peak_rad"], "joint-error norm peak with c_w = 0 (steady state)"],
+                ["cw_double_reduction", RULES["cw_double_reduction"], "joint RMS ratio c_w 0.2 / 0.1: \"greatly reduces\""],
+                ["theta_near", RULES["theta_near"], "per parameter, abs(window mean - true) / scale: \"in the vicinity of the true value\""],
+                ["theta_converged / theta_trend", f"{RULES['theta_converged']} / {RULES['theta_trend']}",
+                 "below / decaying at least this fast: converged"],
+                ["fa_small", RULES["fa_small"], "Fig 8: per parameter, abs(window mean - true) / scale over [300, 600] s: \"small\""],
+            ]), "",
+            "The normalised estimate error divides each component of theta_hat - theta by max(|theta_k|, floor) "
+            f"with floors {list(THETA_ERR_FLOOR)} (kg, kg, kg, kg m^2) and takes the RMS over the four.", ""]
+
+
+def _claim_section(cid: str, c: dict, sweeps: dict, figs: dict, rel) -> list:
+    """One claim: the paper's statement and quote, our numbers, the verdict, why, and its figure."""
+    L = [f"## {c['figure']}: {c['verdict']}", "", f"**The paper (model §4):** {c['statement']}", "",
+         f"Paper, Sec. 4.2: {c['quote']}", "", "**Measured:**", ""]
+    L += [f"- {m}" for m in c["measured"]] + [""]
+    if c["table"]:
+        L += [c["table"], ""]
+    L += [f"**Verdict: {c['verdict']}.**" + ("" if c["reasons"] else
+                                              (" Every part agrees." if c["verdict"] == "agree" else "")), ""]
+    if c["reasons"]:
+        L += ["Why:", ""] + [f"- {r}" for r in c["reasons"]] + [""]
+    if cid in figs:     # the claims are keyed by their figure (fig4 .. fig8)
+        L += [f"![{c['figure']}]({rel(figs[cid])})", ""]
+        if cid == "fig7" and "sweep_fig4_composite" in sweeps:
+            L += ["The same runs with composite adaptation: \"The paper's update and composite adaptation side "
+                  "by side\" (Beyond the paper).", ""]
+        if cid in ("fig4", "fig6") and (ref := _error_reference(sweeps)):
+            L += [f"Errors in the figure: {ref}.", ""]
+    return L
+
+
+def _runs_used_section(sweeps: dict, runs_root: Path, figs: dict, fig_dir: Path, rel) -> list:
+    """The sweeps the report used (folder, path, statuses, code), the versions, and how to re-run them."""
+    used = {ps.name for ps in PAPER_SWEEPS} & set(sweeps)
+    L = ["## Runs used", "",
+         _md_table(["sweep", "folder", "path", "runs", "statuses", "sim [s]", "started", "code"],
+                   [[nm, f"`{_shown(d.path)}`", d.path_kind, len(d.rows),
+                     ", ".join(f"{v} {k}" for k, v in sorted(_count(d.rows).items())),
+                     "/".join(sorted({_f(r.get('sim_s'), 4) for r in d.rows if r.get('sim_s') is not None})) or "-",
+                     d.manifest.get("started"), _code_versions(d)]
+                    for nm, d in sorted(sweeps.items()) if nm in used]) if used else "(none)", "",
+         _versions_line(sweeps, used),
+         "",
+         *([f"Other sweep outputs under `{_shown(runs_root)}` (not used here): "
+            + ", ".join(f"`{nm}`" for nm in sorted(set(sweeps) - used)), ""] if set(sweeps) - used else []),
+         "`make reproduce` runs, or resumes, each of: " + ", ".join(f"`{ps.file or ps.name + ' (generated)'}`" for ps in PAPER_SWEEPS)
+         + ".", ""]
+    if figs:
+        L += [f"Figures: `{rel(fig_dir)}/` (relative to this file), drawn by this command from the down-sampled "
+              "traces.", ""]
+    return L
 
 
 def _error_reference(sweeps: dict) -> Optional[str]:
