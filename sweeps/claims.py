@@ -55,7 +55,17 @@ def _claim_fig4(sw: dict) -> dict:
     table = _md_table(["run", "status", "pos RMS [m]", "pos osc [m]", "pos max [m]", "growth", "periodicity residual",
                        "joint RMS [rad]", "delta_2 RMS [rad]", "att RMS [rad]", "T [s]", "window [s]"], rows) if rows else ""
     parts = Parts()
-    # (a) bounded
+    _fig4_bounded(nom, dis, parts, measured, reasons)
+    _fig4_periodic(nom, dis, parts, measured, reasons)
+    _fig4_disturbance_effect(nom, dis, parts, measured, reasons)
+    head = (f"position osc nominal {_hl(nom, _f((nom or {}).get('pos_osc')) + ' m')}, disturbed "
+            f"{_hl(dis, _f((dis or {}).get('pos_osc')) + ' m')}; periodicity residual "
+            f"{_f((nom or {}).get('pos_periodicity'))} / {_f((dis or {}).get('pos_periodicity'))}")
+    return {"parts": parts, "measured": measured, "table": table, "reasons": reasons, "headline": head}
+
+
+def _fig4_bounded(nom, dis, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 4 (a): position and joint errors stay bounded (growth over the window)."""
     if nom is None or dis is None:
         parts.add("position and joint errors stay bounded", None)
     else:
@@ -77,7 +87,10 @@ def _claim_fig4(sw: dict) -> dict:
         measured.append(f"bounded: growth ratio (position, joints) nominal {_f(nom.get('pos_growth'))}, "
                         f"{_f(nom.get('joint_growth'))}; disturbed {_f(dis.get('pos_growth'))}, "
                         f"{_f(dis.get('joint_growth'))} (<= {RULES['bounded_growth']} counts as bounded)")
-    # (b) periodic
+
+
+def _fig4_periodic(nom, dis, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 4 (b): the steady-state position error is periodic with the common period T."""
     per_label = f"steady-state position error periodic (residual <= {RULES['periodic_residual']})"
     if nom is None or dis is None or not (_complete(nom) and _complete(dis)):
         parts.add(per_label, None if (nom is None or dis is None) else False)
@@ -95,7 +108,11 @@ def _claim_fig4(sw: dict) -> dict:
             if not per:
                 reasons.append(f"the steady-state error is not periodic with the common period T = "
                                f"{_f(nom.get('period_s'), 4)} s (residual {_f(max(pr))} > {RULES['periodic_residual']})")
-    # (c) larger under disturbance, (d) joints most disturbed
+
+
+def _fig4_disturbance_effect(nom, dis, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 4 (c) the position oscillation is larger under disturbance, (d) the joints are the most
+    disturbed outputs."""
     larger_label = f"position oscillation larger under disturbance (>= {RULES['disturbed_larger']}x)"
     most_label = "the joints are the most disturbed outputs (largest disturbed / nominal RMS ratio)"
     if _ok(nom) and dis is not None and math.isfinite(_num(dis.get("pos_osc"))):
@@ -132,10 +149,6 @@ def _claim_fig4(sw: dict) -> dict:
     else:
         parts.add(larger_label, None)
         parts.add(most_label, None)
-    head = (f"position osc nominal {_hl(nom, _f((nom or {}).get('pos_osc')) + ' m')}, disturbed "
-            f"{_hl(dis, _f((dis or {}).get('pos_osc')) + ' m')}; periodicity residual "
-            f"{_f((nom or {}).get('pos_periodicity'))} / {_f((dis or {}).get('pos_periodicity'))}")
-    return {"parts": parts, "measured": measured, "table": table, "reasons": reasons, "headline": head}
 
 
 def _claim_fig5(sw: dict) -> dict:
@@ -202,7 +215,19 @@ def _claim_fig6(sw: dict) -> dict:
     if cr:
         tables.append(_md_table(hdr, [row(f"C_R x {s}", r) for s, r in zip((0.5, 1, 2), c_rows)]))
     parts = Parts()
-    # (a) c_w = 0 peak
+    _fig6_cw0_peak(r0, parts, measured, reasons)
+    _fig6_cw_doubling(cw, r1, r2, parts, measured, reasons)
+    _fig6_cr(cr, c_rows, r1, r2, parts, measured, reasons)
+    head = ("joint RMS for c_w 0 / 0.1 / 0.2: " + " / ".join(_hl(r, _f((r or {}).get("rms_paper_joint_error_rad")) + " rad")
+                                                            for r in (r0, r1, r2))
+            + "; position osc for C_R x 0.5 / 1 / 2: " + " / ".join(_hl(r, _f((r or {}).get("pos_osc")) + " m")
+                                                                 for r in c_rows))
+    return {"parts": parts, "measured": measured, "table": "\n\n".join(tables), "reasons": reasons,
+            "headline": head}
+
+
+def _fig6_cw0_peak(r0, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 6 (a): with c_w = 0 the joint-error norm peaks above the rule (steady-state window)."""
     peak_label = f"c_w = 0: the joint-error norm peaks above {RULES['cw0_joint_peak_rad']} rad (steady-state window)"
     if r0 is None:
         parts.add(peak_label, None)
@@ -221,7 +246,10 @@ def _claim_fig6(sw: dict) -> dict:
         measured.append(f"c_w = 0: joint-error norm peaks at {_f(pk)} rad in steady state "
                         f"({_f(r0.get('joint_max_run'))} rad over the run, from the initial error)"
                         + ("" if _complete(r0) else " (the run stopped early)"))
-    # (b) doubling c_w
+
+
+def _fig6_cw_doubling(cw, r1, r2, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 6 (b): doubling c_w (0.1 -> 0.2) greatly reduces the joint errors."""
     dbl_label = f"doubling c_w (0.1 -> 0.2) greatly reduces the joint errors (joint RMS ratio <= {RULES['cw_double_reduction']})"
     if r1 is None or r2 is None:
         parts.add(dbl_label, None)
@@ -254,7 +282,10 @@ def _claim_fig6(sw: dict) -> dict:
                     f"{_f(hg1)}) against the sampling bound b = {_f(b_run)} of these runs; position / attitude RMS go "
                     f"from {_f(r1.get('rms_paper_position_error_m'))} / {_f(r1.get('rms_track_attitude_error_rad'))} to "
                     f"{_f(r2.get('rms_paper_position_error_m'))} / {_f(r2.get('rms_track_attitude_error_rad'))} (m / rad)")
-    # (c) C_R: position and quaternion oscillation, separately
+
+
+def _fig6_cr(cr, c_rows: list, r1, r2, parts: Parts, measured: list, reasons: list) -> None:
+    """Fig 6 (c): raising C_R reduces the position and the quaternion error oscillation, separately."""
     po_label, ao_label = ("raising C_R (x 0.5 -> 1 -> 2) reduces the position error oscillation (strictly)",
                           "raising C_R (x 0.5 -> 1 -> 2) reduces the quaternion error oscillation (strictly)")
     if not cr or any(r is None for r in c_rows):
@@ -283,12 +314,6 @@ def _claim_fig6(sw: dict) -> dict:
             jw = _num(r2.get("rms_paper_joint_error_rad")) / _num(r1.get("rms_paper_joint_error_rad"))
             measured.append(f"(paper, informative) joint RMS ratio for doubling C_R: {_f(jc)}x, for doubling c_w: "
                             f"{_f(jw)}x (the paper: c_w targets the joints more than C_R)")
-    head = ("joint RMS for c_w 0 / 0.1 / 0.2: " + " / ".join(_hl(r, _f((r or {}).get("rms_paper_joint_error_rad")) + " rad")
-                                                            for r in (r0, r1, r2))
-            + "; position osc for C_R x 0.5 / 1 / 2: " + " / ".join(_hl(r, _f((r or {}).get("pos_osc")) + " m")
-                                                                 for r in c_rows))
-    return {"parts": parts, "measured": measured, "table": "\n\n".join(tables), "reasons": reasons,
-            "headline": head}
 
 
 def _theta_line(r: dict) -> str:
