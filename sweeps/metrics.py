@@ -155,6 +155,20 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     period = _common_period(freqs)
     out["period_s"] = period
     out["window_s"] = float(tw[-1] - tw[0]) if len(tw) else 0.0
+    _error_metrics(out, tw, sel, pe, je, ae, period)
+    _input_metrics(out, sel, U, T, scn.plant.parameter_values())
+    bounds = scn.controller.theta_bounds if scn.controller.adaptation == "projection" else None
+    _theta_metrics(out, sel, TH, np.array(summary.get("theta_true") or [math.nan] * 4, float), bounds)
+    steps, planned = summary.get("steps"), summary.get("steps_planned")
+    if steps is not None and planned is not None and steps < planned:
+        out["failed_at_s"] = float(steps) / float(summary.get("rate_hz") or scn.controller.rate_hz)
+    return _clean(out)
+
+
+def _error_metrics(out: dict, tw: np.ndarray, sel: np.ndarray, pe: np.ndarray, je: np.ndarray, ae: np.ndarray,
+                   period: float) -> None:
+    """Peaks, oscillation, growth (and the position error's periodicity) of the position (pe, n x 3),
+    joint (je) and attitude (ae) errors over the window ``sel`` (times ``tw``)."""
     pn, jn, an = _norms(pe), _norms(je), _norms(ae)
     out["pos_max_ss"] = _nanmax(pn[sel])
     out["pos_osc"] = _osc(pe[sel])
@@ -169,7 +183,10 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     out["att_max_ss"] = _nanmax(an[sel])
     out["att_osc"] = _osc(ae[sel])
     out["att_growth"] = _growth(tw, an[sel])
-    plant = scn.plant.parameter_values()
+
+
+def _input_metrics(out: dict, sel: np.ndarray, U: np.ndarray, T: np.ndarray, plant: dict) -> None:
+    """Rotor thrusts U (n x 4) against the plant's limits and joint torques T (n x 3) over the window."""
     lo, hi = plant["thrust_min"], plant["thrust_max"]
     out["thrust_max_ss"] = _nanmax(U[sel])
     out["thrust_min_ss"] = -_nanmax(-U[sel])
@@ -179,11 +196,14 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
     out["torque_max_ss"] = _nanmax(tmax[sel])
     fin = tmax[sel][np.isfinite(tmax[sel])]
     out["torque_p99_ss"] = float(np.percentile(fin, 99)) if fin.size else math.nan
-    truth = np.array(summary.get("theta_true") or [math.nan] * 4, float)
+
+
+def _theta_metrics(out: dict, sel: np.ndarray, TH: np.ndarray, truth: np.ndarray, bounds) -> None:
+    """theta_hat (TH, n x 4) against the true theta: per parameter over the window (and the time on
+    the projection box ``bounds``, when projecting), and the normalised estimate error (THETA_ERR_FLOOR)."""
     scale = np.maximum(np.abs(truth), THETA_ERR_FLOOR)
     ok = np.all(np.isfinite(TH), axis=1)
     thw = TH[sel & ok]
-    bounds = scn.controller.theta_bounds if scn.controller.adaptation == "projection" else None
     for i, n in enumerate(THETA_NAMES):
         out[f"{n}_true"] = float(truth[i])
         out[f"{n}_hat_final"] = float(TH[ok][-1, i]) if ok.any() else math.nan
@@ -205,7 +225,3 @@ def run_metrics(run_dir: Union[str, Path], base: Union[str, Path], overrides: di
         if half >= 2:
             a, b = float(np.sqrt(np.mean(e2[:half]))), float(np.sqrt(np.mean(e2[half:])))
             out["theta_err_trend"] = b / a if a > 0 else math.nan
-    steps, planned = summary.get("steps"), summary.get("steps_planned")
-    if steps is not None and planned is not None and steps < planned:
-        out["failed_at_s"] = float(steps) / float(summary.get("rate_hz") or scn.controller.rate_hz)
-    return _clean(out)
