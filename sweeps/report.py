@@ -204,6 +204,29 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
     manifest = _read_json(out_dir / MANIFEST_FILE) or {}
     rows = read_results(out_dir / RESULTS_FILE)
     keys = list(manifest.get("varied_keys", []))
+    L = _report_head(manifest, rows, out_dir)
+    bad = [r for r in rows if r.get("status") != "ok"]
+    if bad:
+        L += ["## Runs that did not succeed", "",
+              _md_table(["run", "overrides", "status", "reason"],
+                        [[r["run"], _run_label(r, keys) if keys else "", r.get("status"), r.get("reason") or ""]
+                         for r in bad]), ""]
+    L += ["## Results", "",
+          "Metrics over the steady-state window (`t >= steady_state_start_s`); `osc` is the RMS of the error "
+          "about its window mean, `theta err` the estimate error normalised per parameter "
+          "(see `docs/sweeps.md`). Thrust and the run maximum of |tau| are over the whole run.", ""]
+    L += [_results_table(rows, keys), ""]
+    L += _plots_section(out_dir, rows, keys)
+    L += ["Per-run plots: `runs/NAME/tracking.png`, `tracking_errors.png`, `inputs.png`, `theta_hat.png`, "
+          "`trajectory.png`, `disturbance.png`; per-run data: "
+          "`runs/NAME/timeseries.csv`, `summary.json`, `status.json`.", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(x for x in L if x is not None) + "\n")
+    return path
+
+
+def _report_head(manifest: dict, rows: list, out_dir: Path) -> list:
+    """The report's title and what was run: files, path, workers, times, host, code, command, counts, notes."""
     counts: dict[str, int] = {}
     for r in rows:
         counts[r.get("status") or "?"] = counts.get(r.get("status") or "?", 0) + 1
@@ -231,16 +254,11 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
     notes = sorted({n for r in manifest.get("runs", []) for n in r.get("notes", [])})
     if notes:
         L += ["Notes:", *[f"- {n}" for n in notes], ""]
-    bad = [r for r in rows if r.get("status") != "ok"]
-    if bad:
-        L += ["## Runs that did not succeed", "",
-              _md_table(["run", "overrides", "status", "reason"],
-                        [[r["run"], _run_label(r, keys) if keys else "", r.get("status"), r.get("reason") or ""]
-                         for r in bad]), ""]
-    L += ["## Results", "",
-          "Metrics over the steady-state window (`t >= steady_state_start_s`); `osc` is the RMS of the error "
-          "about its window mean, `theta err` the estimate error normalised per parameter "
-          "(see `docs/sweeps.md`). Thrust and the run maximum of |tau| are over the whole run.", ""]
+    return L
+
+
+def _results_table(rows: list, keys: list) -> str:
+    """One row per run: its link, the varied keys, the columns of _RUN_COLUMNS."""
     header = ["run", *keys, *[c[1] for c in _RUN_COLUMNS]]
     table = []
     for r in rows:
@@ -249,8 +267,12 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
         for col, _, nd in _RUN_COLUMNS:
             cells.append(r.get(col) if nd is None else _f(r.get(col), nd))
         table.append(cells)
-    L += [_md_table(header, table), ""]
-    # plots
+    return _md_table(header, table)
+
+
+def _plots_section(out_dir: Path, rows: list, keys: list) -> list:
+    """The sweep's plots (metrics against numeric keys, boxes by categorical keys, time-series overlays
+    of small sweeps), drawn into ``out_dir``, as report lines."""
     figs: list[Path] = []
     start = None
     for r in rows:
@@ -274,6 +296,7 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
                 figs.append(p)
     overlays = _plot_overlays(out_dir, ok_rows, keys, start) if len(ok_rows) <= _MAX_OVERLAY else []
     figs += overlays
+    L = []
     if figs:
         L += ["## Plots", ""]
         for p in figs:
@@ -281,9 +304,4 @@ def write_sweep_report(out_dir: Union[str, Path]) -> Path:
     if len(ok_rows) > _MAX_OVERLAY:
         L += [f"(Time-series overlays are drawn for sweeps of at most {_MAX_OVERLAY} runs; every run has its own "
               "plots in its folder.)", ""]
-    L += ["Per-run plots: `runs/NAME/tracking.png`, `tracking_errors.png`, `inputs.png`, `theta_hat.png`, "
-          "`trajectory.png`, `disturbance.png`; per-run data: "
-          "`runs/NAME/timeseries.csv`, `summary.json`, `status.json`.", ""]
-    path = out_dir / "report.md"
-    path.write_text("\n".join(x for x in L if x is not None) + "\n")
-    return path
+    return L
