@@ -112,6 +112,35 @@ def _truth_uses() -> list[str]:
     return out
 
 
+#: Size limits checked by :func:`oversized` (tests/test_architecture.py): the conventions ask for modules
+#: under ~500 lines and functions under ~80, split at natural steps; these are those with headroom, so
+#: that the test fails only on real growth, not on an ordinary edit.
+MAX_MODULE_LINES = 600
+MAX_FUNCTION_LINES = 100
+#: Folders of Python outside the packages that the size limits also cover (tests are exempt).
+SIZED_EXTRA = ("benchmarks",)
+
+
+def oversized(max_module: int = MAX_MODULE_LINES, max_function: int = MAX_FUNCTION_LINES) -> list[str]:
+    """Every module over ``max_module`` lines and every function (or method) over ``max_function``
+    lines (``def`` to its last line, decorators excluded), as 'file:line: what', in the packages and
+    :data:`SIZED_EXTRA`."""
+    out: list[str] = []
+    for top in PACKAGES + SIZED_EXTRA:
+        for f in module_files(top):
+            rel = f.relative_to(ROOT).as_posix()
+            text = f.read_text()
+            n = text.count("\n")
+            if n > max_module:
+                out.append(f"{rel}:1: module of {n} lines (limit {max_module})")
+            for node in ast.walk(ast.parse(text, rel)):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    size = node.end_lineno - node.lineno + 1
+                    if size > max_function:
+                        out.append(f"{rel}:{node.lineno}: function {node.name} of {size} lines (limit {max_function})")
+    return out
+
+
 def package_graph() -> dict[str, set]:
     """package -> the project packages it imports (as the code is)."""
     g: dict[str, set] = {p: set() for p in PACKAGES}

@@ -41,3 +41,23 @@ def test_the_dot_graph_matches_the_rules():
     g = A.package_graph()
     for p, deps in g.items():
         assert deps <= A.ALLOWED[p], (p, deps - A.ALLOWED[p])
+
+
+def test_no_module_or_function_over_the_size_limits():
+    big = A.oversized()
+    assert not big, ("split at natural steps (conventions: modules < ~500 lines, functions < ~80):\n"
+                     + "\n".join(big))
+
+
+def test_the_size_check_sees_a_long_function_and_a_long_module(tmp_path, monkeypatch):
+    pkg = tmp_path / "sweeps"
+    pkg.mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(A.MAX_FUNCTION_LINES))      # def line + 100 = 101 lines
+    (pkg / "long_function.py").write_text("def f():\n" + body + "    return 0\n")
+    (pkg / "long_module.py").write_text("x = 0\n" * (A.MAX_MODULE_LINES + 1))
+    (pkg / "fine.py").write_text("def g():\n" + "    y = 1\n" * (A.MAX_FUNCTION_LINES - 2) + "    return y\n")
+    monkeypatch.setattr(A, "ROOT", tmp_path)
+    big = A.oversized()
+    assert any(b.startswith("sweeps/long_function.py:1: function f of 102 lines") for b in big), big
+    assert any(b.startswith("sweeps/long_module.py:1: module of 601 lines") for b in big), big
+    assert not any("fine.py" in b for b in big), big
