@@ -52,6 +52,34 @@ class SteppingLoops:
         self._sent[k] = (k * self.h, now)
         self._sent_now.append(k)
 
+    def _send_state(self, k: int, msgs: list, plan, due, now: float) -> None:
+        """The state of step k under its outgoing link fault ``plan`` (None: none): dropped (counted,
+        the row marked lost), held until ``due`` (not None: a step in lockstep, a monotonic time in
+        realtime; :meth:`_release_held` sends it), or sent now with the plan's copies."""
+        c = self._c
+        if plan is not None and plan.drop:
+            c["dropped_outgoing"] += 1
+            self.result.record.lost[k] = True
+        elif due is not None:
+            c["delayed_outgoing"] += 1
+            self._seq += 1
+            heapq.heappush(self._outgoing, (due, self._seq, k, msgs, plan.copies))
+        else:
+            self._transmit_copies(k, msgs, 1 if plan is None else plan.copies, now)
+
+    def _release_held(self, until, now: Optional[float] = None) -> None:
+        """Send the held states whose ``due`` (see :meth:`_send_state`) is at most ``until``, stamped
+        ``now`` (None: the time each one leaves)."""
+        out = self._outgoing
+        while out and out[0][0] <= until:
+            _, _, kk, mm, copies = heapq.heappop(out)
+            self._transmit_copies(kk, mm, copies, time.monotonic() if now is None else now)
+
+    def _transmit_copies(self, k: int, msgs: list, copies: int, now: float) -> None:
+        if copies > 1:
+            self._c["duplicated_outgoing"] += copies - 1
+        self._transmit(k, msgs, copies, now)
+
     def _deliver_due(self, due_now: float) -> None:
         inc = self._incoming
         while inc and inc[0][0] <= due_now:
@@ -220,24 +248,9 @@ class SteppingLoops:
             t1 = pc()
             ph["encode"] += t1 - t0
             plan = faults.plan(k, "outgoing") if faults else None
-            now = time.monotonic()
-            if plan is None:
-                self._transmit(k, msgs, 1, now)
-            elif plan.drop:
-                c["dropped_outgoing"] += 1
-                rec.lost[k] = True
-            elif plan.delay_periods(h) > 0:
-                c["delayed_outgoing"] += 1
-                heapq.heappush(self._outgoing, (k + plan.delay_periods(h), k, msgs, plan.copies))
-            else:
-                if plan.copies > 1:
-                    c["duplicated_outgoing"] += plan.copies - 1
-                self._transmit(k, msgs, plan.copies, now)
-            while self._outgoing and self._outgoing[0][0] <= k:
-                _, kk, mm, copies = heapq.heappop(self._outgoing)
-                if copies > 1:
-                    c["duplicated_outgoing"] += copies - 1
-                self._transmit(kk, mm, copies, time.monotonic())
+            delay = plan.delay_periods(h) if plan is not None else 0
+            self._send_state(k, msgs, plan, k + delay if delay > 0 else None, time.monotonic())
+            self._release_held(k)
             t2 = pc()
             ph["send"] += t2 - t1
             # -- while the controller computes: everything that is not on the critical path
@@ -325,27 +338,14 @@ class SteppingLoops:
             self._sent_now.clear()
             msgs = codec.encode_state(k * h, k, x, self._command_age(k))
             plan = faults.plan(k, "outgoing") if faults else None
-            if plan is not None and plan.drop:
-                c["dropped_outgoing"] += 1
-                rec.lost[k] = True
-            elif plan is not None and plan.delay_s > 0:
-                c["delayed_outgoing"] += 1
-                self._seq += 1
-                heapq.heappush(self._outgoing, (start + plan.delay_s, self._seq, k, msgs, plan.copies))
-            else:
-                if plan is not None and plan.copies > 1:
-                    c["duplicated_outgoing"] += plan.copies - 1
-                self._transmit(k, msgs, 1 if plan is None else plan.copies, start)
+            self._send_state(k, msgs, plan, start + plan.delay_s if plan is not None and plan.delay_s > 0 else None,
+                             start)
             self._flush_tlog()
             self._delivered_this_period = False
             deadline = ts + h - guard
             while True:
                 now = time.monotonic()
-                while self._outgoing and self._outgoing[0][0] <= now:
-                    _, _, kk, mm, copies = heapq.heappop(self._outgoing)
-                    if copies > 1:
-                        c["duplicated_outgoing"] += copies - 1
-                    self._transmit(kk, mm, copies, now)
+                self._release_held(now, now)
                 self._deliver_due(now)
                 if self._cmd_step >= k or now >= deadline:
                     break
