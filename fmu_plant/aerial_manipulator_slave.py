@@ -287,7 +287,9 @@ class AerialManipulator(Fmi2Slave):
     def _param(self, name: str):
         return self._v[self._vr(name)]
 
-    def _initialise(self) -> None:
+    def _read_parameters(self) -> tuple:
+        """The parameters, checked (an _InitError names the first bad one): (PlantParams, step_size,
+        baumgarte_alpha, baumgarte_beta, divergence_limit, projection, x0 with unit quaternions)."""
         if tuple(self._in_names) != contract.ACTUATOR_NAMES + contract.DISTURBANCE_NAMES or len(self._in_names) != 16:
             raise _InitError("the contract's inputs are not [u_f (4), u_tau (3), w (9)]: _apply_inputs needs updating")
         names = contract.PHYSICAL_PARAMETER_NAMES
@@ -319,6 +321,10 @@ class AerialManipulator(Fmi2Slave):
             if abs(nrm - 1.0) > 1e-6:
                 raise _InitError(f"parameters x0_{q}_w/x/y/z have norm {nrm}: a unit quaternion is needed (within 1e-6)")
             x0[s] /= nrm
+        return p, h, alpha, beta, lim, proj, x0
+
+    def _initialise(self) -> None:
+        p, h, alpha, beta, lim, proj, x0 = self._read_parameters()
 
         self._p = p
         self._h = h
