@@ -148,7 +148,8 @@ def lib() -> ctypes.CDLL:
         L.am_fmu_step.argtypes = [ctypes.POINTER(FmuStepStruct), ctypes.c_double, ctypes.c_int, ctypes.c_double]
         L.am_fmu_lambda.argtypes = [ctypes.POINTER(FmuStepStruct)]
         if L.am_sizeof_assembly() != ctypes.sizeof(AssemblyStruct) or L.am_sizeof_loads() != ctypes.sizeof(LoadsStruct) \
-                or L.am_sizeof_fmu_step() != ctypes.sizeof(FmuStepStruct):
+                or L.am_sizeof_fmu_step() != ctypes.sizeof(FmuStepStruct) \
+                or L.am_sizeof_input_map() != ctypes.sizeof(InputMapStruct):
             raise NativeBuildError("kernel struct layout does not match dynamics/_native.py")
         _LIB = L
     return _LIB

@@ -132,3 +132,4 @@ int am_fmu_lambda(FmuStep *S) {
 }
 
 int am_sizeof_fmu_step(void) { return (int)sizeof(FmuStep); }
+int am_sizeof_input_map(void) { return (int)sizeof(InputMap); }

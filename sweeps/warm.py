@@ -4,13 +4,15 @@ The cold path (``execute._run_hil_subprocess``) starts ``mrs run`` for every run
 imports (numpy, pydantic, fmpy, the dialect), the scenario schema, then the run. Here the worker
 calls :func:`cosim.runner.run_scenario` itself, so after its first run the imports are done and a
 run costs its own work only: the scenario, a fresh FMU instance, a fresh controller service
-process (started during the previous run with its imports done: cosim.controller_process.
-WarmControllers, controller_service.zygote), the handshake, the loop and the outputs.
+process (forked in milliseconds from the worker's server of services, whose imports are done once
+per worker: cosim.controller_process.WarmControllers, controller_service.zygote), the handshake,
+the loop and the outputs.
 
 Isolation and determinism: nothing of a run survives into the next but the imported modules
 (pure code and constants). Each run has its own FMU instance (instantiated, initialised and
-freed by the orchestrator), its own controller process (reset and armed by the handshake) and
-its own output folder; disturbances and link faults are counter-based functions of the seed and
+freed by the orchestrator), its own controller process (a copy of the server as it was right
+after its imports, which never runs a service itself; reset and armed by the handshake) and its
+own output folder; disturbances and link faults are counter-based functions of the seed and
 the step. So a warm run writes the same ``timeseries.csv``, byte for byte, as a cold ``mrs run``
 (tests/test_sweep_warm.py).
 """
@@ -42,7 +44,7 @@ def run_hil_warm(task: dict, run_dir: Path) -> tuple[int, str]:
     from cosim.orchestrator import OrchestratorOptions
     from cosim.runner import run_scenario
 
-    use_warm_controllers()      # the controller service of the next run starts during this one
+    use_warm_controllers()      # the server of controller services: started by the first run, then reused
 
     progress = progress_watch(task, run_dir)
 
