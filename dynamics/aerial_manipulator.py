@@ -54,7 +54,10 @@ def set_plant_loads(loads: Loads, asm: Assembly, p: PlantParams, u: np.ndarray, 
     uav: TreeModule = asm.modules[0]
     u_f, nsat = saturate(np.asarray(u[:4], float), p)
     loads.clear()
-    loads.base_wrench_body[0] = uav.rotor_wrench_map() @ u_f
+    B = uav.rotor_wrench_map()
+    # B u_f column by column in a fixed order (not a BLAS matmul, whose summation order depends on
+    # the machine): the same bits as the FMU's compiled mapping (dynamics/comm_step.c)
+    loads.base_wrench_body[0] = ((B[:, 0] * u_f[0] + B[:, 1] * u_f[1]) + B[:, 2] * u_f[2]) + B[:, 3] * u_f[3]
     loads.base_wrench_body[0, 0:3] += w[3:6]
     loads.base_force_world[0] = w[0:3]
     o = asm.qoff[1] + 6

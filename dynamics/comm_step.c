@@ -28,9 +28,9 @@ typedef struct {
  * The loads of dynamics.aerial_manipulator.set_plant_loads for z = [u_f (4), u_tau (3), w (9)]
  * (its damping is constant: the slave sets it once): the rotor thrusts clipped to the limits
  * (np.clip), the body wrench B u_f plus the torque disturbance, the world force disturbance, the
- * joint torques plus their disturbance. B u_f is summed column by column in order (numpy's matmul
- * may sum in another order: the loads then differ in the last bit). Returns the number of clipped
- * rotor commands, or -1 - i if z[i] (0 <= i < n_z) is not finite (L untouched).
+ * joint torques plus their disturbance. B u_f is summed column by column in order, as
+ * set_plant_loads does: the same bits. Returns the number of clipped rotor commands, or -1 - i if
+ * z[i] (0 <= i < n_z) is not finite (L untouched).
  */
 int am_set_inputs(const InputMap *I, const double *z, int n_z, Loads *L) {
     for (int i = 0; i < n_z; i++)

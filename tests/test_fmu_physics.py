@@ -63,18 +63,17 @@ def test_hover_constant_matches_dynamics():
     assert H.HOVER == pytest.approx(hover_thrust(PlantParams()), rel=1e-15)
 
 
-def test_apply_inputs_is_set_plant_loads():
-    """The compiled input mapping (comm_step.c am_set_inputs) gives set_plant_loads' loads: the
-    same clipping, exactly the same damping, disturbances and joint torques, and B u_f at
-    round-off (numpy's matmul sums in an order of its BLAS; the C sums column by column, which a
-    plain-float evaluation in that order reproduces bit for bit)."""
+def test_apply_inputs_is_set_plant_loads_bit_for_bit():
+    """The compiled input mapping (comm_step.c am_set_inputs) gives set_plant_loads' loads bit for
+    bit (both sum B u_f column by column in the same order), and that rotor wrench is the matrix
+    product at round-off."""
     p = PlantParams()
     s = _slave()
     s.exit_initialization_mode()
     asm = true_assembly(p)
     ref = asm.loads()
     B = asm.modules[0].rotor_wrench_map()
-    uf, wt = contract.input_slice("u_f"), contract.input_slice("w_1tau")
+    uf = contract.input_slice("u_f")
     rng = np.random.default_rng(1)
     worst = 0.0
     for k in range(200):
@@ -83,18 +82,13 @@ def test_apply_inputs_is_set_plant_loads():
         nsat = s._apply_inputs(z.tolist())
         nref = set_plant_loads(ref, asm, p, z[:7], z[7:])
         assert nsat == nref
-        for f in ("base_force_world", "gen_force", "damping"):
+        for f in ("base_wrench_body", "base_force_world", "gen_force", "damping"):
             np.testing.assert_array_equal(getattr(s._loads, f), getattr(ref, f), err_msg=f)
-        got, want = s._loads.base_wrench_body, ref.base_wrench_body
-        np.testing.assert_array_equal(got[1:], want[1:])
-        c = [float(v) for v in np.clip(z[uf], p.thrust_min, p.thrust_max)]
-        w = z[wt].tolist()
-        scale = np.max(np.abs(B)) * max(c) * 4 + max(map(abs, w))
-        worst = max(worst, float(np.max(np.abs(got[0] - want[0]))) / scale)
-        t = [((B[i, 0] * c[0] + B[i, 1] * c[1]) + B[i, 2] * c[2]) + B[i, 3] * c[3] for i in range(6)]
-        exact = [t[0] + w[0], t[1] + w[1], t[2] + w[2], t[3], t[4], t[5]]
-        assert got[0].tolist() == exact
-    print(f"compiled input mapping vs set_plant_loads: base wrench within {worst:.2g} of its scale")
+        c = np.clip(z[uf], p.thrust_min, p.thrust_max)
+        wt = z[contract.input_slice("w_1tau")]
+        want = B @ c + np.concatenate([wt, np.zeros(3)])
+        worst = max(worst, float(np.max(np.abs(s._loads.base_wrench_body[0] - want)) / np.max(np.abs(want))))
+    print(f"rotor wrench summed in column order vs the matrix product: {worst:.2g} relative")
     assert worst <= 4 * np.finfo(float).eps
 
 
@@ -109,7 +103,6 @@ def test_kernel_fast_path_is_the_public_api_bit_for_bit():
         z = H.inputs_at(0.1 * k)
         s._apply_inputs(z)
         set_plant_loads(L, asm, p, np.array(z[:7]), np.array(z[7:]))
-        L.base_wrench_body[:] = s._loads.base_wrench_body   # B u_f at round-off (test above): the kernels' bits here
         x = s._x.copy()
         lam = asm.step(x, L, 5e-4, 3)
         assert s._k.step(5e-4, 3)
@@ -139,7 +132,6 @@ def test_lambda_computed_when_read_is_the_step_s():
         s.set_real(IN, z)
         assert s.do_step(0.005 * k, 0.005)
         set_plant_loads(L, asm, p, np.array(z[:7]), np.array(z[7:]))
-        L.base_wrench_body[:] = s._loads.base_wrench_body   # B u_f at round-off (test above)
         lam = asm.step(x, L, 5e-4, 10)
         assert s.get_real(state_vr) == x.tolist()
         if k in (0, 3):   # the other steps leave lambda unread
