@@ -268,22 +268,7 @@ class SteppingLoops:
             handle = 0.0
             awaiting = [s for s in self._sent_now if s not in replied]
             if awaiting:
-                deadline = time.monotonic() + timeout
-                while True:
-                    if all(s in replied for s in awaiting):
-                        break
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0:
-                        break
-                    # in slices when we own the process: a dead controller is noticed within 50 ms
-                    msg = link.recv(min(remaining, slice_s))
-                    if msg is None:
-                        if self._controller_gone():
-                            break
-                        continue
-                    tm = pc()
-                    self._on_message(msg, time.monotonic())
-                    handle += pc() - tm
+                handle = self._await_replies(awaiting, timeout, slice_s)
                 for s in awaiting:
                     if s not in replied:
                         c["timeouts"] += 1
@@ -304,6 +289,29 @@ class SteppingLoops:
                 self._run_tail(k, realtime=False, t0=0.0)
             self._apply(k, x, failsafe=False)   # accounts its own "record" and "fmu" time
         self._finish(n)
+
+    def _await_replies(self, awaiting: list, timeout: float, slice_s: float) -> float:
+        """Handle messages until every state of ``awaiting`` has its reply, ``timeout`` s have passed or
+        the controller is gone (checked every ``slice_s`` s); the wall seconds spent handling them."""
+        replied, link, pc = self._replied, self.link, time.perf_counter
+        handle = 0.0
+        deadline = time.monotonic() + timeout
+        while True:
+            if all(s in replied for s in awaiting):
+                break
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            # in slices when we own the process: a dead controller is noticed within 50 ms
+            msg = link.recv(min(remaining, slice_s))
+            if msg is None:
+                if self._controller_gone():
+                    break
+                continue
+            tm = pc()
+            self._on_message(msg, time.monotonic())
+            handle += pc() - tm
+        return handle
 
     def _finish(self, n: int) -> None:
         """After the last period: collect the telemetry still in flight (at most 0.2 s)."""
