@@ -28,6 +28,7 @@ from interfaces.controller_params import ControllerParams
 
 from . import _native
 from . import composite as _comp
+from . import model_set as _model_set
 from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
 from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
@@ -250,6 +251,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
                 self._native = _native.NativeLaw(self)
             elif required:
                 raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
+        # the estimate kept where the sampled joint rows are stable on every physical plant
+        self.model_set = _model_set.for_law(self) if params.stabilizable_models else None
 
     def _constant_selectors(self, nq: int) -> None:
         """The loops' constant output and input Jacobians (q / q_dot indexed by name)."""
@@ -297,10 +300,23 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         if ws is None:
             ws = self.workspace()
         if self._native is not None:
-            return self._step_native(t, x, state, ws)
-        if self.p.variant == "fully_actuated":
-            return self._step_fa(t, x, state, ws)
-        return self._step_ua(t, x, state, ws)
+            out = self._step_native(t, x, state, ws)
+        elif self.p.variant == "fully_actuated":
+            out = self._step_fa(t, x, state, ws)
+        else:
+            out = self._step_ua(t, x, state, ws)
+        return out if self.model_set is None else self._stabilizable(out, ws)
+
+    def _stabilizable(self, out, ws: LawWorkspace):
+        """The new estimate moved into the stabilizable model set (controller_service/model_set.py) at
+        this sample's configuration (the workspace's terms, evaluated by the step): (u, state, Telemetry)."""
+        u, new_state, tel = out
+        tm = ws.terms
+        th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam])
+        if not moved:
+            return out
+        tel.theta_hat, tel.flags = th, tel.flags | FLAG_PROJECTED
+        return u, replace(new_state, theta_hat=th), tel
 
     def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""

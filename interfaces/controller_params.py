@@ -62,6 +62,7 @@ class ControllerParams:
     composite_memory_s: float = 4 * math.pi  # composite: forgetting time of the least-squares information (s)
     joint_torque_limit: Optional[float] = 2.0  # |u_tau_i| <= this (N m; paper Fig 5 envelope, docs/controller.md); None: off
     delay_compensation: str = "auto"        # "auto": predict over the link's measured delay (predictor.py) | "off"
+    stabilizable_models: bool = False        # estimate kept in the stabilizable model set (controller_service/model_set.py)
     law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property

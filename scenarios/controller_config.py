@@ -126,6 +126,12 @@ class ControllerConfig(_Strict):
         "auto: the controller service predicts the measured state over the link's round-trip delay, "
         "read from PLANT_STATE_B.command_age, with its own model (Smith predictor; docs/controller.md); "
         "no delay, no change. off: the law acts on the delayed state."))
+    stabilizable_models: bool = Field(False, description=(
+        "true: after each update the estimate is moved toward theta_hat0 until the model is at most "
+        "2 / (h g_joint) times heavier, in the joint rows, than the arm without a payload, so the "
+        "sampled joint rows stay within the zero-order-hold limit on every physical plant "
+        "(docs/controller.md, 'A payload of 0 kg'; it halves the 0 kg joint error, costs ~0.1 ms "
+        "per sample) [option]. false: the box projection only."))
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig, description="Reference trajectory (spec 3.1).")
     signing_key: Optional[Annotated[str, Field(min_length=1)]] = Field(None, description=(
         "Path of a MAVLink 2 signing key file. Absent: unsigned link."))
