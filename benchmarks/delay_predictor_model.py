@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 def delayed_loop(params, d: int, duration: float, mode: str, disturbed: bool = True):
     """(joint RMS, position RMS, peak |u_tau|, theta_hat, theta_p or None, failed) of one run."""
     from controller_service.aerial import AerialManipulatorLaw
-    from controller_service.closed_loop import harmonic_disturbance
+    from cosim.closed_loop import harmonic_disturbance
     from controller_service.predictor import DelayCompensatedLaw
     from controller_service.reference import PaperReference
     from dynamics import aerial_manipulator as am

@@ -33,8 +33,11 @@ al., "BBR: congestion-based congestion control", ACM Queue 14(5), 2016), capped 
 sample; with no sample the law runs unpredicted, so a link without delay gives exactly the plain
 law's numbers.
 
-The wrapper is pure like the law: ``step(t, x, state, step, command_age) -> (u, state, telemetry)``;
-its :class:`PredictorState` holds the law's state, the commands sent and the age window.
+The wrapper is pure like the law: ``step(t, x, state, step, command_age, ws) -> (u, state, telemetry)``;
+its :class:`PredictorState` holds the law's state, the commands sent and the age window, and its
+scratch (the prediction model whose inertias it sets, the identification's element terms, the law's
+workspace) lives in a :class:`PredictorWorkspace` the caller owns (``workspace()``), as the law's
+``LawWorkspace``: one predictor serves interleaved or concurrent runs.
 """
 from __future__ import annotations
 
@@ -78,6 +81,37 @@ class PredictorState:
         return self.law.k
 
 
+class PredictorWorkspace:
+    """The scratch of one caller of :class:`DelayCompensatedLaw` (Pinocchio's Data to its Model):
+    the prediction model (an assembly whose estimated bodies' inertias :meth:`~DelayCompensatedLaw.set_theta`
+    overwrites), its loads and state buffer ``x`` (38,), the identification's element terms and the
+    law's :class:`~controller_service.aerial.LawWorkspace`."""
+
+    __slots__ = ("asm", "loads", "x", "id_terms", "law", "theta_set")
+
+    def __init__(self, pred: "DelayCompensatedLaw"):
+        self.asm = am.nominal_assembly(pred.plant)   # integrated as the plant integrates (Baumgarte, projection)
+        self.loads = self.asm.loads()
+        self.x = np.zeros(self.asm.nx)
+        self.id_terms = am.nominal_assembly(pred.plant, projection=False).element_set(theta_elements(pred.plant))
+        self.law = pred.law.workspace()
+        self.theta_set: Optional[np.ndarray] = None   # the theta the model's inertias are at
+
+
+class BoundPredictor:
+    """A :class:`DelayCompensatedLaw` with one caller's workspace bound in (the service's):
+    ``step(t, x, state, step, command_age)``; everything else is the predictor's."""
+
+    def __init__(self, pred: "DelayCompensatedLaw"):
+        self.pred, self.ws = pred, pred.workspace()
+
+    def step(self, t: float, x: np.ndarray, state: PredictorState, step: int, command_age: int = 0):
+        return self.pred.step(t, x, state, step, command_age, self.ws)
+
+    def __getattr__(self, name):
+        return getattr(self.pred, name)
+
+
 class DelayCompensatedLaw:
     """:class:`AerialManipulatorLaw` behind a state predictor over the measured link delay.
 
@@ -102,12 +136,10 @@ class DelayCompensatedLaw:
         self.correct = bool(correct)
         self.own_estimate = bool(own_estimate)
         self.nsub = max(1, int(math.ceil(self.h / step_s - 1e-9)))
-        # the controller's model, integrated as the plant integrates (Baumgarte terms, projection)
+        # the model's layout (read only; what a step writes is in a PredictorWorkspace)
         self.asm = am.nominal_assembly(self.plant)
-        self.loads = self.asm.loads()
+        self.nq = self.asm.nq
         self._bodies = self._estimated_bodies()
-        self._x = np.zeros(self.asm.nx)
-        self._id_terms = am.nominal_assembly(self.plant, projection=False).element_set(theta_elements(self.plant))
         moving = [w for w in law.p.omega_c if w > 0]
         if not moving:
             raise ValueError("the reference has no frequency above 0 (omega_c): no excitation period to identify over")
@@ -125,6 +157,14 @@ class DelayCompensatedLaw:
     @property
     def backend(self) -> str:
         return self.law.backend
+
+    def workspace(self) -> PredictorWorkspace:
+        """A new scratch workspace for :meth:`step` (one per caller that steps this predictor)."""
+        return PredictorWorkspace(self)
+
+    def bound(self) -> BoundPredictor:
+        """This predictor with a workspace of its own bound in (for one caller, the service)."""
+        return BoundPredictor(self)
 
     def initial_state(self) -> PredictorState:
         return PredictorState(self.law.initial_state())
@@ -147,19 +187,27 @@ class DelayCompensatedLaw:
             out[key][3].append((i, np.asarray(el.params, float)))
         return list(out.values())
 
-    def identify(self, st: PredictorState, x: np.ndarray, step: int, command_age: int) -> tuple:
+    def identify(self, st: PredictorState, x: np.ndarray, step: int, command_age: int,
+                 ws: Optional[PredictorWorkspace] = None) -> tuple:
         """(theta_p, P): one recursive least-squares step on the equations of motion over the last period.
 
         Over [t_(k-1), t_k] the plant applied the command answering state k - command_age (known:
         the controller sent it); with the mean acceleration a = (q_dot_k - q_dot_(k-1)) / h and the
         model linear in theta (M = M0 + sum theta_i M_i, H = H0 + sum theta_i H_i, spec 2.4),
         M a - H - J_u^T u = J^T lambda + w, projected on the null space N of the constraint Jacobian
-        J (which removes lambda): N^T (J_u^T u + H0 - M0 a) = sum_i theta_i N^T (M_i a - H_i) + N^T w.
+        J (which removes lambda): N^T (J_u^T u + H0 - M0 a) = sum_i theta_i N^T (M_i a - H_i) + N^T w,
+        i.e. y = A theta + e with y = N^T b, A = N^T Phi.
         Recursive least squares with exponential forgetting over one period of the reference
         (T = 4 pi s, the excitation's period: lambda = 1 - h / T) and the projection box of the law
         (Astrom & Wittenmark, Adaptive Control, 2nd ed. 1995, Sec. 2.2; the prediction-error
         identification of Slotine & Li's composite adaptation, Automatica 25(4), 1989). The
-        disturbance w is the equation error."""
+        disturbance w is the equation error.
+
+        Computed in the information form (n_theta x n_theta; the same recursion by the matrix
+        inversion lemma): with G = A^T A and r = A^T y, P+ = (lambda I + P G)^-1 P and
+        theta+ = theta + P+ (r - G theta). G and r need no basis N: N N^T = I - J^T (J J^T)^-1 J
+        (the orthogonal projector onto null(J)), so G = Phi^T N N^T Phi and r = Phi^T N N^T b
+        (tests/test_delay_predictor.py checks it against the textbook recursion on N^T)."""
         th = st.theta_p if st.theta_p is not None else self.law.theta0.copy()
         P = st.P if st.P is not None else np.diag(np.square(self.law.bounds[:, 1] - self.law.bounds[:, 0]))
         xp = st.x_prev
@@ -168,45 +216,54 @@ class DelayCompensatedLaw:
         applied = [u for s, u in st.sent if s == step - command_age]
         if not applied:
             return th, P
-        nq = self.asm.nq
+        ws = ws if ws is not None else self.workspace()
+        nq = self.nq
         a = (x[nq:2 * nq] - xp[nq:2 * nq]) / self.h
-        M0, H0, J, _, _, Mk, Hk = self._id_terms(xp)
+        M0, H0, J, _, _, Mk, Hk = ws.id_terms(xp)
         u = np.array(applied[0], float)
         u[U_F] = am.saturate(u[U_F], self.plant)[0]
-        b = am.input_jacobian_T(self.asm, self.plant, xp) @ u + H0 - M0 @ a
-        Phi = np.stack([Mk[i] @ a - Hk[:, i] for i in range(Mk.shape[0])], axis=1)
-        N = np.linalg.svd(J)[2][J.shape[0]:].T        # orthonormal basis of null(J) (nq x nq - nlam)
-        y, A = N.T @ b, N.T @ Phi
+        nth = Mk.shape[0]
+        B = np.empty((nq, nth + 1))                                 # [Phi | b]
+        B[:, :nth] = (Mk.reshape(nth * nq, nq) @ a).reshape(nth, nq).T - Hk   # Phi_i = M_i a - H_i
+        B[:, nth] = am.input_jacobian_T(self.asm, self.plant, xp) @ u + H0 - M0 @ a
+        if J.shape[0]:
+            B -= J.T @ np.linalg.solve(J @ J.T, J @ B)              # N N^T [Phi | b]
+        Gr = B[:, :nth].T @ B                                        # [G | r] (N N^T is idempotent)
+        G, r = Gr[:, :nth], Gr[:, nth]
         lam = 1.0 - self.h / self.excitation_period_s
-        S = lam * np.eye(len(y)) + A @ P @ A.T
-        K = np.linalg.solve(S, A @ P).T
-        th = th + K @ (y - A @ th)
-        P = (P - K @ A @ P) / lam
+        P = np.linalg.solve(lam * np.eye(nth) + P @ G, P)
+        th = th + P @ (r - G @ th)
         return np.clip(th, self.law.bounds[:, 0], self.law.bounds[:, 1]), 0.5 * (P + P.T)
 
-    def set_theta(self, theta_hat: np.ndarray) -> None:
-        """The model's inertias at theta_hat: M = M0 + sum theta_i M_i exactly (inertias are linear)."""
+    def set_theta(self, theta_hat: np.ndarray, ws: PredictorWorkspace) -> None:
+        """The workspace model's inertias at theta_hat: M = M0 + sum theta_i M_i exactly (inertias are
+        linear); nothing to write when they are already at theta_hat."""
+        if ws.theta_set is not None and np.array_equal(ws.theta_set, theta_hat):
+            return
         for module, body, base, els in self._bodies:
-            self.asm.set_body_inertia(module, body, base + sum(theta_hat[i] * e for i, e in els))
+            ws.asm.set_body_inertia(module, body, base + sum(theta_hat[i] * e for i, e in els))
+        ws.theta_set = np.array(theta_hat, float)
 
     def predict(self, x: np.ndarray, commands: list, theta_hat: np.ndarray,
-                q_extra: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+                q_extra: Optional[np.ndarray] = None, ws: Optional[PredictorWorkspace] = None) -> Optional[np.ndarray]:
         """The model's state after applying ``commands`` (each u (7) for one period, in order) from ``x``
         (38,), with the generalised force ``q_extra`` (nq) added over the horizon; None if the
-        integration failed (the measured state is then used)."""
-        self.set_theta(theta_hat)
-        xp = self._x
+        integration failed (the measured state is then used). Integrated in ``ws.x``."""
+        ws = ws if ws is not None else self.workspace()
+        self.set_theta(theta_hat, ws)
+        xp = ws.x
         xp[:] = x
         zero_w = np.zeros(am.N_W)
         for u in commands:
-            am.set_plant_loads(self.loads, self.asm, self.plant, u, zero_w, dissipation=False)
+            am.set_plant_loads(ws.loads, ws.asm, self.plant, u, zero_w, dissipation=False)
             if q_extra is not None:
-                self.loads.gen_force[:] += q_extra
-            if self.asm.step(xp, self.loads, self.h / self.nsub, self.nsub) is None:
+                ws.loads.gen_force[:] += q_extra
+            if ws.asm.step(xp, ws.loads, self.h / self.nsub, self.nsub) is None:
                 return None
         return xp.copy()
 
-    def model_error(self, st: PredictorState, step: int, x: np.ndarray, d: int, consistent: bool) -> Optional[np.ndarray]:
+    def model_error(self, st: PredictorState, step: int, x: np.ndarray, d: int, consistent: bool,
+                    ws: Optional[PredictorWorkspace] = None) -> Optional[np.ndarray]:
         """Q_hat: the lumped generalised force the model missed over the last horizon (payload and
         mass errors, the disturbance, damping), from the prediction residual of the state of ``step``:
         the plant's q_dot minus the one predicted d periods ago with Q_used gives
@@ -216,11 +273,12 @@ class DelayCompensatedLaw:
         old = st.q_model_error
         if not self.correct or not consistent or d <= 0:
             return old
-        nq = self.asm.nq
+        nq = self.nq
+        ws = ws if ws is not None else self.workspace()
         for target, qd_hat, q_used in st.pending:
             if target == step:
-                self.set_theta(st.theta_p if st.theta_p is not None else st.law.theta_hat)
-                M = self.asm.mass_matrix(x)
+                self.set_theta(st.theta_p if st.theta_p is not None else st.law.theta_hat, ws)
+                M = ws.asm.mass_matrix(x)
                 return q_used + M @ (x[nq:2 * nq] - qd_hat) / (d * self.h)
         return old
 
@@ -251,32 +309,35 @@ class DelayCompensatedLaw:
         return out
 
     # ------------------------------------------------------------------ the law
-    def step(self, t: float, x: np.ndarray, state: PredictorState, step: int, command_age: int = 0):
+    def step(self, t: float, x: np.ndarray, state: PredictorState, step: int, command_age: int = 0,
+             ws: Optional[PredictorWorkspace] = None):
         """One sample from the state of ``step`` (time t) with its ``command_age``: (u, new state, Telemetry).
 
         The law acts on the prediction of the state at t + d h (d the measured round trip), or on x
-        itself when d = 0 or the commands in force are not known yet."""
+        itself when d = 0 or the commands in force are not known yet. ``ws``: the caller's workspace
+        (``self.workspace()``); None makes one for this call."""
+        ws = ws if ws is not None else self.workspace()
         ages, d = self._delay(state, command_age)
         x = np.asarray(x, float)
         step = int(step)
         xs, ts = x, t
         cmds = self._in_force(state.sent, step, d) if d > 0 else None
         # the prediction model's estimate: identified while there is a delay to predict over
-        theta_p, P = (self.identify(state, x, step, command_age) if self.own_estimate and d > 0
+        theta_p, P = (self.identify(state, x, step, command_age, ws) if self.own_estimate and d > 0
                       else (state.theta_p if self.own_estimate else state.law.theta_hat, state.P))
         state = replace(state, theta_p=theta_p, P=P)
-        q_err = self.model_error(state, step, x, d, command_age == d + 1)
+        q_err = self.model_error(state, step, x, d, command_age == d + 1, ws)
         pending = state.pending
         if cmds is not None:
-            xp = self.predict(x, cmds, theta_p if theta_p is not None else state.law.theta_hat, q_err)
+            xp = self.predict(x, cmds, theta_p if theta_p is not None else state.law.theta_hat, q_err, ws)
             if xp is not None:
                 xs, ts = xp, t + d * self.h
-                nq = self.asm.nq
+                nq = self.nq
                 used = np.zeros(nq) if q_err is None else q_err
                 pending = (tuple(p for p in pending if p[0] > step) + ((step + d, xp[nq:2 * nq].copy(), used),))
         else:
             d = 0
-        u, law_state, tel = self.law.step(ts, xs, state.law)
+        u, law_state, tel = self.law.step(ts, xs, state.law, ws.law)
         sent = (state.sent + ((step, np.array(u, float)),))[-(2 * self.max_periods + 2):]
         return u, replace(state, law=law_state, sent=sent, ages=ages, delay_periods=d,
                           pending=pending, q_model_error=q_err, x_prev=x.copy()), tel

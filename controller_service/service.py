@@ -57,7 +57,7 @@ from interfaces.controller_params import (PARAMS, ControllerParams, params_from_
 from .laws import RD2_FAMILY, LawError, bound_step, load_law_class, make_law
 from .laws.mavlink_params import law_param_table
 from .aerial import AerialManipulatorLaw
-from .predictor import DelayCompensatedLaw, PredictorState
+from .predictor import BoundPredictor, DelayCompensatedLaw, PredictorState
 from .protocol_handlers import ProtocolHandlers, ServiceError  # noqa: F401 (the service's API)
 from .service_setup import (DEFAULT_ACCEPT_SYSTEMS, ServiceCounters, ServiceOptions,  # noqa: F401
                             aerial_nominal_mass, load_params_file, parse_listen)
@@ -218,13 +218,14 @@ class ControllerService(ProtocolHandlers):
                 raise ServiceError(f"controller parameters rejected: {exc}") from None
         self.param_by_id = {spec.id: spec for spec in self.param_table}
 
-    def _make_predictor(self, law: AerialManipulatorLaw) -> Optional[DelayCompensatedLaw]:
+    def _make_predictor(self, law: AerialManipulatorLaw) -> Optional[BoundPredictor]:
         """The state predictor over the link's measured delay (controller_service/predictor.py) when
-        ``delay_compensation`` is 'auto' (underactuated variant; its command is the plant input)."""
+        ``delay_compensation`` is 'auto' (underactuated variant; its command is the plant input),
+        with the service's own workspace bound in."""
         if not isinstance(law, AerialManipulatorLaw) or law.p.delay_compensation != "auto" \
                 or law.p.variant != "underactuated":
             return None   # plugin laws and the fully actuated variant: no prediction
-        return DelayCompensatedLaw(law)
+        return DelayCompensatedLaw(law).bound()
 
     def set_params(self, params: ControllerParams) -> None:
         """Rebuild the law with ``params`` atomically: the new law is built first, and on any failure

@@ -67,29 +67,36 @@ def _delayed_loop(params, d: int, n: int, predictor: bool = True, disturbance=No
     the state's command age = k - (step of the command applied over the previous period)."""
     law = AerialManipulatorLaw(params, PLANT)
     pred = DelayCompensatedLaw(law, own_estimate=own_estimate)
+    ws = pred.workspace()
     asm = am.true_assembly(PLANT)
     loads = asm.loads()
     x, st, h = asm.initial_state(), (pred.initial_state() if predictor else law.initial_state()), params.h
     applied, cmd_step = np.r_[np.full(4, am.hover_thrust(PLANT)), np.zeros(3)], -1
     sent, preds, worst, xs = {}, {}, 0.0, []
+    AGES.clear()
     for k in range(n):
         if k in preds:
             worst = max(worst, float(np.max(np.abs(preds.pop(k)[:30] - x[:30]))))
         age = k - cmd_step if cmd_step >= 0 else 0
         if predictor:
-            u, st, _ = pred.step(k * h, x, st, k, age)
+            u, st, _ = pred.step(k * h, x, st, k, age, ws)
             if st.delay_periods:
-                preds[k + st.delay_periods] = pred._x.copy()
+                preds[k + st.delay_periods] = ws.x.copy()    # the prediction, integrated in the workspace
         else:
             u, st, _ = law.step(k * h, x, st)
         sent[k] = u
         if k - d in sent:
             cmd_step, applied = k - d, sent.pop(k - d)
         xs.append(x.copy())
+        AGES.append(age)
         w = disturbance(k * h) if disturbance else np.zeros(9)
         am.set_plant_loads(loads, asm, PLANT, applied, w, dissipation=False)
         assert asm.step(x, loads, 0.5e-3, int(round(h / 0.5e-3))) is not None, f"plant failed at step {k}"
     return np.array(xs), worst, st
+
+
+#: the command ages of the last _delayed_loop (a replay of its states needs them)
+AGES: list = []
 
 
 def _joint_rms(params, xs: np.ndarray, start: int) -> float:
@@ -115,6 +122,87 @@ def test_prediction_model_identifies_the_plant_in_the_delayed_loop():
     _, _, st = _delayed_loop(params, 2, 1600, own_estimate=True)      # 8 s
     th, true = st.theta_p, PLANT.theta_true()
     assert np.all(np.abs(th - true) < np.array([0.01, 0.1, 0.05, 0.2]) * np.abs(true)), (th, true)
+
+
+def _textbook_rls(pred: DelayCompensatedLaw, st: PredictorState, x, step: int, age: int):
+    """The recursion of DelayCompensatedLaw.identify as Astrom & Wittenmark write it, on the rows
+    y = N^T b, A = N^T Phi with N an SVD basis of null(J): K = P A^T (lambda I + A P A^T)^-1,
+    theta+ = theta + K (y - A theta), P+ = (P - K A P) / lambda (the reference of the predictor's
+    information form)."""
+    law = pred.law
+    th = st.theta_p if st.theta_p is not None else law.theta0.copy()
+    P = st.P if st.P is not None else np.diag(np.square(law.bounds[:, 1] - law.bounds[:, 0]))
+    xp, nq = st.x_prev, pred.nq
+    u = np.array([v for s, v in st.sent if s == step - age][0], float)
+    u[0:4] = am.saturate(u[0:4], pred.plant)[0]
+    terms = am.nominal_assembly(pred.plant, projection=False).element_set(law.elements)
+    M0, H0, J, _, _, Mk, Hk = terms(xp)
+    a = (x[nq:2 * nq] - xp[nq:2 * nq]) / law.h
+    b = am.input_jacobian_T(pred.asm, pred.plant, xp) @ u + H0 - M0 @ a
+    Phi = np.stack([Mk[i] @ a - Hk[:, i] for i in range(Mk.shape[0])], axis=1)
+    N = np.linalg.svd(J)[2][J.shape[0]:].T
+    y, A = N.T @ b, N.T @ Phi
+    lam = 1.0 - law.h / pred.excitation_period_s
+    K = np.linalg.solve(lam * np.eye(len(y)) + A @ P @ A.T, A @ P).T
+    th = th + K @ (y - A @ th)
+    P = (P - K @ A @ P) / lam
+    return np.clip(th, law.bounds[:, 0], law.bounds[:, 1]), 0.5 * (P + P.T)
+
+
+def test_identification_information_form_equals_the_textbook_recursion():
+    """Every identification step of a 2-period disturbed loop (3 s): the predictor's information
+    form against the textbook recursion on N^T, from the same predictor state."""
+    from cosim.closed_loop import harmonic_disturbance
+
+    params = ControllerParams()
+    xs, _, _ = _delayed_loop(params, 2, 600, disturbance=harmonic_disturbance, own_estimate=True)
+    ages = list(AGES)
+    law = AerialManipulatorLaw(params, PLANT)
+    pred = DelayCompensatedLaw(law)
+    ws = pred.workspace()
+    st, checked, worst = pred.initial_state(), 0, 0.0
+    for k, (x, age) in enumerate(zip(xs, ages)):
+        if st.x_prev is not None and age > 0 and any(s == k - age for s, _ in st.sent):
+            th1, P1 = pred.identify(st, x, k, age, ws)
+            th2, P2 = _textbook_rls(pred, st, x, k, age)
+            worst = max(worst, float(np.max(np.abs(th1 - th2) / (law.bounds[:, 1] - law.bounds[:, 0]))),
+                        float(np.max(np.abs(P1 - P2)) / np.max(np.abs(P2))))
+            checked += 1
+        _, st, _ = pred.step(k * law.h, x, st, k, age, ws)
+    assert checked > 500 and worst < 1e-9, (checked, worst)
+
+
+def test_one_predictor_serves_interleaved_runs_with_their_workspaces():
+    """Two delayed runs (undisturbed, disturbed) replayed through one predictor, interleaved sample
+    by sample with a workspace each, give bit for bit what each gives alone."""
+    from cosim.closed_loop import harmonic_disturbance
+
+    params = ControllerParams()
+    runs = []
+    for dist in (None, harmonic_disturbance):
+        xs, _, _ = _delayed_loop(params, 2, 300, disturbance=dist, own_estimate=True)
+        runs.append((xs, list(AGES)))
+    pred = DelayCompensatedLaw(AerialManipulatorLaw(params, PLANT))
+    h = params.h
+
+    def alone(xs, ages):
+        ws, st, out = pred.workspace(), pred.initial_state(), []
+        for k, (x, a) in enumerate(zip(xs, ages)):
+            u, st, _ = pred.step(k * h, x, st, k, a, ws)
+            out.append(u)
+        return np.array(out)
+
+    ref = [alone(*r) for r in runs]
+    wss = [pred.workspace(), pred.workspace()]
+    sts = [pred.initial_state(), pred.initial_state()]
+    got = [[], []]
+    for k in range(300):
+        for i, (xs, ages) in enumerate(runs):
+            u, sts[i], _ = pred.step(k * h, xs[k], sts[i], k, ages[k], wss[i])
+            got[i].append(u)
+    for i in range(2):
+        assert np.array_equal(np.array(got[i]), ref[i])
+    assert not np.array_equal(ref[0], ref[1])
 
 
 def test_measured_delay_is_the_minimum_age_and_survives_loss():
