@@ -17,6 +17,10 @@ from typing import Callable, Iterator, Optional
 import numpy as np
 
 from interfaces import contract
+from interfaces.codec import StatusFlag
+
+#: the command status bit of a command whose joint torques the law clamped (docs/controller.md)
+_TORQUE_LIMITED = int(StatusFlag.JOINT_TORQUE_LIMITED)
 
 #: rows per block (a multiple of the CSV decimation is used: every block starts on a kept row)
 BLOCK_ROWS = 4096
@@ -129,7 +133,9 @@ def reduce_record(rec, m: int, start_s: float,
     ``errors(t, x)`` -> (position error, joint error), (rows, 3) each. The steady-state window is
     ``t >= start_s`` (all rows if none is). Returns the RMS of the position, joint and attitude
     errors over the window (root of the mean squared norm of the rows without NaN), the largest
-    joint error norm in the window, rotor thrust and joint torque extremes, the last theta_hat
+    joint error norm in the window, rotor thrust and joint torque extremes, the share of the window's
+    samples whose applied command had its joint torques clamped at the actuator limit (status bit
+    JOINT_TORQUE_LIMITED), the last theta_hat
     without NaN, the largest residual and hg, the first s_W, and the finite latency, cycle time and
     |period start error| values (for percentiles).
     """
@@ -137,6 +143,7 @@ def reduce_record(rec, m: int, start_s: float,
     sq: dict = {"pe": [], "je": [], "att": []}
     out: dict = {"je_norm": [], "thrust_max": [], "thrust_min": [], "torque_max": [], "residual": [], "hg": [],
                  "latency": [], "cycle": [], "period_err": []}
+    limited = [0, 0]     # window samples whose applied command had its joint torques clamped, window samples
     theta_final, s_w = None, math.nan
     finite = {"residual": False, "hg": False}   # as the whole-array form: a maximum only if a value is finite
     for a, b in blocks(rec, m):
@@ -153,6 +160,8 @@ def reduce_record(rec, m: int, start_s: float,
         out["thrust_max"].append(act[:, 0:4].max())
         out["thrust_min"].append(act[:, 0:4].min())
         out["torque_max"].append(np.abs(act[:, 4:7]).max())
+        limited[0] += int(np.count_nonzero(rec.cmd_status[a:b][sel] & _TORQUE_LIMITED))
+        limited[1] += int(np.count_nonzero(sel))
         theta = rec.tel_theta[a:b]
         ok_theta = np.all(np.isfinite(theta), axis=1)
         if ok_theta.any():
@@ -176,6 +185,7 @@ def reduce_record(rec, m: int, start_s: float,
     res["thrust_max"] = float(np.max(out["thrust_max"])) if m else nan
     res["thrust_min"] = float(np.min(out["thrust_min"])) if m else nan
     res["torque_max"] = float(np.max(out["torque_max"])) if m else nan
+    res["torque_limited_share"] = limited[0] / limited[1] if limited[1] else nan
     res["theta_final"] = theta_final if theta_final is not None else [nan] * 4
     res["s_w"] = s_w
     res["residual_max"] = _nanmax(out["residual"]) if finite["residual"] else nan

@@ -58,7 +58,8 @@ KEY_NOTES = {
              "controller.reference.blend_s), the controller's telemetry",
     "theta_hat_final": "the controller's estimate at the end of the run (CONTROLLER_TELEMETRY)",
     "theta_true": "the plant's true value, PlantParams.theta_true() (not known to the controller)",
-    "window": "rms_* and max_paper_joint_error_rad: t >= steady_state_start_s; thrust, torque: the whole run",
+    "window": ("rms_*, max_paper_joint_error_rad and joint_torque_limited_share: t >= steady_state_start_s; "
+               "thrust, torque: the whole run"),
 }
 
 
@@ -212,6 +213,7 @@ def summarize(scn, res) -> dict:
         "s_W": s_w,
         "hg_max": r["hg_max"],
         # details
+        "joint_torque_limited_share": r["torque_limited_share"],
         "scenario": scn.name,
         "exit_code": res.exit_code,
         "reason": res.reason,

@@ -63,9 +63,24 @@ def _pass_table(levels: dict, manifest: dict) -> list[str]:
     return lines
 
 
+def _torque_criterion(c: dict) -> str:
+    """The joint torque criterion as the data's manifest records it (sweeps/stress.py)."""
+    lim = c["joint_torque_limit_Nm"]
+    if "torque_limited_share" not in c:     # data recorded before the law clipped its torques
+        return (f"a commanded joint torque above {lim:g} N m at any time. The limit is the actuator limit of "
+                "the paper's Fig 5, a choice.")
+    share = c["torque_limited_share"]
+    when = "in any sample" if share == 0 else f"in more than {100 * share:g} % of the samples"
+    return (f"joint torques clamped at the {lim:g} N m actuator limit {when} of the metrics window (the law "
+            "demanded more than the actuator gives after the start). The limit is the paper's Fig 5 envelope, "
+            "a choice; the law clips each joint torque to it and freezes its integrals and estimate while "
+            "it does (controller.joint_torque_limit), so the plant never sees more, and the largest applied "
+            "torque (the baseline table) is at most the limit.")
+
+
 def _baseline_table(rows: list[dict], manifest: dict) -> list[str]:
     lines = ["| law | case | position RMS [m] | joint RMS [rad] | attitude RMS [rad] | thrust min / max [N] "
-             "| max abs(tau) [N m] | passes |", "|---|---|---|---|---|---|---|---|"]
+             "| max abs(tau) [N m] | window at the torque limit | passes |", "|---|---|---|---|---|---|---|---|---|"]
     for law in manifest["laws"]:
         for case in manifest["baselines"]:
             r = next((r for r in rows if r["law"] == law and r["stress"] == "baseline" and r["level"] == case), None)
@@ -73,9 +88,14 @@ def _baseline_table(rows: list[dict], manifest: dict) -> list[str]:
                 continue
             lines.append(f"| {law} | {case} | {_f(r['rms_paper_position_error_m'])} | {_f(r['rms_paper_joint_error_rad'])} | "
                          f"{_f(r['rms_track_attitude_error_rad'])} | {_f(r['min_rotor_thrust_N'])} / "
-                         f"{_f(r['max_rotor_thrust_N'])} | {_f(r['max_joint_torque_Nm'])} | "
+                         f"{_f(r['max_rotor_thrust_N'])} | {_f(r['max_joint_torque_Nm'])} | {_share(r)} | "
                          f"{'yes' if r['pass'] else 'no: ' + r['why']} |")
     return lines
+
+
+def _share(r: dict) -> str:
+    v = r.get("joint_torque_limited_share")
+    return "not recorded" if v is None or v != v else f"{100 * v:.3g} %"
 
 
 def _cycle_table(rows: list[dict], manifest: dict) -> list[str]:
@@ -142,8 +162,7 @@ def render(data_dir: Path) -> str:
         *stress_lines,
         "",
         f"A run **fails** on any of: a non-zero exit; joint-error RMS > {c['joint_rms_rad']:g} rad; "
-        f"position-error RMS > {c['position_rms_m']:g} m; a commanded joint torque above "
-        f"{c['joint_torque_limit_Nm']:g} N m at any time. The limit is the actuator limit of the paper's Fig 5, a choice. "
+        f"position-error RMS > {c['position_rms_m']:g} m; " + _torque_criterion(c) + " "
         "In-process runs couple plant and law in one process. HIL runs use the plant FMU, the controller "
         "service over MAVLink and the lockstep orchestrator, with the link fault in both directions: a one-way "
         "delay of N periods is a loop delay of 2N periods.",

@@ -42,10 +42,22 @@ LAWS: dict[str, dict] = {
     "rd2_composite": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"},
 }
 
-#: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice.
+#: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice;
+#: the law clips each joint torque to it (controller.joint_torque_limit), so the plant never sees more.
+#: A run fails when the law demanded more than the actuator gives after the start: its applied command
+#: was clamped (status bit JOINT_TORQUE_LIMITED) in more than this share of the metrics window's
+#: samples. 0: in any of them, the successor of "a commanded joint torque above 2 N m", which the
+#: clamp made impossible to fail (the integrals and the estimate are frozen while clamped: not the
+#: designed law).
 JOINT_RMS_LIMIT_RAD = 0.5
 POSITION_RMS_LIMIT_M = 0.2
 JOINT_TORQUE_LIMIT_NM = 2.0
+TORQUE_LIMITED_SHARE = 0.0
+
+
+#: the criteria as the manifest records them
+CRITERIA = {"joint_rms_rad": JOINT_RMS_LIMIT_RAD, "position_rms_m": POSITION_RMS_LIMIT_M,
+            "joint_torque_limit_Nm": JOINT_TORQUE_LIMIT_NM, "torque_limited_share": TORQUE_LIMITED_SHARE, "exit_code": 0}
 
 
 @dataclass(frozen=True)
@@ -78,7 +90,8 @@ STRESSES: tuple[Stress, ...] = (
 BASELINES = {"undisturbed": {"disturbance.harmonic.enabled": False}, "disturbed": {}}
 
 METRICS = ("exit_code", "rms_paper_position_error_m", "rms_paper_joint_error_rad", "rms_track_attitude_error_rad",
-           "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "cycle_p50_us", "cycle_p99_us",
+           "max_rotor_thrust_N", "min_rotor_thrust_N", "max_joint_torque_Nm", "joint_torque_limited_share",
+           "cycle_p50_us", "cycle_p99_us",
            "lost_packets", "steps", "steps_planned")
 COLUMNS = ("law", "stress", "level", "path") + METRICS + ("pass", "why")
 
@@ -92,17 +105,21 @@ class StressOptions:
 
 
 def judge(row: dict) -> tuple[bool, str]:
-    """(passes, why not) of one run: exit 0, joint RMS <= 0.5 rad, position RMS <= 0.2 m and
-    every commanded joint torque within the actuator limit (over the whole run)."""
+    """(passes, why not) of one run: exit 0, joint RMS <= 0.5 rad, position RMS <= 0.2 m and the
+    joint torques not clamped at the actuator limit in the metrics window (share <= TORQUE_LIMITED_SHARE)."""
     if row.get("exit_code") != 0:
         return False, f"exit {row.get('exit_code')}: {row.get('reason') or 'no summary'}"
-    checks = (("rms_paper_joint_error_rad", JOINT_RMS_LIMIT_RAD, "joint RMS {v:.3g} rad > {lim}"),
-              ("rms_paper_position_error_m", POSITION_RMS_LIMIT_M, "position RMS {v:.3g} m > {lim}"),
+    torque = (("joint_torque_limited_share", TORQUE_LIMITED_SHARE,
+               "joint torques at the {tau:g} N m limit in {pct:.3g} % of the window's samples")
+              if "joint_torque_limited_share" in row else   # rows recorded before the share: the old criterion
               ("max_joint_torque_Nm", JOINT_TORQUE_LIMIT_NM, "|tau| {v:.3g} N m > {lim}"))
+    checks = (("rms_paper_joint_error_rad", JOINT_RMS_LIMIT_RAD, "joint RMS {v:.3g} rad > {lim}"),
+              ("rms_paper_position_error_m", POSITION_RMS_LIMIT_M, "position RMS {v:.3g} m > {lim}"), torque)
     for key, lim, msg in checks:
         v = row.get(key)
         if v is None or not math.isfinite(v) or v > lim:
-            return False, msg.format(v=math.nan if v is None else v, lim=lim)
+            v = math.nan if v is None else v
+            return False, msg.format(v=v, lim=lim, tau=JOINT_TORQUE_LIMIT_NM, pct=100 * v)
     return True, ""
 
 
@@ -219,8 +236,7 @@ def run_stress(data_dir: Path = DATA_DIR, laws: Optional[list] = None, opts: Str
         "stresses": [{"name": s.name, "key": s.key, "levels": list(s.levels), "unit": s.unit,
                       "path": "hil" if s.hil else "in-process", "extra": s.extra} for s in STRESSES],
         "baselines": BASELINES,
-        "criteria": {"joint_rms_rad": JOINT_RMS_LIMIT_RAD, "position_rms_m": POSITION_RMS_LIMIT_M,
-                     "joint_torque_limit_Nm": JOINT_TORQUE_LIMIT_NM, "exit_code": 0},
+        "criteria": CRITERIA,
     }
     runs = dict((previous[1].get("runs") or {}) if previous else {})
     if previous and not runs:        # data written before per-law records: its laws share one record
@@ -240,8 +256,7 @@ def _previous(data_dir: Path, laws: list, opts: StressOptions):
         return None
     old = json.loads((data_dir / "manifest.json").read_text())
     same = {"options": {k: v for k, v in asdict(opts).items() if k != "runs_dir"},
-            "criteria": {"joint_rms_rad": JOINT_RMS_LIMIT_RAD, "position_rms_m": POSITION_RMS_LIMIT_M,
-                         "joint_torque_limit_Nm": JOINT_TORQUE_LIMIT_NM, "exit_code": 0},
+            "criteria": CRITERIA,
             "stresses": [s.name for s in STRESSES]}
     got = {"options": old["options"], "criteria": old["criteria"], "stresses": [s["name"] for s in old["stresses"]]}
     for k in same:
