@@ -54,7 +54,7 @@ def law_overrides(law: str) -> dict:
 
 
 def run_one(scenario: Path, out: Path, duration: float, fmu: Path, over: dict):
-    from scenarios.runner import run_scenario
+    from cosim.runner import run_scenario
 
     o = {"output.plots": False, "timing.mode": "lockstep", "plant.fmu": str(fmu), **over}
     r = run_scenario(scenario, out, duration_s=duration, overrides=o)
