@@ -4,9 +4,11 @@
   inverse (rd2.constrained_inverse on numpy's inverse) and the ratio by numpy's eigenvalues.
 * Along a disturbed flight with no payload, at every sample checked, the model the law used is at
   most 2 / (h g_joint) times heavier than the plant in the joint rows (the zero-order-hold limit).
-* The flight is bounded: joint RMS below the stress benchmark's 0.5 rad (sweeps/stress.py) and
-  position RMS below its 0.2 m over the second half; without the set (slow test) the same flight's
-  joint error is larger than with it (the 60 s numbers: docs/controller.md).
+* The 10 s flight ends without a failure and its position RMS over the second half is below the
+  stress benchmark's 0.2 m (sweeps/stress.py). Its joint error is not asserted there: over 10 s it is
+  dominated by the bursts at the set's boundary and moves with round-off (0.29-0.57 rad measured).
+* Slow: over 30 s the joint RMS of the second half is below the stress benchmark's 0.5 rad with the
+  set, and 1.5 times larger without it (the numbers: docs/controller.md, benchmarks/payload_zero.py).
 """
 from __future__ import annotations
 
@@ -77,14 +79,14 @@ def test_no_payload_flies_with_the_model_kept_stabilizing():
         L_model = _reference_L(M0 + np.tensordot(tr.theta_hat[k], Mk, axes=1), J)
         worst = max(worst, law.h * g_joint * _reference_ratio(L_light, L_model))
     assert worst <= 2.0 + 1e-6, worst
-    assert _joint_rms(tr, 5.0) < 0.5
     half = len(tr.t) // 2
     assert float(np.sqrt(np.mean(np.sum(tr.position_error[half:] ** 2, axis=1)))) < 0.2
 
 
 @pytest.mark.slow
 def test_without_the_set_the_no_payload_flight_is_worse():
-    """The cause, for the record: the same flight with the box projection only."""
-    _, on = _fly(True)
-    _, off = _fly(False)
-    assert _joint_rms(off, 5.0) > 1.5 * _joint_rms(on, 5.0), (_joint_rms(off, 5.0), _joint_rms(on, 5.0))
+    """The cause, for the record: the same 30 s flight with the box projection only."""
+    _, on = _fly(True, 30.0)
+    _, off = _fly(False, 30.0)
+    assert on.failed is None and _joint_rms(on, 15.0) < 0.5, _joint_rms(on, 15.0)
+    assert _joint_rms(off, 15.0) > 1.5 * _joint_rms(on, 15.0), (_joint_rms(off, 15.0), _joint_rms(on, 15.0))
