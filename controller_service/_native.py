@@ -24,7 +24,8 @@ S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP, S_RO, S_HASRO = 0, 9, 16, 20, 23, 30, 3
 #: the composite FilterState from S_CP on (rd2_kernel.c): (name, size) in order
 S_CP = 40
 _CP_LAYOUT = (("has", 1), ("A0", NF * NQ), ("Ak", NTH * NF * NQ), ("b0", NF), ("bk", NF * NTH), ("qd", NQ),
-              ("C", NF * ND), ("u_held", 9), ("Yf", NF * NE), ("yf", NF), ("Q", NE * NE), ("b_hat", ND), ("wsum", 1))
+              ("C", NF * ND), ("u_held", 9), ("Yf", NF * NE), ("yf", NF), ("Q", NE * NE), ("b_hat", ND), ("wsum", 1), ("r2", 1),
+              ("has_b_bar", 1), ("b_bar", ND))
 _CP_OFF = {}
 _o = 0
 for _n, _k in _CP_LAYOUT:
@@ -53,7 +54,7 @@ class ConfigStruct(ctypes.Structure):
         ("thrust_max", D), ("B", D * 24), ("a_A", D * 3), ("omega_c", D * 3), ("max_tilt", D),
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
         ("cp_a_f", D), ("cp_a_m", D), ("cp_gain", D), ("cp_w_inv", D * NF), ("cp_D", D * NTH), ("cp_D_damp", D * ND),
-        ("cp_floor", D),
+        ("cp_floor", D), ("cp_damp_law", ctypes.c_int), ("cp_n_eff", D),
         ("tau_max", D),
     ]
 
@@ -165,6 +166,8 @@ class NativeLaw:
             c.cp_D[:] = [float(v) for v in k.D]
             c.cp_D_damp[:] = [float(v) for v in k.D_damp]
             c.cp_floor = float(k.floor)
+            c.cp_damp_law = int(p.composite_damping == "compensate")
+            c.cp_n_eff = float(k.n_eff)
         self._composite = law.comp is not None
         c.tau_max = float(p.joint_torque_limit) if p.joint_torque_limit is not None else 0.0
         self._cfg = c
@@ -243,6 +246,10 @@ def _pack_filter(fs, s: np.ndarray) -> None:
     for name, v in (("Yf", fs.Yf), ("yf", fs.yf), ("Q", fs.Q), ("b_hat", fs.b_hat)):
         _seg(s, name)[:] = np.asarray(v).reshape(-1)
     _seg(s, "wsum")[0] = fs.wsum
+    _seg(s, "r2")[0] = fs.r2
+    if fs.b_bar is not None:
+        _seg(s, "has_b_bar")[0] = 1.0
+        _seg(s, "b_bar")[:] = fs.b_bar
 
 
 def _unpack_filter(s: np.ndarray, nu: int):
@@ -254,4 +261,5 @@ def _unpack_filter(s: np.ndarray, nu: int):
                           _seg(s, "C").reshape(NF, ND).copy())
     u_held = _seg(s, "u_held")[:nu].copy() if rows is not None else None
     return FilterState(rows, u_held, _seg(s, "Yf").reshape(NF, NE).copy(), _seg(s, "yf").copy(),
-                       _seg(s, "Q").reshape(NE, NE).copy(), _seg(s, "b_hat").copy(), float(_seg(s, "wsum")[0]))
+                       _seg(s, "Q").reshape(NE, NE).copy(), _seg(s, "b_hat").copy(), float(_seg(s, "wsum")[0]),
+                       float(_seg(s, "r2")[0]), _seg(s, "b_bar").copy() if _seg(s, "has_b_bar")[0] else None)

@@ -193,6 +193,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
         if params.joint_torque_limit is not None and not params.joint_torque_limit > 0:
             raise ValueError(f"controller.joint_torque_limit = {params.joint_torque_limit}: expected > 0 (N m) or null (off)")
+        if params.composite_damping not in ("compensate", "identify"):
+            raise ValueError(f"controller.composite_damping = {params.composite_damping!r}: expected 'compensate' or 'identify'")
         if params.delay_compensation not in ("auto", "off"):
             raise ValueError(f"controller.delay_compensation = {params.delay_compensation!r}: expected 'auto' or 'off'")
         self.asm = am.nominal_assembly(self.plant, projection=False)
@@ -317,7 +319,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
     def _step_ua(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The multi-loop law (Fig 3): outer loop, attitude reference, inner loop, update."""
         th = st.theta_hat
-        mt = self._model(ws, x, th)
+        mt = self._compensated(self._model(ws, x, th), x, st)
         Minv = _inv_spd(mt.M)
         shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
@@ -485,7 +487,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         p, h = self.p, self.h
         q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
         th = st.theta_hat
-        mt = self._model(ws, x, th)
+        mt = self._compensated(self._model(ws, x, th), x, st)
         Minv = _inv_spd(mt.M)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 2)
         xi_r = np.array([np.cos(0.5 * ryaw[0]), 0.0, 0.0, np.sin(0.5 * ryaw[0])])  # roll = pitch = 0, the yaw reference

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from interfaces.contract import Q_DOT_SLICE
+
 from . import composite as _comp
 from .aerial_layout import FLAG_PROJECTED
 from .rd2 import project_box
@@ -67,6 +69,17 @@ class UpdateRules:
         fs = _comp.filter_step(fs, N, mt.M0, mt.H0, mt.Mk, mt.Hk, JuT, qd, self.h, self.comp.lam_f)
         td, _, fs = _comp.prediction_update(fs, th, self.comp, self.h)
         return td, fs, N
+
+    def _compensated(self, mt: ModelTerms, x, st: ControllerState) -> ModelTerms:
+        """The model terms with the composite prediction's damping estimate in H (``composite_damping:
+        compensate``; adaptive friction compensation by certainty equivalence, Slotine & Li, IJRR 6(3),
+        1987; Canudas de Wit, Noel, Aubin & Brogliato, IJRR 10(3), 1991): H - S^T C(q_dot) b_law, with
+        b_law the previous sample's estimate projected onto b >= 0 and shrunk by its significance
+        (composite.damping_in_law). Otherwise ``mt`` unchanged (docs/controller.md)."""
+        if self.comp is None or self.p.composite_damping != "compensate" or st.composite is None:
+            return mt
+        f = _comp.damping_force(x[Q_DOT_SLICE], _comp.damping_in_law(st.composite, self.comp), len(mt.H))
+        return mt._replace(H=mt.H + f)
 
     def _deadzone(self, n: float) -> float:
         """Continuous dead zone on the update (Ioannou & Sun 1996, Sec. 8.5.4): the update is scaled

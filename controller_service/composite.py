@@ -32,11 +32,14 @@ disturbance) is linear in the parameter error.
 Unmodeled dissipation. The plant has viscous damping the control model lacks (spec 2: on the UAV's
 translation and rotation and on the joints, ``-b_g q_dot_g``). It is linear in its coefficients, so
 the prediction carries three nuisance parameters ``b`` with the columns ``N^T S_g q_dot``
-(:func:`damping_columns`): ``[Y, C] [theta; b] = y``. They are estimated with theta and not used
-by the control law (robot identification practice: friction terms in the identification model,
-Khalil & Dombre, *Modeling, Identification and Control of Robots*, 2002, ch. 12). By magnitude
-(0.005 N m s/rad at ~1.5 rad/s against 7.8e-4 kg m^2 at ~1 rad/s^2) the joint friction is about ten
-times the torque of theta_i on the paper's trajectory, so it would bias theta_i.
+(:func:`damping_columns`): ``[Y, C] [theta; b] = y``, estimated with theta (robot identification
+practice: friction terms in the identification model, Khalil & Dombre, *Modeling, Identification
+and Control of Robots*, 2002, ch. 12). By magnitude (0.005 N m s/rad at ~1.5 rad/s against
+7.8e-4 kg m^2 at ~1 rad/s^2) the joint friction is about ten times the torque of theta_i on the
+paper's trajectory. Uncompensated, the tracking term attributes it to theta_i; so under
+``composite_damping: compensate`` the law uses the estimate (:func:`damping_in_law`, adaptive
+friction compensation), projected onto b >= 0, averaged over the memory and shrunk by its
+variance, because under the disturbance it is not identified (docs/controller.md).
 """
 from __future__ import annotations
 
@@ -67,6 +70,15 @@ def damping_columns(qd: np.ndarray) -> np.ndarray:
     for g, rows in enumerate(DAMPING_GROUPS):
         C[rows, g] = nu[rows]
     return C
+
+
+def damping_force(qd: np.ndarray, b_law: np.ndarray, nq: int) -> np.ndarray:
+    """The generalized force of viscous damping with the coefficients ``b_law`` (3),
+    ``-S^T C(q_dot) b_law`` (nq): what the law adds to its model's H under ``composite_damping:
+    compensate`` (certainty equivalence on the friction estimate, docs/controller.md)."""
+    f = np.zeros(nq)
+    f[I_FREE] = -(damping_columns(qd) @ b_law)
+    return f
 
 
 def free_basis(J: np.ndarray) -> np.ndarray:
@@ -113,7 +125,8 @@ class FilterState:
     ``Yf``, ``yf``: F[[Y, C]] (9 x (n_theta + 3)), F[y] (9); ``Q``: the least-squares information,
     the exponentially forgotten mean of B^T B (B the whitened, scaled F[[Y, C]]); ``wsum``: the
     weight of that mean (1 - (1 - a_m)^k, so Q is an unbiased mean from the first period on);
-    ``b_hat``: the damping estimates (3, nuisance parameters)."""
+    ``b_hat``: the damping estimates (3); ``r2``: the residual variance, the same mean of
+    |e_w|^2 / 9; ``b_bar``: the same mean of max(b_hat, 0) (:func:`damping_in_law`)."""
 
     rows: Optional[PeriodRows]
     u_held: Optional[np.ndarray]
@@ -122,6 +135,8 @@ class FilterState:
     Q: np.ndarray
     b_hat: np.ndarray
     wsum: float = 0.0
+    r2: float = 0.0     # the forgotten mean of |e_w|^2 / 9: the residual variance per whitened row
+    b_bar: Optional[np.ndarray] = None   # the forgotten mean of max(b_hat, 0) (3): what the law may use
 
 
 def initial_filter(n_theta: int) -> FilterState:
@@ -146,6 +161,12 @@ class CompositeGains:
     D_damp: np.ndarray
     floor: float = 1e-6
 
+    @property
+    def n_eff(self) -> float:
+        """Independent samples in the memory: memory_s over twice the filter's correlation time
+        1 / lam_f (first-order filtered noise; Bendat & Piersol, *Random Data*, 4th ed., 2010, Sec. 8.2)."""
+        return 0.5 * self.memory_s * self.lam_f
+
 
 def filter_step(fs: FilterState, N, M0, H0, Mk, Hk, JuT, qd, h: float, lam_f: float) -> FilterState:
     """Advance F[Y], F[y] by the period that ends at this sample (trapezoid rule, module docstring);
@@ -163,14 +184,14 @@ def filter_step(fs: FilterState, N, M0, H0, Mk, Hk, JuT, qd, h: float, lam_f: fl
         a = 1.0 - np.exp(-lam_f * h)
         Yf = Yf + a * (Y - Yf)
         yf = yf + a * (y - yf)
-    return FilterState(PeriodRows(A0, Ak, NT @ H0, bk, qd.copy(), C), fs.u_held, Yf, yf, fs.Q, fs.b_hat, fs.wsum)
+    return FilterState(PeriodRows(A0, Ak, NT @ H0, bk, qd.copy(), C), fs.u_held, Yf, yf, fs.Q, fs.b_hat, fs.wsum, fs.r2, fs.b_bar)
 
 
 def with_command(fs: FilterState, N, JuT, u) -> FilterState:
     """Hold the command ``u`` of this sample over the next period (adds N^T J_u^T u to the rows)."""
     r = fs.rows
     rows = PeriodRows(r.A0, r.Ak, r.b0 + N.T @ (JuT @ u), r.bk, r.qd, r.C)
-    return FilterState(rows, np.array(u, float), fs.Yf, fs.yf, fs.Q, fs.b_hat, fs.wsum)
+    return FilterState(rows, np.array(u, float), fs.Yf, fs.yf, fs.Q, fs.b_hat, fs.wsum, fs.r2, fs.b_bar)
 
 
 def prediction_update(fs: FilterState, theta_hat: np.ndarray, c: CompositeGains, h: float):
@@ -189,10 +210,44 @@ def prediction_update(fs: FilterState, theta_hat: np.ndarray, c: CompositeGains,
     a_m = 1.0 - np.exp(-h / c.memory_s)
     wsum = fs.wsum + a_m * (1.0 - fs.wsum)
     Q = fs.Q + (a_m / wsum) * (B.T @ B - fs.Q)      # the mean with weights normalized to wsum
+    r2 = fs.r2 + (a_m / wsum) * (float(e_w @ e_w) / N_FREE - fs.r2)
+    b_pos = np.maximum(fs.b_hat, 0.0)   # projected onto b >= 0 (viscous damping dissipates)
+    b_bar = b_pos if fs.b_bar is None else fs.b_bar
+    b_bar = b_bar + (a_m / wsum) * (b_pos - b_bar)
     n = Q.shape[0]
     tr = float(np.trace(Q))
     if tr <= 0.0:
-        return np.zeros(n_th), e_w, FilterState(fs.rows, fs.u_held, fs.Yf, fs.yf, Q, fs.b_hat, wsum)
+        return np.zeros(n_th), e_w, FilterState(fs.rows, fs.u_held, fs.Yf, fs.yf, Q, fs.b_hat, wsum, r2, b_bar)
     rate = -c.gain * scale * np.linalg.solve(Q + c.floor * tr * np.eye(n), B.T @ e_w)
     b_hat = fs.b_hat + h * rate[n_th:]
-    return rate[:n_th], e_w, FilterState(fs.rows, fs.u_held, fs.Yf, fs.yf, Q, b_hat, wsum)
+    return rate[:n_th], e_w, FilterState(fs.rows, fs.u_held, fs.Yf, fs.yf, Q, b_hat, wsum, r2, b_bar)
+
+
+def damping_in_law(fs: FilterState, c: CompositeGains) -> np.ndarray:
+    """The damping coefficients the law compensates (3): the estimate projected onto b >= 0 (viscous
+    damping dissipates), its mean over the least-squares memory (``b_bar``, the window its
+    information Q covers), shrunk by its statistical significance,
+
+        b_law = b_bar (1 - var_b / b_bar^2)_+,   var_b = r2 / n_eff [(Q + floor tr(Q) I)^-1]_bb D_damp^2,
+
+    the least-squares variance of the estimate (residual variance ``r2`` per whitened row over
+    ``n_eff`` independent samples of the memory, Ljung, *System Identification*, 2nd ed., 1999,
+    Sec. 9.3; its use to judge identified parameters: Khalil & Dombre 2002, Sec. 12.5) in the
+    positive-part James-Stein shrinkage (Efron & Morris, JASA 68, 1973) of each group: an estimate
+    within its standard deviation of 0 is not used, a well identified one is used as it is. Under the
+    disturbance the joint damping is not identified (docs/controller.md) and this removes it."""
+    n = fs.Q.shape[0]
+    tr = float(np.trace(fs.Q))
+    b = fs.b_bar
+    if tr <= 0.0 or b is None:
+        return np.zeros_like(fs.b_hat)
+    n_th = n - len(b)
+    E = np.zeros((n, len(b)))
+    E[n_th:, :] = np.eye(len(b))
+    Pd = np.linalg.solve(fs.Q + c.floor * tr * np.eye(n), E)[n_th:, :]
+    var = (fs.r2 / c.n_eff) * np.diag(Pd) * c.D_damp ** 2
+    out = np.zeros_like(b)
+    for g in range(len(b)):
+        if b[g] > 0.0:
+            out[g] = b[g] * max(0.0, 1.0 - var[g] / (b[g] * b[g]))
+    return out

@@ -80,6 +80,8 @@ typedef struct {
     /* adaptation composite (controller_service/composite.py): a_f = 1 - exp(-lambda_f h),
      * a_m = 1 - exp(-h / memory_s), gain, whitening w_inv (free rows), scales D (theta), D_damp, floor */
     double cp_a_f, cp_a_m, cp_gain, cp_w_inv[NF], cp_D[NTH], cp_D_damp[ND], cp_floor;
+    int cp_damp_law;        /* composite_damping == "compensate": the shrunk damping estimate in the law's H */
+    double cp_n_eff;        /* independent samples of the memory, memory_s lambda_f / 2 (CompositeGains.n_eff) */
     double tau_max;         /* joint torque limit |u_tau_i| <= tau_max (N m; <= 0: off; aerial.py clamp_joint_torques) */
 } Config;
 
@@ -95,7 +97,7 @@ typedef struct {
 #define S_HASRO 39
 /* adaptation composite: the FilterState of composite.py from S_CP on: has_rows, then the rows of
  * the last sample A0[NF*NQ] Ak[NTH*NF*NQ] b0[NF] bk[NF*NTH] qd[NQ] C[NF*ND], u_held[9], Yf[NF*NE],
- * yf[NF], Q[NE*NE], b_hat[ND], wsum */
+ * yf[NF], Q[NE*NE], b_hat[ND], wsum, r2, has_b_bar, b_bar[ND] */
 #define S_CP 40
 #define C_HAS 0
 #define C_A0 1
@@ -110,7 +112,10 @@ typedef struct {
 #define C_Q (C_YFV + NF)
 #define C_BH (C_Q + NE * NE)
 #define C_WS (C_BH + ND)
-#define C_LEN (C_WS + 1)
+#define C_R2 (C_WS + 1)
+#define C_HASBB (C_R2 + 1)
+#define C_BB (C_HASBB + 1)
+#define C_LEN (C_BB + ND)
 #define S_LEN (S_CP + C_LEN)
 /* telemetry layout: pos_err[3] joint_err[3] att_err[3] theta[4] s_W hg flags xi_ref[4] u_vf[3] eps_norm */
 #define T_LEN 24
@@ -670,6 +675,33 @@ static void damping_columns(const double *qd, double *C)
         for (int r = 3 * g; r < 3 * g + 3; r++) C[r * ND + g] = qd[I_FREE[r]];
 }
 
+static int compensate_damping(const Config *c, const double *qd, const double *cs, double *H)
+{   /* adaptive friction compensation (aerial_update._compensated): the damping estimates projected
+     * onto b >= 0 and shrunk by their least-squares variance (composite.damping_in_law), then
+     * H[I_FREE] -= C(q_dot) b_law (composite.damping_force; one nonzero column per row) */
+    const double *Q = cs + C_Q, *b = cs + C_BB;
+    double tr = 0.0, A[NE * NE], E[NE * ND] = {0}, b_law[ND], C[NF * ND];
+    for (int a = 0; a < NE; a++) tr += Q[a * NE + a];
+    if (tr <= 0.0 || cs[C_HASBB] == 0.0) return 0;
+    memcpy(A, Q, sizeof(A));
+    for (int a = 0; a < NE; a++) A[a * NE + a] += c->cp_floor * tr;
+    for (int g = 0; g < ND; g++) E[(NTH + g) * ND + g] = 1.0;
+    int err = lu_solve(NE, A, ND, E);
+    if (err) return err;
+    for (int g = 0; g < ND; g++) {
+        double var = (cs[C_R2] / c->cp_n_eff) * E[(NTH + g) * ND + g] * (c->cp_D_damp[g] * c->cp_D_damp[g]);
+        double f = 1.0 - var / (b[g] * b[g]);
+        b_law[g] = b[g] > 0.0 ? b[g] * (f > 0.0 ? f : 0.0) : 0.0;
+    }
+    damping_columns(qd, C);
+    for (int i = 0; i < NF; i++) {
+        double s = 0.0;
+        for (int g = 0; g < ND; g++) s += C[i * ND + g] * b_law[g];
+        H[I_FREE[i]] -= s;
+    }
+    return 0;
+}
+
 static int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
                           const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
                           const double *cs, double *co, double *td_pred, double *N)
@@ -750,6 +782,15 @@ static int composite_term(const Config *c, const double *J, const double *M0, co
             Q[a * NE + b] = cs[C_Q + a * NE + b] + (c->cp_a_m / wsum) * (s - cs[C_Q + a * NE + b]);
         }
     co[C_WS] = wsum;
+    double e2 = 0.0;
+    for (int i = 0; i < NF; i++) e2 += ew[i] * ew[i];
+    co[C_R2] = cs[C_R2] + (c->cp_a_m / wsum) * (e2 / NF - cs[C_R2]);
+    for (int g = 0; g < ND; g++) {   /* b_bar, the mean of b_hat over the memory (composite.prediction_update) */
+        double bp = cs[C_BH + g] > 0.0 ? cs[C_BH + g] : 0.0;   /* projected onto b >= 0 */
+        double bb = cs[C_HASBB] != 0.0 ? cs[C_BB + g] : bp;
+        co[C_BB + g] = bb + (c->cp_a_m / wsum) * (bp - bb);
+    }
+    co[C_HASBB] = 1.0;
     for (int a = 0; a < NE; a++) tr += Q[a * NE + a];
     for (int k = 0; k < NTH; k++) td_pred[k] = 0.0;
     if (tr <= 0.0) return 0;
@@ -1078,6 +1119,7 @@ int rd2_step(const Config *c, double t, const double *x, const double *M0, const
     double M[NQ * NQ], H[NQ], Minv[NQ * NQ], MinvPhi[NQ * NQ], X[NQ * NL];
     int err;
     model_at(c, M0, H0, Mk, Hk, st + S_TH, M, H);
+    if (c->adaptation == 3 && c->cp_damp_law && (err = compensate_damping(c, x + NQ, st + S_CP, H))) return err;
     if ((err = inv_spd(NQ, M, Minv))) return err;
     if ((err = constrained_inverse(Minv, J, MinvPhi, X))) return err;
     if (c->variant == 0) return step_ua(c, t, x, M0, H0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);

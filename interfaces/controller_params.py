@@ -60,6 +60,7 @@ class ControllerParams:
     composite_filter_rad_s: float = 2.0      # composite: bandwidth lambda_f of the filter lambda_f / (s + lambda_f) (rad/s)
     composite_gain: float = 2.0              # composite: rate of the prediction term's estimate (1/s)
     composite_memory_s: float = 4 * math.pi  # composite: forgetting time of the least-squares information (s)
+    composite_damping: str = "compensate"  # composite: "compensate" (b_hat in the law's H) | "identify" (nuisance only)
     joint_torque_limit: Optional[float] = 2.0  # |u_tau_i| <= this (N m; paper Fig 5 envelope, docs/controller.md); None: off
     delay_compensation: str = "auto"        # "auto": predict over the link's measured delay (predictor.py) | "off"
     law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)

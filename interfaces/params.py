@@ -283,6 +283,8 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
               "actuator limit |u_tau_i| (integrals and update frozen while clamped; 0: off)", optional=True),
         _enum("DELAY_COMP", "delay_compensation", ("auto", "off"),
               "predict the state over the link's measured delay (Smith predictor) or not"),
+        _enum("COMPOSITE_DAMP", "composite_damping", ("compensate", "identify"),
+              "composite: damping estimate in the law's model, or identification only"),
     ]
     return tuple(t)
 

@@ -105,6 +105,10 @@ class ControllerConfig(_Strict):
     composite_memory_s: PositiveFloat = Field(12.566370614359172, description=(
         "adaptation composite: forgetting time of the least-squares information (s); default one "
         "reference period, 4 pi s [choice]."))
+    composite_damping: Literal["compensate", "identify"] = Field("compensate", description=(
+        "adaptation composite: the prediction's viscous damping estimates b_hat enter the law's model "
+        "(compensate: H - C(q_dot) b_hat, adaptive friction compensation) or only the identification "
+        "(identify) [choice; docs/controller.md]."))
     adaptation_normalization: Annotated[float, Field(ge=0)] = Field(0.0, description=(
         "nu of the normalized update: each step divided by 1 + lam_a / lam_a_max with lam_a_max = "
         "nu g_min / h, keeping the sampled adaptation loop inside h^2 lam_a <= nu h g_min "

@@ -140,3 +140,58 @@ def test_composite_estimate_converges_for_random_payloads_60s(plant):
     assert eM <= 0.10 and em2 <= 0.20, (eM, em2)
     eM, _ = _window_errors(plant, 60.0, harmonic_disturbance)
     assert eM <= 0.20, eM
+
+
+def _damping_run(params: ControllerParams, duration: float):
+    """(trace, the last composite FilterState, the law) of an undisturbed in-process run."""
+    import cosim.closed_loop as cl
+    last = {}
+    law = AerialManipulatorLaw(params)
+    step = cl.bound_step(law)
+
+    def recording(t, x, st):
+        u, s, tel = step(t, x, st)
+        last["fs"] = s.composite
+        return u, s, tel
+    orig = cl.bound_step
+    cl.bound_step = lambda _law: recording
+    try:
+        tr = run_closed_loop(params, duration)
+    finally:
+        cl.bound_step = orig
+    return tr, last["fs"], law
+
+
+def test_damping_estimate_converges_to_the_plants_damping_and_the_law_uses_it():
+    """Undisturbed, 30 s: the prediction's damping estimates reach the plant's viscous coefficients
+    (PlantParams: translation, rotation, joints; the control model has none) within 15 %; the law
+    compensates translation and joints within 20 % (b_law: the mean over the memory, barely shrunk)
+    and never more than the plant has; that lowers the joint error against the identification-only
+    form."""
+    plant = PlantParams()
+    truth = np.array([plant.damping_force, plant.damping_torque, plant.joint_friction])
+    tr, fs, law = _damping_run(COMPOSITE, 30.0)
+    assert tr.failed is None
+    b_law = comp.damping_in_law(fs, law.comp)
+    assert np.all(np.abs(fs.b_hat - truth) <= 0.15 * truth), fs.b_hat
+    assert abs(b_law[0] - truth[0]) <= 0.2 * truth[0] and abs(b_law[2] - truth[2]) <= 0.2 * truth[2], b_law
+    assert np.all(b_law <= 1.2 * truth), b_law
+    tr_id, _, _ = _damping_run(dataclasses.replace(COMPOSITE, composite_damping="identify"), 30.0)
+    rms = lambda t: float(np.sqrt(np.mean(t.joint_error[t.t >= 5.0] ** 2)))
+    assert rms(tr) < 0.7 * rms(tr_id), (rms(tr), rms(tr_id))
+
+
+def test_damping_in_law_projects_and_shrinks():
+    """b_law >= 0; an estimate within its standard deviation of zero is not used; with no residual
+    (r2 = 0) the estimate is used as it is."""
+    law = AerialManipulatorLaw(COMPOSITE, native=False)
+    c = law.comp
+    n = 4 + comp.N_DAMP
+    fs = dataclasses.replace(comp.initial_filter(4), Q=np.eye(n), r2=0.0, b_bar=np.array([1.0, 0.0, 0.005]))
+    assert np.allclose(comp.damping_in_law(fs, c), [1.0, 0.0, 0.005])
+    # var_b = r2 / n_eff * P_bb * D_damp^2 with P_bb = 1 / (1 + floor n): choose r2 so var = 4 b^2 on the joints
+    P = 1.0 / (1.0 + c.floor * n)
+    r2 = 4 * 0.005 ** 2 * c.n_eff / (P * c.D_damp[2] ** 2)
+    b = comp.damping_in_law(dataclasses.replace(fs, r2=r2), c)
+    # the translation group (scale 1 N s/m against 0.05 on the joints): 1.0 is 5 standard deviations from 0
+    assert b[2] == 0.0 and b[1] == 0.0 and abs(b[0] - 0.96) < 1e-9, b

@@ -39,6 +39,7 @@ CASES = {
                                                      leakage_e=0.0, adaptation_normalization=0.5),
     "composite": dataclasses.replace(BASE, adaptation="composite"),
     "composite_pd": dataclasses.replace(BASE, adaptation="composite", law="pd"),
+    "composite_identify": dataclasses.replace(BASE, adaptation="composite", composite_damping="identify"),
     "fully_actuated_composite": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, adaptation="composite"),
 }
 
@@ -72,8 +73,8 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
                  "wd_ref": (sp.wd_ref_prev, sn.wd_ref_prev),
                  "ref_origin": (sp.ref_origin, sn.ref_origin)}
         if sp.composite is not None:   # the composite filters, information and damping estimates
-            for key in ("Yf", "yf", "Q", "b_hat"):
-                pairs[key] = (getattr(sp.composite, key), getattr(sn.composite, key))
+            for key in ("Yf", "yf", "Q", "b_hat", "r2", "b_bar"):
+                pairs[key] = (np.atleast_1d(getattr(sp.composite, key)), np.atleast_1d(getattr(sn.composite, key)))
             # the stored rows (the start of the next period) with the scale of their mass-matrix part
             # (b0 itself is ~0 at hover: the weight balanced by the thrust)
             pairs["rows"] = (np.concatenate([sp.composite.rows.A0.ravel(), sp.composite.rows.b0]),
