@@ -14,6 +14,8 @@ the measured state x and the estimate theta_hat the law used:
   rule ``h g = 1 / kappa_d`` must cover.
 * ``kappa_position``: the same for the outer loop's position rows and ``u_vf``.
 
+theta_hat here is the estimate in the controller state the law steps from (the model it uses).
+
 The model at theta_true is the plant (docs/controller.md, composite adaptation: the regressor
 holds against the plant to 1e-11). Prints per run and over all runs the median, 99th percentile and
 maximum of both. The LAST line is ``kappa_joint_max: v`` (the maximum over all runs and samples).
@@ -56,20 +58,33 @@ def block_kappa(law, ws, x, theta_hat, theta_true):
 def _run(args):
     over, phi, duration, every = args
     import dataclasses
+    import cosim.closed_loop as cl
     from controller_service.aerial import AerialManipulatorLaw, ControllerParams
     from cosim.closed_loop import harmonic_disturbance, run_closed_loop
     from dynamics.modules import PlantParams
     p = dataclasses.replace(ControllerParams(), **over)
-    dist = None if phi is None else (lambda t: harmonic_disturbance(t + phi))
-    tr = run_closed_loop(p, duration, disturbance=dist)
     law = AerialManipulatorLaw(p, native=False)
+    seen = []        # (t, x, the theta_hat the law uses at that sample) every ``every``-th sample
+    bound = cl.bound_step
+
+    def recording(lw):
+        step = bound(lw)
+
+        def f(t, x, st):
+            if st.k % every == 0:
+                seen.append((t, x.copy(), st.theta_hat.copy()))
+            return step(t, x, st)
+        return f
+    cl.bound_step = recording
+    try:
+        dist = None if phi is None else (lambda t: harmonic_disturbance(t + phi))
+        tr = run_closed_loop(p, duration, disturbance=dist)
+    finally:
+        cl.bound_step = bound
     ws = law.workspace()
     th_true = PlantParams().theta_true()
-    k = np.arange(0, len(tr.t), every)
-    # theta_hat recorded at sample k is the estimate after the update; the law at k used k-1's
-    th_used = np.vstack([np.asarray(p.theta_hat0, float)[None, :], tr.theta_hat[:-1]])
-    kap = np.array([block_kappa(law, ws, tr.x[i], th_used[i], th_true) for i in k])
-    return phi, tr.failed, tr.t[k], kap
+    kap = np.array([block_kappa(law, ws, x, th, th_true) for _, x, th in seen])
+    return phi, tr.failed, np.array([s[0] for s in seen]), kap
 
 
 def main(argv=None) -> int:
