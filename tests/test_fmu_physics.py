@@ -64,20 +64,32 @@ def test_hover_constant_matches_dynamics():
 
 
 def test_apply_inputs_is_set_plant_loads_bit_for_bit():
+    """The compiled input mapping (comm_step.c am_set_inputs) gives set_plant_loads' loads bit for
+    bit (both sum B u_f column by column in the same order), and that rotor wrench is the matrix
+    product at round-off."""
     p = PlantParams()
     s = _slave()
     s.exit_initialization_mode()
     asm = true_assembly(p)
     ref = asm.loads()
+    B = asm.modules[0].rotor_wrench_map()
+    uf = contract.input_slice("u_f")
     rng = np.random.default_rng(1)
+    worst = 0.0
     for k in range(200):
         z = rng.normal(0.0, 30.0, 16)
-        z[:4] = rng.uniform(-10.0, 60.0, 4)   # below, inside and above [0, 40]
+        z[uf] = rng.uniform(-10.0, 60.0, 4)   # below, inside and above [0, 40]
         nsat = s._apply_inputs(z.tolist())
         nref = set_plant_loads(ref, asm, p, z[:7], z[7:])
         assert nsat == nref
         for f in ("base_wrench_body", "base_force_world", "gen_force", "damping"):
             np.testing.assert_array_equal(getattr(s._loads, f), getattr(ref, f), err_msg=f)
+        c = np.clip(z[uf], p.thrust_min, p.thrust_max)
+        wt = z[contract.input_slice("w_1tau")]
+        want = B @ c + np.concatenate([wt, np.zeros(3)])
+        worst = max(worst, float(np.max(np.abs(s._loads.base_wrench_body[0] - want)) / np.max(np.abs(want))))
+    print(f"rotor wrench summed in column order vs the matrix product: {worst:.2g} relative")
+    assert worst <= 4 * np.finfo(float).eps
 
 
 def test_kernel_fast_path_is_the_public_api_bit_for_bit():
@@ -100,6 +112,40 @@ def test_kernel_fast_path_is_the_public_api_bit_for_bit():
         np.testing.assert_array_equal(s._r, asm.terms(x)[4])
         assert s._k.energy() == asm.energy(x)
         s._x[6:9] += rng.normal(0, 1e-3, 3)  # off the manifold: non-trivial residuals next time
+
+
+def test_lambda_computed_when_read_is_the_step_s():
+    """The multipliers are computed when an output list that holds them is read (the orchestrator
+    reads the state, residual and energy only): read after any number of steps, or after a
+    discarded step, they are the multipliers of the last good step, bit for bit those of
+    Assembly.step under the same loads."""
+    p = PlantParams()
+    s = _slave()
+    s.exit_initialization_mode()
+    asm = true_assembly(p)
+    L = asm.loads()
+    lam_vr = [s._vr(v.name) for v in contract.OUTPUTS if v.group == "lambda"]
+    state_vr = [s._vr(n) for n in contract.STATE_NAMES]
+    x = s._x.copy()
+    for k in range(6):
+        z = H.inputs_at(0.1 * k)
+        s.set_real(IN, z)
+        assert s.do_step(0.005 * k, 0.005)
+        set_plant_loads(L, asm, p, np.array(z[:7]), np.array(z[7:]))
+        lam = asm.step(x, L, 5e-4, 10)
+        assert s.get_real(state_vr) == x.tolist()
+        if k in (0, 3):   # the other steps leave lambda unread
+            assert s.get_real(lam_vr) == lam.tolist()
+    z = H.inputs_at(0.6)
+    z[0] = math.nan
+    s.set_real(IN, z)
+    assert s.do_step(0.03, 0.005) is False              # discarded: the state and lambda are step 6's
+    z[0] = 0.0
+    s.set_real(IN, z)                                   # new loads, and a step that diverges
+    s._limit = 1e-3
+    assert s.do_step(0.03, 0.005) is False
+    assert s.get_real(lam_vr) == lam.tolist()
+    assert s.get_real(state_vr) == x.tolist()
 
 
 def test_get_set_paths():
