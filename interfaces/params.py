@@ -285,6 +285,8 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
               "predict the state over the link's measured delay (Smith predictor) or not"),
         ParamSpec("STABILIZABLE_MOD", "stabilizable_models", kind="bool", structural=True,
                   doc="keep the estimate where the sampled joint rows are stable on every physical plant"),
+        _enum("COMPOSITE_DAMP", "composite_damping", ("compensate", "identify"),
+              "composite: damping estimate in the law's model, or identification only"),
     ]
     return tuple(t)
 
