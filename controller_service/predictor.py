@@ -49,6 +49,7 @@ from dynamics.modules import theta_elements
 from interfaces.contract import BY_NAME
 
 from .aerial import U_F, AerialManipulatorLaw, ControllerState
+from .laws.base import bound_step
 
 #: Integration step of the prediction: the plant's own RK4 step (the contract's step_size).
 PREDICTION_STEP_S = float(BY_NAME["step_size"].start)
@@ -97,6 +98,9 @@ class DelayCompensatedLaw:
             raise ValueError(f"delay compensation: window = {window} (>= 1), max_periods = {max_periods} (>= 0), "
                              f"step_s = {step_s} (> 0)")
         self.law = law
+        # law.step with a scratch workspace of our own bound in: without it the compiled law builds
+        # a new workspace on every call (~35 us a step, half the law's cost, even with no delay)
+        self._law_step = bound_step(law)
         self.p, self.h, self.plant = law.p, law.h, law.plant
         self.window, self.max_periods = int(window), int(max_periods)
         self.correct = bool(correct)
@@ -264,7 +268,8 @@ class DelayCompensatedLaw:
         # the prediction model's estimate: identified while there is a delay to predict over
         theta_p, P = (self.identify(state, x, step, command_age) if self.own_estimate and d > 0
                       else (state.theta_p if self.own_estimate else state.law.theta_hat, state.P))
-        state = replace(state, theta_p=theta_p, P=P)
+        if theta_p is not state.theta_p or P is not state.P:   # (unchanged without a delay: no copy)
+            state = replace(state, theta_p=theta_p, P=P)
         q_err = self.model_error(state, step, x, d, command_age == d + 1)
         pending = state.pending
         if cmds is not None:
@@ -276,7 +281,7 @@ class DelayCompensatedLaw:
                 pending = (tuple(p for p in pending if p[0] > step) + ((step + d, xp[nq:2 * nq].copy(), used),))
         else:
             d = 0
-        u, law_state, tel = self.law.step(ts, xs, state.law)
+        u, law_state, tel = self._law_step(ts, xs, state.law)
         sent = (state.sent + ((step, np.array(u, float)),))[-(2 * self.max_periods + 2):]
         return u, replace(state, law=law_state, sent=sent, ages=ages, delay_periods=d,
                           pending=pending, q_model_error=q_err, x_prev=x.copy()), tel

@@ -12,12 +12,14 @@ import numpy as np
 
 from interfaces import contract
 
-#: Phases of a lockstep period whose wall time the orchestrator accounts (RunResult.phase_s):
-#: encode the state, send it (pack, sendto, tlog hook), write the tlog records (and the per-period
-#: housekeeping), wait for the command (the controller's turnaround and the wake-up), decode
-#: (parse the datagrams, handle the messages), send the extras (pose, heartbeat), record the row
-#: and map the inputs, step the FMU.
-PHASES = ("encode", "send", "tlog", "wait", "decode", "extras", "record", "fmu")
+#: Phases of a lockstep period whose wall time the orchestrator accounts (RunResult.phase_s), in
+#: loop order: encode the state, send it (pack, sendto, tlog hook); then, while the controller
+#: computes, the command-free part of the row (``record``: t, x, disturbance; also the FMU's
+#: outputs after its step), the extras (pose, heartbeat), the tlog records and the per-period
+#: housekeeping (``tlog``); wait for the command (the controller's turnaround and the wake-up);
+#: decode (parse the datagrams, handle the messages: the telemetry waiting before the wait and the
+#: command); map the command onto the inputs and record it (``inputs``); step the FMU.
+PHASES = ("encode", "send", "record", "extras", "tlog", "wait", "decode", "inputs", "fmu")
 
 
 #: The per-step fields of a RunRecord: (name, dtype, columns (None: one), fill value). ``n_u`` stands

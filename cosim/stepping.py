@@ -64,25 +64,40 @@ class SteppingLoops:
     def _apply(self, k: int, x: np.ndarray, failsafe: bool) -> None:
         """Record row k, map the command onto the FMU inputs, step the FMU by one period."""
         t_in = time.perf_counter()
+        w = self._record_state(k, x, failsafe)
+        self._phase["record"] += time.perf_counter() - t_in
+        self._step_plant(k, w, failsafe)
+
+    def _record_state(self, k: int, x: np.ndarray, failsafe: bool) -> np.ndarray:
+        """The part of row k that needs no command (t, x, the disturbance w sampled at t_k, the
+        failsafe flag); the lockstep loop does it while the controller computes. Returns w."""
         rec = self.result.record
         t = k * self.h
         w = self.disturbance.at(t, k)
+        rec.t[k] = t
+        rec.x[k] = x
+        rec.w[k] = w
+        rec.failsafe[k] = failsafe
+        if k % RELEASE_EVERY == 0:   # rows long written: back to the page cache (late telemetry still lands)
+            rec.release(k - 3 * RELEASE_EVERY, k - 2 * RELEASE_EVERY)
+        return w
+
+    def _step_plant(self, k: int, w: np.ndarray, failsafe: bool) -> None:
+        """The command's part of row k (``_record_state`` did the rest), the FMU inputs, the FMU step
+        by one period and its outputs. Accounts "inputs", "fmu" and "record"."""
+        t_in = time.perf_counter()
+        rec = self.result.record
+        t = k * self.h
         u = self._u
         act, dist = self._plant_inputs(self.variant, u, w)
         z = np.concatenate((act, dist))
         zl = z.tolist()
-        rec.t[k] = t
-        rec.x[k] = x
         rec.u[k] = u
         rec.cmd_step[k] = self._cmd_step
         rec.cmd_status[k] = self._cmd_status
         rec.act[k] = act
         rec.dist[k] = dist
-        rec.w[k] = w
-        rec.failsafe[k] = failsafe
         rec.m = k + 1
-        if k % RELEASE_EVERY == 0:   # rows long written: back to the page cache (late telemetry still lands)
-            rec.release(k - 3 * RELEASE_EVERY, k - 2 * RELEASE_EVERY)
         # a sum of floats is finite only if every term is (NaN and inf propagate): a cheap screen,
         # the exact check only when it fails (an overflowing sum of finite inputs passes it)
         if not math.isfinite(sum(zl)) and not np.isfinite(z).all():
@@ -98,7 +113,7 @@ class SteppingLoops:
         t_out = time.perf_counter()
         ph = self._phase
         ph["fmu"] += t_out - tf
-        ph["record"] += tf - t_in
+        ph["inputs"] += tf - t_in
         if not ok:
             raise PlantStepError(f"plant FMU discarded the step at t = {t:.4f} s (step {k}): "
                                  f"{self.fmu.last_message() or 'no message'}; run stopped")
@@ -144,6 +159,19 @@ class SteppingLoops:
             if msg is None:
                 return
             self._on_message(msg, time.monotonic())
+
+    def _take_waiting(self) -> float:
+        """Handle the messages already waiting in the socket, without blocking (the previous
+        period's telemetry, in its own datagram); the wall seconds spent handling them."""
+        link, pc = self.link, time.perf_counter
+        spent = 0.0
+        msg = link.recv(0.0)
+        while msg is not None:
+            tm = pc()
+            self._on_message(msg, time.monotonic())
+            spent += pc() - tm
+            msg = link.recv(0.0)
+        return spent
 
     def _controller_gone(self) -> Optional[str]:
         if self.controller is not None and not self.controller.alive():
@@ -240,7 +268,17 @@ class SteppingLoops:
                 self._transmit(kk, mm, copies, time.monotonic())
             t2 = pc()
             ph["send"] += t2 - t1
-            # -- while the controller computes: everything that is not on the critical path
+            # -- while the controller computes: everything that does not need its command (the
+            # controller reads the extras' datagram once it has answered; docs/hil.md)
+            w = self._record_state(k, x, False)
+            t3 = pc()
+            ph["record"] += t3 - t2
+            self._send_extras(k, x)
+            t4 = pc()
+            ph["extras"] += t4 - t3
+            parse0 = link.parse_time_s
+            dec_window = self._take_waiting()   # the previous period's telemetry, already in
+            dec_window += link.parse_time_s - parse0
             self._flush_tlog()
             if k % 64 == 0:
                 for s in [s for s in self._sent if s < k - 64]:
@@ -249,8 +287,8 @@ class SteppingLoops:
             if progress is not None and k % 50 == 0:
                 progress(k, n)
             # -- wait for the replies to every state sent in this period
-            t3 = pc()
-            ph["tlog"] += t3 - t2
+            t5 = pc()
+            ph["tlog"] += t5 - t4 - dec_window
             parse0 = link.parse_time_s
             handle = 0.0
             awaiting = [s for s in self._sent_now if s not in replied]
@@ -276,20 +314,17 @@ class SteppingLoops:
                         c["timeouts"] += 1
                         c["deadline_misses"] += 1
                         rec.late[s] = True
-            t4 = pc()
+            t6 = pc()
             dec = link.parse_time_s - parse0 + handle
-            ph["decode"] += dec
-            ph["wait"] += t4 - t3 - dec
-            # the controller has answered and is idle: pose / heartbeat now cost it nothing
-            self._send_extras(k, x)
-            ph["extras"] += pc() - t4
+            ph["decode"] += dec_window + dec
+            ph["wait"] += t6 - t5 - dec
             self._delivered_this_period = False
             self._deliver_due(k)
             why = self._check_silence(k)
             if why:
                 self._enter_failsafe(k, why)
                 self._run_tail(k, realtime=False, t0=0.0)
-            self._apply(k, x, failsafe=False)   # accounts its own "record" and "fmu" time
+            self._step_plant(k, w, failsafe=False)   # accounts its own "inputs", "fmu" and "record" time
         self._finish(n)
 
     def _finish(self, n: int) -> None:
