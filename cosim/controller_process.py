@@ -112,11 +112,14 @@ class ControllerProcess:
 
 class WarmControllers:
     """One controller service process kept ready for the next run (``controller_service.zygote``:
-    imports done, waiting for its arguments); each run takes it and the next one starts at once,
-    so a run no longer waits for the service's imports. Every run still gets its own process."""
+    imports done, waiting for its arguments); each run takes it and (``spare``) the next one starts
+    at once, so a run no longer waits for the service's imports. Every run still gets its own
+    process. ``spare=False``: one process for one run (``mrs run`` starts it before its own
+    imports and the scenario, so the two start-ups overlap: :func:`start_controller_early`)."""
 
-    def __init__(self, python: str = sys.executable):
+    def __init__(self, python: str = sys.executable, spare: bool = True):
         self.python = python
+        self.spare = spare
         self._next: Optional[subprocess.Popen] = None
 
     def serves(self, argv: list) -> bool:
@@ -129,10 +132,16 @@ class WarmControllers:
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                                 preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
 
+    def prime(self) -> None:
+        """Start the ready process now (else the first :meth:`take` starts it)."""
+        if self._next is None or self._next.poll() is not None:
+            self._next = self._start()
+
     def take(self, args: list, log_path: Path) -> subprocess.Popen:
-        """The ready process, told to serve with ``args`` (logging to ``log_path``); the next one starts."""
+        """The ready process, told to serve with ``args`` (logging to ``log_path``); the next one
+        starts (``spare``)."""
         proc = self._next if self._next is not None and self._next.poll() is None else self._start()
-        self._next = self._start()
+        self._next = self._start() if self.spare else None
         req = {"argv": list(args), "log": str(Path(log_path).resolve()), "cwd": os.getcwd()}
         proc.stdin.write((json.dumps(req) + "\n").encode())
         proc.stdin.close()
@@ -158,6 +167,19 @@ def use_warm_controllers(python: str = sys.executable) -> WarmControllers:
     if _WARM is None or _WARM.python != python:
         _WARM = WarmControllers(python)
     return _WARM
+
+
+def start_controller_early(python: str = sys.executable) -> bool:
+    """For a process that makes one HIL run (``mrs run``): start its controller service process
+    now, before the run's own imports and scenario (they overlap; the service learns its arguments
+    when the run spawns it, :meth:`ControllerProcess.spawn`). False (nothing done) when warm
+    controllers are already on. :func:`stop_warm_controllers` lets an unused one go."""
+    global _WARM
+    if _WARM is not None:
+        return False
+    _WARM = WarmControllers(python, spare=False)
+    _WARM.prime()
+    return True
 
 
 def stop_warm_controllers() -> None:

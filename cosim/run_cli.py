@@ -57,6 +57,21 @@ def _progress_bar(enabled: bool):
 
 def execute(args) -> tuple[int, bool]:
     """Run ``mrs run``; (exit status, whether an FMU was loaded in this process)."""
+    early = False
+    if not args.in_process:   # the controller's start-up overlaps ours (imports, scenario, FMU)
+        from cosim.controller_process import start_controller_early
+
+        early = start_controller_early()
+    try:
+        return _execute(args)
+    finally:
+        if early:   # (unused when the scenario attaches to a running controller or fails to load)
+            from cosim.controller_process import stop_warm_controllers
+
+            stop_warm_controllers()
+
+
+def _execute(args) -> tuple[int, bool]:
     from cosim.errors import FmuMappingError
     from cosim.orchestrator import OrchestratorOptions
     from cosim.runner import run_scenario
