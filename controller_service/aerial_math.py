@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import lapack as _lapack
+from .lapack import lapack as _lapack
 
 from dynamics.quaternion import qconj, qmul, skew
 
@@ -58,8 +58,8 @@ def clamp_joint_torques(u_tau: np.ndarray, limit: Optional[float]):
 
 def _inv_spd(M: np.ndarray) -> np.ndarray:
     """Inverse of the (block-diagonal, Eq 3) mass matrix through LAPACK's Cholesky routines."""
-    c, info = _lapack.dpotrf(M, lower=1)
+    c, info = _lapack().dpotrf(M, lower=1)
     if info != 0:
         raise np.linalg.LinAlgError("the model's mass matrix is not positive definite")
-    inv, info = _lapack.dpotri(c, lower=1)
+    inv, info = _lapack().dpotri(c, lower=1)
     return np.tril(inv) + np.tril(inv, -1).T

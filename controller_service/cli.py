@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from typing import Optional
@@ -132,4 +133,9 @@ def main(argv: Optional[list] = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # the status line and every log are written (serve closed them): skip the interpreter's
+    # teardown of numpy, scipy and the compiled law, which the orchestrator waits for
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from scipy.linalg import lapack as _lapack
+from .lapack import lapack as _lapack
 
 
 def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A^-1 B through LAPACK dgesv (the np.linalg wrapper costs more than the solve at this size)."""
-    lu, piv, x, info = _lapack.dgesv(A, B)
+    lu, piv, x, info = _lapack().dgesv(A, B)
     if info != 0:
         raise np.linalg.LinAlgError(f"singular matrix in the control law (dgesv info {info})")
     return x

@@ -69,6 +69,9 @@ from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_SET_MODE, CMD_ST
 _PEER_TTL_S = 10.0
 #: A session (the peer that armed the service) lapses when its owner has been silent this long.
 SESSION_TTL_S = 10.0
+#: ``serve`` looks at ``should_stop()`` at least this often while idle: a SIGTERM (the orchestrator
+#: at the end of its run) ends an idle service within this, not within a 0.1 s select.
+STOP_POLL_S = 0.02
 
 
 # ------------------------------------------------------------------------------------------------
@@ -250,7 +253,7 @@ class ControllerService(ProtocolHandlers, StateAnswering):
 
     # ------------------------------------------------------------------ main loop
     def serve(self, should_stop: Callable[[], bool] = lambda: False, duration_s: Optional[float] = None) -> None:
-        """Run until ``should_stop()`` is true (checked at least every 0.1 s) or ``duration_s`` passed."""
+        """Run until ``should_stop()`` is true (checked at least every STOP_POLL_S) or ``duration_s`` passed."""
         h = 1.0 / self.params.rate_hz
         start = time.monotonic()
         end = start + duration_s if duration_s is not None else math.inf
@@ -279,11 +282,11 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                     continue
                 remaining = next_tick - now
                 if remaining > 1e-3:                # sleep in select until ~1 ms before the tick
-                    msg = link.recv(min(remaining - 1e-3, 0.1))
+                    msg = link.recv(min(remaining - 1e-3, STOP_POLL_S))
                 else:                               # then poll without sleeping
                     msg = link.recv(0.0)
             else:
-                msg = link.recv(min(0.1, max(0.0, next_hb - now), max(0.0, end - now)))
+                msg = link.recv(min(STOP_POLL_S, max(0.0, next_hb - now), max(0.0, end - now)))
             while msg is not None:
                 self.handle(msg)
                 msg = link.recv(0.0)

@@ -3,7 +3,7 @@
     python -m controller_service.zygote      # then one JSON line on stdin:
     {"argv": ["serve", "--listen", ...], "log": "RUN/controller.log", "cwd": "..."}
 
-It imports what ``python -m controller_service.cli serve`` imports (numpy, scipy, the law, the
+It imports what ``python -m controller_service.cli serve`` imports (numpy, scipy's LAPACK, the law, the
 service, the link, the dialect), then blocks on stdin. On its line it points stdout and stderr at
 ``log``, moves to ``cwd`` and runs ``controller_service.cli.main(argv)``: from then on it is
 the process the cold path starts, only without the start-up (cosim.controller_process.WarmControllers
@@ -20,9 +20,11 @@ import sys
 def _prepare() -> None:
     """The imports of a serve (controller_service.cli.serve imports them lazily)."""
     from controller_service import aerial, cli, service  # noqa: F401
+    from controller_service.lapack import lapack
     from interfaces import link, mavlink_dialect  # noqa: F401
 
     mavlink_dialect.load()
+    lapack()   # (scipy: imported on first use, and the law's design uses it)
 
 
 def _redirect(log: str) -> None:
@@ -50,4 +52,7 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    sys.stdout.flush()   # as controller_service.cli: no interpreter teardown to wait for
+    sys.stderr.flush()
+    os._exit(code)
