@@ -39,6 +39,9 @@ from interfaces.signals import PAPER_TORQUE_BOUND_NM, wrap_angle
 ZOOM_S = 2.0
 _WINDOW = dict(color="tab:green", alpha=0.08, lw=0)
 _DPI = 90
+#: pixel columns of the per-line M4 envelope (_m4_rows): more than any time axis is wide (the widest
+#: figure is 12 in at _DPI: 1080 px for two axes side by side, 900 px for 10 in and one axis)
+_COLUMNS = 1000
 
 
 @dataclass
@@ -117,6 +120,40 @@ def _plt():
     return plt
 
 
+def _m4_rows(t: np.ndarray, y: np.ndarray, columns: int = _COLUMNS):
+    """The rows of one line (t ascending (n,), y (n,)) its chart at ``columns`` pixel columns needs:
+    all of them (a slice) for a short line, else M4 (Jugel et al., "M4: a visualization-oriented
+    time series data aggregation", PVLDB 7(10), 2014) on this line alone: per column of equal time
+    span its first and last row and the rows of its minimum and maximum (the first of ties), and
+    the rows on either side of a change between NaN and finite (the gaps stay). The chart of those
+    rows is the chart of all rows at that width, drawn from at most 4 ``columns`` points instead of
+    n, so the memory a figure takes no longer grows with the run (record_io.plot_rows already made
+    the rows of all the plotted signals one union, which is what the rows here are taken from)."""
+    n = len(t)
+    if n <= 4 * columns or not t[-1] > t[0]:
+        return slice(None)
+    col = np.minimum(((t - t[0]) * (columns / (t[-1] - t[0]))).astype(np.int64), columns - 1)
+    starts = np.flatnonzero(np.r_[True, col[1:] != col[:-1]])
+    bucket = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, n]))
+    keep = np.zeros(n, bool)
+    keep[starts] = True
+    keep[np.r_[starts[1:], n] - 1] = True
+    fin = np.isfinite(y)
+    turn = fin[1:] != fin[:-1]
+    keep[1:] |= turn
+    keep[:-1] |= turn
+    for v, reduce in ((np.where(fin, y, np.inf), np.minimum), (np.where(fin, y, -np.inf), np.maximum)):
+        at = np.flatnonzero(v == reduce.reduceat(v, starts)[bucket])
+        keep[at[np.unique(bucket[at], return_index=True)[1]]] = True
+    return np.flatnonzero(keep)
+
+
+def _line(ax, t: np.ndarray, y: np.ndarray, *fmt, **kw):
+    """``ax.plot(t, y, *fmt, **kw)`` of the rows the chart needs (:func:`_m4_rows`)."""
+    sel = _m4_rows(t, y)
+    return ax.plot(t[sel], y[sel], *fmt, **kw)
+
+
 def _shade_window(ax, s: RunSignals) -> None:
     if len(s.t) and s.window_s < s.t[-1]:
         ax.axvspan(s.window_s, s.t[-1], **_WINDOW)
@@ -191,9 +228,9 @@ def plot_tracking(s: RunSignals, path: Path) -> Path:
 
 
 def _reference_axis(ax, s: RunSignals, actual, paper, tracked, ylabel: str) -> None:
-    ax.plot(s.t, paper, "k--", lw=1.0, label="paper reference r")
-    ax.plot(s.t, tracked, color="tab:orange", ls=":", lw=1.4, label="tracked reference (smooth start)")
-    ax.plot(s.t, actual, color="tab:blue", lw=1.0, label="actual")
+    _line(ax, s.t, paper, "k--", lw=1.0, label="paper reference r")
+    _line(ax, s.t, tracked, color="tab:orange", ls=":", lw=1.4, label="tracked reference (smooth start)")
+    _line(ax, s.t, actual, color="tab:blue", lw=1.0, label="actual")
     _shade_window(ax, s)
     ax.set_ylabel(ylabel, fontsize=9)
     ax.grid(True, alpha=0.3)
@@ -209,8 +246,8 @@ def plot_errors(s: RunSignals, path: Path) -> Path:
     win = _window_mask(s)
     for r, (e, names, ylabel, unit) in enumerate(rows):
         for i, nm in enumerate(names):
-            ax[r, 0].plot(s.t, e[:, i], lw=0.9, label=nm)
-            ax[r, 1].plot(s.t[win], e[win, i], lw=0.9, label=nm)
+            _line(ax[r, 0], s.t, e[:, i], lw=0.9, label=nm)
+            _line(ax[r, 1], s.t[win], e[win, i], lw=0.9, label=nm)
         _shade_window(ax[r, 0], s)
         ax[r, 0].set_ylabel(ylabel, fontsize=9)
         _fit_ylim(ax[r, 1], [e[win]])
@@ -235,11 +272,11 @@ def plot_inputs(s: RunSignals, path: Path) -> Path:
     lo, hi = s.thrust_bounds
     for c, sel in enumerate((np.ones(len(s.t), bool), zoom)):
         for i in range(4):
-            ax[0, c].plot(s.t[sel], s.thrust[sel, i], lw=0.9, label=f"u_f{i + 1}")
+            _line(ax[0, c], s.t[sel], s.thrust[sel, i], lw=0.9, label=f"u_f{i + 1}")
         ax[0, c].axhline(hi, color="tab:red", ls="--", lw=1.0, label=f"thrust_max {hi:g} N")
         ax[0, c].axhline(lo, color="tab:red", ls="-.", lw=1.0, label=f"thrust_min {lo:g} N")
         for i in range(3):
-            ax[1, c].plot(s.t[sel], s.torque[sel, i], lw=0.9, label=f"u_tau{i + 1}")
+            _line(ax[1, c], s.t[sel], s.torque[sel, i], lw=0.9, label=f"u_tau{i + 1}")
         for sign in (1, -1):
             ax[1, c].axhline(sign * PAPER_TORQUE_BOUND_NM, color="tab:red", ls="--", lw=1.0,
                              label=f"paper Fig 5 bound +/-{PAPER_TORQUE_BOUND_NM:g} N m" if sign > 0 else None)
@@ -266,7 +303,7 @@ def plot_theta(s: RunSignals, path: Path) -> Path:
     fig, ax = plt.subplots(4, 1, figsize=(10, 8.5), sharex=True)
     for i, (nm, un) in enumerate(zip(THETA_NAMES, THETA_UNITS)):
         a = ax[i]
-        a.plot(s.t, s.theta_hat[:, i], color="tab:blue", lw=1.0, label="theta_hat (controller's estimate)")
+        _line(a, s.t, s.theta_hat[:, i], color="tab:blue", lw=1.0, label="theta_hat (controller's estimate)")
         a.axhline(s.theta_true[i], color="k", ls="--", lw=1.0, label="theta_true (plant)")
         if s.theta_box is not None:
             lo, hi = s.theta_box[i]
@@ -316,7 +353,7 @@ def plot_disturbance(s: RunSignals, path: Path) -> Path:
         idx = [i for i, n in enumerate(names) if n.startswith(prefix + "_")]
         for c, sel in enumerate((np.ones(len(s.t), bool), zoom)):
             for label, cols in _distinct_columns(s.w, idx, names):
-                ax[r, c].plot(s.t[sel], s.w[sel][:, cols[0]], lw=0.9, label=label)
+                _line(ax[r, c], s.t[sel], s.w[sel][:, cols[0]], lw=0.9, label=label)
             _shade_window(ax[r, c], s)
             ax[r, c].grid(True, alpha=0.3)
         ax[r, 0].set_ylabel(ylabel, fontsize=9)

@@ -55,3 +55,31 @@ def test_identical_disturbance_components_are_drawn_once():
     w = np.column_stack([np.sin(np.arange(5.0))] * 2 + [np.cos(np.arange(5.0))])
     groups = _distinct_columns(w, [0, 1, 2], ("a", "b", "c"))
     assert groups == [("a = b", [0, 1]), ("c", [2])]
+
+
+def test_a_long_line_is_drawn_from_its_m4_envelope():
+    """_m4_rows keeps, in every pixel column (equal time spans), the first and last row and a row of
+    the column's minimum and of its maximum, and both sides of every NaN gap: the chart of the rows
+    kept is the chart of all rows (M4); a short line keeps every row; ties keep one row."""
+    from cosim.plots import _m4_rows
+
+    rng = np.random.default_rng(3)
+    cols = 50
+    t = np.sort(rng.uniform(0.0, 7.0, 5000))
+    y = np.sin(3 * t) + 0.3 * rng.standard_normal(len(t))
+    y[1200:1260] = np.nan
+    y[4000:] = 1.5                                        # a flat stretch: ties
+    rows = _m4_rows(t, y, columns=cols)
+    assert len(rows) <= 4 * cols + 4
+    col = np.minimum(((t - t[0]) * (cols / (t[-1] - t[0]))).astype(int), cols - 1)
+    kept = np.zeros(len(t), bool)
+    kept[rows] = True
+    for c in range(cols):
+        i = np.flatnonzero(col == c)
+        fin = i[np.isfinite(y[i])]
+        assert kept[i[0]] and kept[i[-1]]
+        if len(fin):
+            assert np.nanmin(y[i][kept[i]]) == y[fin].min() and np.nanmax(y[i][kept[i]]) == y[fin].max()
+    assert kept[1199] and kept[1200] and kept[1259] and kept[1260]
+    assert np.count_nonzero(kept[4000:]) < 4 * cols
+    assert _m4_rows(t[:100], y[:100], columns=cols) == slice(None)
