@@ -148,14 +148,20 @@ class WarmControllers:
         return proc
 
     def close(self) -> None:
-        """Let the ready process go (end of its input: it exits)."""
+        """Let the ready process go: end of its input (it exits), or SIGTERM if it is still
+        importing (it holds nothing; a run that did not need it does not wait for its imports)."""
         if self._next is not None:
+            proc, self._next = self._next, None
             try:
-                self._next.stdin.close()
-                self._next.wait(5.0)
+                proc.stdin.close()
+                proc.wait(0.05)
             except (OSError, subprocess.TimeoutExpired):
-                self._next.kill()
-            self._next = None
+                proc.terminate()
+                try:
+                    proc.wait(2.0)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(2.0)
 
 
 _WARM: Optional[WarmControllers] = None

@@ -91,12 +91,15 @@ def signals(scn, res) -> RunSignals:
     params = params_from_scenario(scn.controller)
     plant = PlantParams.from_dict(scn.plant.parameter_values())
     t = rec.t[:m]
-    x = rec.x[:m]
+    rho_cols = list(range(contract.N_X))[contract.state_slice("rho1")]
+    delta_cols = [contract.STATE_INDEX[f"delta_{i}"] for i in (1, 2, 3)]
+    # the 6 state columns drawn, not all 38 (a CompactRecord copies just those)
+    drawn = rec.columns("x", rho_cols + delta_cols) if hasattr(rec, "columns") else rec.x[:m][:, rho_cols + delta_cols]
+    rho, delta = np.hsplit(drawn, [len(rho_cols)])
     r_rho, r_delta = paper_reference(params, t)
     box = np.asarray(params.theta_bounds, float) if getattr(params, "adaptation", "") == "projection" else None
     return RunSignals(
-        t=t, rho=x[:, contract.state_slice("rho1")],
-        delta=x[:, [contract.STATE_INDEX[f"delta_{i}"] for i in (1, 2, 3)]],
+        t=t, rho=rho, delta=delta,
         r_rho=r_rho, r_delta=r_delta,
         e_track_rho=rec.tel_position[:m], e_track_delta=rec.tel_joint[:m], e_track_att=rec.tel_attitude[:m],
         thrust=rec.act[:m, [contract.ACTUATOR_NAMES.index(f"u_f{i}") for i in (1, 2, 3, 4)]],

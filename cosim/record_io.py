@@ -251,6 +251,20 @@ class CompactRecord:
         setattr(self, name, v)
         return v
 
+    def columns(self, name: str, cols) -> np.ndarray:
+        """Columns ``cols`` of field ``name`` (rows as the attribute's), copied block by block without
+        holding the field's other columns (the plots need 6 of x's 38)."""
+        rec, sel = self._rec, self._sel
+        v = getattr(rec, name)
+        out = np.empty((self.m, len(cols)), dtype=v.dtype)
+        for a, b in blocks(rec, rec.m):
+            if sel is None:
+                out[a:b] = v[a:b][:, cols]
+            else:
+                i, j = np.searchsorted(sel, (a, b))
+                out[i:j] = v[sel[i:j]][:, cols]
+        return out
+
 
 __all__ = ["BLOCK_ROWS", "CompactRecord", "INT_COLUMNS", "PLOT_ALL_ROWS", "blocks", "columns", "plot_rows", "reduce_record",
            "write_timeseries",

@@ -337,6 +337,19 @@ def _plot_record(scn, rec) -> CompactRecord:
     return CompactRecord(rec, plot_rows(rec, rec.m, signals))
 
 
+def _trim_heap() -> None:
+    """Give the memory freed since the loop (its transients, the CSV blocks) back to the OS:
+    a garbage collection, then glibc's ``malloc_trim`` (Linux; skipped where there is none)."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     """Every output; summary.json last and atomically, then the in-progress marker goes."""
     from cosim.outputs import finish_out_dir, write_atomic
@@ -353,7 +366,9 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
         files.append(out / "error.txt")
     if scn.output.plots:
         try:
-            files += write_plots(out, scn, replace(res, record=_plot_record(scn, res.record)))
+            rec = _plot_record(scn, res.record)
+            _trim_heap()   # the plots are the run's memory peak: start them from what is in use
+            files += write_plots(out, scn, replace(res, record=rec))
         except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
             summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
     for extra in ("telemetry.tlog", "controller.log", "fmu.log", "controller_params.json"):
