@@ -9,8 +9,10 @@ peak resident set size (``getrusage(RUSAGE_SELF).ru_maxrss``: the orchestrator a
 controller service it spawns) after every output is written. The record streams to disk
 (cosim.record: a spooled RunRecord), so the peak should not grow with the run's length: prints
 both peaks, the growth per simulated second and the ratio long/short, and as the LAST line
-``orchestrator_peak_rss: N MB`` (the long run). Exit status 1 if it is 150 MB or more (issue 17)
-or a run failed.
+``orchestrator_peak_rss: N MB`` (the long run). Each run also reports its RSS at the first and the
+last step of the loop (and the loop's peak), and its RSS and peak just before the plots (the
+plots are drawn last; matplotlib is imported there). Exit status 1 if it is 150 MB or more
+(issue 17) or a run failed.
 """
 from __future__ import annotations
 
@@ -28,13 +30,37 @@ LIMIT_MB = 150.0
 CHILD = """
 import json, os, resource, sys, time
 sys.path.insert(0, {root!r})
-from cosim.runner import run_scenario
+import cosim.runner as runner
+from cosim.orchestrator import OrchestratorOptions
+marks = {{}}
+
+def rss_mb():
+    with open("/proc/self/status") as f:
+        return next(int(ln.split()[1]) for ln in f if ln.startswith("VmRSS")) / 1024.0
+
+def peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+def on_step(k, orch):
+    if k == 0:
+        marks["loop_start"] = rss_mb()
+    elif k == orch.n - 1:
+        marks["loop_end"] = rss_mb()
+        marks["loop_peak"] = peak_mb()
+
+plots = runner.write_plots
+
+def write_plots(*a, **kw):
+    marks["before_plots"], marks["peak_before_plots"] = rss_mb(), peak_mb()
+    return plots(*a, **kw)
+
+runner.write_plots = write_plots
 over = {{"timing.mode": "lockstep", "plant.fmu": {fmu!r}}}
 t0 = time.monotonic()
-out = run_scenario({scenario!r}, {out!r}, duration_s={duration!r}, overrides=over)
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-print(json.dumps({{"exit": out.exit_code, "reason": out.reason, "rss_mb": rss, "steps": out.summary.get("steps"),
-                   "wall_s": out.summary.get("wall_s"), "total_s": time.monotonic() - t0}}))
+out = runner.run_scenario({scenario!r}, {out!r}, duration_s={duration!r}, overrides=over,
+                          options=OrchestratorOptions(on_step=on_step))
+print(json.dumps({{"exit": out.exit_code, "reason": out.reason, "rss_mb": peak_mb(), "steps": out.summary.get("steps"),
+                   "wall_s": out.summary.get("wall_s"), "total_s": time.monotonic() - t0, "marks": marks}}))
 sys.stdout.flush()
 os._exit(0)
 """
@@ -69,6 +95,10 @@ def main(argv=None) -> int:
         r = runs[d] = peak_rss(args.scenario, fmu, d, tmp / f"run_{d:g}")
         print(f"{d:g} s run: exit {r['exit']} {r['reason']}; {r['steps']} steps, loop {r['wall_s']:.1f} s, "
               f"total {r['total_s']:.1f} s; orchestrator peak RSS {r['rss_mb']:.1f} MB")
+        m = r.get("marks", {})
+        if m:
+            print("  RSS (MB): " + ", ".join(f"{k} {v:.1f}" for k, v in m.items())
+                  + (f"; the plots add {r['rss_mb'] - m['peak_before_plots']:.1f} to the peak" if "peak_before_plots" in m else ""))
     short, long_ = runs[args.reference], runs[args.duration]
     slope = (long_["rss_mb"] - short["rss_mb"]) * 1024.0 / (args.duration - args.reference)
     steps = (long_["steps"] or 0) - (short["steps"] or 0)
