@@ -188,6 +188,13 @@ def start_controller_early(python: str = sys.executable) -> bool:
     return True
 
 
+def release_early_controller() -> None:
+    """Let the process :func:`start_controller_early` started go now (the run attaches to a
+    running controller instead); warm controllers of a sweep worker stay on."""
+    if _WARM is not None and not _WARM.spare:
+        stop_warm_controllers()
+
+
 def stop_warm_controllers() -> None:
     """Turn warm controller processes off again (the ready one exits)."""
     global _WARM

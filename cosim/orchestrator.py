@@ -56,7 +56,7 @@ from interfaces.link import LinkError, LinkOptions, MavlinkLink, SigningKeyError
 from interfaces.protocol import (CMD_ARM_DISARM, CMD_RESET, CMD_STATUS, CONTROLLER_COMPONENT_ID, CONTROLLER_SYSTEM_ID,
                                  PLANT_COMPONENT_ID, PLANT_SYSTEM_ID)
 
-from .controller_process import ControllerProcess
+from .controller_process import ControllerProcess, release_early_controller
 from .errors import (ControllerLostError, FmuMappingError, PlantInputError, PlantStepError, RunError,
                      UnsupportedScenarioError)
 from .fmu_host import FmuBinding, PlantFmu, bind_fmu
@@ -276,6 +276,7 @@ class Orchestrator(SteppingLoops):
         from interfaces.controller_params import write_params_file
 
         if self.scn.controller.address:
+            release_early_controller()   # (mrs run started one before it knew; not needed)
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",

@@ -74,3 +74,18 @@ def test_the_service_stops_promptly_on_sigterm_with_its_status_line(tmp_path):
     text = (tmp_path / "controller.log").read_text()
     assert code == 0 and STATUS_RE.search(text), text
     assert took < 1.0, f"the service took {took:.2f} s to stop after SIGTERM"
+
+
+def test_an_attached_run_lets_the_early_controller_go_but_a_sweeps_warm_one_stays():
+    import cosim.controller_process as cp
+
+    assert cp.start_controller_early()
+    early = cp._WARM._next
+    cp.release_early_controller()           # what the orchestrator does for controller.address
+    assert cp._WARM is None and early.wait(3.0) is not None
+    warm = cp.use_warm_controllers()
+    try:
+        cp.release_early_controller()
+        assert cp._WARM is warm
+    finally:
+        cp.stop_warm_controllers()
