@@ -66,9 +66,9 @@ def execute(args) -> tuple[int, bool]:
         return _execute(args)
     finally:
         if early:   # (unused when the scenario attaches to a running controller or fails to load)
-            from cosim.controller_process import stop_warm_controllers
+            from cosim.controller_process import release_early_controller
 
-            stop_warm_controllers()
+            release_early_controller()
 
 
 def _execute(args) -> tuple[int, bool]:

@@ -38,17 +38,18 @@ def test_mrs_run_with_its_early_controller_equals_a_cold_run(tmp_path, fmu):
     assert s["controller_status"]["law_steps"] == 100
 
 
-def test_a_one_shot_controller_process_starts_no_spare_and_an_unused_one_is_let_go():
-    from cosim.controller_process import WarmControllers
+def test_an_unused_early_controller_server_is_let_go_at_once():
+    """mrs run starts the controller server before it knows whether it needs it; a run that does not
+    (an attached controller, a refused scenario) stops it at once, without waiting for its imports."""
+    import cosim.controller_process as cp
 
-    w = WarmControllers(spare=False)
-    w.prime()
-    proc = w._next
-    assert proc is not None and proc.poll() is None
+    if not cp.start_controller_early():
+        pytest.skip("warm controllers unavailable here (not Linux) or already on")
+    srv = cp._WARM._server
+    assert srv is not None and srv.poll() is None
     t0 = time.monotonic()
-    w.close()                      # unused (still importing, or waiting for its arguments)
-    assert proc.poll() is not None and time.monotonic() - t0 < 3.0
-    assert w._next is None
+    cp.release_early_controller()
+    assert cp._WARM is None and srv.poll() is not None and time.monotonic() - t0 < 3.0
 
 
 def test_the_service_stops_promptly_on_sigterm_with_its_status_line(tmp_path):
@@ -76,16 +77,13 @@ def test_the_service_stops_promptly_on_sigterm_with_its_status_line(tmp_path):
     assert took < 1.0, f"the service took {took:.2f} s to stop after SIGTERM"
 
 
-def test_an_attached_run_lets_the_early_controller_go_but_a_sweeps_warm_one_stays():
+def test_a_sweeps_warm_controllers_stay_when_a_run_releases_the_early_one():
     import cosim.controller_process as cp
 
-    assert cp.start_controller_early()
-    early = cp._WARM._next
-    cp.release_early_controller()           # what the orchestrator does for controller.address
-    assert cp._WARM is None and early.wait(3.0) is not None
     warm = cp.use_warm_controllers()
     try:
-        cp.release_early_controller()
+        assert not cp.start_controller_early()     # already on: nothing started
+        cp.release_early_controller()               # what an attached run does
         assert cp._WARM is warm
     finally:
         cp.stop_warm_controllers()
