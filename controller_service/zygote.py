@@ -28,9 +28,11 @@ ADOPTION_TIMEOUT_S = 5.0
 def _prepare() -> None:
     """The imports of a serve (controller_service.cli.serve imports them lazily)."""
     from controller_service import aerial, cli, service  # noqa: F401
+    from controller_service.lapack import lapack
     from interfaces import link, mavlink_dialect  # noqa: F401
 
     mavlink_dialect.load()
+    lapack()   # (scipy: imported on first use, and the law's design uses it)
 
 
 def _redirect(log: str) -> None:
@@ -93,4 +95,7 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    sys.stdout.flush()   # as controller_service.cli: no interpreter teardown to wait for (a service
+    sys.stderr.flush()   # has written its status line and logs; the server has nothing left)
+    os._exit(code)

@@ -269,6 +269,34 @@ def use_warm_controllers(python: str = sys.executable) -> WarmControllers:
     return _WARM
 
 
+def start_controller_early(python: str = sys.executable) -> bool:
+    """For a process that makes one HIL run (``mrs run``): start the controller server now, before
+    the run's own imports and scenario, so its imports overlap them; the run's controller is then
+    forked from it (``ControllerProcess.spawn``). False (nothing done) when warm controllers are
+    already on or cannot be (not Linux). :func:`release_early_controller` lets an unused one go."""
+    global _WARM
+    if _WARM is not None:
+        return False
+    w = WarmControllers(python)
+    if not w._ok:
+        return False
+    w.one_shot = True
+    w.start()
+    _WARM = w
+    return True
+
+
+def release_early_controller() -> None:
+    """Stop the server :func:`start_controller_early` started (the run attaches to a running
+    controller instead, or is over): SIGTERM first, so nobody waits for imports nobody needs; a
+    sweep worker's warm controllers stay on."""
+    if _WARM is not None and getattr(_WARM, "one_shot", False):
+        srv = _WARM._server
+        if srv is not None and srv.poll() is None:
+            srv.terminate()
+        stop_warm_controllers()
+
+
 def stop_warm_controllers() -> None:
     """Turn warm controller processes off again (the server exits)."""
     global _WARM
