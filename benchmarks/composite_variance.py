@@ -40,33 +40,21 @@ def _run(args):
     """(phi, failed, median estimate (7), median sigma (7), median |estimate| / sigma (7))."""
     over, phi, duration = args
     import dataclasses
-    import cosim.closed_loop as cl
     from controller_service.aerial import AerialManipulatorLaw, ControllerParams
-    from cosim.closed_loop import harmonic_disturbance, run_closed_loop
+    from observed_run import run_observed
     p = dataclasses.replace(ControllerParams(), **over, adaptation="composite")
     c = AerialManipulatorLaw(p, native=False).comp
     scale = np.concatenate([c.D, c.D_damp])
     rows = []
-    bound = cl.bound_step
 
-    def recording(law):
-        step = bound(law)
-
-        def f(t, x, st):
-            fs = st.composite
-            if t >= duration / 2 and st.k % 10 == 0 and fs is not None and np.trace(fs.Q) > 0:
-                n = fs.Q.shape[0]
-                P = np.linalg.inv(fs.Q + c.floor * np.trace(fs.Q) * np.eye(n))
-                sig = np.sqrt(fs.r2 / c.n_eff * np.diag(P)) * scale
-                rows.append((np.concatenate([st.theta_hat, fs.b_hat]), sig))
-            return step(t, x, st)
-        return f
-    cl.bound_step = recording
-    try:
-        dist = None if phi is None else (lambda t: harmonic_disturbance(t + phi))
-        tr = run_closed_loop(p, duration, disturbance=dist)
-    finally:
-        cl.bound_step = bound
+    def observe(t, x, st):
+        fs = st.composite
+        if t >= duration / 2 and st.k % 10 == 0 and fs is not None and np.trace(fs.Q) > 0:
+            n = fs.Q.shape[0]
+            P = np.linalg.inv(fs.Q + c.floor * np.trace(fs.Q) * np.eye(n))
+            sig = np.sqrt(fs.r2 / c.n_eff * np.diag(P)) * scale
+            rows.append((np.concatenate([st.theta_hat, fs.b_hat]), sig))
+    tr = run_observed(p, duration, phi, observe)
     if tr.failed or not rows:
         return phi, tr.failed or "too short", None, None, None
     est = np.array([r[0] for r in rows])

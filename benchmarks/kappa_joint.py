@@ -58,29 +58,17 @@ def block_kappa(law, ws, x, theta_hat, theta_true):
 def _run(args):
     over, phi, duration, every = args
     import dataclasses
-    import cosim.closed_loop as cl
     from controller_service.aerial import AerialManipulatorLaw, ControllerParams
-    from cosim.closed_loop import harmonic_disturbance, run_closed_loop
+    from observed_run import run_observed
     from dynamics.modules import PlantParams
     p = dataclasses.replace(ControllerParams(), **over)
     law = AerialManipulatorLaw(p, native=False)
     seen = []        # (t, x, the theta_hat the law uses at that sample) every ``every``-th sample
-    bound = cl.bound_step
 
-    def recording(lw):
-        step = bound(lw)
-
-        def f(t, x, st):
-            if st.k % every == 0:
-                seen.append((t, x.copy(), st.theta_hat.copy()))
-            return step(t, x, st)
-        return f
-    cl.bound_step = recording
-    try:
-        dist = None if phi is None else (lambda t: harmonic_disturbance(t + phi))
-        tr = run_closed_loop(p, duration, disturbance=dist)
-    finally:
-        cl.bound_step = bound
+    def observe(t, x, st):
+        if st.k % every == 0:
+            seen.append((t, x.copy(), st.theta_hat.copy()))
+    tr = run_observed(p, duration, phi, observe)
     ws = law.workspace()
     th_true = PlantParams().theta_true()
     kap = np.array([block_kappa(law, ws, x, th, th_true) for _, x, th in seen])
