@@ -31,7 +31,7 @@ class NativeLib:
         return f"{self.package}.{self.stem}"
 
 
-KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
+KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "constrained.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
 RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c", "rd2_loop.c", "rd2_composite.c", "rd2_reference.c", "rd2_linalg.c"),
                 ("rd2_internal.h",))
 LIBRARIES = (KERNELS, RD2)
