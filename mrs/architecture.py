@@ -18,6 +18,7 @@ in-process loops (:data:`LAW_USERS`). The controller never touches the truth mod
 from __future__ import annotations
 
 import ast
+import re
 import sys
 from pathlib import Path
 from typing import Iterator
@@ -121,11 +122,69 @@ MAX_FUNCTION_LINES = 100
 SIZED_EXTRA = ("benchmarks",)
 
 
+#: C functions over the function limit when the C sources came under the check (the compiled law's
+#: port of AerialManipulatorLaw._step_ua, rd2.loop_law and composite._composite_term), with their
+#: length then: each may not grow, and leaves this table when it is split.
+C_FUNCTION_CEILINGS = {"controller_service/rd2_kernel.c:step_ua": 147,
+                       "controller_service/rd2_loop.c:loop_law": 129,
+                       "controller_service/rd2_composite.c:composite_term": 102}
+
+
+def c_functions(text: str) -> Iterator[tuple[str, int, int]]:
+    """Function definitions of C source ``text``: (name, first line, last line), the first line being
+    the line where the definition's declaration starts (as Python's ``def``). A brace-depth scan with
+    comments, strings and preprocessor lines blanked; a top-level brace after ``)`` opens a function
+    (struct bodies, initialisers and ``do { } while`` macros do not)."""
+    code = re.sub(r"/\*.*?\*/|//[^\n]*|\"(?:\\.|[^\"\\\n])*\"|'(?:\\.|[^'\\\n])*'",
+                  lambda m: re.sub(r"[^\n]", " ", m.group(0)), text, flags=re.S)
+    code = re.sub(r"^[ \t]*#(?:[^\n]*\\\n)*[^\n]*", lambda m: re.sub(r"[^\n]", " ", m.group(0)), code, flags=re.M)
+    depth, start, head, name, line = 0, None, "", None, 1
+    for ch in code:
+        if ch == "\n":
+            line += 1
+        if depth == 0:
+            if ch in ";}":
+                start, head = None, ""
+                continue
+            if ch == "{":
+                m = re.search(r"(\w+)\s*\(.*\)\s*$", head, re.S)
+                name = m.group(1) if m else None
+                depth = 1
+                continue
+            if not ch.isspace() and start is None:
+                start = line
+            head += ch
+        elif ch == "{":
+            depth += 1
+        elif ch == "}":
+            depth -= 1
+            if depth == 0:
+                if name is not None and start is not None:
+                    yield name, start, line
+                start, head, name = None, "", None
+
+
+def c_sources(package: str) -> list[Path]:
+    return sorted(p for ext in ("*.c", "*.h") for p in (ROOT / package).rglob(ext))
+
+
 def oversized(max_module: int = MAX_MODULE_LINES, max_function: int = MAX_FUNCTION_LINES) -> list[str]:
     """Every module over ``max_module`` lines and every function (or method) over ``max_function``
     lines (``def`` to its last line, decorators excluded), as 'file:line: what', in the packages and
-    :data:`SIZED_EXTRA`."""
+    :data:`SIZED_EXTRA`; the same for the packages' C sources (:func:`c_functions`; the functions of
+    :data:`C_FUNCTION_CEILINGS` are held to their length there instead)."""
     out: list[str] = []
+    for top in PACKAGES:
+        for f in c_sources(top):
+            rel = f.relative_to(ROOT).as_posix()
+            text = f.read_text()
+            n = text.count("\n")
+            if n > max_module:
+                out.append(f"{rel}:1: C file of {n} lines (limit {max_module})")
+            for name, first, last in c_functions(text):
+                limit = C_FUNCTION_CEILINGS.get(f"{rel}:{name}", max_function)
+                if last - first + 1 > limit:
+                    out.append(f"{rel}:{first}: C function {name} of {last - first + 1} lines (limit {limit})")
     for top in PACKAGES + SIZED_EXTRA:
         for f in module_files(top):
             rel = f.relative_to(ROOT).as_posix()

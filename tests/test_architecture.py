@@ -61,3 +61,25 @@ def test_the_size_check_sees_a_long_function_and_a_long_module(tmp_path, monkeyp
     assert any(b.startswith("sweeps/long_function.py:1: function f of 102 lines") for b in big), big
     assert any(b.startswith("sweeps/long_module.py:1: module of 601 lines") for b in big), big
     assert not any("fine.py" in b for b in big), big
+
+
+def test_the_size_check_sees_a_long_c_function_and_a_long_c_file(tmp_path, monkeypatch):
+    pkg = tmp_path / "dynamics"
+    pkg.mkdir()
+    body = "".join(f"    x += {i};\n" for i in range(A.MAX_FUNCTION_LINES))          # from 'static int' to '}': 105 lines
+    (pkg / "long.c").write_text("/* a { brace in a comment */\n#define M do { } while (0)\n"
+                                "typedef struct { int a; } S;\nstatic const int T[2] = {1, 2};\n"
+                                "static int\nf(int x)\n{\n" + body + "    return x;\n}\n"
+                                "int g(void) { return '}'; }\n")
+    (pkg / "big.h").write_text("int x;\n" * (A.MAX_MODULE_LINES + 1))
+    monkeypatch.setattr(A, "ROOT", tmp_path)
+    funcs = list(A.c_functions((pkg / "long.c").read_text()))
+    assert funcs == [("f", 5, 5 + A.MAX_FUNCTION_LINES + 4), ("g", 5 + A.MAX_FUNCTION_LINES + 5, 5 + A.MAX_FUNCTION_LINES + 5)], funcs
+    big = A.oversized()
+    assert any(b.startswith("dynamics/long.c:5: C function f of 105 lines") for b in big), big
+    assert any(b.startswith("dynamics/big.h:1: C file of 601 lines") for b in big), big
+    assert not any(":g " in b or "function g" in b for b in big), big
+    monkeypatch.setattr(A, "C_FUNCTION_CEILINGS", {"dynamics/long.c:f": 105})   # held to its length: may not grow
+    assert not any("function f" in b for b in A.oversized())
+    monkeypatch.setattr(A, "C_FUNCTION_CEILINGS", {"dynamics/long.c:f": 104})
+    assert any(b.startswith("dynamics/long.c:5: C function f of 105 lines (limit 104)") for b in A.oversized())
