@@ -133,18 +133,7 @@ typedef struct {
 
 #define RD2_INTERNAL __attribute__((visibility("hidden")))
 
-/* rd2_linalg.c */
-RD2_INTERNAL void matmul(int n, int m, int p, const double *A, const double *B, double *C);
-RD2_INTERNAL void matvec(int n, int m, const double *A, const double *x, double *y);
-RD2_INTERNAL void matTvec(int n, int m, const double *A, const double *x, double *y);
-RD2_INTERNAL int lu_solve(int n, double *A, int nrhs, double *B);
-RD2_INTERNAL int inverse(int n, const double *A, double *Ainv);
-RD2_INTERNAL int inv_spd(int n, const double *A, double *Ainv);
-RD2_INTERNAL double sym_max_eig(int n, const double *S);
-RD2_INTERNAL void qmul(const double *a, const double *b, double *o);
-RD2_INTERNAL void qconj(const double *q, double *o);
-RD2_INTERNAL void to_matrix(const double *q, double *R);
-RD2_INTERNAL void from_euler_zyx(double roll, double pitch, double yaw, double *q);
+#include "rd2_linalg.h"
 
 /* rd2_reference.c */
 RD2_INTERNAL void limit_tilt(const double *f, double max_tilt, double fz_min, double *o);

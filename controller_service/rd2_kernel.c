@@ -1,6 +1,6 @@
 /* The RD2 law of the aerial manipulator, compiled: one call per control sample (rd2_step, the
  * multi-loop law of aerial.py; the rest of the law is in rd2_loop.c, rd2_composite.c,
- * rd2_reference.c and rd2_linalg.c, sharing rd2_internal.h).
+ * rd2_reference.c and rd2_linalg.h, sharing rd2_internal.h).
  *
  * A line-by-line port of controller_service/aerial.py (AerialManipulatorLaw._step_ua / _step_fa)
  * and rd2.py (loop_law), which stay the reference implementation; tests/test_controller_native.py

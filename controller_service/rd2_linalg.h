@@ -1,10 +1,15 @@
-/* Small dense linear algebra and quaternions of the compiled RD2 law (rd2_internal.h):
- * row-major products, LU and Cholesky solves, the largest eigenvalue of a symmetric matrix,
- * and the quaternion product, conjugate, rotation matrix and ZYX Euler angles. */
-#include "rd2_internal.h"
+/* Small dense linear algebra and quaternions of the compiled RD2 law, included by its files
+ * (rd2_internal.h): row-major products, LU and Cholesky solves, the largest eigenvalue of a
+ * symmetric matrix, and the quaternion product, conjugate, rotation matrix and ZYX Euler angles.
+ * Static inline, as they were in the single file: each file's hot loops inline them. */
+#ifndef MRS_RD2_LINALG_H
+#define MRS_RD2_LINALG_H
+
+#include <math.h>
+#include <string.h>
 
 /* ------------------------------------------------------------------ small dense linear algebra */
-void matmul(int n, int m, int p, const double *A, const double *B, double *C)
+static inline void matmul(int n, int m, int p, const double *A, const double *B, double *C)
 {   /* C (n x p) = A (n x m) B (m x p) */
     for (int i = 0; i < n; i++)
         for (int j = 0; j < p; j++) {
@@ -14,7 +19,7 @@ void matmul(int n, int m, int p, const double *A, const double *B, double *C)
         }
 }
 
-void matvec(int n, int m, const double *A, const double *x, double *y)
+static inline void matvec(int n, int m, const double *A, const double *x, double *y)
 {
     for (int i = 0; i < n; i++) {
         double s = 0.0;
@@ -23,7 +28,7 @@ void matvec(int n, int m, const double *A, const double *x, double *y)
     }
 }
 
-void matTvec(int n, int m, const double *A, const double *x, double *y)
+static inline void matTvec(int n, int m, const double *A, const double *x, double *y)
 {   /* y (m) = A^T x, A n x m */
     for (int j = 0; j < m; j++) {
         double s = 0.0;
@@ -33,7 +38,7 @@ void matTvec(int n, int m, const double *A, const double *x, double *y)
 }
 
 /* LU with partial pivoting; solves A X = B in place (A n x n destroyed, B n x nrhs overwritten). */
-int lu_solve(int n, double *A, int nrhs, double *B)
+static inline int lu_solve(int n, double *A, int nrhs, double *B)
 {
     for (int c = 0; c < n; c++) {
         int p = c;
@@ -62,7 +67,7 @@ int lu_solve(int n, double *A, int nrhs, double *B)
     return 0;
 }
 
-int inverse(int n, const double *A, double *Ainv)
+static inline int inverse(int n, const double *A, double *Ainv)
 {
     double T[NQ * NQ];
     memcpy(T, A, sizeof(double) * n * n);
@@ -73,7 +78,7 @@ int inverse(int n, const double *A, double *Ainv)
 
 /* Inverse of a symmetric positive definite matrix through its Cholesky factor (LAPACK's
  * dpotrf/dpotri in the Python law). Returns ERR_NOT_PD when a pivot is not positive. */
-int inv_spd(int n, const double *A, double *Ainv)
+static inline int inv_spd(int n, const double *A, double *Ainv)
 {
     double L[NQ * NQ], Li[NQ * NQ];
     memset(L, 0, sizeof L);
@@ -110,7 +115,7 @@ int inv_spd(int n, const double *A, double *Ainv)
 }
 
 /* Largest eigenvalue of a symmetric matrix (cyclic Jacobi, to machine precision). */
-double sym_max_eig(int n, const double *S)
+static inline double sym_max_eig(int n, const double *S)
 {
     double A[NMAX * NMAX];
     memcpy(A, S, sizeof(double) * n * n);
@@ -146,7 +151,7 @@ double sym_max_eig(int n, const double *S)
 }
 
 /* ------------------------------------------------------------------ quaternions (dynamics/quaternion.py) */
-void qmul(const double *a, const double *b, double *o)
+static inline void qmul(const double *a, const double *b, double *o)
 {
     double r[4];
     r[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
@@ -156,9 +161,9 @@ void qmul(const double *a, const double *b, double *o)
     memcpy(o, r, sizeof r);
 }
 
-void qconj(const double *q, double *o) { o[0] = q[0]; o[1] = -q[1]; o[2] = -q[2]; o[3] = -q[3]; }
+static inline void qconj(const double *q, double *o) { o[0] = q[0]; o[1] = -q[1]; o[2] = -q[2]; o[3] = -q[3]; }
 
-void to_matrix(const double *q, double *R)
+static inline void to_matrix(const double *q, double *R)
 {
     double w = q[0], x = q[1], y = q[2], z = q[3];
     R[0] = 1 - 2 * (y * y + z * z); R[1] = 2 * (x * y - w * z);     R[2] = 2 * (x * z + w * y);
@@ -166,7 +171,7 @@ void to_matrix(const double *q, double *R)
     R[6] = 2 * (x * z - w * y);     R[7] = 2 * (y * z + w * x);     R[8] = 1 - 2 * (x * x + y * y);
 }
 
-void from_euler_zyx(double roll, double pitch, double yaw, double *q)
+static inline void from_euler_zyx(double roll, double pitch, double yaw, double *q)
 {
     double cr = cos(0.5 * roll), sr = sin(0.5 * roll);
     double cp = cos(0.5 * pitch), sp = sin(0.5 * pitch);
@@ -176,3 +181,5 @@ void from_euler_zyx(double roll, double pitch, double yaw, double *q)
     q[2] = cr * sp * cy + sr * cp * sy;
     q[3] = cr * cp * sy - sr * sp * cy;
 }
+
+#endif
