@@ -1,6 +1,6 @@
-"""The compiled RD2 law (``rd2_kernel.c``) behind :class:`controller_service.aerial.AerialManipulatorLaw`.
+"""The compiled RD2 law (``rd2_*.c``) behind :class:`controller_service.aerial.AerialManipulatorLaw`.
 
-The C file is a port of ``AerialManipulatorLaw._step_ua`` / ``_step_fa`` and ``rd2.loop_law``;
+The C files are a port of ``AerialManipulatorLaw._step_ua`` / ``_step_fa`` and ``rd2.loop_law``;
 the Python law stays the reference (``tests/test_controller_native.py`` checks that both agree).
 It is built at install like the dynamics kernels (``setup.py``, ``dynamics/native_build.py``).
 :func:`supported` says which option sets it implements; for the others the law runs in Python.
@@ -21,7 +21,7 @@ NQ, NL, NTH, NMAX = 15, 6, 4, 9
 NF, ND = 9, 3            # composite: free velocities, damping groups (composite.py)
 NE = NTH + ND
 S_EI1, S_EI2, S_TH, S_WD, S_UP, S_HASUP, S_RO, S_HASRO = 0, 9, 16, 20, 23, 30, 31, 39
-#: the composite FilterState from S_CP on (rd2_kernel.c): (name, size) in order
+#: the composite FilterState from S_CP on (rd2_internal.h): (name, size) in order
 S_CP = 40
 _CP_LAYOUT = (("has", 1), ("A0", NF * NQ), ("Ak", NTH * NF * NQ), ("b0", NF), ("bk", NF * NTH), ("qd", NQ),
               ("C", NF * ND), ("u_held", 9), ("Yf", NF * NE), ("yf", NF), ("Q", NE * NE), ("b_hat", ND), ("wsum", 1), ("r2", 1),
@@ -75,7 +75,7 @@ def lib() -> ctypes.CDLL:
         L.rd2_step.restype = ctypes.c_int
         if (L.rd2_sizeof_config() != ctypes.sizeof(ConfigStruct) or L.rd2_state_len() != S_LEN
                 or L.rd2_telemetry_len() != T_LEN):
-            raise _dyn.NativeBuildError("rd2_kernel.c layout does not match controller_service/_native.py")
+            raise _dyn.NativeBuildError("the layout of rd2_internal.h does not match controller_service/_native.py")
         _LIB = L
     return _LIB
 
@@ -235,7 +235,7 @@ def _seg(s: np.ndarray, name: str) -> np.ndarray:
 
 
 def _pack_filter(fs, s: np.ndarray) -> None:
-    """composite.FilterState -> the state vector's composite block (layout of rd2_kernel.c)."""
+    """composite.FilterState -> the state vector's composite block (layout of rd2_internal.h)."""
     if fs.rows is not None:
         r = fs.rows
         _seg(s, "has")[0] = 1.0
