@@ -31,8 +31,9 @@ class NativeLib:
         return f"{self.package}.{self.stem}"
 
 
-KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
-RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c",))
+KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "constrained.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
+RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c", "rd2_loop.c", "rd2_composite.c", "rd2_reference.c"),
+                ("rd2_internal.h", "rd2_linalg.h"))
 LIBRARIES = (KERNELS, RD2)
 
 
