@@ -212,6 +212,7 @@ class PlantFmu:
             self._c_set_real, self._c_do_step = f.dll.fmi2SetReal, f.dll.fmi2DoStep
             self._c_get_real, self._c_get_integer = f.dll.fmi2GetReal, f.dll.fmi2GetInteger
             self._instantiated = True
+            self._bind_step_call()
             f.setupExperiment(startTime=0.0)
             f.enterInitializationMode()
             for cname, value in parameter_values.items():
@@ -298,28 +299,40 @@ class PlantFmu:
         if self._sat_vr is not None:
             self._c_get_integer(comp, self._sat_vr, 1, self._sat_val)
 
+    def _bind_step_call(self) -> None:
+        """The buffers and entry points of one step for ``host_native.StepCall`` (fmu_call.c: the four
+        FMI calls of a step in one native call, SIGINT/SIGTERM blocked meanwhile)."""
+        from .host_native import StepCall, entry_point, lib
+
+        c = self._step_call = StepCall()
+        c.set_real, c.do_step = entry_point(self._c_set_real), entry_point(self._c_do_step)
+        c.get_real, c.get_integer = entry_point(self._c_get_real), entry_point(self._c_get_integer)
+        c.component = self._fmu.component
+        c.in_vr, c.n_in, c.in_val = ctypes.addressof(self._in_vr), 16, ctypes.addressof(self._in_val)
+        c.out_vr, c.n_out = ctypes.addressof(self._out_vr), len(self._out_vr)
+        c.out_val = ctypes.addressof(self._out_val)
+        if self._sat_vr is not None:
+            c.int_vr, c.n_int, c.int_val = ctypes.addressof(self._sat_vr), 1, ctypes.addressof(self._sat_val)
+        c.hold_signals = 1 if _HELD_SIGNALS else 0
+        self._c_step, self._step_call_ptr = lib().mrs_fmu_step, ctypes.addressof(c)
+
     def step(self, t: float, dt: float, z: np.ndarray) -> bool:
-        comp = self._fmu.component
-        self._in_val[:] = z
+        # One native call (cosim/fmu_call.c): fmi2SetReal, fmi2DoStep, fmi2GetReal, fmi2GetInteger.
         # SIGINT/SIGTERM are held while the FMU runs: the slave is Python (pythonfmu), so a
         # KeyboardInterrupt raised by the handler inside it would come back as fmi2Fatal and end the
         # run with exit 1 instead of a clean interrupt (130). Held, it is delivered when the step
         # has returned, a fraction of a millisecond later.
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) if _HELD_SIGNALS else None
-        try:
-            st = self._c_set_real(comp, self._in_vr, 16, self._in_val)
-            if st <= 1:
-                st = self._c_do_step(comp, t, dt, 1)
-            if st == 2:      # fmi2Discard: the FMU logged why, its state stays at t
-                return False
-            if st > 1:
-                raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
-                                     f"{self.last_message() or 'no message from the FMU'}")
-            self._read()
+        self._in_val[:] = z
+        st = self._c_step(self._step_call_ptr, t, dt)
+        if st <= 1:
             return True
-        finally:
-            if held is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        if st == 2 and self._step_call.stage < 2:      # fmi2Discard: the FMU logged why, its state stays at t
+            return False
+        if self._step_call.stage == 2:
+            raise PlantStepError(f"plant FMU {self.path.name}: fmi2GetReal failed with status {st}: "
+                                 f"{self.last_message() or 'no message from the FMU'}")
+        raise PlantStepError(f"plant FMU {self.path.name}: step at t = {t:.6g} s failed with status {st}: "
+                             f"{self.last_message() or 'no message from the FMU'}")
 
     def outputs(self) -> np.ndarray:
         """The Real outputs read at the last step, in :attr:`output_names` order (a view: copy to keep)."""

@@ -33,7 +33,9 @@ class NativeLib:
 
 KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
 RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c",))
-LIBRARIES = (KERNELS, RD2)
+#: the orchestrator's FMU step in one call and the CSV formatting of its outputs (cosim/host_native.py)
+HOST = NativeLib("cosim", "_host", ("fmu_call.c", "csv_format.c"))
+LIBRARIES = (KERNELS, RD2, HOST)
 
 
 def source_hash(lib: NativeLib, folder: Path) -> str:

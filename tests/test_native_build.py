@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 
 from dynamics import _native
-from dynamics.native_build import KERNELS, RD2, source_hash
+from dynamics.native_build import HOST, KERNELS, RD2, source_hash
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_installed_libraries_match_their_sources():
-    for spec in (KERNELS, RD2):
+    for spec in (KERNELS, RD2, HOST):
         lib = _native.load_library(spec, ROOT / spec.package)
         assert lib.mrs_source_hash().decode() == source_hash(spec, ROOT / spec.package)
 
