@@ -3,7 +3,9 @@ reductions, without ever holding the whole record in memory (cosim.record: a spo
 rows live in a file; each block is released after use, so memory stays flat in run length).
 
 Every output is the same, byte for byte and bit for bit, as from the whole arrays at once: the
-CSV rows are formatted one by one either way (``np.savetxt``), the per-row quantities of the
+CSV rows are formatted one by one either way (the compiled ``host_native.format_rows``, which
+writes each value as ``np.savetxt`` with the same format does; ``np.savetxt`` itself for a block it
+leaves to Python), the per-row quantities of the
 summary (error norms, squared norms) do not depend on the block, and the reductions over rows
 (means, percentiles) run once, over the per-row values of all blocks in order. What is kept is
 those per-row values of the steady-state window and the timing (6 doubles a row at most).
@@ -17,6 +19,8 @@ from typing import Callable, Iterator, Optional
 import numpy as np
 
 from interfaces import contract
+
+from .host_native import format_rows
 
 #: rows per block (a multiple of the CSV decimation is used: every block starts on a kept row)
 BLOCK_ROWS = 4096
@@ -86,7 +90,11 @@ def _write_blocks(path: Path, rec, header: str, cols: list, fmt: list, step: int
         f.write(header + "\n")
         for a, b in blocks(rec, rec.m, rows):
             data = np.column_stack([_block(v, a, b) for v in cols])[::step]
-            np.savetxt(f, data, fmt=fmt, delimiter=",")
+            text = format_rows(data, fmt)     # compiled, the same bytes as np.savetxt
+            if text is None:
+                np.savetxt(f, data, fmt=fmt, delimiter=",")
+            else:
+                f.write(text)
     return path
 
 
