@@ -49,8 +49,34 @@ def lib() -> ctypes.CDLL:
         L.mrs_format_rows.restype = ctypes.c_long
         if L.mrs_sizeof_step_call() != ctypes.sizeof(StepCall):
             raise _dyn.NativeBuildError("fmu_call.c StepCall layout does not match cosim/host_native.py")
+        _set_powers_of_ten(L)
         _LIB = L
     return _LIB
+
+
+#: the powers of ten of csv_format.c's table: 10^k for k in [POW10_MIN, POW10_MIN + POW10_N)
+POW10_MIN, POW10_N = -350, 700
+
+
+def _set_powers_of_ten(L) -> None:
+    """csv_format.c's table: 10^k = P 2^q with 2^127 <= P < 2^128, P truncated (floor), computed
+    with exact integers; ``exact`` where P 2^q is 10^k itself."""
+    u64 = ctypes.c_uint64 * POW10_N
+    hi, lo, q, exact = u64(), u64(), (ctypes.c_int * POW10_N)(), (ctypes.c_int * POW10_N)()
+    for i in range(POW10_N):
+        k = POW10_MIN + i
+        if k >= 0:
+            p = 10 ** k
+            e = p.bit_length() - 128
+            P, ok = (p >> e, p % (1 << e) == 0) if e > 0 else (p << -e, True)
+        else:
+            d = 10 ** -k
+            e = -(127 + d.bit_length())
+            P, ok = (1 << -e) // d, False
+        assert 1 << 127 <= P < 1 << 128
+        hi[i], lo[i], q[i], exact[i] = P >> 64, P & ((1 << 64) - 1), e, int(ok)
+    L.mrs_format_set_pow10(hi, lo, q, exact)
+    L._pow10 = (hi, lo, q, exact)
 
 
 def entry_point(fn) -> int:

@@ -158,3 +158,14 @@ def test_values_left_to_python():
     assert format_rows(np.array([[np.nan, 1.0]]), ["%d", "%.17g"]) is None       # savetxt raises here
     assert format_rows(np.array([[1e19]]), ["%d"]) is None
     assert format_rows(np.array([[1.0]]), ["%.5e"]) is None
+
+
+def test_decimal_looking_values_powers_and_exact_halves():
+    """Where the fast path's rounding is closest to undecided: values with short decimal expansions
+    (times on a 5 ms grid), integers and half-integers (exact ties after 17 digits beyond 2^53 / 10),
+    every power of ten and of two in range."""
+    k = np.arange(1, 20001, dtype=float)
+    data = np.column_stack([k * 0.005, k, k + 0.5, k / 1024, 10.0 ** ((k % 628) - 323), 2.0 ** ((k % 2098) - 1074),
+                            (2.0 ** 53 + k) * 0.1, 1234567890123456.0 + k / 4])
+    fmt = ["%.17g"] * data.shape[1]
+    assert format_rows(data, fmt) == _savetxt(data, fmt)
