@@ -103,7 +103,7 @@ def format_rows(data: np.ndarray, fmt: Sequence[str]) -> Optional[str]:
     n = L.mrs_format_rows(data.ctypes.data, rows, cols, ctypes.addressof(k), ctypes.addressof(out), cap)
     if n < 0:
         return None
-    return out.raw[:n].decode("ascii")
+    return ctypes.string_at(out, n).decode("ascii")
 
 
 __all__ = ["FORMAT_KINDS", "StepCall", "entry_point", "format_rows", "lib"]
