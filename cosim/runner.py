@@ -142,6 +142,23 @@ def reference_errors(params, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, 
     return x[:, contract.state_slice("rho1")] - r_rho, x[:, i_delta] - r_delta
 
 
+class BlockErrors:
+    """``reference_errors(params, t, x)`` that remembers its last block of rows: the timeseries'
+    ``e_paper_*`` columns and the summary ask for the same blocks in turn (``record_io.BLOCK_ROWS``
+    rows; a run of up to that many rows is one block), so such a run evaluates the reference once.
+    A block is the same when its ``t`` (n,) and ``x`` (n, 38) are the same bits; the answer is then
+    the one a new call gives (the arrays returned are shared: read, do not modify)."""
+
+    def __init__(self, params):
+        self._params, self._key, self._value = params, None, None
+
+    def __call__(self, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = (np.ascontiguousarray(t, dtype=np.float64).tobytes(), np.ascontiguousarray(x, dtype=np.float64).tobytes())
+        if key != self._key:
+            self._key, self._value = key, reference_errors(self._params, t, x)
+        return self._value
+
+
 def _finite(v: Any) -> Any:
     """JSON-safe: NaN/inf -> None, numpy -> Python."""
     if isinstance(v, dict):
@@ -178,8 +195,9 @@ def _foreign_warning(link_counters: Optional[dict]) -> list[str]:
             f"dropped (link_counters.foreign); none was applied"] if n else []
 
 
-def summarize(scn, res) -> dict:
-    """The summary.json of a run (keys of SUMMARY_KEYS first, then details)."""
+def summarize(scn, res, errors: Optional[Callable] = None) -> dict:
+    """The summary.json of a run (keys of SUMMARY_KEYS first, then details). ``errors(t, x)``: the
+    paper-reference errors (default ``reference_errors`` with the scenario's controller)."""
     from interfaces.controller_params import params_from_scenario
     from dynamics.modules import PlantParams
 
@@ -188,7 +206,7 @@ def summarize(scn, res) -> dict:
     params = params_from_scenario(scn.controller)
     plant = PlantParams.from_dict(scn.plant.parameter_values())
     h = scn.controller.period_s
-    r = reduce_record(rec, m, scn.steady_state_start_s, lambda t, x: reference_errors(params, t, x))
+    r = reduce_record(rec, m, scn.steady_state_start_s, errors or BlockErrors(params))
     nan = math.nan
     s_w = res.s_W if math.isfinite(res.s_W) else r["s_w"]
     c = res.counters
@@ -342,12 +360,11 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     from cosim.outputs import finish_out_dir, write_atomic
     from interfaces.controller_params import params_from_scenario
 
-    params = params_from_scenario(scn.controller)
-    files = [write_timeseries(out / "timeseries.csv", res.record, lambda t, x: reference_errors(params, t, x),
-                              scn.output.csv_decimation)]
+    errors = BlockErrors(params_from_scenario(scn.controller))   # the timeseries' and the summary's
+    files = [write_timeseries(out / "timeseries.csv", res.record, errors, scn.output.csv_decimation)]
     if not res.in_process:
         files.append(write_timing(out / "timing.csv", res.record))
-    summary = summarize(scn, res)
+    summary = summarize(scn, res, errors)
     if res.error_detail:
         (out / "error.txt").write_text(res.error_detail)
         files.append(out / "error.txt")
@@ -366,5 +383,5 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     outcome.files = files
 
 
-__all__ = ["RunOutcome", "SUMMARY_KEYS", "reference_errors", "run_in_process", "run_scenario", "summarize",
+__all__ = ["BlockErrors", "RunOutcome", "SUMMARY_KEYS", "reference_errors", "run_in_process", "run_scenario", "summarize",
            "write_plots", "write_timeseries"]
