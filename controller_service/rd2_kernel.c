@@ -102,6 +102,110 @@ static int clamp_joint_torques(double *u_tau, double tau_max)
     return n;
 }
 
+/* The attitude reference of the multi-loop law (aerial.py: _step_ua): body z along Eq 70's thrust
+ * direction m_hat (r_ddot + psi_2,rho + c_G e_z), tilt-limited, with its analytic derivatives
+ * (e1_dot along the ideal loop with the measured attitude's acceleration; docs/controller.md). */
+typedef struct {
+    double f_cmd[3], xi_r[4], w_r[3], wd_r[3];
+    int tilt_limited;
+} AttitudeRef;
+
+static void thrust_attitude_reference(const Config *c, const double *st, double mhat, const double *rp,
+                                      const double *ryaw, const Loop *r1, const double *eP1,
+                                      const double *eD1, const double *R1, AttitudeRef *ar)
+{
+    const double g = c->gravity;
+    double fz_min = c->min_lift_fraction * mhat * g;
+    double f_raw[3];
+    for (int i = 0; i < 3; i++) f_raw[i] = mhat * (rp[6 + i] + r1->psi2[i] + (i == 2 ? g : 0.0));
+    limit_tilt(f_raw, c->max_tilt, fz_min, ar->f_cmd);
+    ar->tilt_limited = 0;
+    for (int i = 0; i < 3; i++) if (fabs(ar->f_cmd[i] - f_raw[i]) > 1e-12) ar->tilt_limited = 1;
+    double e1[18], de[18], dde[18], psi_d[6], psi_dd[6];
+    for (int i = 0; i < 6; i++) { e1[i] = st[S_EI1 + i]; e1[6 + i] = eP1[i]; e1[12 + i] = eD1[i]; }
+    /* Kpsi e = k_i B e_I + k_p B e_P + B e_D */
+    const double ki = c->g1.k[0], kp = c->g1.k[1];
+#define KPSI(vec, out) do { double a_[6], b_[6], d_[6]; \
+        matvec(6, 6, r1->B, (vec), a_); matvec(6, 6, r1->B, (vec) + 6, b_); matvec(6, 6, r1->B, (vec) + 12, d_); \
+        for (int i_ = 0; i_ < 6; i_++) (out)[i_] = (ki * a_[i_] + kp * b_[i_]) + d_[i_]; } while (0)
+    double psi_e[6];
+    KPSI(e1, psi_e);
+    for (int i = 0; i < 6; i++) { de[i] = e1[6 + i]; de[6 + i] = e1[12 + i]; de[12 + i] = psi_e[i]; }
+    double T_prev = st[S_HASUP] != 0.0 ? (st[S_UP] + st[S_UP + 1] + st[S_UP + 2] + st[S_UP + 3]) : mhat * g;
+    for (int i = 0; i < 3; i++) de[12 + i] = (R1[3 * i + 2] * T_prev / mhat - (i == 2 ? g : 0.0)) - rp[6 + i];
+    KPSI(de, psi_d);
+    for (int i = 0; i < 6; i++) { dde[i] = de[6 + i]; dde[6 + i] = de[12 + i]; dde[12 + i] = psi_d[i]; }
+    KPSI(dde, psi_dd);
+#undef KPSI
+    double fd[3], fdd[3];
+    for (int i = 0; i < 3; i++) { fd[i] = mhat * (rp[9 + i] + psi_d[i]); fdd[i] = mhat * (rp[12 + i] + psi_dd[i]); }
+    analytic_attitude_reference(c, f_raw, fd, fdd, ryaw, fz_min, ar->xi_r, ar->w_r, ar->wd_r);
+}
+
+/* The inner loop's output Jacobian J2 / b2 (y2 = [z, delta, xi_err]), its input Jacobian J_u^T
+ * (Eq 66, 68; dynamics.aerial_manipulator.input_jacobian_T), the selector S2 of its internal states
+ * [rho_x, rho_y] and their accelerations from Eq 70 (aerial.py: _step_ua). */
+static void inner_loop_maps(const Config *c, const double *R1, const double *Ja, const double *ba,
+                            const double *f_cmd, double rho_dd_z, double *J2, double *b2, double *JuT2,
+                            double *S2, double *qdd_i2)
+{
+    const double g = c->gravity;
+    J2[2] = 1.0;
+    for (int i = 0; i < 3; i++) {
+        J2[(1 + i) * NQ + 12 + i] = 1.0;
+        for (int j = 0; j < 3; j++) J2[(4 + i) * NQ + 3 + j] = Ja[3 * i + j];
+        b2[4 + i] = ba[i];
+    }
+    /* Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration */
+    double fz = fabs(f_cmd[2]) > 1e-6 ? f_cmd[2] : 1e-6;
+    qdd_i2[0] = (rho_dd_z + g) * f_cmd[0] / fz;
+    qdd_i2[1] = (rho_dd_z + g) * f_cmd[1] / fz;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 4; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++) s += R1[3 * i + k] * c->B[(3 + k) * 4 + j];
+            JuT2[i * 7 + j] = s;
+            JuT2[(3 + i) * 7 + j] = c->B[i * 4 + j];
+        }
+    for (int i = 0; i < 3; i++) JuT2[(12 + i) * 7 + 4 + i] = 1.0;
+    S2[0] = 1.0; S2[NQ + 1] = 1.0;
+}
+
+/* The model-based PD of Eq 10 (law pd): K_P = c1 R^-1 K^T K k_p, K_D = c1 R^-1 K^T K (aerial.py: _pd). */
+static void pd_command(const Config *c, const Loop *r2, const double *eP2, const double *eD2, double *u)
+{
+    double RK[49], e[7], psi[7], lp[7];
+    matmul(7, 7, 7, c->g2.base_Rinv, c->g2.KK, RK);
+    for (int i = 0; i < 7; i++) e[i] = c->g2.k[1] * eP2[i] + eD2[i];
+    for (int i = 0; i < 49; i++) RK[i] = -c->g2.c1 * RK[i];
+    matvec(7, 7, RK, e, psi);
+    matvec(7, 7, r2->Lud, psi, lp);
+    for (int i = 0; i < 7; i++) u[i] = r2->u_f[i] + lp[i];
+}
+
+/* The outer loop's maps (y1 = [rho1, delta], u1 = [u_vf, u_tau]): output Jacobian J1, input
+ * Jacobian JuT1 and the selector S1 of its internal states (the UAV attitude); zero-initialised. */
+static void outer_loop_maps(double *J1, double *JuT1, double *S1)
+{
+    for (int i = 0; i < 3; i++) {
+        J1[i * NQ + i] = 1.0; J1[(3 + i) * NQ + 12 + i] = 1.0;
+        JuT1[i * 6 + i] = 1.0; JuT1[(12 + i) * 6 + 3 + i] = 1.0;
+        S1[i * NQ + 3 + i] = 1.0;
+    }
+}
+
+/* The multi-loop law's telemetry record (T_LEN entries; aerial.py: Telemetry). */
+static void ua_telemetry(const Config *c, const double *eP1, const double *ya, const double *so, double hg,
+                         int flags, const double *xi_r, const Loop *r1, double enorm, double *tel)
+{
+    for (int i = 0; i < 3; i++) { tel[i] = eP1[i]; tel[3 + i] = eP1[3 + i]; tel[6 + i] = 2 * ya[i]; }
+    memcpy(tel + 9, so + S_TH, NTH * sizeof(double));
+    tel[13] = c->s_W; tel[14] = hg; tel[15] = flags;
+    memcpy(tel + 16, xi_r, 4 * sizeof(double));
+    memcpy(tel + 20, r1->u, 3 * sizeof(double));
+    tel[23] = enorm;
+}
+
 static int step_ua(const Config *c, double t, const double *x, const double *M0, const double *H0,
                    const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
@@ -109,7 +213,6 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
 {
     const double *q = x, *qd = x + NQ, *xi1 = x + 30;
     const double *th = st + S_TH;
-    const double g = c->gravity;
     const int literal = c->adaptation == 1;
     int err;
     double rp[15], rj[9], ryaw[3], ro[8];
@@ -117,11 +220,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     /* ---------------- outer loop: y1 = [rho1, delta], u1 = [u_vf, u_tau] */
     static const double zero[NQ] = {0};
     double J1[6 * NQ] = {0}, JuT1[NQ * 6] = {0}, S1[3 * NQ] = {0};
-    for (int i = 0; i < 3; i++) {
-        J1[i * NQ + i] = 1.0; J1[(3 + i) * NQ + 12 + i] = 1.0;
-        JuT1[i * 6 + i] = 1.0; JuT1[(12 + i) * 6 + 3 + i] = 1.0;
-        S1[i * NQ + 3 + i] = 1.0;
-    }
+    outer_loop_maps(J1, JuT1, S1);
     Model m1 = {Minv, H, J, Jd, JuT1, J1, zero, S1, st + S_WD, 3, Hk, Mk, MinvPhi, X};
     double eP1[6], eD1[6], rdd1[6];
     for (int i = 0; i < 3; i++) {
@@ -134,58 +233,17 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
         return err;
     /* ---------------- attitude reference from Eq 70's thrust direction (docs/controller.md) */
     double mhat = c->m_nominal + th[0] + th[1] + th[2];
-    double fz_min = c->min_lift_fraction * mhat * g;
-    double f_raw[3], f_cmd[3];
-    for (int i = 0; i < 3; i++) f_raw[i] = mhat * (rp[6 + i] + r1.psi2[i] + (i == 2 ? g : 0.0));
-    limit_tilt(f_raw, c->max_tilt, fz_min, f_cmd);
-    int tilt_limited = 0;
-    for (int i = 0; i < 3; i++) if (fabs(f_cmd[i] - f_raw[i]) > 1e-12) tilt_limited = 1;
-    /* analytic derivatives: e1_dot along the ideal loop with the measured attitude's acceleration */
-    double e1[18], de[18], dde[18], psi_d[6], psi_dd[6];
-    for (int i = 0; i < 6; i++) { e1[i] = st[S_EI1 + i]; e1[6 + i] = eP1[i]; e1[12 + i] = eD1[i]; }
-    /* Kpsi e = k_i B e_I + k_p B e_P + B e_D */
-    const double ki = c->g1.k[0], kp = c->g1.k[1];
-#define KPSI(vec, out) do { double a_[6], b_[6], d_[6]; \
-        matvec(6, 6, r1.B, (vec), a_); matvec(6, 6, r1.B, (vec) + 6, b_); matvec(6, 6, r1.B, (vec) + 12, d_); \
-        for (int i_ = 0; i_ < 6; i_++) (out)[i_] = (ki * a_[i_] + kp * b_[i_]) + d_[i_]; } while (0)
-    double psi_e[6];
-    KPSI(e1, psi_e);
-    for (int i = 0; i < 6; i++) { de[i] = e1[6 + i]; de[6 + i] = e1[12 + i]; de[12 + i] = psi_e[i]; }
-    double T_prev = st[S_HASUP] != 0.0 ? (st[S_UP] + st[S_UP + 1] + st[S_UP + 2] + st[S_UP + 3]) : mhat * g;
     double R1[9];
     to_matrix(xi1, R1);
-    for (int i = 0; i < 3; i++) de[12 + i] = (R1[3 * i + 2] * T_prev / mhat - (i == 2 ? g : 0.0)) - rp[6 + i];
-    KPSI(de, psi_d);
-    for (int i = 0; i < 6; i++) { dde[i] = de[6 + i]; dde[6 + i] = de[12 + i]; dde[12 + i] = psi_d[i]; }
-    KPSI(dde, psi_dd);
-#undef KPSI
-    double fd[3], fdd[3], xi_r[4], w_r[3], wd_r[3];
-    for (int i = 0; i < 3; i++) { fd[i] = mhat * (rp[9 + i] + psi_d[i]); fdd[i] = mhat * (rp[12 + i] + psi_dd[i]); }
-    analytic_attitude_reference(c, f_raw, fd, fdd, ryaw, fz_min, xi_r, w_r, wd_r);
+    AttitudeRef ar;
+    thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, R1, &ar);
+    const double *f_cmd = ar.f_cmd, *xi_r = ar.xi_r, *w_r = ar.w_r, *wd_r = ar.wd_r;
+    const int tilt_limited = ar.tilt_limited;
     /* ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau] */
     double ya[3], yda[3], Ja[9], ba[3];
     att_error(xi1, xi_r, qd + 3, w_r, wd_r, ya, yda, Ja, ba);
-    double J2[7 * NQ] = {0}, b2[7] = {0}, JuT2[NQ * 7] = {0}, S2[2 * NQ] = {0};
-    J2[2] = 1.0;
-    for (int i = 0; i < 3; i++) {
-        J2[(1 + i) * NQ + 12 + i] = 1.0;
-        for (int j = 0; j < 3; j++) J2[(4 + i) * NQ + 3 + j] = Ja[3 * i + j];
-        b2[4 + i] = ba[i];
-    }
-    /* Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration */
-    double rho_dd_z = rp[8] + r1.psi2[2];
-    double fz = fabs(f_cmd[2]) > 1e-6 ? f_cmd[2] : 1e-6;
-    double qdd_i2[2] = {(rho_dd_z + g) * f_cmd[0] / fz, (rho_dd_z + g) * f_cmd[1] / fz};
-    /* J_u^T (Eq 66, 68; dynamics.aerial_manipulator.input_jacobian_T) */
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 4; j++) {
-            double s = 0.0;
-            for (int k = 0; k < 3; k++) s += R1[3 * i + k] * c->B[(3 + k) * 4 + j];
-            JuT2[i * 7 + j] = s;
-            JuT2[(3 + i) * 7 + j] = c->B[i * 4 + j];
-        }
-    for (int i = 0; i < 3; i++) JuT2[(12 + i) * 7 + 4 + i] = 1.0;
-    S2[0] = 1.0; S2[NQ + 1] = 1.0;
+    double J2[7 * NQ] = {0}, b2[7] = {0}, JuT2[NQ * 7] = {0}, S2[2 * NQ] = {0}, qdd_i2[2];
+    inner_loop_maps(c, R1, Ja, ba, f_cmd, rp[8] + r1.psi2[2], J2, b2, JuT2, S2, qdd_i2);
     Model m2 = {Minv, H, J, Jd, JuT2, J2, b2, S2, qdd_i2, 2, Hk, Mk, MinvPhi, X};
     double eP2[7], eD2[7], rdd2[7] = {0};
     eP2[0] = q[2] - rp[2]; eD2[0] = qd[2] - rp[5]; rdd2[0] = rp[8];
@@ -197,16 +255,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     if ((err = loop_law(c, &m2, &c->g2, st + S_EI2, eP2, eD2, rdd2, th, literal, 0, 0, &r2)))
         return err;
     memcpy(u, r2.u, 7 * sizeof(double));
-    if (c->law == 2) {
-        /* model-based PD of Eq 10: K_P = c1 R^-1 K^T K k_p, K_D = c1 R^-1 K^T K (aerial.py: _pd) */
-        double RK[49], e[7], psi[7], lp[7];
-        matmul(7, 7, 7, c->g2.base_Rinv, c->g2.KK, RK);
-        for (int i = 0; i < 7; i++) e[i] = c->g2.k[1] * eP2[i] + eD2[i];
-        for (int i = 0; i < 49; i++) RK[i] = -c->g2.c1 * RK[i];
-        matvec(7, 7, RK, e, psi);
-        matvec(7, 7, r2.Lud, psi, lp);
-        for (int i = 0; i < 7; i++) u[i] = r2.u_f[i] + lp[i];
-    }
+    if (c->law == 2) pd_command(c, &r2, eP2, eD2, u);
     int nsat = desaturate(u, c->thrust_min, c->thrust_max);
     int nclamp = clamp_joint_torques(u + 4, c->tau_max);
     double enorm = knorm(&c->g1, r1.eps);   /* ||K1 eps||: the update (dead zone, e-modification) and telemetry */
@@ -240,13 +289,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     memcpy(so + S_UP, u, 7 * sizeof(double));
     so[S_HASUP] = 1.0;
     if (c->blend_T > 0) { memcpy(so + S_RO, ro, 8 * sizeof(double)); so[S_HASRO] = 1.0; }
-    /* telemetry */
-    for (int i = 0; i < 3; i++) { tel[i] = eP1[i]; tel[3 + i] = eP1[3 + i]; tel[6 + i] = 2 * ya[i]; }
-    memcpy(tel + 9, so + S_TH, NTH * sizeof(double));
-    tel[13] = c->s_W; tel[14] = hg; tel[15] = flags;
-    memcpy(tel + 16, xi_r, 4 * sizeof(double));
-    memcpy(tel + 20, r1.u, 3 * sizeof(double));
-    tel[23] = enorm;
+    ua_telemetry(c, eP1, ya, so, hg, flags, xi_r, &r1, enorm, tel);
     return 0;
 }
 

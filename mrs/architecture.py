@@ -125,8 +125,7 @@ SIZED_EXTRA = ("benchmarks",)
 #: C functions over the function limit when the C sources came under the check (the compiled law's
 #: port of AerialManipulatorLaw._step_ua, rd2.loop_law and composite._composite_term), with their
 #: length then: each may not grow, and leaves this table when it is split.
-C_FUNCTION_CEILINGS = {"controller_service/rd2_kernel.c:step_ua": 147,
-                       "controller_service/rd2_loop.c:loop_law": 129,
+C_FUNCTION_CEILINGS = {"controller_service/rd2_loop.c:loop_law": 129,
                        "controller_service/rd2_composite.c:composite_term": 102}
 
 
