@@ -55,14 +55,11 @@ int compensate_damping(const Config *c, const double *qd, const double *cs, doub
     return 0;
 }
 
-int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
-                   const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
-                   const double *cs, double *co, double *td_pred, double *N)
-{   /* composite.filter_step then composite.prediction_update: theta_dot of the prediction term in
-     * td_pred, the new filter state in co (rows without this sample's command: composite_command) */
-    int err = free_basis(J, N);
-    if (err) return err;
-    double A0[NF * NQ], Ak[NTH * NF * NQ], h0[NF], bk[NF * NTH], C[NF * ND];
+/* The reduced (virtual-work) terms of the free coordinates (docs/controller.md, composite):
+ * A0 = N^T M0, Ak = N^T M_k, h0 = N^T H0, bk = N^T H_k (N: free_basis, NQ x NF). */
+static void reduced_terms(const double *N, const double *M0, const double *H0, const double *Mk,
+                          const double *Hk, double *A0, double *Ak, double *h0, double *bk)
+{
     for (int i = 0; i < NF; i++) {
         for (int j = 0; j < NQ; j++) {
             double s = 0.0;
@@ -83,30 +80,49 @@ int composite_term(const Config *c, const double *J, const double *M0, const dou
             bk[i * NTH + k] = sk;
         }
     }
+}
+
+/* One step of the filter lambda_f / (s + lambda_f) on the period means of Y and y (composite.filter_step):
+ * the A q_ddot terms as A's trapezoid mean times the exact velocity increment, the H terms and
+ * J_u^T u (the held command cs + C_UH) as trapezoid means of their end values. */
+static void filter_step(const Config *c, const double *N, const double *H0, const double *JuT, int nu,
+                        const double *qd, const double *A0, const double *Ak, const double *bk,
+                        const double *C, const double *cs, double *Yf, double *yf)
+{
+    double dqd[NQ], tau[NQ], b_end[NF];
+    for (int j = 0; j < NQ; j++) dqd[j] = (qd[j] - cs[C_QD + j]) / c->h;
+    matvec(NQ, nu, JuT, cs + C_UH, tau);
+    for (int j = 0; j < NQ; j++) tau[j] = H0[j] + tau[j];
+    matTvec(NQ, NF, N, tau, b_end);
+    for (int i = 0; i < NF; i++) {
+        double Y[NE], y;
+        for (int k = 0; k < NTH; k++) {
+            double s = 0.0;
+            for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_AK + (k * NF + i) * NQ + j] + Ak[(k * NF + i) * NQ + j])) * dqd[j];
+            Y[k] = s - 0.5 * (cs[C_BK + i * NTH + k] + bk[i * NTH + k]);
+        }
+        for (int g = 0; g < ND; g++) Y[NTH + g] = 0.5 * (cs[C_C + i * ND + g] + C[i * ND + g]);
+        double s = 0.0;
+        for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_A0 + i * NQ + j] + A0[i * NQ + j])) * dqd[j];
+        y = 0.5 * (cs[C_B0 + i] + b_end[i]) - s;
+        for (int e = 0; e < NE; e++) Yf[i * NE + e] = Yf[i * NE + e] + c->cp_a_f * (Y[e] - Yf[i * NE + e]);
+        yf[i] = yf[i] + c->cp_a_f * (y - yf[i]);
+    }
+}
+
+int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
+                   const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
+                   const double *cs, double *co, double *td_pred, double *N)
+{   /* composite.filter_step then composite.prediction_update: theta_dot of the prediction term in
+     * td_pred, the new filter state in co (rows without this sample's command: composite_command) */
+    int err = free_basis(J, N);
+    if (err) return err;
+    double A0[NF * NQ], Ak[NTH * NF * NQ], h0[NF], bk[NF * NTH], C[NF * ND];
+    reduced_terms(N, M0, H0, Mk, Hk, A0, Ak, h0, bk);
     damping_columns(qd, C);
     memcpy(co, cs, sizeof(double) * C_LEN);
     double *Yf = co + C_YF, *yf = co + C_YFV;
-    if (cs[C_HAS] != 0.0) {
-        double dqd[NQ], tau[NQ], b_end[NF];
-        for (int j = 0; j < NQ; j++) dqd[j] = (qd[j] - cs[C_QD + j]) / c->h;
-        matvec(NQ, nu, JuT, cs + C_UH, tau);
-        for (int j = 0; j < NQ; j++) tau[j] = H0[j] + tau[j];
-        matTvec(NQ, NF, N, tau, b_end);
-        for (int i = 0; i < NF; i++) {
-            double Y[NE], y;
-            for (int k = 0; k < NTH; k++) {
-                double s = 0.0;
-                for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_AK + (k * NF + i) * NQ + j] + Ak[(k * NF + i) * NQ + j])) * dqd[j];
-                Y[k] = s - 0.5 * (cs[C_BK + i * NTH + k] + bk[i * NTH + k]);
-            }
-            for (int g = 0; g < ND; g++) Y[NTH + g] = 0.5 * (cs[C_C + i * ND + g] + C[i * ND + g]);
-            double s = 0.0;
-            for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_A0 + i * NQ + j] + A0[i * NQ + j])) * dqd[j];
-            y = 0.5 * (cs[C_B0 + i] + b_end[i]) - s;
-            for (int e = 0; e < NE; e++) Yf[i * NE + e] = Yf[i * NE + e] + c->cp_a_f * (Y[e] - Yf[i * NE + e]);
-            yf[i] = yf[i] + c->cp_a_f * (y - yf[i]);
-        }
-    }
+    if (cs[C_HAS] != 0.0) filter_step(c, N, H0, JuT, nu, qd, A0, Ak, bk, C, cs, Yf, yf);
     co[C_HAS] = 1.0;
     memcpy(co + C_A0, A0, sizeof(A0));
     memcpy(co + C_AK, Ak, sizeof(Ak));

@@ -2,6 +2,99 @@
  * (aerial.py: _adapt: dead zone, leakage, projection onto the box). */
 #include "rd2_internal.h"
 
+/* R^-1 of Eq 57 with the robust term: G = c_w S_rows J_h M^-1 Phi W (Eq 50), scaled at run time so
+ * that h c1 lambda_max(R^-1 K^T K) <= bound (spec 3.0 rule 1), exactly: s <= 1 / lambda_max(Dm KKh GG
+ * KKh Dm) (rd2.loop_law). Returns the scale s of G G^T (1 when c_w = 0 or the bound holds). */
+static double robust_Rinv(const Config *c, const Gains *g, const double *A_h, double *Rinv)
+{
+    const int n = NQ, ny = g->ny;
+    double G_scale = 1.0;
+    if (c->c_w > 0) {
+        double G[NMAX * NQ], GG[NMAX * NMAX];
+        for (int i = 0; i < ny; i++)
+            for (int j = 0; j < n; j++) G[i * n + j] = c->c_w * g->Grow[i] * (A_h[i * n + j] * c->W[j]);   /* Eq 50 */
+        for (int i = 0; i < ny; i++)
+            for (int j = 0; j < ny; j++) {
+                double s = 0.0;
+                for (int k = 0; k < n; k++) s += G[i * n + k] * G[j * n + k];
+                GG[i * ny + j] = s;
+            }
+        if (c->enforce) {
+            if (g->base_over) {
+                G_scale = 0.0;
+            } else {
+                double T1[NMAX * NMAX], T2[NMAX * NMAX], S[NMAX * NMAX], tr = 0.0;
+                matmul(ny, ny, ny, g->KKh, GG, T1);
+                matmul(ny, ny, ny, T1, g->KKh, T2);
+                matmul(ny, ny, ny, g->Dm, T2, T1);
+                matmul(ny, ny, ny, T1, g->Dm, S);
+                for (int i = 0; i < ny; i++) tr += S[i * ny + i];
+                if (tr > 1.0) {   /* trace >= lambda_max for a PSD matrix: cheap common case */
+                    double l_G = sym_max_eig(ny, S);
+                    if (l_G > 1.0 + BOUND_TIE_RTOL) G_scale = 1.0 / l_G;   /* rd2.BOUND_TIE_RTOL */
+                }
+            }
+        }
+        for (int i = 0; i < ny * ny; i++) Rinv[i] = G_scale * GG[i] + g->base_Rinv[i];   /* Eq 57 */
+    } else {
+        memcpy(Rinv, g->base_Rinv, sizeof(double) * ny * ny);
+    }
+    return G_scale;
+}
+
+/* The accelerations of Eq 25: [J_h; S_i; J_lambda] q_ddot = [r_dd - b_h (+ psi); q_ddot_i; -Jdot q_dot],
+ * solved for the reference part qref (without psi) and the whole qdd. */
+static int loop_accelerations(const Model *m, int ny, const double *r_dd, const double *psi, double *qref,
+                              double *qdd)
+{
+    const int n = NQ;
+    double C[NQ * NQ], sol[NQ * 2];
+    int row = 0, err;
+    for (int i = 0; i < ny; i++, row++) {
+        memcpy(C + row * n, m->Jh + i * n, sizeof(double) * n);
+        sol[2 * row] = r_dd[i] - m->bh[i]; sol[2 * row + 1] = psi[i];
+    }
+    for (int i = 0; i < m->ni; i++, row++) {
+        memcpy(C + row * n, m->Si + i * n, sizeof(double) * n);
+        sol[2 * row] = m->qdd_i[i]; sol[2 * row + 1] = 0.0;
+    }
+    for (int i = 0; i < NL; i++, row++) {
+        memcpy(C + row * n, m->J + i * n, sizeof(double) * n);
+        sol[2 * row] = -m->Jd[i]; sol[2 * row + 1] = 0.0;
+    }
+    if (row != n) return ERR_SINGULAR;
+    if ((err = lu_solve(n, C, 2, sol))) return err;
+    for (int i = 0; i < n; i++) { qref[i] = sol[2 * i]; qdd[i] = sol[2 * i] + sol[2 * i + 1]; }
+    return 0;
+}
+
+/* The regressor of Eq 28 at the accelerations qdd: J_h M^-1 Phi (H_k - M_k q_ddot), ny x NTH. */
+static void loop_regressor(const Model *m, const double *A_h, int ny, const double *qdd, double *FL)
+{
+    const int n = NQ;
+    double Z[NQ * NTH], mq[NQ];
+    for (int k = 0; k < NTH; k++) {
+        matvec(n, n, m->Mk + k * n * n, qdd, mq);
+        for (int i = 0; i < n; i++) Z[i * NTH + k] = m->Hk[k * n + i] - mq[i];
+    }
+    matmul(ny, n, NTH, A_h, Z, FL);
+}
+
+/* lambda_max(Gamma^-1/2 Reg^T K^T K Reg Gamma^-1/2): the adaptation loop's gain. */
+static double adaptation_gain(const Config *c, const Gains *g, const double *Reg)
+{
+    const int ny = g->ny;
+    double KR[NMAX * NTH], Q[NTH * NTH];
+    matmul(ny, ny, NTH, g->KK, Reg, KR);
+    for (int k = 0; k < NTH; k++)
+        for (int l = 0; l < NTH; l++) {
+            double v = 0.0;
+            for (int i = 0; i < ny; i++) v += Reg[i * NTH + k] * KR[i * NTH + l];
+            Q[k * NTH + l] = sqrt(c->Gamma_inv[k] * c->Gamma_inv[l]) * v;
+        }
+    return sym_max_eig(NTH, Q);
+}
+
 int loop_law(const Config *c, const Model *m, const Gains *g, const double *e_I, const double *e_P,
              const double *e_D, const double *r_dd, const double *theta, int literal, int desired,
              int pd_update, Loop *o)
@@ -22,69 +115,16 @@ int loop_law(const Config *c, const Model *m, const Gains *g, const double *e_I,
     matvec(ny, ny, o->Lud, rhs, o->u_f);                               /* Eq 9b */
     for (int i = 0; i < ny; i++) o->eps[i] = ki * e_I[i] + kp * e_P[i] + e_D[i];   /* Eq 48 */
     double Rinv[NMAX * NMAX];
-    o->G_scale = 1.0;
-    if (c->c_w > 0) {
-        double G[NMAX * NQ], GG[NMAX * NMAX];
-        for (int i = 0; i < ny; i++)
-            for (int j = 0; j < n; j++) G[i * n + j] = c->c_w * g->Grow[i] * (A_h[i * n + j] * c->W[j]);   /* Eq 50 */
-        for (int i = 0; i < ny; i++)
-            for (int j = 0; j < ny; j++) {
-                double s = 0.0;
-                for (int k = 0; k < n; k++) s += G[i * n + k] * G[j * n + k];
-                GG[i * ny + j] = s;
-            }
-        if (c->enforce) {
-            /* h c1 lambda_max(R^-1 K^T K) <= bound (spec 3.0 rule 1, at run time), exactly:
-               s <= 1 / lambda_max(Dm KKh GG KKh Dm) (rd2.loop_law) */
-            if (g->base_over) {
-                o->G_scale = 0.0;
-            } else {
-                double T1[NMAX * NMAX], T2[NMAX * NMAX], S[NMAX * NMAX], tr = 0.0;
-                matmul(ny, ny, ny, g->KKh, GG, T1);
-                matmul(ny, ny, ny, T1, g->KKh, T2);
-                matmul(ny, ny, ny, g->Dm, T2, T1);
-                matmul(ny, ny, ny, T1, g->Dm, S);
-                for (int i = 0; i < ny; i++) tr += S[i * ny + i];
-                if (tr > 1.0) {   /* trace >= lambda_max for a PSD matrix: cheap common case */
-                    double l_G = sym_max_eig(ny, S);
-                    if (l_G > 1.0 + BOUND_TIE_RTOL) o->G_scale = 1.0 / l_G;   /* rd2.BOUND_TIE_RTOL */
-                }
-            }
-        }
-        for (int i = 0; i < ny * ny; i++) Rinv[i] = o->G_scale * GG[i] + g->base_Rinv[i];   /* Eq 57 */
-    } else {
-        memcpy(Rinv, g->base_Rinv, sizeof(double) * ny * ny);
-    }
+    o->G_scale = robust_Rinv(c, g, A_h, Rinv);
     double RKK[NMAX * NMAX];
     matmul(ny, ny, ny, Rinv, g->KK, RKK);
     for (int i = 0; i < ny * ny; i++) o->B[i] = -g->c1 * RKK[i];
     matvec(ny, ny, o->B, o->eps, o->psi);                              /* Eq 54 with the c1 of Eq 65 */
-    /* accelerations of Eq 25: [J_h; S_i; J_lambda] q_ddot = [r_dd - b_h (+ psi); q_ddot_i; -Jdot q_dot] */
-    double C[NQ * NQ], sol[NQ * 2];
-    int row = 0;
-    for (int i = 0; i < ny; i++, row++) {
-        memcpy(C + row * n, m->Jh + i * n, sizeof(double) * n);
-        sol[2 * row] = r_dd[i] - m->bh[i]; sol[2 * row + 1] = o->psi[i];
-    }
-    for (int i = 0; i < m->ni; i++, row++) {
-        memcpy(C + row * n, m->Si + i * n, sizeof(double) * n);
-        sol[2 * row] = m->qdd_i[i]; sol[2 * row + 1] = 0.0;
-    }
-    for (int i = 0; i < NL; i++, row++) {
-        memcpy(C + row * n, m->J + i * n, sizeof(double) * n);
-        sol[2 * row] = -m->Jd[i]; sol[2 * row + 1] = 0.0;
-    }
-    if (row != n) return ERR_SINGULAR;
-    if ((err = lu_solve(n, C, 2, sol))) return err;
     double qdd[NQ], qref[NQ];
-    for (int i = 0; i < n; i++) { qref[i] = sol[2 * i]; qdd[i] = sol[2 * i] + sol[2 * i + 1]; }
+    if ((err = loop_accelerations(m, ny, r_dd, o->psi, qref, qdd))) return err;
     /* F + L_1(psi_PID) = J_h M^-1 Phi (H_k - M_k q_ddot) (Eq 28) */
-    double Z[NQ * NTH], FL[NMAX * NTH], mq[NQ];
-    for (int k = 0; k < NTH; k++) {
-        matvec(n, n, m->Mk + k * n * n, qdd, mq);
-        for (int i = 0; i < n; i++) Z[i * NTH + k] = m->Hk[k * n + i] - mq[i];
-    }
-    matmul(ny, n, NTH, A_h, Z, FL);
+    double FL[NMAX * NTH];
+    loop_regressor(m, A_h, ny, qdd, FL);
     if (literal) {                                                     /* Eq 59 */
         double ft[NMAX];
         matvec(ny, NTH, FL, theta, ft);
@@ -102,29 +142,13 @@ int loop_law(const Config *c, const Model *m, const Gains *g, const double *e_I,
     const double *Reg = FL;
     if (desired) {
         /* desired-compensation form: the regressor on the reference accelerations only */
-        double Zr[NQ * NTH];
-        for (int k = 0; k < NTH; k++) {
-            matvec(n, n, m->Mk + k * n * n, qref, mq);
-            for (int i = 0; i < n; i++) Zr[i * NTH + k] = m->Hk[k * n + i] - mq[i];
-        }
-        matmul(ny, n, NTH, A_h, Zr, Fr);
+        loop_regressor(m, A_h, ny, qref, Fr);
         Reg = Fr;
     }
     matTvec(ny, NTH, Reg, KKe, td);                                    /* Eq 61 */
     for (int k = 0; k < NTH; k++) o->theta_dot[k] = c->Gamma_inv[k] * td[k];
     o->lam_a = 0.0;
-    if (c->lam_a_max > 0) {
-        /* lambda_max(Gamma^-1/2 Reg^T K^T K Reg Gamma^-1/2): the adaptation loop's gain */
-        double KR[NMAX * NTH], Q[NTH * NTH];
-        matmul(ny, ny, NTH, g->KK, Reg, KR);
-        for (int k = 0; k < NTH; k++)
-            for (int l = 0; l < NTH; l++) {
-                double v = 0.0;
-                for (int i = 0; i < ny; i++) v += Reg[i * NTH + k] * KR[i * NTH + l];
-                Q[k * NTH + l] = sqrt(c->Gamma_inv[k] * c->Gamma_inv[l]) * v;
-            }
-        o->lam_a = sym_max_eig(NTH, Q);
-    }
+    if (c->lam_a_max > 0) o->lam_a = adaptation_gain(c, g, Reg);
     double T1[NMAX * NMAX], S[NMAX * NMAX];
     matmul(ny, ny, ny, g->KKh, Rinv, T1);
     matmul(ny, ny, ny, T1, g->KKh, S);

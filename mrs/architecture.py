@@ -122,11 +122,10 @@ MAX_FUNCTION_LINES = 100
 SIZED_EXTRA = ("benchmarks",)
 
 
-#: C functions over the function limit when the C sources came under the check (the compiled law's
-#: port of AerialManipulatorLaw._step_ua, rd2.loop_law and composite._composite_term), with their
-#: length then: each may not grow, and leaves this table when it is split.
-C_FUNCTION_CEILINGS = {"controller_service/rd2_loop.c:loop_law": 129,
-                       "controller_service/rd2_composite.c:composite_term": 102}
+#: C functions allowed over the function limit, with their length: each may not grow, and leaves
+#: this table when it is split (empty: the compiled law's step_ua, loop_law and composite_term were
+#: split at their steps).
+C_FUNCTION_CEILINGS: dict[str, int] = {}
 
 
 def c_functions(text: str) -> Iterator[tuple[str, int, int]]:
