@@ -317,6 +317,62 @@ def run_plain_fmpy(fmu: Path, seconds: float) -> dict:
             "get_us": _median_us(tg), "get_int_us": _median_us(ti)}
 
 
+def _run_repeats(fmu: Path, seconds: float, repeats: int, have_mj: bool):
+    """Each repeat: the every-output binding, the orchestrator's binding and (with mujoco) MuJoCo, in turn;
+    returns (every-output runs, orchestrator runs, MuJoCo runs, ratios orchestrator / MuJoCo, ratios every
+    output / MuJoCo), one entry a repeat."""
+    runs, orch, mj, ratios, ratios_all = [], [], [], [], []
+    for r in range(repeats):
+        res = run_plantfmu(fmu, seconds)
+        runs.append(res)
+        o = run_orchestrator_reads(fmu, seconds)
+        orch.append(o)
+        print(f"repeat {r + 1}: PlantFmu as the orchestrator binds it ({o['n_out']} Real outputs read, lambda not): "
+              f"median step {o['step_median_us']:.1f} us -> {o['rtf_median']:.1f} x; wall {o['rtf']:.1f} x")
+        print(f"repeat {r + 1}: PlantFmu {seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x wall; "
+              f"median step {res['step_median_us']:.1f} us -> {res['rtf_median']:.1f} x; per call (median, instrumented "
+              f"run): setReal {res['set_us']:.1f} us, doStep {res['do_step_us']:.1f} us, getReal {res['get_us']:.1f} us")
+        if have_mj:
+            m = run_mujoco(seconds)
+            mj.append(m)
+            ratios_all.append(res["rtf_median"] / m["rtf_median"])
+            ratios.append(o["rtf_median"] / m["rtf_median"])
+            print(f"repeat {r + 1}: MuJoCo RK4 on the same tree (nv {m['nv']}) {seconds:g} s in {m['wall_s']:.2f} s "
+                  f"-> {m['rtf']:.1f} x wall; median step {m['step_median_us']:.1f} us -> {m['rtf_median']:.1f} x; "
+                  f"ratio of the medians: every output {ratios_all[-1]:.2f}, the orchestrator's {ratios[-1]:.2f}; "
+                  f"of the wall times {res['rtf'] / m['rtf']:.2f}, {o['rtf'] / m['rtf']:.2f}")
+    return runs, orch, mj, ratios, ratios_all
+
+
+def _print_summary(runs, orch, mj, ratios, ratios_all, ip) -> float:
+    """The medians over the repeats, the breakdown of the median repeat and the last lines; returns the
+    median real-time factor from the median step (every output)."""
+    rtf = statistics.median(r["rtf"] for r in runs)
+    per_step = DT / rtf * 1e6
+    mid = sorted(runs, key=lambda r: r["rtf"])[len(runs) // 2]
+    ds, st, gt = mid["do_step_mean_us"], mid["set_mean_us"], mid["get_mean_us"]
+    per_instr = DT / mid["rtf_instrumented"] * 1e6
+    print(f"breakdown (instrumented run of the median repeat, means): {per_instr:.1f} us per step = "
+          f"doStep {ds:.1f} + setReal {st:.1f} + getReal {gt:.1f} + host loop and timers {per_instr - ds - st - gt:.1f}; "
+          f"doStep ~ kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
+          f"(in-process medians, measured earlier) + FMI bridge and drift {ds - ip['slave_do_step_us']:.1f}")
+    print("load average after: %.2f %.2f %.2f" % os.getloadavg())
+    print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the slave's kernel call alone)")
+    print(f"plant_rtf (wall, median of the repeats): {rtf:.1f} x ({per_step:.1f} us per 5 ms step)")
+    med = statistics.median(r["rtf_median"] for r in runs)
+    if ratios:
+        print(f"mujoco_rtf (wall): {statistics.median(m['rtf'] for m in mj):.1f} x; from the median step: "
+              f"{statistics.median(m['rtf_median'] for m in mj):.1f} x")
+    print(f"plant_rtf_median_step: {med:.1f} x ({DT / med * 1e6:.1f} us per 5 ms step)")
+    med_o = statistics.median(r["rtf_median"] for r in orch)
+    print(f"plant_rtf_median_step, the orchestrator's outputs: {med_o:.1f} x ({DT / med_o * 1e6:.1f} us per 5 ms step)")
+    if ratios:
+        print(f"plant_rtf_over_mujoco_every_output (all 52 Real outputs read, lambda computed): "
+              f"{statistics.median(ratios_all):.2f} x")
+        print(f"plant_rtf_over_mujoco: {statistics.median(ratios):.2f} x")
+    return med
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmu", type=Path, help="use this FMU instead of building one from the working tree")
@@ -356,49 +412,8 @@ def main() -> int:
         print("mujoco not installed (pip install -e '.[bench]'): no MuJoCo reference in this run")
     if have_mj:
         print(f"MuJoCo model is the plant's tree: max |M_mujoco - G^T M G| = {mujoco_same_tree_check():.2g}")
-    runs, orch, mj, ratios, ratios_all = [], [], [], [], []
-    for r in range(args.repeats):
-        res = run_plantfmu(fmu, args.seconds)
-        runs.append(res)
-        o = run_orchestrator_reads(fmu, args.seconds)
-        orch.append(o)
-        print(f"repeat {r + 1}: PlantFmu as the orchestrator binds it ({o['n_out']} Real outputs read, lambda not): "
-              f"median step {o['step_median_us']:.1f} us -> {o['rtf_median']:.1f} x; wall {o['rtf']:.1f} x")
-        print(f"repeat {r + 1}: PlantFmu {args.seconds:g} s simulated in {res['wall_s']:.2f} s -> {res['rtf']:.1f} x wall; "
-              f"median step {res['step_median_us']:.1f} us -> {res['rtf_median']:.1f} x; per call (median, instrumented "
-              f"run): setReal {res['set_us']:.1f} us, doStep {res['do_step_us']:.1f} us, getReal {res['get_us']:.1f} us")
-        if have_mj:
-            m = run_mujoco(args.seconds)
-            mj.append(m)
-            ratios_all.append(res["rtf_median"] / m["rtf_median"])
-            ratios.append(o["rtf_median"] / m["rtf_median"])
-            print(f"repeat {r + 1}: MuJoCo RK4 on the same tree (nv {m['nv']}) {args.seconds:g} s in {m['wall_s']:.2f} s "
-                  f"-> {m['rtf']:.1f} x wall; median step {m['step_median_us']:.1f} us -> {m['rtf_median']:.1f} x; "
-                  f"ratio of the medians: every output {ratios_all[-1]:.2f}, the orchestrator's {ratios[-1]:.2f}; "
-                  f"of the wall times {res['rtf'] / m['rtf']:.2f}, {o['rtf'] / m['rtf']:.2f}")
-    rtf = statistics.median(r["rtf"] for r in runs)
-    per_step = DT / rtf * 1e6
-    mid = sorted(runs, key=lambda r: r["rtf"])[len(runs) // 2]
-    ds, st, gt = mid["do_step_mean_us"], mid["set_mean_us"], mid["get_mean_us"]
-    per_instr = DT / mid["rtf_instrumented"] * 1e6
-    print(f"breakdown (instrumented run of the median repeat, means): {per_instr:.1f} us per step = "
-          f"doStep {ds:.1f} + setReal {st:.1f} + getReal {gt:.1f} + host loop and timers {per_instr - ds - st - gt:.1f}; "
-          f"doStep ~ kernel {ip['slave_kernel_us']:.1f} + slave Python {ip['slave_do_step_us'] - ip['slave_kernel_us']:.1f} "
-          f"(in-process medians, measured earlier) + FMI bridge and drift {ds - ip['slave_do_step_us']:.1f}")
-    print("load average after: %.2f %.2f %.2f" % os.getloadavg())
-    print(f"kernel-bound ceiling: {DT * 1e6 / ip['slave_kernel_us']:.0f} x (the slave's kernel call alone)")
-    print(f"plant_rtf (wall, median of the repeats): {rtf:.1f} x ({per_step:.1f} us per 5 ms step)")
-    med = statistics.median(r["rtf_median"] for r in runs)
-    if ratios:
-        print(f"mujoco_rtf (wall): {statistics.median(m['rtf'] for m in mj):.1f} x; from the median step: "
-              f"{statistics.median(m['rtf_median'] for m in mj):.1f} x")
-    print(f"plant_rtf_median_step: {med:.1f} x ({DT / med * 1e6:.1f} us per 5 ms step)")
-    med_o = statistics.median(r["rtf_median"] for r in orch)
-    print(f"plant_rtf_median_step, the orchestrator's outputs: {med_o:.1f} x ({DT / med_o * 1e6:.1f} us per 5 ms step)")
-    if ratios:
-        print(f"plant_rtf_over_mujoco_every_output (all 52 Real outputs read, lambda computed): "
-              f"{statistics.median(ratios_all):.2f} x")
-        print(f"plant_rtf_over_mujoco: {statistics.median(ratios):.2f} x")
+    runs, orch, mj, ratios, ratios_all = _run_repeats(fmu, args.seconds, args.repeats, have_mj)
+    med = _print_summary(runs, orch, mj, ratios, ratios_all, ip)
     sys.stdout.flush()
     if tmp is not None:
         tmp.cleanup()
