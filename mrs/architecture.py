@@ -171,30 +171,35 @@ def oversized(max_module: int = MAX_MODULE_LINES, max_function: int = MAX_FUNCTI
     lines (``def`` to its last line, decorators excluded), as 'file:line: what', in the packages and
     :data:`SIZED_EXTRA`; the same for the packages' C sources (:func:`c_functions`; the functions of
     :data:`C_FUNCTION_CEILINGS` are held to their length there instead)."""
+    c_files = [f for top in PACKAGES for f in c_sources(top)]
+    py_files = [f for top in PACKAGES + SIZED_EXTRA for f in module_files(top)]
+    return (_oversized_in(c_files, "C file", "C function", lambda text, rel: c_functions(text),
+                          max_module, max_function)
+            + _oversized_in(py_files, "module", "function", _py_functions, max_module, max_function))
+
+
+def _py_functions(text: str, rel: str) -> Iterator[tuple[str, int, int]]:
+    """Functions and methods of Python source ``text``: (name, ``def`` line, last line)."""
+    for node in ast.walk(ast.parse(text, rel)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node.name, node.lineno, node.end_lineno
+
+
+def _oversized_in(files, file_kind: str, function_kind: str, functions, max_module: int,
+                  max_function: int) -> list[str]:
+    """The size report of :func:`oversized` for ``files``; ``functions(text, rel)`` yields a file's
+    (name, first line, last line)."""
     out: list[str] = []
-    for top in PACKAGES:
-        for f in c_sources(top):
-            rel = f.relative_to(ROOT).as_posix()
-            text = f.read_text()
-            n = text.count("\n")
-            if n > max_module:
-                out.append(f"{rel}:1: C file of {n} lines (limit {max_module})")
-            for name, first, last in c_functions(text):
-                limit = C_FUNCTION_CEILINGS.get(f"{rel}:{name}", max_function)
-                if last - first + 1 > limit:
-                    out.append(f"{rel}:{first}: C function {name} of {last - first + 1} lines (limit {limit})")
-    for top in PACKAGES + SIZED_EXTRA:
-        for f in module_files(top):
-            rel = f.relative_to(ROOT).as_posix()
-            text = f.read_text()
-            n = text.count("\n")
-            if n > max_module:
-                out.append(f"{rel}:1: module of {n} lines (limit {max_module})")
-            for node in ast.walk(ast.parse(text, rel)):
-                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                    size = node.end_lineno - node.lineno + 1
-                    if size > max_function:
-                        out.append(f"{rel}:{node.lineno}: function {node.name} of {size} lines (limit {max_function})")
+    for f in files:
+        rel = f.relative_to(ROOT).as_posix()
+        text = f.read_text()
+        n = text.count("\n")
+        if n > max_module:
+            out.append(f"{rel}:1: {file_kind} of {n} lines (limit {max_module})")
+        for name, first, last in functions(text, rel):
+            limit = C_FUNCTION_CEILINGS.get(f"{rel}:{name}", max_function)
+            if last - first + 1 > limit:
+                out.append(f"{rel}:{first}: {function_kind} {name} of {last - first + 1} lines (limit {limit})")
     return out
 
 
