@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.runner import THETA_NAMES, THETA_UNITS, paper_reference, rms_norm
+from cosim.runner import THETA_NAMES, THETA_UNITS, paper_reference, rms_norm, trim_heap
 from interfaces import contract
 from interfaces.signals import PAPER_TORQUE_BOUND_NM, wrap_angle
 
@@ -390,6 +390,12 @@ def write_plots(out: Path, scn, res) -> list[Path]:
         return []
     s = signals(scn, res)
     out = Path(out)
-    return [plot_tracking(s, out / "tracking.png"), plot_errors(s, out / "tracking_errors.png"),
-            plot_inputs(s, out / "inputs.png"), plot_theta(s, out / "theta_hat.png"),
-            plot_trajectory(s, out / "trajectory.png"), plot_disturbance(s, out / "disturbance.png")]
+    files = []
+    for plot, name in ((plot_tracking, "tracking.png"), (plot_errors, "tracking_errors.png"),
+                       (plot_inputs, "inputs.png"), (plot_theta, "theta_hat.png"),
+                       (plot_trajectory, "trajectory.png"), (plot_disturbance, "disturbance.png")):
+        files.append(plot(s, out / name))
+        # a closed figure is a reference cycle (figure, canvas, renderer, artists): collect it and
+        # return its buffers, or each figure's memory stacks on the last one's (~6-20 MB each)
+        trim_heap()
+    return files

@@ -28,6 +28,9 @@ from .host_native import format_rows
 
 #: rows per block (a multiple of the CSV decimation is used: every block starts on a kept row)
 BLOCK_ROWS = 4096
+#: rows formatted into CSV text at once: the formatter's buffer (32 bytes a value), its bytes and
+#: the text are each ~1 MB for the ~110 columns of timeseries.csv, not ~14 MB as for a whole block
+FORMAT_ROWS = 256
 THETA_NAMES = ("theta_M", "theta_m1", "theta_m2", "theta_i")
 THETA_UNITS = ("kg", "kg", "kg", "kg.m2")
 #: timeseries.csv columns written as integers (unless one holds a non-finite value)
@@ -94,12 +97,20 @@ def _write_blocks(path: Path, rec, header: str, cols: list, fmt: list, step: int
         f.write(header + "\n")
         for a, b in blocks(rec, rec.m, rows):
             data = np.column_stack([_block(v, a, b) for v in cols])[::step]
-            text = format_rows(data, fmt)     # compiled, the same bytes as np.savetxt
-            if text is None:
-                np.savetxt(f, data, fmt=fmt, delimiter=",")
-            else:
-                f.write(text)
+            for i in range(0, len(data), FORMAT_ROWS):
+                _write_rows(f, data[i:i + FORMAT_ROWS], fmt)
     return path
+
+
+def _write_rows(f, data: np.ndarray, fmt: list) -> None:
+    """Rows ``data`` (rows x cols) as CSV text into ``f``: the compiled formatter (the same bytes
+    as ``np.savetxt``), or ``np.savetxt`` for rows it leaves to Python (both format row by row, so
+    the text does not depend on where the rows are cut)."""
+    text = format_rows(data, fmt)
+    if text is None:
+        np.savetxt(f, data, fmt=fmt, delimiter=",")
+    else:
+        f.write(text)
 
 
 def write_timeseries(path: Path, rec, errors=None, decimation: int = 1) -> Path:

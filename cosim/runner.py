@@ -357,9 +357,9 @@ def _plot_record(scn, rec) -> CompactRecord:
     return CompactRecord(rec, plot_rows(rec, rec.m, signals))
 
 
-def _trim_heap() -> None:
-    """Give the memory freed since the loop (its transients, the CSV blocks) back to the OS:
-    a garbage collection, then glibc's ``malloc_trim`` (Linux; skipped where there is none)."""
+def trim_heap() -> None:
+    """Give the memory freed since the loop (its transients, the CSV blocks; a closed figure) back
+    to the OS: a garbage collection, then glibc's ``malloc_trim`` (Linux; skipped where there is none)."""
     import ctypes
     import gc
 
@@ -386,7 +386,7 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
     if scn.output.plots:
         try:
             rec = _plot_record(scn, res.record)
-            _trim_heap()   # the plots are the run's memory peak: start them from what is in use
+            trim_heap()   # the plots are the run's memory peak: start them from what is in use
             files += write_plots(out, scn, replace(res, record=rec))
         except Exception as exc:  # noqa: BLE001 - a plot must never lose the run
             summary.setdefault("warnings", []).append(f"plots failed: {type(exc).__name__}: {exc}")
@@ -401,4 +401,4 @@ def _write_outputs(out: Path, scn, res, outcome: RunOutcome) -> None:
 
 
 __all__ = ["BlockErrors", "RunOutcome", "SUMMARY_KEYS", "reference_errors", "run_in_process", "run_scenario", "summarize",
-           "write_plots", "write_timeseries"]
+           "trim_heap", "write_plots", "write_timeseries"]
