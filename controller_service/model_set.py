@@ -34,9 +34,8 @@ from typing import Optional
 
 import numpy as np
 
-from scipy.linalg import lapack as _lapack
-
 from .aerial_layout import I_DELTA, Y2, YFA
+from .lapack import lapack as _lapack   # scipy on first use: the orchestrator imports this module to validate a scenario
 
 _JOINTS = np.asarray(I_DELTA)
 _COLS = np.arange(len(_JOINTS))
@@ -49,10 +48,10 @@ BISECTION_STEPS = 12
 
 def _chol_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A^-1 B for a symmetric positive definite A (LAPACK dpotrf/dpotrs)."""
-    c, info = _lapack.dpotrf(A, lower=1)
+    c, info = _lapack().dpotrf(A, lower=1)
     if info != 0:
         raise np.linalg.LinAlgError("the model's mass matrix is not positive definite")
-    return _lapack.dpotrs(c, B, lower=1)[0]
+    return _lapack().dpotrs(c, B, lower=1)[0]
 
 
 def joint_inverse_inertia(M: np.ndarray, J: np.ndarray) -> np.ndarray:
@@ -92,7 +91,7 @@ def plant_to_model_ratio(L_light: np.ndarray, L_model: np.ndarray) -> float:
     in the joint rows (both 3 x 3 symmetric positive definite). With L_model = C C^T it is the
     largest eigenvalue of the symmetric C^-1 L_light C^-T."""
     C = np.linalg.cholesky(L_model)
-    Ci = _lapack.dtrtri(C, lower=1)[0]
+    Ci = _lapack().dtrtri(C, lower=1)[0]
     return _lambda_max_sym3(Ci @ L_light @ Ci.T)
 
 
