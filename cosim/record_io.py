@@ -21,10 +21,10 @@ import numpy as np
 from interfaces import contract
 from interfaces.codec import StatusFlag
 
+from .host_native import format_rows
+
 #: the command status bit of a command whose joint torques the law clamped (docs/controller.md)
 _TORQUE_LIMITED = int(StatusFlag.JOINT_TORQUE_LIMITED)
-
-from .host_native import format_rows
 
 #: rows per block (a multiple of the CSV decimation is used: every block starts on a kept row)
 BLOCK_ROWS = 4096
