@@ -15,6 +15,7 @@ import numpy as np
 from dynamics import _native as _dyn
 from dynamics.native_build import RD2
 from interfaces.contract import command_slice
+from interfaces.params import ATT_REF_ACCELERATIONS as ACCELERATIONS
 
 _SRC = Path(__file__).with_name("rd2_kernel.c")
 NQ, NL, NTH, NMAX = 15, 6, 4, 9
@@ -55,7 +56,7 @@ class ConfigStruct(ctypes.Structure):
         ("min_lift_fraction", D), ("s_W", D), ("d_ref", D), ("blend_T", D), ("lam_a_max", D),
         ("cp_a_f", D), ("cp_a_m", D), ("cp_gain", D), ("cp_w_inv", D * NF), ("cp_D", D * NTH), ("cp_D_damp", D * ND),
         ("cp_floor", D), ("cp_damp_law", ctypes.c_int), ("cp_n_eff", D),
-        ("tau_max", D),
+        ("tau_max", D), ("att_acc", ctypes.c_int),
     ]
 
 
@@ -170,6 +171,7 @@ class NativeLaw:
             c.cp_n_eff = float(k.n_eff)
         self._composite = law.comp is not None
         c.tau_max = float(p.joint_torque_limit) if p.joint_torque_limit is not None else 0.0
+        c.att_acc = ACCELERATIONS.index(p.attitude_reference_acceleration)
         self._cfg = c
         self._lib = lib()
         self.nu = 7 if c.variant == 0 else 9

@@ -21,7 +21,7 @@ import numpy as np
 
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams, theta_elements
-from dynamics.quaternion import qconj, qmul, to_matrix
+from dynamics.quaternion import qconj, qmul
 from interfaces.contract import N_Q, N_X, Q_DOT_SLICE, Q_SLICE
 from interfaces.controller_params import ControllerParams
 
@@ -36,11 +36,13 @@ from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLA
                             U_F, U_TAU, UFA, XI1, Y1, Y2, YFA)
 from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
 from .aerial_update import UpdateRules
+from .aerial_acceleration import AccelerationRules
+from . import aerial_acceleration as _acc
 from .aerial_state import ControllerState, LawWorkspace, ModelTerms, Telemetry, _Attitude  # noqa: F401
 from .aerial_math import _att_error, _inv_spd, clamp_joint_torques, desaturate  # noqa: F401
 
 
-class AerialManipulatorLaw(DesignRules, UpdateRules):
+class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules):
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
     def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None, native: Optional[bool] = None):
@@ -58,6 +60,9 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
                              "or 'composite'")
         if params.attitude_reference_derivative not in ("analytic", "filtered", "raw"):
             raise ValueError(f"controller.attitude_reference_derivative = {params.attitude_reference_derivative!r}")
+        if params.attitude_reference_acceleration not in _acc.ACCELERATIONS:
+            raise ValueError(f"controller.attitude_reference_acceleration = {params.attitude_reference_acceleration!r}: "
+                             f"expected one of {', '.join(_acc.ACCELERATIONS)}")
         if params.joint_torque_limit is not None and not params.joint_torque_limit > 0:
             raise ValueError(f"controller.joint_torque_limit = {params.joint_torque_limit}: expected > 0 (N m) or null (off)")
         if params.composite_damping not in ("compensate", "identify"):
@@ -206,7 +211,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
         res1, eP1, eD1 = self._outer_loop(x, st, mt, Minv, shared, rp, rj)
-        att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw)
+        acc = self._position_acceleration(x, st, mt, res1, rp, rj)
+        att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw, acc)
         m2, res2, eP2, ya, u, nsat, nclamp = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
         return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp, att, ref_origin)
 
@@ -222,11 +228,12 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         res1 = loop_law(m1, self.g1, LoopInputs(st.e_I1, eP1, eD1, rdd1, st.theta_hat), self.opt1)
         return res1, eP1, eD1
 
-    def _attitude_reference(self, x, st: ControllerState, res1, eP1, eD1, rp, ryaw) -> "_Attitude":
+    def _attitude_reference(self, x, st: ControllerState, res1, eP1, eD1, rp, ryaw, acc) -> "_Attitude":
         """The attitude reference from the yaw reference and the thrust direction of Eq 70:
         m [rho_ddot + c_G e_z] = T_R e_z sum(u_f), with rho_ddot the outer loop's commanded
         acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
-        feed the measured attitude back into its own reference (docs/controller.md)."""
+        feed the measured attitude back into its own reference (docs/controller.md). ``acc``: the
+        UAV acceleration (3, world) for e_D_dot (controller_service/aerial_acceleration.py)."""
         p, h, th = self.p, self.h, st.theta_hat
         mhat = self.m_nominal + th[0] + th[1] + th[2]
         g = self.plant.gravity
@@ -240,12 +247,10 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             e1 = np.concatenate([st.e_I1, eP1, eD1])
             A_cl = self._A_cl.copy()
             A_cl[E1["e_D"], :] = res1.Kpsi
-            # e1_dot with the measured e_P, e_D and, for the position rows, the acceleration of
-            # Eq 70 from the measured attitude and the thrust applied over the last period
-            # (Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
+            # e1_dot with the measured e_P, e_D and, for the position rows, the UAV acceleration
+            # ``acc`` (by default Eq 70 from the measured attitude and the thrust applied over the
+            # last period, Remark 3.2); the joint rows and the jerk follow the ideal loop (e_D_dot = psi).
             ideal = A_cl @ e1
-            T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g
-            acc = to_matrix(x[XI1])[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
             de = ideal.copy()
             de[E1_D_RHO1] = acc - rp[2]
             psi_d = res1.Kpsi @ de

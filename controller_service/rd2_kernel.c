@@ -104,7 +104,7 @@ static int clamp_joint_torques(double *u_tau, double tau_max)
 
 /* The attitude reference of the multi-loop law (aerial.py: _step_ua): body z along Eq 70's thrust
  * direction m_hat (r_ddot + psi_2,rho + c_G e_z), tilt-limited, with its analytic derivatives
- * (e1_dot along the ideal loop with the measured attitude's acceleration; docs/controller.md). */
+ * (e1_dot along the ideal loop with the UAV acceleration acc, rd2_acceleration.c; docs/controller.md). */
 typedef struct {
     double f_cmd[3], xi_r[4], w_r[3], wd_r[3];
     int tilt_limited;
@@ -112,7 +112,7 @@ typedef struct {
 
 static void thrust_attitude_reference(const Config *c, const double *st, double mhat, const double *rp,
                                       const double *ryaw, const Loop *r1, const double *eP1,
-                                      const double *eD1, const double *R1, AttitudeRef *ar)
+                                      const double *eD1, const double *acc, AttitudeRef *ar)
 {
     const double g = c->gravity;
     double fz_min = c->min_lift_fraction * mhat * g;
@@ -131,8 +131,7 @@ static void thrust_attitude_reference(const Config *c, const double *st, double 
     double psi_e[6];
     KPSI(e1, psi_e);
     for (int i = 0; i < 6; i++) { de[i] = e1[6 + i]; de[6 + i] = e1[12 + i]; de[12 + i] = psi_e[i]; }
-    double T_prev = st[S_HASUP] != 0.0 ? (st[S_UP] + st[S_UP + 1] + st[S_UP + 2] + st[S_UP + 3]) : mhat * g;
-    for (int i = 0; i < 3; i++) de[12 + i] = (R1[3 * i + 2] * T_prev / mhat - (i == 2 ? g : 0.0)) - rp[6 + i];
+    for (int i = 0; i < 3; i++) de[12 + i] = acc[i] - rp[6 + i];
     KPSI(de, psi_d);
     for (int i = 0; i < 6; i++) { dde[i] = de[6 + i]; dde[6 + i] = de[12 + i]; dde[12 + i] = psi_d[i]; }
     KPSI(dde, psi_dd);
@@ -236,7 +235,9 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     double R1[9];
     to_matrix(xi1, R1);
     AttitudeRef ar;
-    thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, R1, &ar);
+    double acc[3];
+    if ((err = position_acceleration(c, st, mhat, R1, rp, rj, r1.psi2, M0, Mk, H, J, Jd, acc))) return err;
+    thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, acc, &ar);
     const double *f_cmd = ar.f_cmd, *xi_r = ar.xi_r, *w_r = ar.w_r, *wd_r = ar.wd_r;
     const int tilt_limited = ar.tilt_limited;
     /* ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau] */

@@ -223,6 +223,7 @@ VARIANTS = ("underactuated", "fully_actuated")
 LAWS = ("rd2", "adaptive_pid", "pd")
 ADAPTATIONS = ("projection", "literal", "off", "composite")
 ATT_REF_DERIVATIVES = ("analytic", "filtered", "raw")
+ATT_REF_ACCELERATIONS = ("thrust", "uav_model", "commanded")  # controller_service/aerial_acceleration.py
 THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of docs/model.md §2
 
 
@@ -234,6 +235,8 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
         _enum("LAW", "law", LAWS, "rd2 Eq 60-61, adaptive_pid (c_w = 0), pd baseline"),
         _enum("ADAPTATION", "adaptation", ADAPTATIONS, "Eq 61 with projection, as printed, off, or composite"),
         _enum("ATT_REF_DERIV", "attitude_reference_derivative", ATT_REF_DERIVATIVES, "spec 3.0 rule 2"),
+        _enum("ATT_REF_ACCEL", "attitude_reference_acceleration", ATT_REF_ACCELERATIONS,
+              "UAV acceleration in the analytic reference derivatives (Eq 70, Remark 3.2)"),
         _real("RATE_HZ", "rate_hz", 1.0, 2000.0, "Hz", "control rate; the plant's period, so read-only over "
               "the link; at most one control period per default plant step (0.5 ms)", read_only=True),
         _real("C_W", "c_w", 0.0, 100.0, "", "robustness weight c_w (Eq 50)"),

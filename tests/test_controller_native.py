@@ -41,6 +41,10 @@ CASES = {
     "composite_pd": dataclasses.replace(BASE, adaptation="composite", law="pd"),
     "composite_identify": dataclasses.replace(BASE, adaptation="composite", composite_damping="identify"),
     "fully_actuated_composite": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, adaptation="composite"),
+    # the attitude reference's UAV acceleration (controller_service/aerial_acceleration.py, rd2_acceleration.c)
+    "uav_model": dataclasses.replace(BASE, attitude_reference_acceleration="uav_model"),
+    "composite_uav_model": dataclasses.replace(BASE, adaptation="composite", attitude_reference_acceleration="uav_model"),
+    "commanded": dataclasses.replace(BASE, attitude_reference_acceleration="commanded"),
 }
 
 
