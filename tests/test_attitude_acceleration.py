@@ -14,25 +14,11 @@ import numpy as np
 import pytest
 
 from controller_service import aerial_acceleration as acc
-from controller_service import composite as comp
 from controller_service.aerial import AerialManipulatorLaw, ControllerParams
 from dynamics import aerial_manipulator as am
 from dynamics.modules import PlantParams
-from dynamics.quaternion import from_euler_zyx
-from interfaces.contract import Q_DOT_SLICE, velocity_slice
-
-
-def _random_state(asm, rng):
-    """A state with random attitude, position, joints and constraint-consistent velocities."""
-    x = asm.initial_state().copy()
-    x[12:15] = rng.uniform(-1.5, 1.5, 3)
-    q = from_euler_zyx(*rng.uniform(-0.5, 0.5, 3))
-    x[30:34] = q
-    x[34:38] = q
-    x[0:3] = x[6:9] = rng.uniform(-2, 2, 3)
-    J = asm.terms(x)[2]
-    x[Q_DOT_SLICE] = comp.free_basis(J) @ rng.normal(size=comp.N_FREE)
-    return x
+from interfaces.contract import velocity_slice
+from test_controller_composite import _random_state  # random attitude, joints, constraint-consistent velocities
 
 
 def test_uav_model_acceleration_is_the_plants_at_random_states():
@@ -43,7 +29,7 @@ def test_uav_model_acceleration_is_the_plants_at_random_states():
     m_total = sum(b.inertia[0] for mod in asm.modules for b in mod.bodies)
     worst, com_err = 0.0, []
     for _ in range(8):
-        x = _random_state(asm, rng)
+        x = _random_state(asm, lambda x: asm.terms(x)[2], rng)
         u = np.concatenate([rng.uniform(5, 35, 4), rng.uniform(-1, 1, 3)])
         am.set_plant_loads(loads, asm, plant, u, np.zeros(9), dissipation=False)
         qdd, lam = asm.accel(x, loads)
