@@ -14,6 +14,10 @@ says otherwise), the Python law, undisturbed and disturbed (spec 2.5, shifted by
   (the rate the reference actually moves at). The reference of each sample is recorded by wrapping
   the Python law's ``_attitude_reference`` in the worker process (instrumentation only).
 
+``--payloads N`` also flies N payloads drawn at random (seed 2026: mass 0.1-0.5 kg, offset 0-0.05 m,
+theta_M 1-4 kg, as tests/test_controller_composite.py draws them), disturbed at ``--phi``, and prints
+their joint / position RMS and theta_M error per mode.
+
 ``--plot`` draws the position and attitude error norms of the four runs against time. The LAST
 line is ``position_rms_ratio_disturbed: r x``: disturbed position RMS of ``uav_model`` over
 ``thrust``.
@@ -118,6 +122,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override (all runs)")
     ap.add_argument("--plot", type=Path, default=None, metavar="OUT.png")
+    ap.add_argument("--payloads", type=int, default=0, metavar="N", help="also N random payloads (disturbed)")
     a = ap.parse_args(argv)
     from disturbance_phase import parse_overrides
     over = parse_overrides(ap, a.set)
@@ -139,11 +144,44 @@ def main(argv=None) -> int:
             continue
         print(f"  {r[0]:10s} {cond:12s} position RMS {r[6]:.4f} m, attitude RMS {r[7]:.4f} rad, "
               f"reference rate - its sampled derivative RMS {r[8]:.4f} rad/s")
+    if a.payloads > 0:
+        _payloads(a.payloads, over, a.duration, a.phi, a.workers)
     if a.plot is not None:
         _plot(a.plot, res, a.phi)
     pos = {(r[0], r[1]): r[6] for r in res}
     print(f"position_rms_ratio_disturbed: {pos[('uav_model', True)] / pos[('thrust', True)]:.3f} x")
     return 0
+
+
+def _payload_run(args):
+    """(mode, payload mass, offset, theta_M, failed, joint RMS, position RMS, theta_M relative error)."""
+    mode, over, duration, phi, plant = args
+    import dataclasses
+    from controller_service.aerial import ControllerParams
+    from cosim.closed_loop import harmonic_disturbance, run_closed_loop, steady_state_metrics
+    p = dataclasses.replace(ControllerParams(), **dict(dict(adaptation="composite"), **over),
+                            attitude_reference_acceleration=mode)
+    tr = run_closed_loop(p, duration, plant=plant, disturbance=lambda t: harmonic_disturbance(t + phi))
+    head = (mode, plant.payload_mass, plant.payload_offset, plant.theta_M)
+    if tr.failed:
+        return head + (tr.failed, np.nan, np.nan, np.nan)
+    m = steady_state_metrics(tr, duration / 2)
+    th_M = float(tr.theta_hat[tr.t >= duration / 2, 0].mean())
+    return head + (None, m["rms_track_joint_error_rad"], m["rms_track_position_error_m"], (th_M - plant.theta_M) / plant.theta_M)
+
+
+def _payloads(n: int, over: dict, duration: float, phi: float, workers: int) -> None:
+    from dynamics.modules import PlantParams
+    rng = np.random.default_rng(2026)
+    plants = [PlantParams(payload_mass=rng.uniform(0.1, 0.5), payload_offset=rng.uniform(0.0, 0.05),
+                          theta_M=rng.uniform(1.0, 4.0)) for _ in range(n)]
+    jobs = [(m, over, duration, phi, pl) for pl in plants for m in MODES]
+    with ProcessPoolExecutor(max(1, workers)) as ex:
+        res = list(ex.map(_payload_run, jobs))
+    print(f"random payloads, disturbed at phi = {phi:g} s (joint rad / position m / theta_M error):")
+    for r in res:
+        what = f"FAILED: {r[4]}" if r[4] else f"{r[5]:.4f} / {r[6]:.4f} / {r[7]:+.1%}"
+        print(f"  m_p {r[1]:.2f} kg, d_p {r[2]:.3f} m, theta_M {r[3]:.2f} kg, {r[0]:10s} {what}")
 
 
 def _plot(path: Path, res, phi: float) -> None:
