@@ -10,11 +10,14 @@ position ``rho1`` the outer loop tracks. ``attitude_reference_acceleration`` cho
 * ``uav_model``: the UAV's own acceleration from the model's constrained dynamics at ``theta_hat``
   and the current state: the total linear momentum balance (the rows of the free coordinate
   ``rho1_dot``, which moves the UAV and the arm base together, so the fixture's multipliers drop
-  out) with the thrust force of the last period, the joints at the outer loop's commanded
-  accelerations ``r_delta_ddot + psi_2,delta``, the UAV's angular acceleration at the previous
-  sample's reference ``omega_dot_ref`` (the outer loop's internal state) and the fixture's
-  acceleration constraint ``J_lambda q_ddot = -Jdot_lambda q_dot``. No torque command enters: the
-  arm's reaction is the model's, for the motion the outer loop asks of the joints.
+  out) with the thrust force of the last period, the fixture's acceleration constraint
+  ``J_lambda q_ddot = -Jdot_lambda q_dot``, the joints at their reference's acceleration
+  ``r_delta_ddot`` (the feed-forward the reference generator knows; their feedback correction is
+  not the joints' motion) and the UAV's angular acceleration at zero: the reference's own angular
+  acceleration depends on this acceleration, so taking ``omega_dot_ref`` would close a one-sample
+  loop of gain ~1.15 (benchmarks/attitude_acceleration.py), which diverges. No torque command
+  enters: the arm's reaction is the model's (its velocity terms in H, the estimated damping under
+  composite's friction compensation, the joints' reference motion).
 * ``commanded``: the outer loop's commanded acceleration ``r_ddot + psi_2,rho`` (the reference's
   own acceleration with the loop's correction: the ideal closed loop, feed-forward only).
 
