@@ -211,7 +211,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules):
         shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
         res1, eP1, eD1 = self._outer_loop(x, st, mt, Minv, shared, rp, rj)
-        acc = self._position_acceleration(x, st, mt, res1, rp, rj)
+        acc = self._position_acceleration(x, st, mt, rj)
         att = self._attitude_reference(x, st, res1, eP1, eD1, rp, ryaw, acc)
         m2, res2, eP2, ya, u, nsat, nclamp = self._inner_loop(x, st, mt, Minv, shared, rp, rj, res1, att)
         return self._update_ua(x, st, mt, m2, res1, res2, eP1, eP2, ya, u, nsat, nclamp, att, ref_origin)

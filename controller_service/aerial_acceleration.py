@@ -18,8 +18,6 @@ position ``rho1`` the outer loop tracks. ``attitude_reference_acceleration`` cho
   loop of gain ~1.15 (benchmarks/attitude_acceleration.py), which diverges. No torque command
   enters: the arm's reaction is the model's (its velocity terms in H, the estimated damping under
   composite's friction compensation, the joints' reference motion).
-* ``commanded``: the outer loop's commanded acceleration ``r_ddot + psi_2,rho`` (the reference's
-  own acceleration with the loop's correction: the ideal closed loop, feed-forward only).
 
 Shapes: ``x`` (38), model terms of :class:`controller_service.aerial_state.ModelTerms`; the result
 is a world-frame acceleration (3,). docs/controller.md, "The position rows".
@@ -32,7 +30,7 @@ from dynamics.quaternion import to_matrix
 from interfaces.contract import velocity_slice
 from interfaces.params import ATT_REF_ACCELERATIONS
 
-from .aerial_layout import I_DELTA_DOT, I_OMEGA1, U_F, XI1, Y1
+from .aerial_layout import I_DELTA_DOT, I_OMEGA1, U_F, XI1
 from .rd2 import _solve
 
 ACCELERATIONS = ATT_REF_ACCELERATIONS   # the option's values, in the compiled law's order (rd2_acceleration.c)
@@ -71,13 +69,11 @@ class AccelerationRules:
     """The position rows' acceleration of AerialManipulatorLaw's attitude reference (a base class;
     it reads the law's parameters and plant)."""
 
-    def _position_acceleration(self, x, st, mt, res1, rp, rj) -> np.ndarray:
+    def _position_acceleration(self, x, st, mt, rj) -> np.ndarray:
         """rho1_ddot (3, world) for ``e_D_dot`` of the analytic attitude-reference derivatives
         (module docstring). ``rp``, ``rj``: position and joint references (rows: value, rate,
-        acceleration, ...); ``res1``: the outer loop's LoopResult."""
+        acceleration, ...)."""
         mode = self.p.attitude_reference_acceleration
-        if mode == "commanded":
-            return rp[2] + res1.psi_2[Y1["rho1"]]
         th, g = st.theta_hat, self.plant.gravity
         mhat = self.m_nominal + th[0] + th[1] + th[2]
         T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g

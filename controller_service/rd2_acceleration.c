@@ -2,7 +2,7 @@
  * (attitude_reference_acceleration; controller_service/aerial_acceleration.py, Eq 70, Remark 3.2):
  * thrust (the last thrust over the total mass m_hat), uav_model (the UAV's own acceleration from
  * the model's constrained dynamics at theta_hat, the joints at their reference's acceleration, the
- * UAV's rotation at none) or commanded (r_ddot + psi_2,rho). */
+ * UAV's rotation at none). */
 #include "rd2_internal.h"
 
 /* q_dot offsets (interfaces.contract: [rho1_dot, omega1, rho2_dot, omega2, delta_dot]) */
@@ -50,15 +50,11 @@ static int uav_model_acceleration(const Config *c, const double *M0, const doubl
     return 0;
 }
 
-int position_acceleration(const Config *c, const double *st, double mhat, const double *R1, const double *rp,
-                          const double *rj, const double *psi2, const double *M0, const double *Mk,
-                          const double *H, const double *J, const double *Jd, double *acc)
+int position_acceleration(const Config *c, const double *st, double mhat, const double *R1, const double *rj,
+                          const double *M0, const double *Mk, const double *H, const double *J,
+                          const double *Jd, double *acc)
 {
     const double g = c->gravity;
-    if (c->att_acc == 2) {
-        for (int i = 0; i < 3; i++) acc[i] = rp[6 + i] + psi2[i];
-        return 0;
-    }
     double T_prev = st[S_HASUP] != 0.0 ? (st[S_UP] + st[S_UP + 1] + st[S_UP + 2] + st[S_UP + 3]) : mhat * g;
     double f[3];
     for (int i = 0; i < 3; i++) f[i] = R1[3 * i + 2] * T_prev;

@@ -76,7 +76,7 @@ typedef struct {
     int cp_damp_law;        /* composite_damping == "compensate": the shrunk damping estimate in the law's H */
     double cp_n_eff;        /* independent samples of the memory, memory_s lambda_f / 2 (CompositeGains.n_eff) */
     double tau_max;         /* joint torque limit |u_tau_i| <= tau_max (N m; <= 0: off; aerial.py clamp_joint_torques) */
-    int att_acc;            /* attitude_reference_acceleration: 0 thrust, 1 uav_model, 2 commanded (rd2_acceleration.c) */
+    int att_acc;            /* attitude_reference_acceleration: 0 thrust, 1 uav_model (rd2_acceleration.c) */
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -155,8 +155,8 @@ RD2_INTERNAL int adapt(const Config *c, const double *th, const double *td_in, d
 
 /* rd2_acceleration.c: the UAV acceleration (3, world) of the analytic attitude-reference derivatives */
 RD2_INTERNAL int position_acceleration(const Config *c, const double *st, double mhat, const double *R1,
-    const double *rp, const double *rj, const double *psi2, const double *M0, const double *Mk,
-    const double *H, const double *J, const double *Jd, double *acc);
+    const double *rj, const double *M0, const double *Mk, const double *H, const double *J,
+    const double *Jd, double *acc);
 
 /* rd2_composite.c */
 RD2_INTERNAL int compensate_damping(const Config *c, const double *qd, const double *cs, double *H);

@@ -236,7 +236,7 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     to_matrix(xi1, R1);
     AttitudeRef ar;
     double acc[3];
-    if ((err = position_acceleration(c, st, mhat, R1, rp, rj, r1.psi2, M0, Mk, H, J, Jd, acc))) return err;
+    if ((err = position_acceleration(c, st, mhat, R1, rj, M0, Mk, H, J, Jd, acc))) return err;
     thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, acc, &ar);
     const double *f_cmd = ar.f_cmd, *xi_r = ar.xi_r, *w_r = ar.w_r, *wd_r = ar.wd_r;
     const int tilt_limited = ar.tilt_limited;

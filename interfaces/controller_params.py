@@ -38,7 +38,7 @@ class ControllerParams:
     adaptation: str = "projection"          # "projection" | "literal" | "off" | "composite" (Eq 61 + prediction term)
     theta_bounds: tuple = ((0.0, 5.0), (-0.2, 0.2), (0.0, 1.0), (0.0, 0.01))
     attitude_reference_derivative: str = "analytic"  # "analytic" | "filtered" | "raw"
-    attitude_reference_acceleration: str = "thrust"  # "thrust" (Eq 70, total mass) | "uav_model" | "commanded"
+    attitude_reference_acceleration: str = "thrust"  # "thrust" (Eq 70, total mass) | "uav_model"
     filter_tau_s: float = 0.02
     max_tilt_rad: float = 0.6                # attitude-reference tilt limit (choice, ~34 deg)
     min_lift_fraction: float = 0.3           # f_z >= this * weight in the attitude reference

@@ -223,7 +223,7 @@ VARIANTS = ("underactuated", "fully_actuated")
 LAWS = ("rd2", "adaptive_pid", "pd")
 ADAPTATIONS = ("projection", "literal", "off", "composite")
 ATT_REF_DERIVATIVES = ("analytic", "filtered", "raw")
-ATT_REF_ACCELERATIONS = ("thrust", "uav_model", "commanded")  # controller_service/aerial_acceleration.py
+ATT_REF_ACCELERATIONS = ("thrust", "uav_model")  # controller_service/aerial_acceleration.py
 THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of docs/model.md §2
 
 

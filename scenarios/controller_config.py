@@ -72,12 +72,11 @@ class ControllerConfig(_Strict):
         "How the inner loop gets the attitude reference rate/acceleration (spec 3.0 rule 2): "
         "analytic (differentiate the force law) [choice], filtered (differences through a "
         "first-order filter of filter_tau_s), raw (the paper's double differencing)."))
-    attitude_reference_acceleration: Literal["thrust", "uav_model", "commanded"] = Field("thrust", description=(
+    attitude_reference_acceleration: Literal["thrust", "uav_model"] = Field("thrust", description=(
         "The UAV acceleration in the analytic attitude-reference derivatives (Eq 70, Remark 3.2): "
         "thrust (the last thrust over the total mass m_hat: the whole system's centre of mass) [choice], "
         "uav_model (the UAV's own acceleration from the model's constrained dynamics at theta_hat, the "
-        "joints at the outer loop's commanded accelerations), commanded (the outer loop's commanded "
-        "acceleration r_ddot + psi_2). docs/controller.md, 'The position rows'."))
+        "joints at their reference's accelerations, the UAV's rotation at none). docs/controller.md, 'The position rows'."))
     filter_tau_s: PositiveFloat = Field(0.02, description="Time constant of the 'filtered' option (s) [choice].")
     sampling_bound: Annotated[float, Field(gt=0, lt=2)] = Field(0.5, description=(
         "Target for h * c1 * lambda_max(R_eps^-1 K^T K) when computing s_W and enforced at run time "

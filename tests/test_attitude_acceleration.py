@@ -45,7 +45,7 @@ def test_uav_model_acceleration_is_the_plants_at_random_states():
     assert np.median(com_err) > 0.05
 
 
-@pytest.mark.parametrize("mode", ["uav_model", "commanded"])
+@pytest.mark.parametrize("mode", ["uav_model"])
 def test_option_reaches_both_laws_and_bad_values_are_refused(mode):
     p = dataclasses.replace(ControllerParams(), attitude_reference_acceleration=mode)
     assert AerialManipulatorLaw(p, native=True).backend == "native"

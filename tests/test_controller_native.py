@@ -44,7 +44,6 @@ CASES = {
     # the attitude reference's UAV acceleration (controller_service/aerial_acceleration.py, rd2_acceleration.c)
     "uav_model": dataclasses.replace(BASE, attitude_reference_acceleration="uav_model"),
     "composite_uav_model": dataclasses.replace(BASE, adaptation="composite", attitude_reference_acceleration="uav_model"),
-    "commanded": dataclasses.replace(BASE, attitude_reference_acceleration="commanded"),
 }
 
 
