@@ -3,8 +3,9 @@
 # (Slotine & Li, Automatica 25(4), 1989; docs/controller.md, "Composite adaptation"): the estimate
 # converges to the payload's theta_M and theta_m2 where the paper's update with leakage stays near
 # theta_hat0 = 0 (benchmarks/composite_estimate.py). Reproduces: the disturbed estimate of Fig 7
-# with composite adaptation (side by side with paper_disturbed.yaml). Everything else as
-# paper_disturbed.yaml.
+# with composite adaptation (side by side with paper_disturbed.yaml), and the UAV's own acceleration
+# in the attitude reference, with which composite tracks within the defaults' errors. Everything
+# else as paper_disturbed.yaml.
 name: paper_disturbed_composite
 description: Under-actuated aerial manipulator, RD2 with composite adaptation, spec 2.5 disturbance, 60 s.
 duration_s: 60
@@ -23,6 +24,7 @@ controller:
   composite_filter_rad_s: 2.0  # [choice] between the reference (<= 1.5 rad/s) and the disturbance (>= 5 rad/s)
   composite_gain: 2.0          # [choice] 1/s, the least-squares estimate's rate
   composite_memory_s: 12.566370614359172  # [choice] one reference period, 4 pi s
+  attitude_reference_acceleration: uav_model  # [choice] the UAV's own acceleration in the attitude reference, not the system COM's (docs/controller.md, "The position rows")
 
 disturbance:
   harmonic:
