@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test demo venv clean fmu bench bench-long native reproduce
 
-NATIVE_SRC := setup.py dynamics/native_build.py $(wildcard dynamics/*.c dynamics/*.h controller_service/*.c controller_service/*.h cosim/*.c)
+NATIVE_SRC := setup.py dynamics/native_build.py $(wildcard dynamics/*.c dynamics/*.h controller_service/*.c controller_service/*.h cosim/*.c interfaces/*.c)
 
 # the first time: the dependencies with pip's own progress (one line per package), then this
 # project itself, editable and quietly (setuptools prints a notice box for every editable install);

@@ -2,7 +2,7 @@
 
     python benchmarks/hil_speed.py [--duration 60] [--repeat 1] [--scenario scenarios/paper_disturbed.yaml]
                                    [--fmu FMU] [--spin-us US] [--controller-spin-us US]
-                                   [--set KEY=VALUE ...] [--no-in-process]
+                                   [--set KEY=VALUE ...] [--no-in-process] [--profile DIR]
 
 Runs the scenario through the HIL path (plant FMU through fmpy in this process, the controller
 service spawned as a subprocess, MAVLink 2 over UDP loopback, lockstep, tlog written) and then the
@@ -93,7 +93,15 @@ def _hil_run(args, overrides: dict, out: Path) -> dict:
     if args.controller_spin_us is not None:
         opts.controller_spin_s = args.controller_spin_us * 1e-6
     t0 = time.monotonic()
-    hil = run_scenario(args.scenario, out, duration_s=args.duration, overrides=overrides, options=opts)
+    if args.profile is None:
+        hil = run_scenario(args.scenario, out, duration_s=args.duration, overrides=overrides, options=opts)
+    else:   # the orchestrator under cProfile here, the controller through its environment (cli.PROFILE_ENV)
+        import cProfile
+
+        prof = cProfile.Profile()
+        hil = prof.runcall(run_scenario, args.scenario, out, duration_s=args.duration, overrides=overrides,
+                           options=opts)
+        prof.dump_stats(str(args.profile / f"orchestrator-{os.getpid()}.prof"))
     total = time.monotonic() - t0
     s = hil.summary
     n = max(1, s["steps"])
@@ -135,7 +143,15 @@ def main(argv=None) -> int:
                     help="the spawned controller's busy-poll after each reply (us; default 0, see docs/hil.md)")
     ap.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
     ap.add_argument("--no-in-process", action="store_true", help="skip the in-process reference runs")
+    ap.add_argument("--profile", type=Path, default=None, metavar="DIR",
+                    help="write cProfile statistics of the orchestrator and of the controller into DIR "
+                         "(their timings are then not the benchmark's)")
     args = ap.parse_args(argv)
+    if args.profile is not None:
+        from controller_service.cli import PROFILE_ENV
+
+        args.profile.mkdir(parents=True, exist_ok=True)
+        os.environ[PROFILE_ENV] = str(args.profile.resolve())
 
     from cosim.runner import run_scenario
     from scenarios.schema import parse_override

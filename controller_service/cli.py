@@ -66,6 +66,21 @@ def _fail(msg: str) -> int:
     return 2
 
 
+#: a folder: the service's loop runs under cProfile and its statistics are written there as
+#: ``controller-PID.prof`` before the service exits (benchmarks/hil_speed.py --profile)
+PROFILE_ENV = "MRS_CONTROLLER_PROFILE_DIR"
+
+
+def _profiler():
+    """A cProfile.Profile when ``$MRS_CONTROLLER_PROFILE_DIR`` names a folder, else None."""
+    folder = os.environ.get(PROFILE_ENV)
+    if not folder or not os.path.isdir(folder):
+        return None
+    import cProfile
+
+    return cProfile.Profile()
+
+
 def serve(args) -> int:
     from dynamics.modules import PlantParams
     from interfaces.link import LinkError, SigningKeyError
@@ -113,9 +128,15 @@ def serve(args) -> int:
     signing = "on" if svc.link.signing else "off"
     print(f"mrs controller: listening on {svc.url} (system {opts.system_id}, component {opts.component_id}, "
           f"variant {params.variant}, {mode}, signing {signing}, {'armed' if opts.armed else 'disarmed'})", flush=True)
+    profile = _profiler()
     try:
-        svc.serve(should_stop=lambda: stop["flag"], duration_s=args.duration)
+        if profile is None:
+            svc.serve(should_stop=lambda: stop["flag"], duration_s=args.duration)
+        else:
+            profile.runcall(svc.serve, should_stop=lambda: stop["flag"], duration_s=args.duration)
     finally:
+        if profile is not None:
+            profile.dump_stats(os.path.join(os.environ[PROFILE_ENV], f"controller-{os.getpid()}.prof"))
         for s, h in old.items():
             signal.signal(s, h)
         status = svc.status()

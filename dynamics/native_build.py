@@ -36,7 +36,9 @@ RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c", "rd2_loop.c", "rd
                 ("rd2_internal.h", "rd2_linalg.h"))
 #: the orchestrator's FMU step in one call and the CSV formatting of its outputs (cosim/host_native.py)
 HOST = NativeLib("cosim", "_host", ("fmu_call.c", "csv_format.c"))
-LIBRARIES = (KERNELS, RD2, HOST)
+#: the MAVLink 2 wire path of the link's per-period messages (interfaces/wire.py)
+WIRE = NativeLib("interfaces", "_wire", ("wire.c",))
+LIBRARIES = (KERNELS, RD2, HOST, WIRE)
 
 
 def source_hash(lib: NativeLib, folder: Path) -> str:

@@ -40,28 +40,25 @@ about 3x cheaper per frame.
 """
 from __future__ import annotations
 
-import hashlib
 import ipaddress
 import select
 import socket
-import struct
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional, Sequence, Union
 
-from interfaces import codec, mavlink_dialect
-from interfaces.signing import (_SIGN_TS, SigningKeyError, _signed_mavlink_class, load_signing_key,  # noqa: F401
+from interfaces import codec, mavlink_dialect, wire
+from interfaces.signing import (SigningKeyError, _signed_mavlink_class, load_signing_key,  # noqa: F401
                                 signing_timestamp_now, write_signing_key)
-from interfaces.link_parse import _HEADER_V2, DatagramParser
+from interfaces.link_parse import DatagramParser
 
 #: ``hook(direction, frame, msg)`` with direction ``"tx"`` or ``"rx"`` and the raw frame bytes.
 FrameHook = Callable[[str, bytes, Any], None]
 
 _MAX_DATAGRAM = 65535
 _LATE_DATAGRAMS = 256  # datagrams recv() still examines once its deadline has passed
-_CRC = struct.Struct("<H")
 
 
 class LinkError(OSError):
@@ -185,14 +182,14 @@ class MavlinkLink(DatagramParser):
         self.mav = cls(None, srcSystem=opts.system_id, srcComponent=opts.component_id)
         self.mav.robust_parsing = True
         # Fast paths for the messages of every control period (codec.FAST_MESSAGE_NAMES): framing
-        # (pack) and parsing (datagrams holding only well-formed frames of those types) without
-        # pymavlink's generic code; the same bytes, messages and counters. They need fastcrc
-        # (pymavlink's own CRC then is a C function too) and are off with MAV_IGNORE_CRC.
-        self._crc16 = getattr(self._mod, "mcrf4xx", None)
-        self._fast = self._crc16 is not None and not self._mod.MAVLINK_IGNORE_CRC
-        formats = codec.message_formats().values() if self._fast else ()
-        self._fast_tx = {f.cls: f for f in formats}
-        self._fast_rx = {f.msg_id: f for f in formats}
+        # (pack) and parsing (datagrams holding only well-formed frames of those types) in compiled
+        # code (interfaces/wire.c) instead of pymavlink's generic code; the same bytes, messages and
+        # counters. Off with MAV_IGNORE_CRC (pymavlink then accepts any CRC).
+        self._fast = not self._mod.MAVLINK_IGNORE_CRC
+        formats = list(codec.message_formats().values())
+        self._wire = wire.Wire([f.cls for f in formats], key, opts.signing_link_id)
+        self._fast_fmts = formats                                   # by the wire's table index
+        self._fast_tx = {f.cls: (i, f) for i, f in enumerate(formats)}
         self._accepted = 0   # frames of the datagram being parsed that were accepted
         if key is not None:
             self.mav.signing.secret_key = key
@@ -262,37 +259,28 @@ class MavlinkLink(DatagramParser):
             now = signing_timestamp_now()
             if now > mav.signing.timestamp:
                 mav.signing.timestamp = now
-        fmt = self._fast_tx.get(type(msg)) if self._fast else None
-        buf = msg.pack(mav) if fmt is None else self._frame(msg, fmt)
+        fast = self._fast_tx.get(type(msg)) if self._fast else None
+        buf = msg.pack(mav) if fast is None else self._frame(msg, *fast)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf
 
-    def _frame(self, msg: Any, fmt: Any) -> bytes:
+    def _frame(self, msg: Any, index: int, fmt: Any) -> bytes:
         """``msg.pack(self.mav)`` for a message of the fast set (codec.FAST_MESSAGE_NAMES): the
         same bytes and the same attributes left on ``msg`` (``_header``, ``_payload``,
-        ``_msgbuf``, ``_crc``), built with one struct call per part instead of pymavlink's
-        generic ``_pack`` (~3 us instead of ~10 us). Steps, as ``MAVLink_message._pack``: payload
-        with trailing zero bytes stripped (at least one byte kept), the MAVLink 2 header, CRC-16/MCRF4XX
-        over header and payload plus the message's CRC extra, then the signature if signing."""
+        ``_msgbuf``, ``_crc``). The payload from the class's own struct (``fmt.payload``), the rest
+        (zero truncation, header, CRC-16/MCRF4XX with the CRC extra, signature) in one compiled call
+        (interfaces/wire.c), as ``MAVLink_message._pack`` and ``sign_packet`` do."""
         mav = self.mav
-        payload = fmt.payload(msg)
-        payload = payload.rstrip(b"\x00") or payload[:1]
-        sign = mav.signing.sign_outgoing
-        iflags = self._mod.MAVLINK_IFLAG_SIGNED if sign else 0
-        mid = fmt.msg_id
-        body = _HEADER_V2.pack(253, len(payload), iflags, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                               mid & 0xFFFF, mid >> 16) + payload
-        crc = self._crc16(fmt.crc_extra_byte, self._crc16(body[1:], 0xFFFF))
-        frame = body + _CRC.pack(crc)
-        if sign:  # MAVLink_message.sign_packet: link id, 48-bit timestamp, first 6 bytes of SHA-256(key + frame)
-            sg = mav.signing
-            frame += _SIGN_TS.pack(sg.link_id, sg.timestamp)[:7]
-            frame += hashlib.sha256(sg.secret_key + frame).digest()[:6]
+        sg = mav.signing
+        frame = self._wire.frame(index, fmt.payload(msg), mav.seq, mav.srcSystem, mav.srcComponent, sg.timestamp)
+        if self.signing:
             sg.timestamp += 1
-        msg._header = self._mod.MAVLink_header(mid, iflags, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
-        msg._payload = payload
+        plen = frame[1]
+        msg._header = self._mod.MAVLink_header(fmt.msg_id, frame[2], 0, plen, mav.seq, mav.srcSystem,
+                                               mav.srcComponent)
+        msg._payload = frame[10:10 + plen]
         msg._msgbuf = bytearray(frame)
-        msg._crc = crc
+        msg._crc = frame[10 + plen] | frame[11 + plen] << 8
         return frame
 
     def send(self, msg: Any) -> bool:

@@ -8,15 +8,12 @@ in one reason counter of ``LinkCounters``. The link's module docstring has the r
 """
 from __future__ import annotations
 
-import struct
 from typing import Any, Optional
-
-_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
 
 
 class DatagramParser:
     """The receiving half of :class:`interfaces.link.MavlinkLink` (a mixin): it uses the link's
-    ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_rx``, ``_crc16``,
+    ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_fmts``, ``_wire``,
     ``_queue``, ``_hooks``, ``_session``, ``_peer`` / ``_peer_fixed`` and the per-datagram
     ``_addr`` / ``_accepted``, all set by ``MavlinkLink.__init__``."""
 
@@ -89,52 +86,30 @@ class DatagramParser:
     def _fast_frames(self, data: bytes) -> Optional[list]:
         """The frames of a datagram that consists only of complete MAVLink 2 frames of the fast set
         (codec.FAST_MESSAGE_NAMES) with a valid CRC, unsigned on a plain link and signed on a
-        signing one: ``[(format, start, crc offset, end, crc, header fields)]``. None for anything
-        else; the generic parser then handles the whole datagram and counts what is wrong with
-        it. Reads only, changes no state."""
-        n = len(data)
-        pos = 0
-        out = []
-        fast = self._fast_rx
-        crc16 = self._crc16
-        want_iflags = self._mod.MAVLINK_IFLAG_SIGNED if self.signing else 0
-        sig_len = self._mod.MAVLINK_SIGNATURE_BLOCK_LEN if self.signing else 0
-        while pos < n:
-            if n - pos < 12:
-                return None
-            hdr = _HEADER_V2.unpack_from(data, pos)  # magic, len, incompat, compat, seq, sys, comp, id
-            if hdr[0] != 0xFD or hdr[2] != want_iflags:
-                return None
-            crc_at = pos + 10 + hdr[1]
-            end = crc_at + 2 + sig_len
-            if end > n:
-                return None
-            fmt = fast.get(hdr[7] | hdr[8] << 16)
-            if fmt is None:
-                return None
-            crc = data[crc_at] | data[crc_at + 1] << 8
-            if crc16(fmt.crc_extra_byte, crc16(data[pos + 1:crc_at], 0xFFFF)) != crc:
-                return None
-            out.append((fmt, pos, crc_at, end, crc, hdr))
-            pos = end
-        return out
+        signing one, each with whether its signature verifies (``interfaces.wire.Wire.scan``, one
+        compiled call). None for anything else; the generic parser then handles the whole datagram
+        and counts what is wrong with it. Reads only, changes no state."""
+        return self._wire.scan(data)
 
     def _parse_fast(self, data: bytes, frames: list) -> None:
-        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode`` and
-        would: signature check first (in order, so a replay is caught the same way), then the same
-        message object, handed to :meth:`_accept` (system filter, queue, hooks); pymavlink's
-        counters too."""
+        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode``
+        would: signature first (in order, so a replay is caught the same way; the digest from the
+        scan, the stream timestamps by ``check_stream``), then the same message object, handed to
+        :meth:`_accept` (system filter, queue, hooks); pymavlink's counters too."""
         mav = self.mav
         header = self._mod.MAVLink_header
+        fmts = self._fast_fmts
         mav.total_bytes_received += len(data)
-        for fmt, pos, crc_at, end, crc, hdr in frames:
-            _, mlen, iflags, cflags, seq, sysid, compid, _, _ = hdr
+        for pos, end, index, mlen, iflags, cflags, seq, sysid, compid, sig_ok, link_id, crc, ts in frames:
+            fmt = fmts[index]
             msgbuf = bytearray(data[pos:end])
             mav.total_packets_received += 1
             if iflags:   # a signing link (else the frame took the generic path)
                 sg = mav.signing
                 sg.sig_count += 1
-                if not mav.check_signature(msgbuf, sysid, compid):
+                if not sig_ok:
+                    mav.last_signature_reject = "bad_signature"
+                if not sig_ok or not mav.check_stream(link_id, sysid, compid, ts):
                     sg.badsig_count += 1
                     mav.total_receive_errors += 1
                     self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
@@ -143,10 +118,10 @@ class DatagramParser:
             if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
                 t = fmt.unpacker.unpack_from(data, pos + 10)
             else:                  # trailing zeros were stripped by the sender: pad them back
-                t = fmt.unpacker.unpack(data[pos + 10:crc_at] + bytes(fmt.size - mlen))
+                t = fmt.unpacker.unpack(data[pos + 10:pos + 10 + mlen] + bytes(fmt.size - mlen))
             signed = iflags != 0
             self._accept(fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
-                                   signed, msgbuf[-13] if signed else None))
+                                   signed, link_id if signed else None))
 
     def _count_bad(self, m: Any) -> None:
         c = self.counters

@@ -16,7 +16,6 @@ from typing import Optional, Union
 #: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC (MAVLink 2 signing spec).
 _SIGNING_EPOCH = 1420070400
 _SIGNING_NEW_STREAM_WINDOW = 6000 * 1000  # 1 minute, as pymavlink
-_SIGN_TS = struct.Struct("<BQ")           # link id, timestamp (the first 7 bytes are sent)
 
 
 class SigningKeyError(ValueError):
@@ -82,9 +81,13 @@ def _signed_mavlink_class(base: type) -> type:
             if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
                 self.last_signature_reject = "bad_signature"
                 return False
-            link_id = msgbuf[-13]
             tlow, thigh = struct.unpack_from("<IH", msgbuf, len(msgbuf) - 12)
-            timestamp = tlow + (thigh << 32)
+            return self.check_stream(msgbuf[-13], srcSystem, srcComponent, tlow + (thigh << 32))
+
+        def check_stream(self, link_id: int, srcSystem: int, srcComponent: int, timestamp: int) -> bool:
+            """The timestamp rule of a frame whose signature verified: newer than its stream's last
+            (link id, system, component), or a new stream at most a minute behind our clock; then
+            the stream and our clock move on to it (interfaces/wire.py's path calls this directly)."""
             stream = (link_id, srcSystem, srcComponent)
             last = self.signing.stream_timestamps.get(stream)
             if last is not None:

@@ -1,0 +1,151 @@
+"""The compiled MAVLink 2 wire path of the link's per-period messages (``interfaces/wire.c``).
+
+:class:`interfaces.link.MavlinkLink` frames and scans the messages of every control period
+(``codec.FAST_MESSAGE_NAMES``) here; pymavlink keeps everything else (other messages, garbage,
+MAVLink 1). Two calls, each one ctypes call:
+
+* :meth:`Wire.frame` ``(index, payload, seq, sysid, compid, timestamp)``: the frame
+  ``msg.pack(mav)`` builds (header, payload with trailing zeros removed, CRC-16/MCRF4XX with the
+  message's CRC_EXTRA, and on a signing wire the MAVLink 2 signature);
+* :meth:`Wire.scan` ``(data)``: the frames of a datagram made only of complete, CRC-valid frames
+  of those messages (signed exactly when the wire signs), each with its header fields and whether
+  its signature verifies; None for any other datagram (the link's generic path then counts it).
+
+The table of message ids and CRC_EXTRA bytes is read from the generated dialect's classes when a
+:class:`Wire` is made (never copied by hand), and each payload is the class's own struct
+(``codec.MessageFormat``). ``tests/test_wire.py`` compares frames with pymavlink's byte for byte
+(signed and unsigned), the SHA-256 with hashlib and the CRC with pymavlink's ``x25crc``, and runs
+damaged datagrams through both parsers.
+
+The library is built at install (``setup.py``; table ``dynamics/native_build.py``: ``WIRE``) and
+loaded from beside this file; it must have been built from the ``wire.c`` beside it (the
+``mrs_source_hash`` it carries, the recipe of ``dynamics.native_build.source_hash``, which this
+package may not import: ``tests/test_wire.py`` checks the two agree).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import importlib.machinery
+import struct
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+_HERE = Path(__file__).resolve().parent
+#: what the library is built from and with (dynamics/native_build.py: WIRE and CFLAGS)
+SOURCES = ("wire.c",)
+CFLAGS = ("-O3", "-std=c99", "-fno-fast-math", "-ffp-contract=off")
+MAX_MESSAGES = 32        # WIRE_MAX_MESSAGES
+MAX_FRAMES = 64          # frames of one datagram the scan reports (a datagram with more: generic path)
+_FRAME_ROOM = 10 + 255 + 2 + 13
+#: wire.c's WireFrame: start, end, index, len, iflags, cflags, seq, sysid, compid, sig_ok, link_id,
+#: (pad), crc, (pad), (pad), timestamp
+FRAME = struct.Struct("<iiiiBBBBBBBxHxxxxxxQ")
+
+
+class WireError(RuntimeError):
+    """The wire library is not built, was built from other sources, or its layout does not match."""
+
+
+def source_hash(folder: Path = _HERE) -> str:
+    """SHA-256 (16 hex digits) of the flags and sources, as ``dynamics.native_build.source_hash``."""
+    h = hashlib.sha256(" ".join(CFLAGS).encode())
+    for name in SOURCES:
+        h.update(name.encode() + b"\0" + (folder / name).read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+_LIB: Optional[ctypes.CDLL] = None
+
+
+def lib() -> ctypes.CDLL:
+    """The loaded library (argtypes set, built from the sources beside it, layout checked)."""
+    global _LIB
+    if _LIB is None:
+        path = next((_HERE / f"_wire{s}" for s in importlib.machinery.EXTENSION_SUFFIXES
+                     if (_HERE / f"_wire{s}").is_file()), None)
+        if path is None:
+            raise WireError(f"the native library interfaces._wire is not built in {_HERE}: it is compiled at "
+                            "install (pip install -e . or make venv; needs a C compiler)")
+        L = ctypes.CDLL(str(path))
+        L.mrs_source_hash.restype = ctypes.c_char_p
+        built, here = L.mrs_source_hash().decode(), source_hash()
+        if built != here:
+            raise WireError(f"{path} was built from other sources than those in {_HERE} (hash {built}, sources "
+                            f"{here}): rebuild with make native (or pip install -e .)")
+        vp, lg = ctypes.c_void_p, ctypes.c_long
+        L.mrs_wire_crc.argtypes = [ctypes.c_char_p, lg, ctypes.c_uint16]
+        L.mrs_wire_crc.restype = ctypes.c_uint16
+        L.mrs_wire_sha256.argtypes = [ctypes.c_char_p, lg, vp]
+        # mrs_wire_frame and mrs_wire_scan take C ints and pointers only and are called without
+        # argtypes (ctypes' default conversions): ~1 us less per call than with them
+        L.mrs_wire_sizeof_frame.restype = lg
+        L.mrs_wire_sizeof_context.restype = lg
+        if L.mrs_wire_sizeof_frame() != FRAME.size or L.mrs_wire_sizeof_context() != ctypes.sizeof(_Context):
+            raise WireError("interfaces/wire.c WireFrame/WireContext layout does not match interfaces/wire.py")
+        _LIB = L
+    return _LIB
+
+
+class _Context(ctypes.Structure):
+    """wire.c's WireContext: the messages a link frames and scans, and its signing."""
+    _fields_ = [("n", ctypes.c_int), ("msg_id", ctypes.c_uint32 * MAX_MESSAGES),
+                ("crc_extra", ctypes.c_uint8 * MAX_MESSAGES), ("signing", ctypes.c_int), ("link_id", ctypes.c_int),
+                ("key", ctypes.c_uint8 * 32)]
+
+
+def crc(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``data`` continued from ``crc`` (pymavlink's ``x25crc``)."""
+    return lib().mrs_wire_crc(bytes(data), len(data), crc)
+
+
+def sha256(data: bytes) -> bytes:
+    """SHA-256 of ``data`` (wire.c's own, for the signature)."""
+    out = ctypes.create_string_buffer(32)
+    lib().mrs_wire_sha256(bytes(data), len(data), out)
+    return out.raw
+
+
+class Wire:
+    """Framing and scanning for the message classes ``classes`` (a sequence; index = position),
+    signed with ``key`` (32 bytes) and ``link_id`` when a key is given, else unsigned.
+
+    One per link: it owns the output buffers (not thread-safe, as the link)."""
+
+    def __init__(self, classes: Sequence[Any], key: Optional[bytes] = None, link_id: int = 0):
+        if len(classes) > MAX_MESSAGES:
+            raise ValueError(f"at most {MAX_MESSAGES} message classes, got {len(classes)}")
+        if key is not None and len(key) != 32:
+            raise ValueError(f"signing key: expected 32 bytes, got {len(key)}")
+        L = lib()
+        self.classes = tuple(classes)
+        self._ctx = c = _Context()
+        c.n = len(classes)
+        for i, cls in enumerate(classes):
+            c.msg_id[i] = cls.id              # from the generated dialect
+            c.crc_extra[i] = cls.crc_extra
+        c.signing = key is not None
+        c.link_id = int(link_id) & 0xFF
+        if key is not None:
+            ctypes.memmove(c.key, key, 32)
+        self._ctx_p = ctypes.c_void_p(ctypes.addressof(c))
+        self._out = ctypes.create_string_buffer(_FRAME_ROOM)
+        self._frames = ctypes.create_string_buffer(FRAME.size * MAX_FRAMES)
+        self._frame_fn, self._scan_fn = L.mrs_wire_frame, L.mrs_wire_scan
+
+    def frame(self, index: int, payload: bytes, seq: int, sysid: int, compid: int, timestamp: int = 0) -> bytes:
+        """The frame of the message ``classes[index]`` with this (untruncated) payload, signed (with
+        the 48-bit ``timestamp``) when the wire was made with a key."""
+        n = self._frame_fn(self._ctx_p, index, payload, len(payload), (seq << 16) | (sysid << 8) | compid,
+                           timestamp & 0xFFFFFF, (timestamp >> 24) & 0xFFFFFF, self._out)
+        return ctypes.string_at(self._out, n)
+
+    def scan(self, data: bytes) -> Optional[list]:
+        """``[(start, end, index, len, iflags, cflags, seq, sysid, compid, sig_ok, link_id, crc,
+        timestamp)]`` for a datagram of well-formed frames of our messages (see the module
+        docstring), else None."""
+        n = self._scan_fn(self._ctx_p, data, len(data), self._frames, MAX_FRAMES)
+        if n < 0:
+            return None
+        buf, size = self._frames, FRAME.size
+        return [FRAME.unpack_from(buf, i * size) for i in range(n)]

@@ -1,0 +1,178 @@
+"""The compiled wire path (interfaces/wire.c) against pymavlink and hashlib: CRC, SHA-256, frames
+byte for byte (signed and unsigned), and a fuzz of damaged datagrams through both parsers."""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from dynamics import native_build
+from interfaces import codec, link, mavlink_dialect, wire
+
+from mavlink_helpers import random_fields
+
+KEY = bytes(range(1, 33))
+
+
+@pytest.fixture(scope="module")
+def mod():
+    return mavlink_dialect.load()
+
+
+def test_the_hash_recipe_is_the_build_tables():
+    """wire.py checks the library with its own copy of the recipe (interfaces may not import
+    dynamics): it must be the build table's, flags included."""
+    assert wire.SOURCES == native_build.WIRE.sources and wire.CFLAGS == native_build.CFLAGS
+    assert wire.source_hash() == native_build.source_hash(native_build.WIRE, wire._HERE)
+
+
+def test_sha256_is_hashlibs():
+    rng = np.random.default_rng(1)
+    # every length around the 55/56/64-byte padding boundaries, then the frame sizes signing hashes
+    for n in [*range(0, 130), 183, 290, 309, 1000, 4096]:
+        data = rng.bytes(n)
+        assert wire.sha256(data) == hashlib.sha256(data).digest(), n
+
+
+def test_crc_is_pymavlinks_x25crc(mod):
+    from pymavlink.generator.mavcrc import x25crc
+
+    rng = np.random.default_rng(2)
+    for n in (0, 1, 2, 9, 10, 255, 300):
+        data = rng.bytes(n)
+        assert wire.crc(data) == x25crc(data).crc, n
+    # the check value of CRC-16/MCRF4XX ("123456789" -> 0x6F91)
+    assert wire.crc(b"123456789") == 0x6F91
+
+
+def test_the_table_is_the_dialects(mod):
+    """Message ids and CRC_EXTRA come from the generated classes (compare a freshly built wire's
+    context with pymavlink's own map)."""
+    fmts = list(codec.message_formats().values())
+    w = wire.Wire([f.cls for f in fmts])
+    for i, f in enumerate(fmts):
+        cls = mod.mavlink_map[f.msg_id]
+        assert (w._ctx.msg_id[i], w._ctx.crc_extra[i]) == (cls.id, cls.crc_extra)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_frames_are_pymavlinks_byte_for_byte(mod, signed):
+    """Every fast message with random, special and all-zero values, framed by wire.c and by
+    pymavlink's MAVLink_message.pack (its own signing), is the same bytes."""
+    rng = np.random.default_rng(3)
+    fmts = list(codec.message_formats().values())
+    w = wire.Wire([f.cls for f in fmts], KEY if signed else None, link_id=3)
+    mav = mod.MAVLink(None, srcSystem=17, srcComponent=191)
+    if signed:
+        mav.signing.secret_key = KEY
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = 3
+        mav.signing.timestamp = 0x123456789AB
+    checked = 0
+    for trial in range(30):
+        for i, f in enumerate(fmts):
+            m = f.cls(*random_fields(f.cls, rng, zeros=trial == 0))
+            ts = mav.signing.timestamp
+            seq = mav.seq
+            ours = w.frame(i, f.payload(m), seq, 17, 191, ts)
+            theirs = m.pack(mav)      # advances seq (and the timestamp when signing)
+            assert ours == bytes(theirs), (f.cls.msgname, trial)
+            checked += 1
+    assert checked == 30 * len(fmts)
+
+
+def _datagrams(mod, rng, signed):
+    """Clean, multi-frame, truncated, bit-flipped, bad-CRC, wrong-key, unsigned, foreign-message and
+    garbage datagrams (each a bytes object), in a random order."""
+    key = KEY if signed else None
+    good = link.MavlinkLink(link.LinkOptions(system_id=1, signing_key=key, signing_link_id=1))
+    wrong = link.MavlinkLink(link.LinkOptions(system_id=1, signing_key=bytes(32) if signed else None))
+    plain = link.MavlinkLink(link.LinkOptions(system_id=1))
+    fmts = list(codec.message_formats().values())
+    out = []
+    for i in range(600):
+        f = fmts[rng.integers(len(fmts))]
+        m = f.cls(*random_fields(f.cls, rng, zeros=i % 50 == 0))
+        data = good.pack(m)
+        if i % 4 == 0:
+            g = fmts[rng.integers(len(fmts))]
+            data += good.pack(g.cls(*random_fields(g.cls, rng)))
+        kind = rng.integers(9)
+        if kind == 1:
+            data = data[:rng.integers(len(data))]                          # truncated (maybe empty)
+        elif kind == 2:
+            b = bytearray(data)
+            b[rng.integers(len(b))] ^= 1 << rng.integers(8)                  # one bit flipped anywhere
+            data = bytes(b)
+        elif kind == 3:
+            b = bytearray(data)
+            b[-1 - (13 if signed else 0)] ^= 0xFF                            # the CRC itself
+            data = bytes(b)
+        elif kind == 4:
+            data = wrong.pack(m)                                             # wrong key / no key
+        elif kind == 5:
+            data = plain.pack(m)                                             # unsigned
+        elif kind == 6:
+            data = mod.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(good.mav)
+        elif kind == 7:
+            data = rng.bytes(rng.integers(1, 300))                           # garbage
+        elif kind == 8:
+            data = bytes([0xFD]) + rng.bytes(rng.integers(0, 40))           # fake header
+        out.append(data)
+        if i % 17 == 0:
+            out.append(data)                                                  # replayed
+    for lk in (good, wrong, plain):
+        lk.close()
+    return out
+
+
+def _malformed(c):
+    return (c.bad_crc, c.bad_prefix, c.truncated, c.empty, c.bad_other, c.unknown, c.parse_errors, c.parse_exceptions)
+
+
+def _attributes(m):
+    """Every attribute of a message object, the header's too (NaN-safe through repr)."""
+    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
+    d["_header"] = repr(sorted(vars(m._header).items()))
+    return d
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_fuzz_the_wire_path_rejects_what_pymavlink_rejects(mod, signed):
+    """Every datagram through a link on the wire path and through one on pymavlink's generic parser
+    alone: the same accepted messages (every attribute), hooks and LinkCounters, and the scan
+    accepts no datagram pymavlink would reject a frame of."""
+    rng = np.random.default_rng(11 if signed else 12)
+    datagrams = _datagrams(mod, rng, signed)
+    opts = link.LinkOptions(system_id=9, signing_key=KEY if signed else None)
+    fast, generic = link.MavlinkLink(opts), link.MavlinkLink(opts)
+    generic._fast = False
+    generic.mav.signing.timestamp = fast.mav.signing.timestamp
+    seen = {"fast": [], "generic": []}
+    fast.add_hook(lambda d, f, m: seen["fast"].append((d, bytes(f), m.get_type())))
+    generic.add_hook(lambda d, f, m: seen["generic"].append((d, bytes(f), m.get_type())))
+    scanned = 0
+    for d in datagrams:
+        frames = fast._fast_frames(d)
+        before = _malformed(generic.counters)
+        for lk in (fast, generic):
+            lk._handle_datagram(d, ("127.0.0.1", 4321))
+        a, b = list(fast._queue), list(generic._queue)
+        assert [_attributes(m) for m in a] == [_attributes(m) for m in b]
+        if frames is not None:
+            # a datagram the scan took: pymavlink found no malformed frame in it
+            scanned += 1
+            assert _malformed(generic.counters) == before
+        fast._queue.clear()
+        generic._queue.clear()
+    assert fast.counters.as_dict() == generic.counters.as_dict()
+    assert seen["fast"] == seen["generic"]
+    c = fast.counters
+    assert scanned > 100 and c.frames_received > 100 and c.bad_crc > 20 and c.truncated > 20 and c.bad_prefix > 20
+    if signed:
+        assert c.unsigned > 20 and c.bad_signature > 20 and c.replayed > 5
+    for attr in ("sig_count", "goodsig_count", "badsig_count", "stream_timestamps", "timestamp"):
+        assert getattr(fast.mav.signing, attr) == getattr(generic.mav.signing, attr), attr
+    fast.close()
+    generic.close()
