@@ -37,9 +37,15 @@ REQUESTS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "COMMAND_LO
 
 def is_ground_station(msg: Any, mod: Any) -> bool:
     """A frame from a ground station: a GCS heartbeat, or source system 255."""
-    if msg.get_srcSystem() == GCS_SYSTEM_ID:
+    if is_ground_station_system(msg.get_srcSystem()):
         return True
     return msg.get_type() == "HEARTBEAT" and msg.type == mod.MAV_TYPE_GCS
+
+
+def is_ground_station_system(sysid: int) -> bool:
+    """A frame from this source system is a ground station's (any message but a HEARTBEAT, which
+    also says so by its type: :func:`is_ground_station`)."""
+    return sysid == GCS_SYSTEM_ID
 
 
 def reply_component(msg: Any, own_component: int, from_ground_station: bool) -> int:

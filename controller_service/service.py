@@ -96,7 +96,7 @@ class AddressedLink(MavlinkLink):
 
     def send_to(self, msgs, address: tuple[str, int], coalesce: bool = True) -> bool:
         self._peer = address
-        return self.send_many(list(msgs), coalesce=coalesce)
+        return self.send_many(msgs if isinstance(msgs, list) else list(msgs), coalesce=coalesce)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -141,6 +141,7 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                          accept_systems=opts.accept_systems, signing_key_file=opts.signing_key_file,
                          signing_link_id=1, allow_non_loopback=opts.allow_remote, spin_s=opts.spin_s)
         self.link = AddressedLink(lo)   # raises LinkError / SigningKeyError
+        self._route_states()
         if opts.tlog:
             from interfaces.tlog import TlogWriter
 
@@ -306,48 +307,98 @@ class ControllerService(ProtocolHandlers, StateAnswering):
         except Exception as exc:  # noqa: BLE001 - no input may end the service
             self._internal_error(msg, exc)
 
-    def _internal_error(self, msg: Any, exc: Exception) -> None:
+    def _internal_error(self, msg: Any, exc: Exception, kind: Optional[str] = None, to=None) -> None:
+        """Count and report an exception from handling ``msg`` (or a routed frame of type ``kind``
+        from ``to``)."""
         self.counters.handler_errors += 1
         n = self.counters.handler_errors
         if n <= 3 or n & (n - 1) == 0:      # the first three, then at powers of two
             try:
-                kind = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
-                self.statustext(f"{kind} ignored: {type(exc).__name__}: {exc} ({n} so far)", severity=3,
-                                to=getattr(msg, "_mrs_addr", None))
+                if kind is None:
+                    kind = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
+                    to = getattr(msg, "_mrs_addr", None)
+                self.statustext(f"{kind} ignored: {type(exc).__name__}: {exc} ({n} so far)", severity=3, to=to)
             except Exception:  # noqa: BLE001 - reporting must not fail either
                 pass
 
+    def _heard(self, addr, from_ground_station: bool) -> None:
+        """Note a message from ``addr`` (a ground station's, when so): a new peer hears from us at
+        once, then at heartbeat_hz."""
+        if addr is None:
+            return
+        if from_ground_station:
+            self._gcs_peers.add(addr)
+        new_peer = addr not in self._peers
+        self._peers[addr] = time.monotonic()
+        if new_peer:
+            self._heartbeat(time.monotonic(), only=addr)
+
+    def _state_source_ok(self, addr) -> bool:
+        """Whether a state half from ``addr`` belongs to the session (the first half after arming
+        fixes the plant's address; checked per half, before halves are matched)."""
+        if self.armed and self._owner is not None:
+            if self._state_source is None:
+                self._state_source = addr
+            elif addr != self._state_source:
+                self.counters.foreign_states += 1
+                return False
+        return True
+
+    def _state_complete(self, st: codec.PlantState, addr) -> None:
+        self.counters.states += 1
+        if self.options.paced:
+            if self._pending is not None and self._pending[0].step != st.step:
+                self.counters.skipped_states += 1
+            self._pending = (st, addr)
+        else:
+            self._on_state(st, addr)
+
+    def _route_states(self) -> None:
+        """The state halves from the link's compiled path (interfaces/wire.py) as values, without
+        message objects: the same steps as :meth:`_dispatch` (peer, session source, assembler),
+        inside the same boundary as :meth:`handle`. Halves on the link's generic path still come
+        through :meth:`handle`; the assembler pairs either kind."""
+        link = self.link
+        vals = link.values
+        for slot, name, arrays in ((0, "PLANT_STATE_A", ("q", "q_dot")), (1, "PLANT_STATE_B", ("xi",))):
+            lay = link.value_layout(name)
+            t_at, step_at = lay["time_s"][0], lay["step"][0]
+            lo, n = lay[arrays[0]][0], sum(lay[a][1] for a in arrays)
+            assert all(lay[a][0] == lo + sum(lay[b][1] for b in arrays[:i]) for i, a in enumerate(arrays))
+            age_at = lay["command_age"][0] if slot == 1 else None
+
+            def on_half(off, frame, sysid, compid, addr, slot=slot, t_at=t_at, step_at=step_at, lo=lo, n=n,
+                        age_at=age_at, name=name):
+                try:
+                    self._heard(addr, ground_station.is_ground_station_system(sysid))
+                    if not self._state_source_ok(addr):
+                        return
+                    half = codec.StateHalf(slot, float(vals[off + t_at]), int(vals[off + step_at]),
+                                           vals[off + lo:off + lo + n].copy(),
+                                           int(vals[off + age_at]) if age_at is not None else 0)
+                    st = self._assembler.push_half(half)
+                    if st is not None:
+                        self._state_complete(st, addr)
+                except Exception as exc:  # noqa: BLE001 - the message boundary, as handle()
+                    self._internal_error(None, exc, kind=name, to=addr)
+
+            link.route(name, on_half)
+
     def _dispatch(self, msg: Any) -> None:
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
-        if addr is not None and ground_station.is_ground_station(msg, self._mod):
-            self._gcs_peers.add(addr)
-        if addr is not None:
-            new_peer = addr not in self._peers
-            self._peers[addr] = time.monotonic()
-            if new_peer:   # a new peer hears from us at once, then at heartbeat_hz
-                self._heartbeat(time.monotonic(), only=addr)
+        self._heard(addr, addr is not None and ground_station.is_ground_station(msg, self._mod))
         t = msg.get_type()
+
         if t in ground_station.REQUESTS:   # answered from the component addressed (ground_station.py)
             comp = ground_station.reply_component(msg, self.options.component_id, addr in self._gcs_peers)
             with ground_station.sending_as(self.link.mav, comp):
                 self._on_request(t, msg, addr)
         elif t in ("PLANT_STATE_A", "PLANT_STATE_B"):
-            if self.armed and self._owner is not None:
-                if self._state_source is None:
-                    self._state_source = addr        # the session's plant: the first state half after arming
-                elif addr != self._state_source:     # checked per half, before halves are matched
-                    self.counters.foreign_states += 1
-                    return
-            st = self._assembler.push(msg)
-            if st is None:
+            if not self._state_source_ok(addr):
                 return
-            self.counters.states += 1
-            if self.options.paced:
-                if self._pending is not None and self._pending[0].step != st.step:
-                    self.counters.skipped_states += 1
-                self._pending = (st, addr)
-            else:
-                self._on_state(st, addr)
+            st = self._assembler.push(msg)
+            if st is not None:
+                self._state_complete(st, addr)
         elif t == "TIMESYNC":
             if msg.tc1 == 0:
                 self.counters.timesync += 1

@@ -43,7 +43,7 @@ def status_bits(flags: int, u: np.ndarray, plant: PlantParams) -> codec.StatusFl
     s = 0   # plain int bits (IntFlag arithmetic costs ~1 us an operation), one StatusFlag at the end
     if flags & aerial.FLAG_SATURATED and len(u) == 7:
         lo, hi = plant.thrust_min, plant.thrust_max
-        for i, f in enumerate(u[_U_F]):
+        for i, f in enumerate(u[_U_F].tolist()):   # (floats: numpy scalars compare ~10x slower)
             if f <= lo or f >= hi:
                 s |= 1 << i                       # ROTOR1_SATURATED .. ROTOR4_SATURATED
     if flags & aerial.FLAG_PROJECTED:

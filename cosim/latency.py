@@ -30,15 +30,21 @@ class LockstepLatency:
     def on_frame(self, direction: str, msg: Any, t_usec: int) -> None:
         mtype = msg.get_type()
         if direction == "tx" and mtype in _STATE:
-            h = self._halves.setdefault(msg.step, [-1, -1])
-            slot = _STATE.index(mtype)
-            if h[slot] < 0:
-                h[slot] = t_usec
+            self.on_state_sent(_STATE.index(mtype), msg.step, t_usec)
         elif direction == "rx" and mtype == "ACTUATOR_COMMAND":
-            s = msg.step
-            h = self._halves.get(s)
-            if h is not None and min(h) >= 0 and 0 <= s < len(self.latency_us) and np.isnan(self.latency_us[s]):
-                self.latency_us[s] = float(t_usec - max(h))
-            if len(self._halves) > 256:        # steps long answered or lost
-                for old in [k for k in self._halves if k < s - 128]:
-                    del self._halves[old]
+            self.on_command(msg.step, t_usec)
+
+    def on_state_sent(self, slot: int, step: int, t_usec: int) -> None:
+        """A PLANT_STATE_A (slot 0) or _B (slot 1) frame of ``step`` left at ``t_usec``."""
+        h = self._halves.setdefault(step, [-1, -1])
+        if h[slot] < 0:
+            h[slot] = t_usec
+
+    def on_command(self, s: int, t_usec: int) -> None:
+        """An ACTUATOR_COMMAND frame of step ``s`` was accepted at ``t_usec``."""
+        h = self._halves.get(s)
+        if h is not None and min(h) >= 0 and 0 <= s < len(self.latency_us) and np.isnan(self.latency_us[s]):
+            self.latency_us[s] = float(t_usec - max(h))
+        if len(self._halves) > 256:        # steps long answered or lost
+            for old in [k for k in self._halves if k < s - 128]:
+                del self._halves[old]

@@ -40,7 +40,6 @@ naming the input (exit code 1); so does an FMU step the FMU discards.
 """
 from __future__ import annotations
 
-import heapq
 import math
 import sys
 import time
@@ -60,10 +59,11 @@ from .controller_process import ControllerProcess, release_early_controller
 from .errors import (ControllerLostError, FmuMappingError, PlantInputError, PlantStepError, RunError,
                      UnsupportedScenarioError)
 from .fmu_host import FmuBinding, PlantFmu, bind_fmu
+from .link_routes import LinkRoutes
 from .record import RunRecord, RunResult
 from .stepping import SteppingLoops
 
-_U_F, _U_TAU = contract.input_slice("u_f"), contract.input_slice("u_tau")   # of the ACTUATOR_COMMAND's u
+_U_F = contract.input_slice("u_f")   # of the ACTUATOR_COMMAND's u
 
 
 
@@ -101,7 +101,7 @@ class OrchestratorOptions:
 # ------------------------------------------------------------------------------------------------
 # the orchestrator
 # ------------------------------------------------------------------------------------------------
-class Orchestrator(SteppingLoops):
+class Orchestrator(SteppingLoops, LinkRoutes):
     """One HIL run of a validated scenario (see the module docstring)."""
 
     def __init__(self, scenario, out_dir: Path | str, options: Optional[OrchestratorOptions] = None):
@@ -263,9 +263,13 @@ class Orchestrator(SteppingLoops):
             self._tlog = TlogWriter(self.out / "telemetry.tlog")
         ids = {"tx": link_direction_id(0, "tx"), "rx": link_direction_id(0, "rx")}
 
+        self._latency = latency
+
         def hook(direction: str, frame: bytes, msg: Any) -> None:
             t = stamp(now_usec())
-            latency.on_frame(direction, msg, t)
+            if msg is not None:       # (a routed frame: its route takes the stamp, cosim/link_routes.py)
+                latency.on_frame(direction, msg, t)
+            self._hook_stamp = t
             if pending is not None:
                 pending.append((frame, ids[direction], t))   # stamped now, written while waiting
 
@@ -380,48 +384,11 @@ class Orchestrator(SteppingLoops):
         t = msg.get_type()
         c = self._c
         if t == "ACTUATOR_COMMAND":
-            s = msg.step
-            c["commands_received"] += 1
-            info = self._sent.get(s) if hasattr(self, "_sent") else None
-            if info is None or not 0 <= s < self.result.record.n:
-                c["unexpected_commands"] += 1
-                return
-            if msg.time_s != info[0]:
-                c["mismatched_commands"] += 1
-                return
-            if s in self._replied:
-                c["duplicate_replies"] += 1
-                return
-            self._replied.add(s)
-            rec = self.result.record
-            rec.cycle_time_us[s] = msg.cycle_time_us
-            plan = self.faults.plan(s, "incoming") if self.faults.active else None
-            if plan is not None and plan.drop:
-                c["dropped_incoming"] += 1
-                self._lost_in.add(s)
-                rec.lost[s] = True
-                return
-            u = self._decode_u(msg)
-            copies = 1 if plan is None else plan.copies
-            if copies > 1:
-                c["duplicated_incoming"] += copies - 1
-            delay = 0.0 if plan is None else plan.delay_s
-            if delay > 0:
-                c["delayed_incoming"] += 1
-            due = (self._k + (plan.delay_periods(self.h) if plan else 0)) if self.mode == "lockstep" else now + delay
-            heapq.heappush(self._incoming, (due, s, u, int(msg.status)))
+            self._on_command(msg.step, msg.time_s, msg.cycle_time_us, int(msg.status),
+                             lambda: self._decode_u(msg), now)
         elif t == "CONTROLLER_TELEMETRY":
-            s = msg.step
-            rec = self.result.record
-            if 0 <= s < rec.n and s not in getattr(self, "_lost_in", ()):
-                c["telemetry_received"] += 1
-                rec.tel_position[s] = msg.position_error
-                rec.tel_joint[s] = msg.joint_error
-                rec.tel_attitude[s] = msg.attitude_error
-                rec.tel_theta[s] = msg.theta_hat
-                rec.tel_s_w[s] = msg.s_w
-                rec.tel_hg[s] = msg.hg_bound
-                rec.tel_flags[s] = msg.flags
+            self._on_telemetry(msg.step, msg.position_error, msg.joint_error, msg.attitude_error, msg.theta_hat,
+                               msg.s_w, msg.hg_bound, msg.flags)
         elif t == "HEARTBEAT":
             c["heartbeats_received"] += 1
         elif t == "COMMAND_ACK":
@@ -439,20 +406,12 @@ class Orchestrator(SteppingLoops):
             pid = msg.param_id.decode() if isinstance(msg.param_id, bytes) else str(msg.param_id)
             self._param_values[pid.rstrip("\x00")] = msg.param_value
 
-    def _decode_u(self, msg) -> np.ndarray:
-        u = np.array(msg.u, dtype=np.float64)
-        if self.variant == "fully_actuated":
-            w = np.array(getattr(msg, "wrench", [math.nan] * 6), dtype=np.float64)
-            return np.concatenate([w, u[_U_TAU]])
-        return u
-
     # ------------------------------------------------------------------ shutdown
     def _shutdown(self, res: RunResult) -> None:
         """Disarm/status request (attached), stop the service, close FMU, link and logs. Never raises."""
         try:
             if self.link is not None and self._mod is not None and hasattr(self, "_acks"):
-                while self.link.recv(0.0) is not None:
-                    pass
+                self.link.drain()
                 if self.scn.controller.address:   # attached: ask for its counters, leave it disarmed
                     self._named = {}
                     self._request(self._command_long(CMD_STATUS), lambda: "parse_exc" in self._named, 0.5)

@@ -175,6 +175,7 @@ class SteppingLoops:
         self._hb_every = max(1, int(round(self.scn.controller.rate_hz)))
         # wall time per phase of the lockstep loop (seconds, summed over the run; _phase_totals)
         self._phase = dict.fromkeys(PHASES, 0.0)
+        self._route_replies()   # commands and telemetry as values from the link's compiled path
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
         """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""
@@ -183,23 +184,25 @@ class SteppingLoops:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            msg = self.link.recv(remaining)
-            if msg is None:
-                return
-            self._on_message(msg, time.monotonic())
+            msg = self.link.recv(remaining)   # (None: timed out, or a route took a datagram)
+            if msg is not None:
+                self._on_message(msg, time.monotonic())
 
     def _take_waiting(self) -> float:
         """Handle the messages already waiting in the socket, without blocking (the previous
         period's telemetry, in its own datagram); the wall seconds spent handling them."""
         link, pc = self.link, time.perf_counter
         spent = 0.0
-        msg = link.recv(0.0)
-        while msg is not None:
+        while True:
+            routed = link.routed
+            msg = link.recv(0.0)
+            if msg is None:
+                if link.routed == routed:   # nothing was waiting (else a route took it: go on)
+                    return spent
+                continue
             tm = pc()
             self._on_message(msg, time.monotonic())
             spent += pc() - tm
-            msg = link.recv(0.0)
-        return spent
 
     def _controller_gone(self) -> Optional[str]:
         if self.controller is not None and not self.controller.alive():
@@ -338,9 +341,10 @@ class SteppingLoops:
             if remaining <= 0:
                 break
             # in slices when we own the process: a dead controller is noticed within 50 ms
+            routed = link.routed
             msg = link.recv(min(remaining, slice_s))
             if msg is None:
-                if self._controller_gone():
+                if link.routed == routed and self._controller_gone():   # (a routed reply: no need to look)
                     break
                 continue
             tm = pc()
@@ -354,6 +358,7 @@ class SteppingLoops:
         last = max((s for s in self._replied if s not in self._lost_in), default=-1)
         if last >= 0:
             self._drain(lambda: rec.tel_flags[last] >= 0, 0.2)
+        self._route_replies(on=False)
         self._flush_tlog()
 
     # ------------------------------------------------------------------ realtime

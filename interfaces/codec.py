@@ -141,8 +141,14 @@ class StateAssembler:
             slot = 1
         else:
             return None
-        t = msg.time_s
-        key = (msg.step, t if t == t else "nan")
+        return self._push(slot, msg.step, msg.time_s, msg)
+
+    def push_half(self, half: "StateHalf") -> Optional[PlantState]:
+        """:meth:`push` of a half given by its values (the link's route of the state messages)."""
+        return self._push(half.slot, half.step, half.time_s, half)
+
+    def _push(self, slot: int, step: int, t: float, half: Any) -> Optional[PlantState]:
+        key = (step, t if t == t else "nan")
         halves = self._pending.get(key)
         if halves is None:
             halves = [None, None]
@@ -152,19 +158,49 @@ class StateAssembler:
                 self.discarded_incomplete += 1
         elif halves[slot] is not None:
             self.duplicates += 1
-        halves[slot] = msg
+        halves[slot] = half
         if halves[0] is None or halves[1] is None:
             return None
         del self._pending[key]
-        for k in [k for k in self._pending if k[0] < msg.step]:
+        for k in [k for k in self._pending if k[0] < step]:
             del self._pending[k]
             self.discarded_incomplete += 1
         self.completed += 1
-        return decode_state(halves[0], halves[1])
+        a, b = halves
+        if not isinstance(a, StateHalf) and not isinstance(b, StateHalf):
+            return decode_state(a, b)
+        a, b = StateHalf.of(a, 0), StateHalf.of(b, 1)
+        x = np.empty(contract.N_X)
+        x[Q_SLICE], x[QD_SLICE] = a.values[:contract.N_Q], a.values[contract.N_Q:]
+        x[XI_SLICE] = b.values
+        return PlantState(a.time_s, a.step, x, b.command_age)
 
     def reset(self) -> None:
         """Forget all pending halves (e.g. at a new run)."""
         self._pending.clear()
+
+
+class StateHalf(NamedTuple):
+    """One half of a plant state by its values: slot 0 (PLANT_STATE_A: ``values`` = q then q_dot,
+    (2 N_Q,)) or 1 (PLANT_STATE_B: ``values`` = xi, (N_XI,), and its command_age)."""
+
+    slot: int
+    time_s: float
+    step: int
+    values: np.ndarray
+    command_age: int = 0
+
+    @classmethod
+    def of(cls, half: Any, slot: int) -> "StateHalf":
+        """``half`` itself, or the StateHalf of a PLANT_STATE_A / _B message."""
+        if isinstance(half, StateHalf):
+            return half
+        if slot == 0:
+            _check_type(half, "PLANT_STATE_A")
+            return cls(0, half.time_s, half.step, np.array([*half.q, *half.q_dot], dtype=np.float64))
+        _check_type(half, "PLANT_STATE_B")
+        return cls(1, half.time_s, half.step, np.array(half.xi, dtype=np.float64),
+                   int(getattr(half, "command_age", 0) or 0))
 
 
 # --- actuator command -----------------------------------------------------------------------------
@@ -185,6 +221,8 @@ class ActuatorCommand:
 
 def command_vector(u: Union[np.ndarray, Sequence[float], Mapping[str, float]]) -> np.ndarray:
     """``u`` as shape (7,) in ``ACTUATOR_NAMES`` order, from an array or a ``{name: value}`` mapping."""
+    if type(u) is np.ndarray and u.shape == (_N_U,) and u.dtype == np.float64:
+        return u     # the controller's own command (the ABC check of Mapping costs ~1 us)
     if isinstance(u, Mapping):
         names = set(u)
         expected = set(contract.ACTUATOR_NAMES)

@@ -190,6 +190,12 @@ class MavlinkLink(DatagramParser):
         self._wire = wire.Wire([f.cls for f in formats], key, opts.signing_link_id)
         self._fast_fmts = formats                                   # by the wire's table index
         self._fast_tx = {f.cls: (i, f) for i, f in enumerate(formats)}
+        self._fast_index = {f.cls.msgname: i for i, f in enumerate(formats)}
+        self._routes: list = [None] * len(formats)   # route(): consumers of values, by the wire's index
+        #: the values of the frames of the datagram being parsed (a route reads them at its offset)
+        self.values = self._wire.values_out
+        #: frames handed to a route so far (recv returns None early once a datagram fed a route)
+        self.routed = 0
         self._accepted = 0   # frames of the datagram being parsed that were accepted
         if key is not None:
             self.mav.signing.secret_key = key
@@ -247,6 +253,23 @@ class MavlinkLink(DatagramParser):
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def route(self, name: str, handler: Optional[Callable]) -> None:
+        """Hand the accepted frames of message ``name`` (one of ``codec.FAST_MESSAGE_NAMES``) that
+        arrive on the fast path to ``handler(offset, frame, sysid, compid, addr)`` instead of the
+        queue: their values (the class's ``fieldnames`` order, arrays flattened) are
+        ``link.values[offset:]``, valid until the next datagram is parsed; ``frame`` is the raw
+        frame. Everything else is as for any frame (signature, system and session filters, counters,
+        peer); the hooks see the frame (with ``msg`` None) before the route does. Frames of that type on the generic path
+        (a datagram also holding garbage or other messages) still arrive as messages: the consumer
+        handles both. :meth:`recv` returns None (before its deadline) once a datagram fed a route and
+        queued no message, so that the caller sees the route's effect; ``routed`` counts the routed
+        frames (a caller tells that apart from a timeout by it). None removes the route."""
+        self._routes[self._fast_index[name]] = handler
+
+    def value_layout(self, name: str) -> dict:
+        """``{field: (offset, count)}`` of message ``name``'s values (count 0: a scalar)."""
+        return self._wire.where[self._fast_index[name]]
+
     def add_hook(self, hook: FrameHook) -> None:
         """Call ``hook(direction, frame, msg)`` for every sent and every accepted frame."""
         self._hooks.append(hook)
@@ -293,6 +316,8 @@ class MavlinkLink(DatagramParser):
         Returns True when every datagram left. Frames not sent still used a sequence number, so the
         receiver sees the loss as a gap.
         """
+        if len(msgs) == 1:       # the common case (a command, a telemetry message): no grouping
+            return self._send_one(msgs[0])
         frames = [self.pack(m) for m in msgs]
         if self._peer is None:
             self.counters.send_errors += len(frames)
@@ -318,6 +343,25 @@ class MavlinkLink(DatagramParser):
                     h("tx", frames[i], msgs[i])
         return ok
 
+    def _send_one(self, msg: Any) -> bool:
+        """:meth:`send_many` of one message (its own datagram)."""
+        frame = self.pack(msg)
+        c = self.counters
+        if self._peer is None:
+            c.send_errors += 1
+            return False
+        try:
+            self.sock.sendto(frame, self._peer)
+        except OSError:
+            c.send_errors += 1
+            return False
+        c.datagrams_sent += 1
+        c.bytes_sent += len(frame)
+        c.sent += 1
+        for h in self._hooks:
+            h("tx", frame, msg)
+        return True
+
     def send_raw(self, data: bytes, address: Optional[tuple[str, int]] = None) -> bool:
         """Send bytes as they are (tests, replay); not counted as frames, not hooked."""
         try:
@@ -329,7 +373,8 @@ class MavlinkLink(DatagramParser):
 
     # --- receiving ----------------------------------------------------------------------------
     def recv(self, timeout: float = 0.0) -> Optional[Any]:
-        """The next accepted message, waiting at most ``timeout`` seconds (0: poll); None on timeout."""
+        """The next accepted message, waiting at most ``timeout`` seconds (0: poll); None on timeout
+        (or once a datagram went to a route: :meth:`route`)."""
         if self._queue:
             return self._queue.popleft()
         start = time.monotonic()
@@ -362,10 +407,13 @@ class MavlinkLink(DatagramParser):
                 self.counters.recv_errors += 1
                 return None
             t_parse = time.perf_counter()
+            routed = self.routed
             self._handle_datagram(data, addr)
             self.parse_time_s += time.perf_counter() - t_parse
             if self._queue:
                 return self._queue.popleft()
+            if self.routed != routed:   # a route took it: let the caller look at the effect
+                return None
             if time.monotonic() >= deadline:
                 # Past the deadline: look at a bounded number of datagrams already waiting (a valid
                 # frame may sit behind garbage), so a flood of garbage cannot keep us here.
@@ -378,19 +426,26 @@ class MavlinkLink(DatagramParser):
         wanted = {types} if isinstance(types, str) else set(types)
         deadline = time.monotonic() + max(0.0, float(timeout))
         while True:
+            routed = self.routed
             msg = self.recv(max(0.0, deadline - time.monotonic()))
             if msg is None:
+                if self.routed != routed and time.monotonic() < deadline:
+                    continue     # a route took a datagram: keep waiting
                 return None
             if msg.get_type() in wanted:
                 return msg
             self.counters.ignored += 1
 
     def drain(self) -> int:
-        """Discard every message already received or waiting in the socket; return how many."""
+        """Discard every message already received or waiting in the socket (routed ones go to their
+        route); return how many messages were discarded."""
         n = 0
-        while self.recv(0.0) is not None:
-            n += 1
-        return n
+        while True:
+            routed = self.routed
+            if self.recv(0.0) is not None:
+                n += 1
+            elif self.routed == routed:
+                return n
 
     # --- lifecycle ----------------------------------------------------------------------------
     def close(self) -> None:

@@ -44,23 +44,30 @@ class DatagramParser:
         else:
             c.datagrams_dropped += 1
 
-    def _accept(self, m: Any) -> None:
-        """Count, queue and hook one decoded message (or count why it is dropped)."""
+    def _admitted(self, sysid: int, compid: int) -> bool:
+        """Whether a well-formed frame from (``_addr``, sysid, compid) passes the system and session
+        filters; counts it (accepted, or the reason it is dropped)."""
         c = self.counters
         accept_systems = self.options.accept_systems
-        mid = m.get_msgId()
-        if mid == self._bad_data_id:
-            self._count_bad(m)
-        elif mid == self._unknown_id:
-            c.unknown += 1
-        elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
+        if accept_systems is not None and sysid not in accept_systems:
             c.wrong_system += 1
-        elif self._session is not None and (self._addr != self._session[0] or m.get_srcSystem() != self._session[1]
-                                            or m.get_srcComponent() != self._session[2]):
+        elif self._session is not None and (self._addr != self._session[0] or sysid != self._session[1]
+                                            or compid != self._session[2]):
             c.foreign += 1
         else:
             self._accepted += 1
             c.frames_received += 1
+            return True
+        return False
+
+    def _accept(self, m: Any) -> None:
+        """Count, queue and hook one decoded message (or count why it is dropped)."""
+        mid = m.get_msgId()
+        if mid == self._bad_data_id:
+            self._count_bad(m)
+        elif mid == self._unknown_id:
+            self.counters.unknown += 1
+        elif self._admitted(m.get_srcSystem(), m.get_srcComponent()):
             m._mrs_addr = self._addr
             self._queue.append(m)
             if self._hooks:
@@ -100,9 +107,9 @@ class DatagramParser:
         header = self._mod.MAVLink_header
         fmts = self._fast_fmts
         mav.total_bytes_received += len(data)
-        for pos, end, index, mlen, iflags, cflags, seq, sysid, compid, sig_ok, link_id, crc, ts in frames:
+        routes = self._routes
+        for pos, end, index, mlen, iflags, cflags, seq, sysid, compid, sig_ok, link_id, crc, voff, ts in frames:
             fmt = fmts[index]
-            msgbuf = bytearray(data[pos:end])
             mav.total_packets_received += 1
             if iflags:   # a signing link (else the frame took the generic path)
                 sg = mav.signing
@@ -112,14 +119,24 @@ class DatagramParser:
                 if not sig_ok or not mav.check_stream(link_id, sysid, compid, ts):
                     sg.badsig_count += 1
                     mav.total_receive_errors += 1
-                    self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
+                    self._count_bad(self._mod.MAVLink_bad_data(bytearray(data[pos:end]), "Invalid signature"))
                     continue
                 sg.goodsig_count += 1
+            route = routes[index]
+            if route is not None and voff >= 0:   # the consumer takes the values (see MavlinkLink.route)
+                if self._admitted(sysid, compid):   # the hooks first, as for a queued message
+                    frame = data[pos:end]
+                    self.routed += 1
+                    for h in self._hooks:
+                        h("rx", frame, None)
+                    route(voff, frame, sysid, compid, self._addr)
+                continue
             if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
                 t = fmt.unpacker.unpack_from(data, pos + 10)
             else:                  # trailing zeros were stripped by the sender: pad them back
                 t = fmt.unpacker.unpack(data[pos + 10:pos + 10 + mlen] + bytes(fmt.size - mlen))
             signed = iflags != 0
+            msgbuf = bytearray(data[pos:end])
             self._accept(fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
                                    signed, link_id if signed else None))
 

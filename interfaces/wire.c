@@ -122,12 +122,30 @@ static void signature(const uint8_t key[WIRE_KEY_LEN], const uint8_t *frame, lon
 }
 
 /* ------------------------------------------------------------------ the link's context */
-/* The messages a link frames and scans (wire.py fills the table from the dialect's classes) and
- * its signing: key and link id (signing = 0: unsigned frames only). */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "wire.c copies doubles and integers as little-endian bytes (the MAVLink wire order)"
+#endif
+#define WIRE_MAX_FIELDS 16
+enum { T_DOUBLE, T_FLOAT, T_UINT32, T_UINT16, T_UINT8, T_INT32, T_INT16, T_INT8 };
+
+/* One field of a message: its type, element count (1 for a scalar), byte offset in the payload
+ * (wire order: sorted by type size) and position in the message's values (the class's
+ * fieldnames order, arrays flattened). */
+typedef struct {
+    int32_t type, count, wire_off, value_off;
+} WireField;
+
+/* The messages a link frames and scans (wire.py fills the table from the dialect's classes:
+ * ids, CRC_EXTRA bytes, field layouts) and its signing: key and link id (signing = 0: unsigned
+ * frames only). */
 typedef struct {
     int n;
     uint32_t msg_id[WIRE_MAX_MESSAGES];
     uint8_t crc_extra[WIRE_MAX_MESSAGES];
+    int32_t size[WIRE_MAX_MESSAGES];       /* full payload size */
+    int32_t n_values[WIRE_MAX_MESSAGES];
+    int32_t n_fields[WIRE_MAX_MESSAGES];
+    WireField field[WIRE_MAX_MESSAGES][WIRE_MAX_FIELDS];
     int signing;
     int link_id;
     uint8_t key[WIRE_KEY_LEN];
@@ -141,9 +159,77 @@ typedef struct {
     uint8_t iflags, cflags, seq, sysid;
     uint8_t compid, sig_ok, link_id, pad;
     uint16_t crc, pad2;
-    uint32_t pad3;
+    int32_t value_off;         /* where its values start in the scan's value buffer (-1: none) */
     uint64_t timestamp;        /* signing timestamp (signed frames) */
 } WireFrame;
+
+/* ------------------------------------------------------------------ payloads from and to values */
+/* An integer field's value: -1 unless v is an integer in [lo, hi] (NaN fails every comparison). */
+static int int_in(double v, double lo, double hi, int64_t *out)
+{
+    if (!(v >= lo && v <= hi) || v != (double)(int64_t)v)
+        return -1;
+    *out = (int64_t)v;
+    return 0;
+}
+
+/* The full payload of message ``index`` from its values; -1 if an integer field's value is not an
+ * integer in its type's range (the codec's checks then say which). A double goes to a float
+ * field by the C conversion (IEEE rounding; beyond the float range +-inf), as numpy's
+ * astype(float32) that the codec uses. */
+static int pack_payload(const WireContext *c, int index, const double *values, uint8_t *payload)
+{
+    static const double LO[] = {0, 0, 0, 0, 0, -2147483648.0, -32768.0, -128.0};
+    static const double HI[] = {0, 0, 4294967295.0, 65535.0, 255.0, 2147483647.0, 32767.0, 127.0};
+    static const int SIZE[] = {8, 4, 4, 2, 1, 4, 2, 1};
+    for (int f = 0; f < c->n_fields[index]; f++) {
+        const WireField *w = &c->field[index][f];
+        uint8_t *p = payload + w->wire_off;
+        const double *v = values + w->value_off;
+        for (int i = 0; i < w->count; i++, p += SIZE[w->type]) {
+            if (w->type == T_DOUBLE) {
+                memcpy(p, &v[i], 8);
+            } else if (w->type == T_FLOAT) {
+                float x = (float)v[i];
+                memcpy(p, &x, 4);
+            } else {
+                int64_t k;
+                if (int_in(v[i], LO[w->type], HI[w->type], &k))
+                    return -1;
+                uint32_t u = (uint32_t)k;       /* two's complement: the low bytes are the wire bytes */
+                memcpy(p, &u, (size_t)SIZE[w->type]);
+            }
+        }
+    }
+    return 0;
+}
+
+/* The values of message ``index`` from ``len`` payload bytes (zero-padded to its full size, as
+ * the receiver of a truncated payload does). */
+static void unpack_payload(const WireContext *c, int index, const uint8_t *wire, int len, double *values)
+{
+    uint8_t payload[256];
+    int size = c->size[index];
+    memset(payload, 0, sizeof payload);
+    memcpy(payload, wire, (size_t)(len < size ? len : size));
+    for (int f = 0; f < c->n_fields[index]; f++) {
+        const WireField *w = &c->field[index][f];
+        const uint8_t *p = payload + w->wire_off;
+        double *v = values + w->value_off;
+        for (int i = 0; i < w->count; i++) {
+            switch (w->type) {
+            case T_DOUBLE: memcpy(&v[i], p, 8); p += 8; break;
+            case T_FLOAT: { float x; memcpy(&x, p, 4); v[i] = x; p += 4; break; }
+            case T_UINT32: { uint32_t x; memcpy(&x, p, 4); v[i] = x; p += 4; break; }
+            case T_UINT16: { uint16_t x; memcpy(&x, p, 2); v[i] = x; p += 2; break; }
+            case T_UINT8: v[i] = *p; p += 1; break;
+            case T_INT32: { int32_t x; memcpy(&x, p, 4); v[i] = x; p += 4; break; }
+            case T_INT16: { int16_t x; memcpy(&x, p, 2); v[i] = x; p += 2; break; }
+            default: v[i] = (int8_t)*p; p += 1; break;
+            }
+        }
+    }
+}
 
 /* ------------------------------------------------------------------ framing */
 /* Frame message ``index`` of the table into out (room for 10 + plen + 2 + 13 bytes); returns the
@@ -184,6 +270,18 @@ int mrs_wire_frame(const WireContext *c, int index, const uint8_t *payload, int 
     return n;
 }
 
+/* Frame message ``index`` from its values (``n_values`` doubles from values + offset, the class's
+ * fieldnames order); as mrs_wire_frame otherwise. -1 if a value does not fit its integer field. */
+int mrs_wire_pack(const WireContext *c, int index, const double *values, int offset, int seq_sys_comp, int ts_lo,
+                  int ts_hi, uint8_t *out)
+{
+    uint8_t payload[256];
+    memset(payload, 0, sizeof payload);
+    if (pack_payload(c, index, values + offset, payload))
+        return -1;
+    return mrs_wire_frame(c, index, payload, c->size[index], seq_sys_comp, ts_lo, ts_hi, out);
+}
+
 /* ------------------------------------------------------------------ scanning a datagram */
 long mrs_wire_sizeof_frame(void) { return (long)sizeof(WireFrame); }
 long mrs_wire_sizeof_context(void) { return (long)sizeof(WireContext); }
@@ -198,12 +296,14 @@ static int table_index(const WireContext *t, uint32_t id)
 
 /* The frames of a datagram made only of complete MAVLink 2 frames of the table's messages with a
  * valid CRC, signed exactly when the context signs: their count (at most max), with sig_ok = 1
- * where the signature verifies. -1 for anything else (the generic parser then takes the whole
+ * where the signature verifies and, when ``values`` is given, each frame's values unpacked into it
+ * (at value_off; -1 once max_values would be exceeded). -1 for anything else (the generic parser then takes the whole
  * datagram and counts what is wrong with it). Reads only. (C ints and pointers, as frame.) */
-int mrs_wire_scan(const WireContext *t, const uint8_t *data, int n, WireFrame *out, int max)
+int mrs_wire_scan(const WireContext *t, const uint8_t *data, int n, WireFrame *out, int max, double *values,
+                  int max_values)
 {
     long pos = 0;
-    int count = 0;
+    int count = 0, used = 0;
     const uint8_t *key = t->signing ? t->key : NULL;
     const long sig_len = key ? WIRE_SIGNATURE_LEN : 0;
     const uint8_t want_iflags = key ? WIRE_IFLAG_SIGNED : 0;
@@ -237,6 +337,12 @@ int mrs_wire_scan(const WireContext *t, const uint8_t *data, int n, WireFrame *o
         f->sysid = h[5];
         f->compid = h[6];
         f->crc = crc;
+        f->value_off = -1;
+        if (values && used + t->n_values[idx] <= max_values) {
+            f->value_off = used;
+            unpack_payload(t, idx, h + WIRE_HEADER_LEN, h[1], values + used);
+            used += t->n_values[idx];
+        }
         if (key) {
             uint8_t sig[6];
             const uint8_t *s = data + crc_at + 2;
