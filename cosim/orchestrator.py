@@ -265,11 +265,15 @@ class Orchestrator(SteppingLoops, LinkRoutes):
 
         self._latency = latency
 
+        self._tx_states = []
+
         def hook(direction: str, frame: bytes, msg: Any) -> None:
             t = stamp(now_usec())
-            if msg is not None:       # (a routed frame: its route takes the stamp, cosim/link_routes.py)
+            if msg is not None:
                 latency.on_frame(direction, msg, t)
-            self._hook_stamp = t
+            elif direction == "tx" and self._tx_states:   # a state half sent from values (stepping._transmit)
+                latency.on_state_sent(*self._tx_states.pop(0), t)
+            self._hook_stamp = t      # (a routed frame: its route takes the stamp, cosim/link_routes.py)
             if pending is not None:
                 pending.append((frame, ids[direction], t))   # stamped now, written while waiting
 

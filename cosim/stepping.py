@@ -44,9 +44,13 @@ class SteppingLoops:
         over the previous period (1 without link delay), 0 before any command (docs/hil.md)."""
         return min(k - self._cmd_step, 0xFFFF) if self._cmd_step >= 0 else 0
 
-    def _transmit(self, k: int, msgs: list, copies: int, now: float) -> None:
+    def _transmit(self, k: int, values: np.ndarray, copies: int, now: float) -> None:
+        """Send the state of step k (``codec.StateValues`` values) ``copies`` times; the link hook
+        stamps each frame for the latency (``_tx_states``: which half of which step it is)."""
         for _ in range(copies):
-            self.link.send_many(msgs)
+            self._tx_states.extend(((0, k), (1, k)))
+            self.link.send_values(values, self._state_layout)
+            self._tx_states.clear()
             self._c["state_copies_sent"] += 1
         self._c["states_sent"] += 1
         self._sent[k] = (k * self.h, now)
@@ -176,6 +180,11 @@ class SteppingLoops:
         # wall time per phase of the lockstep loop (seconds, summed over the run; _phase_totals)
         self._phase = dict.fromkeys(PHASES, 0.0)
         self._route_replies()   # commands and telemetry as values from the link's compiled path
+        link = self.link
+        self._state_values = codec.StateValues(link.value_layout("PLANT_STATE_A"), link.value_layout("PLANT_STATE_B"))
+        self._state_layout = ((link.message_index("PLANT_STATE_A"), 0),
+                              (link.message_index("PLANT_STATE_B"), self._state_values.n_a))
+        self._tx_states: list = []
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
         """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""
@@ -275,7 +284,7 @@ class SteppingLoops:
             x = self.fmu.state.copy()
             # -- critical path: the state of step k out
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
+            msgs = self._state_values.encode(k * h, k, x, self._command_age(k))
             t1 = pc()
             ph["encode"] += t1 - t0
             plan = faults.plan(k, "outgoing") if faults else None
@@ -384,7 +393,7 @@ class SteppingLoops:
                 on_step(k, self)
             x = self.fmu.state.copy()
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
+            msgs = self._state_values.encode(k * h, k, x, self._command_age(k))
             plan = faults.plan(k, "outgoing") if faults else None
             self._send_state(k, msgs, plan, start + plan.delay_s if plan is not None and plan.delay_s > 0 else None,
                              start)

@@ -95,6 +95,36 @@ def encode_state(time_s: float, step: int, x: np.ndarray, command_age: int = 0) 
     ]
 
 
+class StateValues:
+    """:func:`encode_state` as values for the link's compiled path (``MavlinkLink.send_values``):
+    PLANT_STATE_A then PLANT_STATE_B in one float64 array, each in its class's ``fieldnames``
+    order (``where_a`` / ``where_b``: ``MavlinkLink.value_layout``), the same numbers."""
+
+    def __init__(self, where_a: Mapping[str, tuple[int, int]], where_b: Mapping[str, tuple[int, int]]):
+        self.n_a = sum(max(1, n) for _, n in where_a.values())
+        self.n = self.n_a + sum(max(1, n) for _, n in where_b.values())
+        b = self.n_a
+        self._t = (where_a["time_s"][0], b + where_b["time_s"][0])
+        self._k = (where_a["step"][0], b + where_b["step"][0])
+        self._age = b + where_b["command_age"][0]
+        self._parts = [(slice(where_a[f][0], where_a[f][0] + where_a[f][1]), sl) for f, sl in
+                       (("q", Q_SLICE), ("q_dot", QD_SLICE))] + \
+                      [(slice(b + where_b["xi"][0], b + where_b["xi"][0] + where_b["xi"][1]), XI_SLICE)]
+
+    def encode(self, time_s: float, step: int, x: np.ndarray, command_age: int = 0) -> np.ndarray:
+        """The values of both halves for ``x`` (shape (38,), ``STATE_NAMES`` order); CodecError as
+        :func:`encode_state`."""
+        xv = _vector("x", x, contract.N_X)
+        s, t = _step(step), float(time_s)
+        v = np.empty(self.n)
+        v[self._t[0]] = v[self._t[1]] = t
+        v[self._k[0]] = v[self._k[1]] = s
+        v[self._age] = _uint16("command_age", command_age)
+        for dst, src in self._parts:
+            v[dst] = xv[src]
+        return v
+
+
 def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
     """The state carried by a PLANT_STATE_A and a PLANT_STATE_B of the same step and time."""
     _check_type(msg_a, "PLANT_STATE_A")

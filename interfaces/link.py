@@ -343,6 +343,52 @@ class MavlinkLink(DatagramParser):
                     h("tx", frames[i], msgs[i])
         return ok
 
+    def message_index(self, name: str) -> int:
+        """The compiled path's index of message ``name`` (one of ``codec.FAST_MESSAGE_NAMES``)."""
+        return self._fast_index[name]
+
+    def send_values(self, values: Any, messages: Sequence[tuple[int, int]]) -> bool:
+        """Send messages given by their values as one datagram: ``messages`` = ``[(index, offset)]``
+        (``message_index``), each message's values at ``values[offset:]`` (float64, the class's
+        ``fieldnames`` order, arrays flattened: ``value_layout``). Framed as :meth:`pack` frames a
+        message object (sequence numbers, signing), in compiled code; the same bytes. The hooks see
+        the frames with ``msg`` None. ValueError when an integer field's value is not an integer in
+        its range (nothing is sent)."""
+        wire, mav = self._wire, self.mav
+        n = len(values)
+        wire.values_in[:n] = values
+        sg = mav.signing
+        if self.signing:
+            now = signing_timestamp_now()
+            if now > sg.timestamp:
+                sg.timestamp = now
+        frames = []
+        for index, offset in messages:
+            frame = wire.pack(index, offset, mav.seq, mav.srcSystem, mav.srcComponent, sg.timestamp)
+            if frame is None:
+                raise ValueError(f"{wire.classes[index].msgname}: a value does not fit its integer field")
+            if self.signing:
+                sg.timestamp += 1
+            mav.seq = (mav.seq + 1) & 0xFF
+            frames.append(frame)
+        data = b"".join(frames)
+        c = self.counters
+        if self._peer is None:
+            c.send_errors += len(frames)
+            return False
+        try:
+            self.sock.sendto(data, self._peer)
+        except OSError:
+            c.send_errors += len(frames)
+            return False
+        c.datagrams_sent += 1
+        c.bytes_sent += len(data)
+        c.sent += len(frames)
+        for frame in frames:
+            for h in self._hooks:
+                h("tx", frame, None)
+        return True
+
     def _send_one(self, msg: Any) -> bool:
         """:meth:`send_many` of one message (its own datagram)."""
         frame = self.pack(msg)
