@@ -176,3 +176,101 @@ def test_fuzz_the_wire_path_rejects_what_pymavlink_rejects(mod, signed):
         assert getattr(fast.mav.signing, attr) == getattr(generic.mav.signing, attr), attr
     fast.close()
     generic.close()
+
+
+def _values(cls, fields):
+    """A message's values in the wire's order (fieldnames, arrays flattened) from constructor args."""
+    out = []
+    for v in fields:
+        out += list(v) if isinstance(v, list) else [v]
+    return np.array(out, dtype=np.float64)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_values_pack_and_scan_are_pymavlinks(mod, signed):
+    """Frames packed from values (wire.c's layout from the classes) are pymavlink's bytes, and a
+    scan's values are what pymavlink decodes (floats from float32 fields exactly)."""
+    rng = np.random.default_rng(4)
+    fmts = list(codec.message_formats().values())
+    key = KEY if signed else None
+    w = wire.Wire([f.cls for f in fmts], key, link_id=2)
+    mav = mod.MAVLink(None, srcSystem=3, srcComponent=4)
+    if signed:
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.link_id = KEY, True, 2
+        mav.signing.timestamp = 0x5A5A5A5A5A
+    for trial in range(25):
+        for i, f in enumerate(fmts):
+            fields = random_fields(f.cls, rng, zeros=trial == 0)
+            v = _values(f.cls, fields)
+            assert len(v) == w.n_values[i]
+            w.values_in[:len(v)] = v
+            ts = mav.signing.timestamp
+            ours = w.pack(i, 0, mav.seq, 3, 4, ts)
+            theirs = bytes(f.cls(*fields).pack(mav))
+            assert ours == theirs, (f.cls.msgname, trial)
+            frames = w.scan(ours)
+            assert frames is not None and len(frames) == 1 and (frames[0][9] == 1) == signed
+            off = frames[0][12]
+            decoded = mod.MAVLink(None).decode(bytearray(ours))
+            expect = _values(f.cls, [getattr(decoded, n) for n in f.cls.fieldnames])
+            np.testing.assert_array_equal(w.values_out[off:off + len(v)], expect)
+
+
+def test_values_that_do_not_fit_an_integer_field_are_refused(mod):
+    fmts = list(codec.message_formats().values())
+    w = wire.Wire([f.cls for f in fmts])
+    i = [f.cls.msgname for f in fmts].index("PLANT_STATE_B")
+    where = w.where[i]
+    for bad in (-1.0, 2.0 ** 32, 0.5, np.nan, np.inf):
+        w.values_in[:w.n_values[i]] = 0.0
+        w.values_in[where["step"][0]] = bad
+        assert w.pack(i, 0, 0, 1, 1) is None, bad
+    w.values_in[where["step"][0]] = 2.0 ** 32 - 1
+    assert w.pack(i, 0, 0, 1, 1) is not None
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_a_state_sent_from_values_is_the_state_sent_as_messages(mod, signed):
+    """codec.StateValues + MavlinkLink.send_values put on the wire the bytes of codec.encode_state +
+    send_many, and the receiver's route gets back the state bit for bit."""
+    key = KEY if signed else None
+    rx = link.MavlinkLink(link.LinkOptions(system_id=9, signing_key=key))
+    opts = link.LinkOptions(system_id=1, signing_key=key, signing_link_id=0, peer=rx.address)
+    a, b = link.MavlinkLink(opts), link.MavlinkLink(opts)
+    sv = codec.StateValues(b.value_layout("PLANT_STATE_A"), b.value_layout("PLANT_STATE_B"))
+    layout = ((b.message_index("PLANT_STATE_A"), 0), (b.message_index("PLANT_STATE_B"), sv.n_a))
+    got = {"a": [], "b": []}
+    a.add_hook(lambda d, f, m: got["a"].append(bytes(f)))
+    b.add_hook(lambda d, f, m: got["b"].append(bytes(f)))
+    asm = codec.StateAssembler()
+    halves = []
+    for slot, name, arrays in ((0, "PLANT_STATE_A", ("q", "q_dot")), (1, "PLANT_STATE_B", ("xi",))):
+        lay = rx.value_layout(name)
+        lo, n = lay[arrays[0]][0], sum(lay[x][1] for x in arrays)
+
+        def on_half(off, frame, sysid, compid, addr, slot=slot, lay=lay, lo=lo, n=n):
+            v = rx.values
+            halves.append(codec.StateHalf(slot, float(v[off + lay["time_s"][0]]), int(v[off + lay["step"][0]]),
+                                          v[off + lo:off + lo + n].copy(),
+                                          int(v[off + lay["command_age"][0]]) if slot else 0))
+        rx.route(name, on_half)
+    rng = np.random.default_rng(8)
+    for k in range(50):
+        x = rng.normal(size=38) * 10.0 ** rng.integers(-20, 20)
+        x[rng.integers(38)] = [np.nan, np.inf, -0.0, 5e-324][k % 4]
+        ts = link.signing_timestamp_now() + 10 ** 9 + k * 10
+        a.mav.signing.timestamp = b.mav.signing.timestamp = ts
+        assert a.send_many(codec.encode_state(k * 0.005, k, x, k % 3))
+        assert b.send_values(sv.encode(k * 0.005, k, x, k % 3), layout)
+        assert a.mav.seq == b.mav.seq
+        while rx.drain():
+            pass
+        st = None
+        for h in halves:
+            st = asm.push_half(h) or st
+        halves.clear()
+        assert st is not None and st.step == k and st.command_age == k % 3
+        assert st.x.tobytes() == x.tobytes()
+    assert got["a"] == got["b"] and len(got["a"]) == 100
+    for lk in (rx, a, b):
+        lk.close()
