@@ -98,6 +98,11 @@ class AddressedLink(MavlinkLink):
         self._peer = address
         return self.send_many(msgs if isinstance(msgs, list) else list(msgs), coalesce=coalesce)
 
+    def send_values_to(self, values, messages, address: tuple[str, int]) -> bool:
+        """:meth:`send_values` to ``address``."""
+        self._peer = address
+        return self.send_values(values, messages)
+
 
 # ------------------------------------------------------------------------------------------------
 # the service
@@ -142,6 +147,11 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                          signing_link_id=1, allow_non_loopback=opts.allow_remote, spin_s=opts.spin_s)
         self.link = AddressedLink(lo)   # raises LinkError / SigningKeyError
         self._route_states()
+        # the replies go out from values (codec.MessageValues, MavlinkLink.send_values)
+        self._cmd_index = self.link.message_index("ACTUATOR_COMMAND")
+        self._cmd_values = codec.MessageValues(self.link.value_layout("ACTUATOR_COMMAND"))
+        self._tel_index = self.link.message_index("CONTROLLER_TELEMETRY")
+        self._tel_values = codec.MessageValues(self.link.value_layout("CONTROLLER_TELEMETRY"))
         if opts.tlog:
             from interfaces.tlog import TlogWriter
 
@@ -283,14 +293,19 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                         next_tick = now + h
                     continue
                 remaining = next_tick - now
+                routed = link.routed
                 if remaining > 1e-3:                # sleep in select until ~1 ms before the tick
                     msg = link.recv(min(remaining - 1e-3, STOP_POLL_S))
                 else:                               # then poll without sleeping
                     msg = link.recv(0.0)
             else:
+                routed = link.routed
                 msg = link.recv(min(STOP_POLL_S, max(0.0, next_hb - now), max(0.0, end - now)))
-            while msg is not None:
-                self.handle(msg)
+            # everything already waiting, messages and routed state halves alike (_route_states)
+            while msg is not None or link.routed != routed:
+                if msg is not None:
+                    self.handle(msg)
+                routed = link.routed
                 msg = link.recv(0.0)
 
     def close(self) -> None:

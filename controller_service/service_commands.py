@@ -90,8 +90,8 @@ class StateAnswering:
             if key == self._last_key:
                 c.repeated_states += 1
                 c.commands += 1
-                for m in self._last_reply:
-                    self.link.send_to([m], addr)
+                for item in self._last_reply:
+                    self._send_reply(item, addr)
                 return
             if st.step <= self._last_key[0]:
                 if st.step != 0 or self.armed:
@@ -107,13 +107,13 @@ class StateAnswering:
         self._last_key = key
         self._last_reply = reply
         c.commands += 1
-        self.link.send_to(reply, addr)
+        self._send_reply(reply[0], addr)
         if self._tel_pending is not None:
             # telemetry encoded after the command left, in a datagram of its own: off the critical path
-            tel_msg = self._telemetry(*self._tel_pending)
+            tel = self._telemetry(*self._tel_pending)
             self._tel_pending = None
-            self._last_reply = reply + [tel_msg]
-            self.link.send_to([tel_msg], addr)
+            self._last_reply = reply + [tel]
+            self._send_reply(tel, addr)
 
     def _reject_jump(self, st: codec.PlantState, after: str, window: int) -> None:
         self.counters.jumped_states += 1
@@ -168,22 +168,35 @@ class StateAnswering:
         if tel is None:
             th = getattr(self.state, "theta_hat", [math.nan] * 4)
             nan3 = [math.nan] * 3
-            return codec.encode_telemetry_values(st.time_s, st.step, nan3, nan3, nan3, np.asarray(th, float),
-                                                 getattr(self.law, "s_W", math.nan), math.nan, status)
-        return codec.encode_telemetry_values(st.time_s, st.step, tel.position_error, tel.joint_error,
-                                             tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg, status)
+            fields = (nan3, nan3, nan3, np.asarray(th, float), getattr(self.law, "s_W", math.nan), math.nan)
+        else:
+            fields = (tel.position_error, tel.joint_error, tel.attitude_error, tel.theta_hat, tel.s_W, tel.hg)
+        fmt = self._tel_values
+        v, sl = fmt.new(), fmt.slot
+        v[sl["time_s"]], v[sl["step"]], v[sl["flags"]] = st.time_s, st.step, status
+        for name, value in zip(("position_error", "joint_error", "attitude_error", "theta_hat", "s_w", "hg_bound"),
+                               fields):
+            v[sl[name]] = value       # (float32 on the wire: the C conversion, numpy's astype rounding)
+        return (self._tel_index, v)
 
     def _encode_command(self, st: codec.PlantState, u: np.ndarray, status: int, cycle_us: float):
+        """The ACTUATOR_COMMAND answering ``st`` as ``(message index, values)`` for the link's
+        compiled path (``MavlinkLink.send_values``): ``u`` (7,), or for the fully actuated
+        variant [u_vf (3), u_vtau (3), u_tau (3)] as rotors off, the joint torques and the wrench
+        extension (plant_inputs)."""
+        fmt = self._cmd_values
+        v, sl = fmt.new(), fmt.slot
+        v[sl["time_s"]], v[sl["step"]], v[sl["status"]], v[sl["cycle_time_us"]] = st.time_s, st.step, status, cycle_us
         if len(u) == 7:
-            msg = codec.encode_command(st.time_s, st.step, u, status=status, cycle_time_us=cycle_us)
-            if self._wrench_field:
-                msg.wrench = [0.0] * 6
-            return msg
-        # fully actuated: u = [u_vf (3), u_vtau (3), u_tau (3)]; rotors off (plant_inputs)
-        msg = codec.encode_command(st.time_s, st.step, np.concatenate([np.zeros(_N_ROTORS), u[_FA_TAU]]),
-                                   status=status, cycle_time_us=cycle_us)
-        msg.wrench = [float(v) for v in u[_FA_WRENCH]]
-        return msg
+            v[sl["u"]] = u
+        else:
+            v[sl["u"]] = np.concatenate([np.zeros(_N_ROTORS), u[_FA_TAU]])
+            v[sl["wrench"]] = u[_FA_WRENCH]
+        return (self._cmd_index, v)
+
+    def _send_reply(self, item: tuple, addr) -> None:
+        """One reply of :meth:`_answer` / :meth:`_telemetry` in its own datagram to ``addr``."""
+        self.link.send_values_to(item[1], ((item[0], 0),), addr)
 
     def _status_bits(self, flags: int, u: np.ndarray) -> codec.StatusFlag:
         return status_bits(flags, u, self.plant)

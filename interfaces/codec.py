@@ -125,6 +125,20 @@ class StateValues:
         return v
 
 
+class MessageValues:
+    """Where each field of one message sits among its values for the link's compiled path
+    (``MavlinkLink.send_values``; ``where``: ``MavlinkLink.value_layout``): ``slot[name]`` is an
+    index (a scalar) or a slice (an array); :meth:`new` gives the zeros of a message whose fields are
+    then set by slot (an extension field left alone is 0, as the generated constructor's default)."""
+
+    def __init__(self, where: Mapping[str, tuple[int, int]]):
+        self.n = sum(max(1, n) for _, n in where.values())
+        self.slot = {f: (slice(o, o + n) if n else o) for f, (o, n) in where.items()}
+
+    def new(self) -> np.ndarray:
+        return np.zeros(self.n)
+
+
 def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
     """The state carried by a PLANT_STATE_A and a PLANT_STATE_B of the same step and time."""
     _check_type(msg_a, "PLANT_STATE_A")
