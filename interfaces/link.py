@@ -30,13 +30,15 @@ and every frame accepted (``"rx"``); :meth:`interfaces.tlog.TlogWriter.link_hook
 logs.
 
 Fast paths (the messages of every control period, ``codec.FAST_MESSAGE_NAMES``): :meth:`pack`
-frames them with a few struct calls instead of pymavlink's generic ``_pack``, and a datagram that
-holds nothing but complete, CRC-valid frames of those types (signed exactly when signing is on)
-is decoded without pymavlink's byte-wise parser, into the message objects ``MAVLink.decode``
-builds (``codec.MessageFormat``). Everything else -- garbage, truncated or corrupted frames, other
-messages, MAVLink 1 -- takes the generic path, which counts it as before. Same bytes, messages,
-signature checks and counters either way (tests/test_mavlink_link.py compares the two paths);
-about 3x cheaper per frame.
+frames them in compiled code (``interfaces/wire.c``: header, zero truncation, CRC with the class's
+CRC_EXTRA, signature) instead of pymavlink's generic ``_pack``, and a datagram that holds nothing
+but complete, CRC-valid frames of those types (signed exactly when signing is on) is scanned and
+its signatures verified there, then decoded into the message objects ``MAVLink.decode`` builds
+(``codec.MessageFormat``) or, for a message with a :meth:`route`, handed to its consumer as values;
+:meth:`send_values` sends messages given by their values. Everything else -- garbage, truncated
+or corrupted frames, other messages, MAVLink 1 -- takes the generic path, which counts it as
+before. Same bytes, messages, signature checks and counters either way (tests/test_mavlink_link.py
+and tests/test_wire.py compare the paths).
 """
 from __future__ import annotations
 

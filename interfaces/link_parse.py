@@ -11,6 +11,11 @@ from __future__ import annotations
 from typing import Any, Optional
 
 
+class RouteFailure(Exception):
+    """An exception raised by a route's handler (its ``__cause__``), carried past the parser's
+    backstop and re-raised once the datagram is counted."""
+
+
 class DatagramParser:
     """The receiving half of :class:`interfaces.link.MavlinkLink` (a mixin): it uses the link's
     ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_fmts``, ``_wire``,
@@ -28,11 +33,14 @@ class DatagramParser:
         frames = self._fast_frames(data) if self._fast else None
         self._accepted = 0   # frames of this datagram accepted so far (counted by _accept)
         self._addr = addr
+        failed = None
         try:
             if frames is not None:
                 self._parse_fast(data, frames)
             else:
                 self._parse_generic(data)
+        except RouteFailure as exc:   # the consumer's own error, not the parser's: it propagates
+            failed = exc
         except self._mod.MAVError:
             c.parse_errors += 1
         except Exception:  # backstop: a parser bug must not take the link down
@@ -43,6 +51,8 @@ class DatagramParser:
                 self._peer = addr
         else:
             c.datagrams_dropped += 1
+        if failed is not None:
+            raise failed.__cause__
 
     def _admitted(self, sysid: int, compid: int) -> bool:
         """Whether a well-formed frame from (``_addr``, sysid, compid) passes the system and session
@@ -129,7 +139,10 @@ class DatagramParser:
                     self.routed += 1
                     for h in self._hooks:
                         h("rx", frame, None)
-                    route(voff, frame, sysid, compid, self._addr)
+                    try:
+                        route(voff, frame, sysid, compid, self._addr)
+                    except Exception as exc:
+                        raise RouteFailure() from exc
                 continue
             if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
                 t = fmt.unpacker.unpack_from(data, pos + 10)

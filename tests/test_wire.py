@@ -274,3 +274,34 @@ def test_a_state_sent_from_values_is_the_state_sent_as_messages(mod, signed):
     assert got["a"] == got["b"] and len(got["a"]) == 100
     for lk in (rx, a, b):
         lk.close()
+
+
+def test_a_route_receives_values_and_its_errors_are_not_the_parsers():
+    """A routed command reaches its handler with the values pymavlink would decode; an exception in
+    a handler propagates (it is the consumer's bug, not garbage), after the datagram was counted."""
+    rx = link.MavlinkLink(link.LinkOptions(system_id=9))
+    tx = link.MavlinkLink(link.LinkOptions(system_id=1, peer=rx.address))
+    lay = rx.value_layout("ACTUATOR_COMMAND")
+    seen = []
+
+    def on_command(off, frame, sysid, compid, addr):
+        v = rx.values
+        seen.append((int(v[off + lay["step"][0]]), v[off + lay["u"][0]:off + lay["u"][0] + 7].copy(), sysid, addr))
+        if len(seen) == 2:
+            raise KeyError("a bug in the consumer")
+
+    rx.route("ACTUATOR_COMMAND", on_command)
+    u = np.arange(7.0) - 3.5
+    tx.send(codec.encode_command(0.005, 1, u, 64, 10.0))
+    assert rx.recv(1.0) is None and rx.routed == 1
+    assert seen[0][0] == 1 and np.array_equal(seen[0][1], u) and seen[0][2] == 1 and seen[0][3] == tx.address
+    tx.send(codec.encode_command(0.010, 2, u, 64, 10.0))
+    with pytest.raises(KeyError):
+        rx.recv(1.0)
+    c = rx.counters
+    assert c.frames_received == 2 and c.datagrams_accepted == 2 and c.parse_exceptions == 0
+    rx.route("ACTUATOR_COMMAND", None)       # off: messages again
+    tx.send(codec.encode_command(0.015, 3, u, 64, 10.0))
+    assert codec.decode_command(rx.recv(1.0)).step == 3
+    rx.close()
+    tx.close()
