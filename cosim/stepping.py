@@ -30,14 +30,17 @@ class SteppingLoops:
         """The standard messages for ground stations and logs, in their own datagram sent once the
         period's command is in (the controller is idle then: off the critical path): the UAV pose in
         NED every ``pose_every`` periods and the plant's HEARTBEAT once per simulated second."""
-        msgs = []
+        parts, layout, n = [], [], 0      # as values, one datagram (MavlinkLink.send_values)
         pe = self.opts.pose_every
         if pe and k % pe == 0:
-            msgs += codec.encode_pose(k * self.h, x)
+            parts.append(self._pose_values.encode(k * self.h, x))
+            layout += [(self._pose_index[0], 0), (self._pose_index[1], self._pose_values.n_att)]
+            n = parts[-1].size
         if k % self._hb_every == 0:
-            msgs.append(codec.encode_heartbeat(self._mod.MAV_TYPE_QUADROTOR, armed=True))
-        if msgs:
-            self.link.send_many(msgs)
+            parts.append(self._hb_values.of(codec.encode_heartbeat(self._mod.MAV_TYPE_QUADROTOR, armed=True)))
+            layout.append((self._hb_index, n))
+        if parts:
+            self.link.send_values(parts[0] if len(parts) == 1 else np.concatenate(parts), layout)
 
     def _command_age(self, k: int) -> int:
         """PLANT_STATE_B.command_age of the state of step k: k minus the step whose command was applied
@@ -185,6 +188,11 @@ class SteppingLoops:
         self._state_layout = ((link.message_index("PLANT_STATE_A"), 0),
                               (link.message_index("PLANT_STATE_B"), self._state_values.n_a))
         self._tx_states: list = []
+        self._pose_values = codec.PoseValues(link.value_layout("ATTITUDE_QUATERNION"),
+                                             link.value_layout("LOCAL_POSITION_NED"))
+        self._pose_index = (link.message_index("ATTITUDE_QUATERNION"), link.message_index("LOCAL_POSITION_NED"))
+        self._hb_values = codec.MessageValues(link.value_layout("HEARTBEAT"))
+        self._hb_index = link.message_index("HEARTBEAT")
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
         """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""

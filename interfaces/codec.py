@@ -138,6 +138,13 @@ class MessageValues:
     def new(self) -> np.ndarray:
         return np.zeros(self.n)
 
+    def of(self, msg: Any) -> np.ndarray:
+        """The values of a message object of this type."""
+        v = self.new()
+        for name, at in self.slot.items():
+            v[at] = getattr(msg, name)
+        return v
+
 
 def decode_state(msg_a: Any, msg_b: Any) -> PlantState:
     """The state carried by a PLANT_STATE_A and a PLANT_STATE_B of the same step and time."""
@@ -423,18 +430,45 @@ def _time_boot_ms(time_s: float) -> int:
     return int(max(0.0, float(time_s)) * 1000.0) & _UINT32_MAX
 
 
-def encode_pose(time_s: float, x: np.ndarray) -> list:
-    """``[ATTITUDE_QUATERNION, LOCAL_POSITION_NED]`` of the UAV for ground stations (float32).
-
-    ``time_boot_ms`` is the simulation time in ms. ``repr_offset_q`` is sent as zeros (not used).
-    """
+def _pose_fields(time_s: float, x: np.ndarray) -> tuple[int, list]:
+    """time_boot_ms and the 13 float32-rounded pose values: q (NED/FRD), omega (FRD), position and
+    velocity (NED)."""
     # uav_pose_ned(x) with the same numpy operations (so the same bits), without re-validating
     # each slice or building a NedPose; then one float32 rounding of q, omega, position, velocity
     xv = _vector("x", x, contract.N_X)
     T = T_MODEL_TO_NED
     v = _f32_list(np.concatenate((xv[_XI1] * _Q_MODEL_TO_NED, T @ xv[_OMEGA1], T @ xv[_RHO1],
                                   T @ xv[_RHO1_DOT])).tolist())
-    ms = _time_boot_ms(time_s)
+    return _time_boot_ms(time_s), v
+
+
+class PoseValues:
+    """:func:`encode_pose` as values for ``MavlinkLink.send_values``: ATTITUDE_QUATERNION then
+    LOCAL_POSITION_NED in one array (``where_att`` / ``where_pos``: ``MavlinkLink.value_layout``)."""
+
+    _ATT = ("q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed")
+    _POS = ("x", "y", "z", "vx", "vy", "vz")
+
+    def __init__(self, where_att: Mapping[str, tuple[int, int]], where_pos: Mapping[str, tuple[int, int]]):
+        self.att, self.pos = MessageValues(where_att), MessageValues(where_pos)
+        self.n_att = self.att.n
+        self._ms = (self.att.slot["time_boot_ms"], self.n_att + self.pos.slot["time_boot_ms"])
+        self._at = [self.att.slot[f] for f in self._ATT] + [self.n_att + self.pos.slot[f] for f in self._POS]
+
+    def encode(self, time_s: float, x: np.ndarray) -> np.ndarray:
+        ms, v = _pose_fields(time_s, x)
+        out = np.zeros(self.n_att + self.pos.n)        # (repr_offset_q: zeros, as encode_pose)
+        out[self._ms[0]] = out[self._ms[1]] = ms
+        out[self._at] = v
+        return out
+
+
+def encode_pose(time_s: float, x: np.ndarray) -> list:
+    """``[ATTITUDE_QUATERNION, LOCAL_POSITION_NED]`` of the UAV for ground stations (float32).
+
+    ``time_boot_ms`` is the simulation time in ms. ``repr_offset_q`` is sent as zeros (not used).
+    """
+    ms, v = _pose_fields(time_s, x)
     f = message_formats()
     return [
         f["ATTITUDE_QUATERNION"].new(ms, v[0], v[1], v[2], v[3], v[4], v[5], v[6], [0.0] * 4),

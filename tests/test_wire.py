@@ -305,3 +305,31 @@ def test_a_route_receives_values_and_its_errors_are_not_the_parsers():
     assert codec.decode_command(rx.recv(1.0)).step == 3
     rx.close()
     tx.close()
+
+
+def test_the_pose_and_heartbeat_sent_from_values_are_the_messages_bytes():
+    """codec.PoseValues (+ a HEARTBEAT through MessageValues.of) framed by send_values: the bytes of
+    encode_pose + encode_heartbeat through send_many, beyond-float32 values included (+-inf)."""
+    rx = link.MavlinkLink(link.LinkOptions(system_id=9))
+    opts = link.LinkOptions(system_id=1, peer=rx.address)
+    a, b = link.MavlinkLink(opts), link.MavlinkLink(opts)
+    pv = codec.PoseValues(b.value_layout("ATTITUDE_QUATERNION"), b.value_layout("LOCAL_POSITION_NED"))
+    hbv = codec.MessageValues(b.value_layout("HEARTBEAT"))
+    layout = [(b.message_index("ATTITUDE_QUATERNION"), 0), (b.message_index("LOCAL_POSITION_NED"), pv.n_att),
+              (b.message_index("HEARTBEAT"), pv.n_att + pv.pos.n)]
+    got = {"a": [], "b": []}
+    a.add_hook(lambda d, f, m: got["a"].append(bytes(f)))
+    b.add_hook(lambda d, f, m: got["b"].append(bytes(f)))
+    mod = mavlink_dialect.load()
+    rng = np.random.default_rng(6)
+    for k in range(40):
+        x = rng.normal(size=38) * 10.0 ** rng.integers(-3, 3)
+        if k % 5 == 0:
+            x[0] = 1e39                       # beyond float32: +inf on the wire
+        hb = codec.encode_heartbeat(mod.MAV_TYPE_QUADROTOR, armed=bool(k % 2))
+        assert a.send_many(codec.encode_pose(k * 0.005, x) + [hb])
+        assert b.send_values(np.concatenate([pv.encode(k * 0.005, x), hbv.of(hb)]), layout)
+    assert got["a"] == got["b"] and len(got["a"]) == 120
+    rx.drain()
+    for lk in (rx, a, b):
+        lk.close()
