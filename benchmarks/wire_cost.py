@@ -12,7 +12,7 @@ Three ways, each timed as the best of ``--repeat`` rounds of ``--n`` periods (us
   ``pack`` and byte-wise parser (the link with its compiled path off);
 * ``objects``: the same objects on the compiled path (wire.c frames them and scans the datagram;
   the link builds the message objects pymavlink would);
-* ``values``: the per-step paths of the HIL loop: ``codec.StateValues`` + ``send_values``, and the
+* ``values``: the per-step paths of the HIL loop: ``codec_values.StateValues`` + ``send_values``, and the
   receiver's ``route`` handing values to ``codec.StateAssembler.push_half`` / to the command's
   fields, no message objects.
 
@@ -43,7 +43,7 @@ def _pair(signed: bool, fast: bool):
 
 
 def _period_objects(plant, ctrl, k, x, u, asm):
-    from interfaces import codec
+    from interfaces import codec, codec_values
 
     plant.send_many(codec.encode_state(k * 0.005, k, x, 1))
     st = None
@@ -54,11 +54,11 @@ def _period_objects(plant, ctrl, k, x, u, asm):
 
 
 def _values_setup(plant, ctrl):
-    from interfaces import codec
+    from interfaces import codec, codec_values
 
-    sv = codec.StateValues(plant.value_layout("PLANT_STATE_A"), plant.value_layout("PLANT_STATE_B"))
+    sv = codec_values.StateValues(plant.value_layout("PLANT_STATE_A"), plant.value_layout("PLANT_STATE_B"))
     layout = ((plant.message_index("PLANT_STATE_A"), 0), (plant.message_index("PLANT_STATE_B"), sv.n_a))
-    cmd = codec.MessageValues(ctrl.value_layout("ACTUATOR_COMMAND"))
+    cmd = codec_values.MessageValues(ctrl.value_layout("ACTUATOR_COMMAND"))
     cmd_msg = ((ctrl.message_index("ACTUATOR_COMMAND"), 0),)
     asm, got = codec.StateAssembler(), {}
     for slot, name, arrays in ((0, "PLANT_STATE_A", ("q", "q_dot")), (1, "PLANT_STATE_B", ("xi",))):
@@ -103,7 +103,7 @@ def _period_values(plant, ctrl, k, x, u, setup):
 def main(argv=None) -> int:
     import numpy as np
 
-    from interfaces import codec
+    from interfaces import codec, codec_values
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)

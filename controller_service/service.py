@@ -47,7 +47,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from dynamics.modules import PlantParams
-from interfaces import codec, mavlink_dialect
+from interfaces import codec, codec_values, mavlink_dialect
 from interfaces.link import LinkOptions, MavlinkLink
 from interfaces.params import ParamError, ParamSpec, float32_decimal, options_problems  # noqa: F401
 
@@ -147,11 +147,11 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                          signing_link_id=1, allow_non_loopback=opts.allow_remote, spin_s=opts.spin_s)
         self.link = AddressedLink(lo)   # raises LinkError / SigningKeyError
         self._route_states()
-        # the replies go out from values (codec.MessageValues, MavlinkLink.send_values)
+        # the replies go out from values (codec_values.MessageValues, MavlinkLink.send_values)
         self._cmd_index = self.link.message_index("ACTUATOR_COMMAND")
-        self._cmd_values = codec.MessageValues(self.link.value_layout("ACTUATOR_COMMAND"))
+        self._cmd_values = codec_values.MessageValues(self.link.value_layout("ACTUATOR_COMMAND"))
         self._tel_index = self.link.message_index("CONTROLLER_TELEMETRY")
-        self._tel_values = codec.MessageValues(self.link.value_layout("CONTROLLER_TELEMETRY"))
+        self._tel_values = codec_values.MessageValues(self.link.value_layout("CONTROLLER_TELEMETRY"))
         if opts.tlog:
             from interfaces.tlog import TlogWriter
 
@@ -301,8 +301,9 @@ class ControllerService(ProtocolHandlers, StateAnswering):
             else:
                 routed = link.routed
                 msg = link.recv(min(STOP_POLL_S, max(0.0, next_hb - now), max(0.0, end - now)))
-            # everything already waiting, messages and routed state halves alike (_route_states)
-            while msg is not None or link.routed != routed:
+            # everything already waiting, messages and routed state halves alike (_route_states);
+            # event-driven, the next turn of this loop reads on (one empty poll per state fewer)
+            while msg is not None or (paced and link.routed != routed):
                 if msg is not None:
                     self.handle(msg)
                 routed = link.routed

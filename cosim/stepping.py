@@ -12,7 +12,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from interfaces import codec, contract
+from interfaces import codec, codec_values, contract
 
 from .errors import ControllerLostError, PlantInputError, PlantStepError
 from .record import PHASES
@@ -48,7 +48,7 @@ class SteppingLoops:
         return min(k - self._cmd_step, 0xFFFF) if self._cmd_step >= 0 else 0
 
     def _transmit(self, k: int, values: np.ndarray, copies: int, now: float) -> None:
-        """Send the state of step k (``codec.StateValues`` values) ``copies`` times; the link hook
+        """Send the state of step k (``codec_values.StateValues`` values) ``copies`` times; the link hook
         stamps each frame for the latency (``_tx_states``: which half of which step it is)."""
         for _ in range(copies):
             self._tx_states.extend(((0, k), (1, k)))
@@ -184,14 +184,14 @@ class SteppingLoops:
         self._phase = dict.fromkeys(PHASES, 0.0)
         self._route_replies()   # commands and telemetry as values from the link's compiled path
         link = self.link
-        self._state_values = codec.StateValues(link.value_layout("PLANT_STATE_A"), link.value_layout("PLANT_STATE_B"))
+        self._state_values = codec_values.StateValues(link.value_layout("PLANT_STATE_A"), link.value_layout("PLANT_STATE_B"))
         self._state_layout = ((link.message_index("PLANT_STATE_A"), 0),
                               (link.message_index("PLANT_STATE_B"), self._state_values.n_a))
         self._tx_states: list = []
-        self._pose_values = codec.PoseValues(link.value_layout("ATTITUDE_QUATERNION"),
+        self._pose_values = codec_values.PoseValues(link.value_layout("ATTITUDE_QUATERNION"),
                                              link.value_layout("LOCAL_POSITION_NED"))
         self._pose_index = (link.message_index("ATTITUDE_QUATERNION"), link.message_index("LOCAL_POSITION_NED"))
-        self._hb_values = codec.MessageValues(link.value_layout("HEARTBEAT"))
+        self._hb_values = codec_values.MessageValues(link.value_layout("HEARTBEAT"))
         self._hb_index = link.message_index("HEARTBEAT")
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:

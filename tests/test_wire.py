@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dynamics import native_build
-from interfaces import codec, link, mavlink_dialect, wire
+from interfaces import codec, codec_values, link, mavlink_dialect, wire
 
 from mavlink_helpers import random_fields
 
@@ -231,13 +231,13 @@ def test_values_that_do_not_fit_an_integer_field_are_refused(mod):
 
 @pytest.mark.parametrize("signed", [False, True])
 def test_a_state_sent_from_values_is_the_state_sent_as_messages(mod, signed):
-    """codec.StateValues + MavlinkLink.send_values put on the wire the bytes of codec.encode_state +
+    """codec_values.StateValues + MavlinkLink.send_values put on the wire the bytes of codec.encode_state +
     send_many, and the receiver's route gets back the state bit for bit."""
     key = KEY if signed else None
     rx = link.MavlinkLink(link.LinkOptions(system_id=9, signing_key=key))
     opts = link.LinkOptions(system_id=1, signing_key=key, signing_link_id=0, peer=rx.address)
     a, b = link.MavlinkLink(opts), link.MavlinkLink(opts)
-    sv = codec.StateValues(b.value_layout("PLANT_STATE_A"), b.value_layout("PLANT_STATE_B"))
+    sv = codec_values.StateValues(b.value_layout("PLANT_STATE_A"), b.value_layout("PLANT_STATE_B"))
     layout = ((b.message_index("PLANT_STATE_A"), 0), (b.message_index("PLANT_STATE_B"), sv.n_a))
     got = {"a": [], "b": []}
     a.add_hook(lambda d, f, m: got["a"].append(bytes(f)))
@@ -308,13 +308,13 @@ def test_a_route_receives_values_and_its_errors_are_not_the_parsers():
 
 
 def test_the_pose_and_heartbeat_sent_from_values_are_the_messages_bytes():
-    """codec.PoseValues (+ a HEARTBEAT through MessageValues.of) framed by send_values: the bytes of
+    """codec_values.PoseValues (+ a HEARTBEAT through MessageValues.of) framed by send_values: the bytes of
     encode_pose + encode_heartbeat through send_many, beyond-float32 values included (+-inf)."""
     rx = link.MavlinkLink(link.LinkOptions(system_id=9))
     opts = link.LinkOptions(system_id=1, peer=rx.address)
     a, b = link.MavlinkLink(opts), link.MavlinkLink(opts)
-    pv = codec.PoseValues(b.value_layout("ATTITUDE_QUATERNION"), b.value_layout("LOCAL_POSITION_NED"))
-    hbv = codec.MessageValues(b.value_layout("HEARTBEAT"))
+    pv = codec_values.PoseValues(b.value_layout("ATTITUDE_QUATERNION"), b.value_layout("LOCAL_POSITION_NED"))
+    hbv = codec_values.MessageValues(b.value_layout("HEARTBEAT"))
     layout = [(b.message_index("ATTITUDE_QUATERNION"), 0), (b.message_index("LOCAL_POSITION_NED"), pv.n_att),
               (b.message_index("HEARTBEAT"), pv.n_att + pv.pos.n)]
     got = {"a": [], "b": []}
