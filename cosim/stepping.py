@@ -59,10 +59,11 @@ class SteppingLoops:
         self._sent[k] = (k * self.h, now)
         self._sent_now.append(k)
 
-    def _send_state(self, k: int, msgs: list, plan, due, now: float) -> None:
-        """The state of step k under its outgoing link fault ``plan`` (None: none): dropped (counted,
-        the row marked lost), held until ``due`` (not None: a step in lockstep, a monotonic time in
-        realtime; :meth:`_release_held` sends it), or sent now with the plan's copies."""
+    def _send_state(self, k: int, msgs: np.ndarray, plan, due, now: float) -> None:
+        """The state of step k (its values, ``_transmit``) under its outgoing link fault ``plan``
+        (None: none): dropped (counted, the row marked lost), held until ``due`` (not None: a step
+        in lockstep, a monotonic time in realtime; :meth:`_release_held` sends it), or sent now with
+        the plan's copies."""
         c = self._c
         if plan is not None and plan.drop:
             c["dropped_outgoing"] += 1
@@ -82,7 +83,7 @@ class SteppingLoops:
             _, _, kk, mm, copies = heapq.heappop(out)
             self._transmit_copies(kk, mm, copies, time.monotonic() if now is None else now)
 
-    def _transmit_copies(self, k: int, msgs: list, copies: int, now: float) -> None:
+    def _transmit_copies(self, k: int, msgs: np.ndarray, copies: int, now: float) -> None:
         if copies > 1:
             self._c["duplicated_outgoing"] += copies - 1
         self._transmit(k, msgs, copies, now)
@@ -183,13 +184,19 @@ class SteppingLoops:
         # wall time per phase of the lockstep loop (seconds, summed over the run; _phase_totals)
         self._phase = dict.fromkeys(PHASES, 0.0)
         self._route_replies()   # commands and telemetry as values from the link's compiled path
+        self._prepare_values()
+
+    def _prepare_values(self) -> None:
+        """What the loops send goes out from values (``MavlinkLink.send_values``): the state's
+        layout and the pose's and heartbeat's (interfaces/codec_values.py)."""
         link = self.link
-        self._state_values = codec_values.StateValues(link.value_layout("PLANT_STATE_A"), link.value_layout("PLANT_STATE_B"))
+        self._state_values = codec_values.StateValues(link.value_layout("PLANT_STATE_A"),
+                                                      link.value_layout("PLANT_STATE_B"))
         self._state_layout = ((link.message_index("PLANT_STATE_A"), 0),
                               (link.message_index("PLANT_STATE_B"), self._state_values.n_a))
         self._tx_states: list = []
         self._pose_values = codec_values.PoseValues(link.value_layout("ATTITUDE_QUATERNION"),
-                                             link.value_layout("LOCAL_POSITION_NED"))
+                                                    link.value_layout("LOCAL_POSITION_NED"))
         self._pose_index = (link.message_index("ATTITUDE_QUATERNION"), link.message_index("LOCAL_POSITION_NED"))
         self._hb_values = codec_values.MessageValues(link.value_layout("HEARTBEAT"))
         self._hb_index = link.message_index("HEARTBEAT")
