@@ -22,7 +22,7 @@ addressed to 191 are answered from 191 as before.
 from __future__ import annotations
 
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any, Iterator, Optional
 
 from interfaces.protocol import GCS_SYSTEM_ID, PLANT_COMPONENT_ID
 
@@ -37,9 +37,14 @@ REQUESTS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "COMMAND_LO
 
 def is_ground_station(msg: Any, mod: Any) -> bool:
     """A frame from a ground station: a GCS heartbeat, or source system 255."""
-    if is_ground_station_system(msg.get_srcSystem()):
-        return True
-    return msg.get_type() == "HEARTBEAT" and msg.type == mod.MAV_TYPE_GCS
+    heartbeat = msg.get_type() == "HEARTBEAT"
+    return is_ground_station_frame(msg.get_srcSystem(), msg.type if heartbeat else None, mod)
+
+
+def is_ground_station_frame(sysid: int, heartbeat_type: Optional[int], mod: Any) -> bool:
+    """:func:`is_ground_station` by the frame's source system and, for a HEARTBEAT, its ``type``
+    (None for any other message)."""
+    return is_ground_station_system(sysid) or heartbeat_type == mod.MAV_TYPE_GCS
 
 
 def is_ground_station_system(sysid: int) -> bool:

@@ -372,8 +372,9 @@ class ControllerService(ProtocolHandlers, StateAnswering):
     def _route_states(self) -> None:
         """The state halves from the link's compiled path (interfaces/wire.py) as values, without
         message objects: the same steps as :meth:`_dispatch` (peer, session source, assembler),
-        inside the same boundary as :meth:`handle`. Halves on the link's generic path still come
-        through :meth:`handle`; the assembler pairs either kind."""
+        inside the same boundary as :meth:`handle`; likewise the pose and heartbeat messages, which
+        only note their peer. Halves on the link's generic path still come through :meth:`handle`;
+        the assembler pairs either kind."""
         link = self.link
         vals = link.values
         for slot, name, arrays in ((0, "PLANT_STATE_A", ("q", "q_dot")), (1, "PLANT_STATE_B", ("xi",))):
@@ -399,6 +400,17 @@ class ControllerService(ProtocolHandlers, StateAnswering):
                     self._internal_error(None, exc, kind=name, to=addr)
 
             link.route(name, on_half)
+        # the plant's pose and heartbeats: accepted and ignored but for the peer (as _dispatch)
+        hb_type = link.value_layout("HEARTBEAT")["type"][0]
+        for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HEARTBEAT"):
+            def on_other(off, frame, sysid, compid, addr, name=name):
+                try:
+                    mav_type = int(vals[off + hb_type]) if name == "HEARTBEAT" else None
+                    self._heard(addr, ground_station.is_ground_station_frame(sysid, mav_type, self._mod))
+                except Exception as exc:  # noqa: BLE001 - the message boundary, as handle()
+                    self._internal_error(None, exc, kind=name, to=addr)
+
+            link.route(name, on_other)
 
     def _dispatch(self, msg: Any) -> None:
         addr = getattr(msg, "_mrs_addr", None) or self.link.peer
