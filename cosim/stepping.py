@@ -12,7 +12,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from interfaces import codec, contract
+from interfaces import codec, codec_values, contract
 
 from .errors import ControllerLostError, PlantInputError, PlantStepError
 from .record import PHASES
@@ -30,32 +30,40 @@ class SteppingLoops:
         """The standard messages for ground stations and logs, in their own datagram sent once the
         period's command is in (the controller is idle then: off the critical path): the UAV pose in
         NED every ``pose_every`` periods and the plant's HEARTBEAT once per simulated second."""
-        msgs = []
+        parts, layout, n = [], [], 0      # as values, one datagram (MavlinkLink.send_values)
         pe = self.opts.pose_every
         if pe and k % pe == 0:
-            msgs += codec.encode_pose(k * self.h, x)
+            parts.append(self._pose_values.encode(k * self.h, x))
+            layout += [(self._pose_index[0], 0), (self._pose_index[1], self._pose_values.n_att)]
+            n = parts[-1].size
         if k % self._hb_every == 0:
-            msgs.append(codec.encode_heartbeat(self._mod.MAV_TYPE_QUADROTOR, armed=True))
-        if msgs:
-            self.link.send_many(msgs)
+            parts.append(self._hb_values.of(codec.encode_heartbeat(self._mod.MAV_TYPE_QUADROTOR, armed=True)))
+            layout.append((self._hb_index, n))
+        if parts:
+            self.link.send_values(parts[0] if len(parts) == 1 else np.concatenate(parts), layout)
 
     def _command_age(self, k: int) -> int:
         """PLANT_STATE_B.command_age of the state of step k: k minus the step whose command was applied
         over the previous period (1 without link delay), 0 before any command (docs/hil.md)."""
         return min(k - self._cmd_step, 0xFFFF) if self._cmd_step >= 0 else 0
 
-    def _transmit(self, k: int, msgs: list, copies: int, now: float) -> None:
+    def _transmit(self, k: int, values: np.ndarray, copies: int, now: float) -> None:
+        """Send the state of step k (``codec_values.StateValues`` values) ``copies`` times; the link hook
+        stamps each frame for the latency (``_tx_states``: which half of which step it is)."""
         for _ in range(copies):
-            self.link.send_many(msgs)
+            self._tx_states.extend(((0, k), (1, k)))
+            self.link.send_values(values, self._state_layout)
+            self._tx_states.clear()
             self._c["state_copies_sent"] += 1
         self._c["states_sent"] += 1
         self._sent[k] = (k * self.h, now)
         self._sent_now.append(k)
 
-    def _send_state(self, k: int, msgs: list, plan, due, now: float) -> None:
-        """The state of step k under its outgoing link fault ``plan`` (None: none): dropped (counted,
-        the row marked lost), held until ``due`` (not None: a step in lockstep, a monotonic time in
-        realtime; :meth:`_release_held` sends it), or sent now with the plan's copies."""
+    def _send_state(self, k: int, msgs: np.ndarray, plan, due, now: float) -> None:
+        """The state of step k (its values, ``_transmit``) under its outgoing link fault ``plan``
+        (None: none): dropped (counted, the row marked lost), held until ``due`` (not None: a step
+        in lockstep, a monotonic time in realtime; :meth:`_release_held` sends it), or sent now with
+        the plan's copies."""
         c = self._c
         if plan is not None and plan.drop:
             c["dropped_outgoing"] += 1
@@ -75,7 +83,7 @@ class SteppingLoops:
             _, _, kk, mm, copies = heapq.heappop(out)
             self._transmit_copies(kk, mm, copies, time.monotonic() if now is None else now)
 
-    def _transmit_copies(self, k: int, msgs: list, copies: int, now: float) -> None:
+    def _transmit_copies(self, k: int, msgs: np.ndarray, copies: int, now: float) -> None:
         if copies > 1:
             self._c["duplicated_outgoing"] += copies - 1
         self._transmit(k, msgs, copies, now)
@@ -175,6 +183,23 @@ class SteppingLoops:
         self._hb_every = max(1, int(round(self.scn.controller.rate_hz)))
         # wall time per phase of the lockstep loop (seconds, summed over the run; _phase_totals)
         self._phase = dict.fromkeys(PHASES, 0.0)
+        self._route_replies()   # commands and telemetry as values from the link's compiled path
+        self._prepare_values()
+
+    def _prepare_values(self) -> None:
+        """What the loops send goes out from values (``MavlinkLink.send_values``): the state's
+        layout and the pose's and heartbeat's (interfaces/codec_values.py)."""
+        link = self.link
+        self._state_values = codec_values.StateValues(link.value_layout("PLANT_STATE_A"),
+                                                      link.value_layout("PLANT_STATE_B"))
+        self._state_layout = ((link.message_index("PLANT_STATE_A"), 0),
+                              (link.message_index("PLANT_STATE_B"), self._state_values.n_a))
+        self._tx_states: list = []
+        self._pose_values = codec_values.PoseValues(link.value_layout("ATTITUDE_QUATERNION"),
+                                                    link.value_layout("LOCAL_POSITION_NED"))
+        self._pose_index = (link.message_index("ATTITUDE_QUATERNION"), link.message_index("LOCAL_POSITION_NED"))
+        self._hb_values = codec_values.MessageValues(link.value_layout("HEARTBEAT"))
+        self._hb_index = link.message_index("HEARTBEAT")
 
     def _drain(self, until: Callable[[], bool], timeout_s: float) -> None:
         """Process incoming messages until ``until()`` or ``timeout_s`` (the last telemetry)."""
@@ -183,23 +208,25 @@ class SteppingLoops:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            msg = self.link.recv(remaining)
-            if msg is None:
-                return
-            self._on_message(msg, time.monotonic())
+            msg = self.link.recv(remaining)   # (None: timed out, or a route took a datagram)
+            if msg is not None:
+                self._on_message(msg, time.monotonic())
 
     def _take_waiting(self) -> float:
         """Handle the messages already waiting in the socket, without blocking (the previous
         period's telemetry, in its own datagram); the wall seconds spent handling them."""
         link, pc = self.link, time.perf_counter
         spent = 0.0
-        msg = link.recv(0.0)
-        while msg is not None:
+        while True:
+            routed = link.routed
+            msg = link.recv(0.0)
+            if msg is None:
+                if link.routed == routed:   # nothing was waiting (else a route took it: go on)
+                    return spent
+                continue
             tm = pc()
             self._on_message(msg, time.monotonic())
             spent += pc() - tm
-            msg = link.recv(0.0)
-        return spent
 
     def _controller_gone(self) -> Optional[str]:
         if self.controller is not None and not self.controller.alive():
@@ -272,7 +299,7 @@ class SteppingLoops:
             x = self.fmu.state.copy()
             # -- critical path: the state of step k out
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
+            msgs = self._state_values.encode(k * h, k, x, self._command_age(k))
             t1 = pc()
             ph["encode"] += t1 - t0
             plan = faults.plan(k, "outgoing") if faults else None
@@ -338,9 +365,10 @@ class SteppingLoops:
             if remaining <= 0:
                 break
             # in slices when we own the process: a dead controller is noticed within 50 ms
+            routed = link.routed
             msg = link.recv(min(remaining, slice_s))
             if msg is None:
-                if self._controller_gone():
+                if link.routed == routed and self._controller_gone():   # (a routed reply: no need to look)
                     break
                 continue
             tm = pc()
@@ -354,6 +382,7 @@ class SteppingLoops:
         last = max((s for s in self._replied if s not in self._lost_in), default=-1)
         if last >= 0:
             self._drain(lambda: rec.tel_flags[last] >= 0, 0.2)
+        self._route_replies(on=False)
         self._flush_tlog()
 
     # ------------------------------------------------------------------ realtime
@@ -379,7 +408,7 @@ class SteppingLoops:
                 on_step(k, self)
             x = self.fmu.state.copy()
             self._sent_now.clear()
-            msgs = codec.encode_state(k * h, k, x, self._command_age(k))
+            msgs = self._state_values.encode(k * h, k, x, self._command_age(k))
             plan = faults.plan(k, "outgoing") if faults else None
             self._send_state(k, msgs, plan, start + plan.delay_s if plan is not None and plan.delay_s > 0 else None,
                              start)

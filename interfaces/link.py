@@ -30,38 +30,38 @@ and every frame accepted (``"rx"``); :meth:`interfaces.tlog.TlogWriter.link_hook
 logs.
 
 Fast paths (the messages of every control period, ``codec.FAST_MESSAGE_NAMES``): :meth:`pack`
-frames them with a few struct calls instead of pymavlink's generic ``_pack``, and a datagram that
-holds nothing but complete, CRC-valid frames of those types (signed exactly when signing is on)
-is decoded without pymavlink's byte-wise parser, into the message objects ``MAVLink.decode``
-builds (``codec.MessageFormat``). Everything else -- garbage, truncated or corrupted frames, other
-messages, MAVLink 1 -- takes the generic path, which counts it as before. Same bytes, messages,
-signature checks and counters either way (tests/test_mavlink_link.py compares the two paths);
-about 3x cheaper per frame.
+frames them in compiled code (``interfaces/wire.c``: header, zero truncation, CRC with the class's
+CRC_EXTRA, signature) instead of pymavlink's generic ``_pack``, and a datagram that holds nothing
+but complete, CRC-valid frames of those types (signed exactly when signing is on) is scanned and
+its signatures verified there, then decoded into the message objects ``MAVLink.decode`` builds
+(``codec.MessageFormat``) or, for a message with a :meth:`route`, handed to its consumer as values;
+:meth:`send_values` sends messages given by their values. Everything else -- garbage, truncated
+or corrupted frames, other messages, MAVLink 1 -- takes the generic path, which counts it as
+before. Same bytes, messages, signature checks and counters either way (tests/test_mavlink_link.py
+and tests/test_wire.py compare the paths).
 """
 from __future__ import annotations
 
-import hashlib
 import ipaddress
 import select
 import socket
-import struct
 import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Optional, Sequence, Union
+from typing import Any, Callable, Iterable, Optional, Union
 
-from interfaces import codec, mavlink_dialect
-from interfaces.signing import (_SIGN_TS, SigningKeyError, _signed_mavlink_class, load_signing_key,  # noqa: F401
+from interfaces import codec, mavlink_dialect, wire
+from interfaces.signing import (SigningKeyError, _signed_mavlink_class, load_signing_key,  # noqa: F401
                                 signing_timestamp_now, write_signing_key)
-from interfaces.link_parse import _HEADER_V2, DatagramParser
+from interfaces.link_parse import DatagramParser
+from interfaces.link_send import DatagramSender
 
 #: ``hook(direction, frame, msg)`` with direction ``"tx"`` or ``"rx"`` and the raw frame bytes.
 FrameHook = Callable[[str, bytes, Any], None]
 
 _MAX_DATAGRAM = 65535
 _LATE_DATAGRAMS = 256  # datagrams recv() still examines once its deadline has passed
-_CRC = struct.Struct("<H")
 
 
 class LinkError(OSError):
@@ -149,7 +149,7 @@ def _is_loopback(host: str) -> bool:
     return bool(infos) and all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
 
 
-class MavlinkLink(DatagramParser):
+class MavlinkLink(DatagramSender, DatagramParser):
     """A MAVLink 2 endpoint on one UDP socket (see the module docstring).
 
     >>> with MavlinkLink(LinkOptions(peer=("127.0.0.1", 14560))) as link:  # doctest: +SKIP
@@ -185,14 +185,20 @@ class MavlinkLink(DatagramParser):
         self.mav = cls(None, srcSystem=opts.system_id, srcComponent=opts.component_id)
         self.mav.robust_parsing = True
         # Fast paths for the messages of every control period (codec.FAST_MESSAGE_NAMES): framing
-        # (pack) and parsing (datagrams holding only well-formed frames of those types) without
-        # pymavlink's generic code; the same bytes, messages and counters. They need fastcrc
-        # (pymavlink's own CRC then is a C function too) and are off with MAV_IGNORE_CRC.
-        self._crc16 = getattr(self._mod, "mcrf4xx", None)
-        self._fast = self._crc16 is not None and not self._mod.MAVLINK_IGNORE_CRC
-        formats = codec.message_formats().values() if self._fast else ()
-        self._fast_tx = {f.cls: f for f in formats}
-        self._fast_rx = {f.msg_id: f for f in formats}
+        # (pack) and parsing (datagrams holding only well-formed frames of those types) in compiled
+        # code (interfaces/wire.c) instead of pymavlink's generic code; the same bytes, messages and
+        # counters. Off with MAV_IGNORE_CRC (pymavlink then accepts any CRC).
+        self._fast = not self._mod.MAVLINK_IGNORE_CRC
+        formats = list(codec.message_formats().values())
+        self._wire = wire.Wire([f.cls for f in formats], key, opts.signing_link_id)
+        self._fast_fmts = formats                                   # by the wire's table index
+        self._fast_tx = {f.cls: (i, f) for i, f in enumerate(formats)}
+        self._fast_index = {f.cls.msgname: i for i, f in enumerate(formats)}
+        self._routes: list = [None] * len(formats)   # route(): consumers of values, by the wire's index
+        #: the values of the frames of the datagram being parsed (a route reads them at its offset)
+        self.values = self._wire.values_out
+        #: frames handed to a route so far (recv returns None early once a datagram fed a route)
+        self.routed = 0
         self._accepted = 0   # frames of the datagram being parsed that were accepted
         if key is not None:
             self.mav.signing.secret_key = key
@@ -250,98 +256,31 @@ class MavlinkLink(DatagramParser):
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def route(self, name: str, handler: Optional[Callable]) -> None:
+        """Hand the accepted frames of message ``name`` (one of ``codec.FAST_MESSAGE_NAMES``) that
+        arrive on the fast path to ``handler(offset, frame, sysid, compid, addr)`` instead of the
+        queue: their values (the class's ``fieldnames`` order, arrays flattened) are
+        ``link.values[offset:]``, valid until the next datagram is parsed; ``frame`` is the raw
+        frame. Everything else is as for any frame (signature, system and session filters, counters,
+        peer); the hooks see the frame (with ``msg`` None) before the route does. Frames of that type on the generic path
+        (a datagram also holding garbage or other messages) still arrive as messages: the consumer
+        handles both. :meth:`recv` returns None (before its deadline) once a datagram fed a route and
+        queued no message, so that the caller sees the route's effect; ``routed`` counts the routed
+        frames (a caller tells that apart from a timeout by it). None removes the route."""
+        self._routes[self._fast_index[name]] = handler
+
+    def value_layout(self, name: str) -> dict:
+        """``{field: (offset, count)}`` of message ``name``'s values (count 0: a scalar)."""
+        return self._wire.where[self._fast_index[name]]
+
     def add_hook(self, hook: FrameHook) -> None:
         """Call ``hook(direction, frame, msg)`` for every sent and every accepted frame."""
         self._hooks.append(hook)
 
-    # --- sending ------------------------------------------------------------------------------
-    def pack(self, msg: Any) -> bytes:
-        """Frame ``msg`` with our ids, the next sequence number and (if on) a signature."""
-        mav = self.mav
-        if self.signing:
-            now = signing_timestamp_now()
-            if now > mav.signing.timestamp:
-                mav.signing.timestamp = now
-        fmt = self._fast_tx.get(type(msg)) if self._fast else None
-        buf = msg.pack(mav) if fmt is None else self._frame(msg, fmt)
-        mav.seq = (mav.seq + 1) & 0xFF
-        return buf
-
-    def _frame(self, msg: Any, fmt: Any) -> bytes:
-        """``msg.pack(self.mav)`` for a message of the fast set (codec.FAST_MESSAGE_NAMES): the
-        same bytes and the same attributes left on ``msg`` (``_header``, ``_payload``,
-        ``_msgbuf``, ``_crc``), built with one struct call per part instead of pymavlink's
-        generic ``_pack`` (~3 us instead of ~10 us). Steps, as ``MAVLink_message._pack``: payload
-        with trailing zero bytes stripped (at least one byte kept), the MAVLink 2 header, CRC-16/MCRF4XX
-        over header and payload plus the message's CRC extra, then the signature if signing."""
-        mav = self.mav
-        payload = fmt.payload(msg)
-        payload = payload.rstrip(b"\x00") or payload[:1]
-        sign = mav.signing.sign_outgoing
-        iflags = self._mod.MAVLINK_IFLAG_SIGNED if sign else 0
-        mid = fmt.msg_id
-        body = _HEADER_V2.pack(253, len(payload), iflags, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                               mid & 0xFFFF, mid >> 16) + payload
-        crc = self._crc16(fmt.crc_extra_byte, self._crc16(body[1:], 0xFFFF))
-        frame = body + _CRC.pack(crc)
-        if sign:  # MAVLink_message.sign_packet: link id, 48-bit timestamp, first 6 bytes of SHA-256(key + frame)
-            sg = mav.signing
-            frame += _SIGN_TS.pack(sg.link_id, sg.timestamp)[:7]
-            frame += hashlib.sha256(sg.secret_key + frame).digest()[:6]
-            sg.timestamp += 1
-        msg._header = self._mod.MAVLink_header(mid, iflags, 0, len(payload), mav.seq, mav.srcSystem, mav.srcComponent)
-        msg._payload = payload
-        msg._msgbuf = bytearray(frame)
-        msg._crc = crc
-        return frame
-
-    def send(self, msg: Any) -> bool:
-        """Send one message in its own datagram; False (and counted) when it could not be sent."""
-        return self.send_many((msg,), coalesce=False)
-
-    def send_many(self, msgs: Sequence[Any], coalesce: bool = True) -> bool:
-        """Send messages, by default as one datagram of consecutive frames (one syscall, one wake-up).
-
-        Returns True when every datagram left. Frames not sent still used a sequence number, so the
-        receiver sees the loss as a gap.
-        """
-        frames = [self.pack(m) for m in msgs]
-        if self._peer is None:
-            self.counters.send_errors += len(frames)
-            return False
-        if coalesce and len(frames) > 1 and sum(map(len, frames)) <= 65507:
-            datagrams = [(b"".join(frames), range(len(frames)))]
-        else:
-            datagrams = [(f, range(i, i + 1)) for i, f in enumerate(frames)]
-        ok = True
-        c = self.counters
-        for data, idx in datagrams:
-            try:
-                self.sock.sendto(data, self._peer)
-            except OSError:  # includes ConnectionRefusedError, BlockingIOError (socket buffer full)
-                ok = False
-                c.send_errors += len(idx)
-                continue
-            c.datagrams_sent += 1
-            c.bytes_sent += len(data)
-            c.sent += len(idx)
-            for i in idx:
-                for h in self._hooks:
-                    h("tx", frames[i], msgs[i])
-        return ok
-
-    def send_raw(self, data: bytes, address: Optional[tuple[str, int]] = None) -> bool:
-        """Send bytes as they are (tests, replay); not counted as frames, not hooked."""
-        try:
-            self.sock.sendto(data, address or self._peer)
-        except (OSError, TypeError):
-            self.counters.send_errors += 1
-            return False
-        return True
-
     # --- receiving ----------------------------------------------------------------------------
     def recv(self, timeout: float = 0.0) -> Optional[Any]:
-        """The next accepted message, waiting at most ``timeout`` seconds (0: poll); None on timeout."""
+        """The next accepted message, waiting at most ``timeout`` seconds (0: poll); None on timeout
+        (or once a datagram went to a route: :meth:`route`)."""
         if self._queue:
             return self._queue.popleft()
         start = time.monotonic()
@@ -374,10 +313,13 @@ class MavlinkLink(DatagramParser):
                 self.counters.recv_errors += 1
                 return None
             t_parse = time.perf_counter()
+            routed = self.routed
             self._handle_datagram(data, addr)
             self.parse_time_s += time.perf_counter() - t_parse
             if self._queue:
                 return self._queue.popleft()
+            if self.routed != routed:   # a route took it: let the caller look at the effect
+                return None
             if time.monotonic() >= deadline:
                 # Past the deadline: look at a bounded number of datagrams already waiting (a valid
                 # frame may sit behind garbage), so a flood of garbage cannot keep us here.
@@ -390,19 +332,26 @@ class MavlinkLink(DatagramParser):
         wanted = {types} if isinstance(types, str) else set(types)
         deadline = time.monotonic() + max(0.0, float(timeout))
         while True:
+            routed = self.routed
             msg = self.recv(max(0.0, deadline - time.monotonic()))
             if msg is None:
+                if self.routed != routed and time.monotonic() < deadline:
+                    continue     # a route took a datagram: keep waiting
                 return None
             if msg.get_type() in wanted:
                 return msg
             self.counters.ignored += 1
 
     def drain(self) -> int:
-        """Discard every message already received or waiting in the socket; return how many."""
+        """Discard every message already received or waiting in the socket (routed ones go to their
+        route); return how many messages were discarded."""
         n = 0
-        while self.recv(0.0) is not None:
-            n += 1
-        return n
+        while True:
+            routed = self.routed
+            if self.recv(0.0) is not None:
+                n += 1
+            elif self.routed == routed:
+                return n
 
     # --- lifecycle ----------------------------------------------------------------------------
     def close(self) -> None:

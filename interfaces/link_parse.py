@@ -8,15 +8,17 @@ in one reason counter of ``LinkCounters``. The link's module docstring has the r
 """
 from __future__ import annotations
 
-import struct
 from typing import Any, Optional
 
-_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+
+class RouteFailure(Exception):
+    """An exception raised by a route's handler (its ``__cause__``), carried past the parser's
+    backstop and re-raised once the datagram is counted."""
 
 
 class DatagramParser:
     """The receiving half of :class:`interfaces.link.MavlinkLink` (a mixin): it uses the link's
-    ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_rx``, ``_crc16``,
+    ``counters``, ``options``, ``mav``, ``signing``, ``_mod``, ``_fast``, ``_fast_fmts``, ``_wire``,
     ``_queue``, ``_hooks``, ``_session``, ``_peer`` / ``_peer_fixed`` and the per-datagram
     ``_addr`` / ``_accepted``, all set by ``MavlinkLink.__init__``."""
 
@@ -31,11 +33,14 @@ class DatagramParser:
         frames = self._fast_frames(data) if self._fast else None
         self._accepted = 0   # frames of this datagram accepted so far (counted by _accept)
         self._addr = addr
+        failed = None
         try:
             if frames is not None:
                 self._parse_fast(data, frames)
             else:
                 self._parse_generic(data)
+        except RouteFailure as exc:   # the consumer's own error, not the parser's: it propagates
+            failed = exc
         except self._mod.MAVError:
             c.parse_errors += 1
         except Exception:  # backstop: a parser bug must not take the link down
@@ -46,24 +51,33 @@ class DatagramParser:
                 self._peer = addr
         else:
             c.datagrams_dropped += 1
+        if failed is not None:
+            raise failed.__cause__
 
-    def _accept(self, m: Any) -> None:
-        """Count, queue and hook one decoded message (or count why it is dropped)."""
+    def _admitted(self, sysid: int, compid: int) -> bool:
+        """Whether a well-formed frame from (``_addr``, sysid, compid) passes the system and session
+        filters; counts it (accepted, or the reason it is dropped)."""
         c = self.counters
         accept_systems = self.options.accept_systems
-        mid = m.get_msgId()
-        if mid == self._bad_data_id:
-            self._count_bad(m)
-        elif mid == self._unknown_id:
-            c.unknown += 1
-        elif accept_systems is not None and m.get_srcSystem() not in accept_systems:
+        if accept_systems is not None and sysid not in accept_systems:
             c.wrong_system += 1
-        elif self._session is not None and (self._addr != self._session[0] or m.get_srcSystem() != self._session[1]
-                                            or m.get_srcComponent() != self._session[2]):
+        elif self._session is not None and (self._addr != self._session[0] or sysid != self._session[1]
+                                            or compid != self._session[2]):
             c.foreign += 1
         else:
             self._accepted += 1
             c.frames_received += 1
+            return True
+        return False
+
+    def _accept(self, m: Any) -> None:
+        """Count, queue and hook one decoded message (or count why it is dropped)."""
+        mid = m.get_msgId()
+        if mid == self._bad_data_id:
+            self._count_bad(m)
+        elif mid == self._unknown_id:
+            self.counters.unknown += 1
+        elif self._admitted(m.get_srcSystem(), m.get_srcComponent()):
             m._mrs_addr = self._addr
             self._queue.append(m)
             if self._hooks:
@@ -89,64 +103,55 @@ class DatagramParser:
     def _fast_frames(self, data: bytes) -> Optional[list]:
         """The frames of a datagram that consists only of complete MAVLink 2 frames of the fast set
         (codec.FAST_MESSAGE_NAMES) with a valid CRC, unsigned on a plain link and signed on a
-        signing one: ``[(format, start, crc offset, end, crc, header fields)]``. None for anything
-        else; the generic parser then handles the whole datagram and counts what is wrong with
-        it. Reads only, changes no state."""
-        n = len(data)
-        pos = 0
-        out = []
-        fast = self._fast_rx
-        crc16 = self._crc16
-        want_iflags = self._mod.MAVLINK_IFLAG_SIGNED if self.signing else 0
-        sig_len = self._mod.MAVLINK_SIGNATURE_BLOCK_LEN if self.signing else 0
-        while pos < n:
-            if n - pos < 12:
-                return None
-            hdr = _HEADER_V2.unpack_from(data, pos)  # magic, len, incompat, compat, seq, sys, comp, id
-            if hdr[0] != 0xFD or hdr[2] != want_iflags:
-                return None
-            crc_at = pos + 10 + hdr[1]
-            end = crc_at + 2 + sig_len
-            if end > n:
-                return None
-            fmt = fast.get(hdr[7] | hdr[8] << 16)
-            if fmt is None:
-                return None
-            crc = data[crc_at] | data[crc_at + 1] << 8
-            if crc16(fmt.crc_extra_byte, crc16(data[pos + 1:crc_at], 0xFFFF)) != crc:
-                return None
-            out.append((fmt, pos, crc_at, end, crc, hdr))
-            pos = end
-        return out
+        signing one, each with whether its signature verifies (``interfaces.wire.Wire.scan``, one
+        compiled call). None for anything else; the generic parser then handles the whole datagram
+        and counts what is wrong with it. Reads only, changes no state."""
+        return self._wire.scan(data)
 
     def _parse_fast(self, data: bytes, frames: list) -> None:
-        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode`` and
-        would: signature check first (in order, so a replay is caught the same way), then the same
-        message object, handed to :meth:`_accept` (system filter, queue, hooks); pymavlink's
-        counters too."""
+        """Decode the frames :meth:`_fast_frames` found, as ``MAVLink.parse_char``/``decode``
+        would: signature first (in order, so a replay is caught the same way; the digest from the
+        scan, the stream timestamps by ``check_stream``), then the same message object, handed to
+        :meth:`_accept` (system filter, queue, hooks); pymavlink's counters too."""
         mav = self.mav
         header = self._mod.MAVLink_header
+        fmts = self._fast_fmts
         mav.total_bytes_received += len(data)
-        for fmt, pos, crc_at, end, crc, hdr in frames:
-            _, mlen, iflags, cflags, seq, sysid, compid, _, _ = hdr
-            msgbuf = bytearray(data[pos:end])
+        routes = self._routes
+        for pos, end, index, mlen, iflags, cflags, seq, sysid, compid, sig_ok, link_id, crc, voff, ts in frames:
+            fmt = fmts[index]
             mav.total_packets_received += 1
             if iflags:   # a signing link (else the frame took the generic path)
                 sg = mav.signing
                 sg.sig_count += 1
-                if not mav.check_signature(msgbuf, sysid, compid):
+                if not sig_ok:
+                    mav.last_signature_reject = "bad_signature"
+                if not sig_ok or not mav.check_stream(link_id, sysid, compid, ts):
                     sg.badsig_count += 1
                     mav.total_receive_errors += 1
-                    self._count_bad(self._mod.MAVLink_bad_data(msgbuf, "Invalid signature"))
+                    self._count_bad(self._mod.MAVLink_bad_data(bytearray(data[pos:end]), "Invalid signature"))
                     continue
                 sg.goodsig_count += 1
+            route = routes[index]
+            if route is not None and voff >= 0:   # the consumer takes the values (see MavlinkLink.route)
+                if self._admitted(sysid, compid):   # the hooks first, as for a queued message
+                    frame = data[pos:end]
+                    self.routed += 1
+                    for h in self._hooks:
+                        h("rx", frame, None)
+                    try:
+                        route(voff, frame, sysid, compid, self._addr)
+                    except Exception as exc:
+                        raise RouteFailure() from exc
+                continue
             if mlen >= fmt.size:   # (longer: the extra bytes are ignored, as decode does)
                 t = fmt.unpacker.unpack_from(data, pos + 10)
             else:                  # trailing zeros were stripped by the sender: pad them back
-                t = fmt.unpacker.unpack(data[pos + 10:crc_at] + bytes(fmt.size - mlen))
+                t = fmt.unpacker.unpack(data[pos + 10:pos + 10 + mlen] + bytes(fmt.size - mlen))
             signed = iflags != 0
+            msgbuf = bytearray(data[pos:end])
             self._accept(fmt.build(t, header(fmt.msg_id, iflags, cflags, mlen, seq, sysid, compid), msgbuf, crc,
-                                   signed, msgbuf[-13] if signed else None))
+                                   signed, link_id if signed else None))
 
     def _count_bad(self, m: Any) -> None:
         c = self.counters
