@@ -18,23 +18,20 @@ The table of message ids and CRC_EXTRA bytes is read from the generated dialect'
 damaged datagrams through both parsers.
 
 The library is built at install (``setup.py``; table ``dynamics/native_build.py``: ``WIRE``) and
-loaded from beside this file; it must have been built from the ``wire.c`` beside it (the
-``mrs_source_hash`` it carries, the recipe of ``dynamics.native_build.source_hash``, which this
-package may not import: ``tests/test_wire.py`` checks the two agree).
+loaded from beside this file by ``dynamics._native.load_library``, which checks that it was built
+from the ``wire.c`` beside it (the ``mrs_source_hash`` it carries).
 """
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import importlib.machinery
 import struct
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from dynamics import _native as _dyn
+from dynamics.native_build import WIRE
+
 _HERE = Path(__file__).resolve().parent
-#: what the library is built from and with (dynamics/native_build.py: WIRE and CFLAGS)
-SOURCES = ("wire.c",)
-CFLAGS = ("-O3", "-std=c99", "-fno-fast-math", "-ffp-contract=off")
 MAX_MESSAGES = 32        # WIRE_MAX_MESSAGES
 MAX_FRAMES = 64          # frames of one datagram the scan reports (a datagram with more: generic path)
 _FRAME_ROOM = 10 + 255 + 2 + 13
@@ -47,14 +44,6 @@ class WireError(RuntimeError):
     """The wire library is not built, was built from other sources, or its layout does not match."""
 
 
-def source_hash(folder: Path = _HERE) -> str:
-    """SHA-256 (16 hex digits) of the flags and sources, as ``dynamics.native_build.source_hash``."""
-    h = hashlib.sha256(" ".join(CFLAGS).encode())
-    for name in SOURCES:
-        h.update(name.encode() + b"\0" + (folder / name).read_bytes() + b"\0")
-    return h.hexdigest()[:16]
-
-
 _LIB: Optional[ctypes.CDLL] = None
 
 
@@ -62,17 +51,10 @@ def lib() -> ctypes.CDLL:
     """The loaded library (argtypes set, built from the sources beside it, layout checked)."""
     global _LIB
     if _LIB is None:
-        path = next((_HERE / f"_wire{s}" for s in importlib.machinery.EXTENSION_SUFFIXES
-                     if (_HERE / f"_wire{s}").is_file()), None)
-        if path is None:
-            raise WireError(f"the native library interfaces._wire is not built in {_HERE}: it is compiled at "
-                            "install (pip install -e . or make venv; needs a C compiler)")
-        L = ctypes.CDLL(str(path))
-        L.mrs_source_hash.restype = ctypes.c_char_p
-        built, here = L.mrs_source_hash().decode(), source_hash()
-        if built != here:
-            raise WireError(f"{path} was built from other sources than those in {_HERE} (hash {built}, sources "
-                            f"{here}): rebuild with make native (or pip install -e .)")
+        try:
+            L = _dyn.load_library(WIRE, _HERE)
+        except _dyn.NativeBuildError as e:
+            raise WireError(str(e)) from None
         vp, lg = ctypes.c_void_p, ctypes.c_long
         L.mrs_wire_crc.argtypes = [ctypes.c_char_p, lg, ctypes.c_uint16]
         L.mrs_wire_crc.restype = ctypes.c_uint16

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: package -> the project packages it may import
 ALLOWED: dict[str, frozenset] = {
     "dynamics": frozenset(),
-    "interfaces": frozenset(),
+    "interfaces": frozenset({"dynamics"}),  # dynamics.native_build, _native: the wire library's build table and loader
     "scenarios": frozenset({"interfaces"}),
     "controller_service": frozenset({"dynamics", "interfaces", "scenarios"}),
     "fmu_plant": frozenset({"dynamics", "interfaces"}),

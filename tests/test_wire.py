@@ -20,13 +20,6 @@ def mod():
     return mavlink_dialect.load()
 
 
-def test_the_hash_recipe_is_the_build_tables():
-    """wire.py checks the library with its own copy of the recipe (interfaces may not import
-    dynamics): it must be the build table's, flags included."""
-    assert wire.SOURCES == native_build.WIRE.sources and wire.CFLAGS == native_build.CFLAGS
-    assert wire.source_hash() == native_build.source_hash(native_build.WIRE, wire._HERE)
-
-
 def test_sha256_is_hashlibs():
     rng = np.random.default_rng(1)
     # every length around the 55/56/64-byte padding boundaries, then the frame sizes signing hashes
