@@ -325,7 +325,8 @@ class DelayCompensatedLaw:
         # the prediction model's estimate: identified while there is a delay to predict over
         theta_p, P = (self.identify(state, x, step, command_age, ws) if self.own_estimate and d > 0
                       else (state.theta_p if self.own_estimate else state.law.theta_hat, state.P))
-        state = replace(state, theta_p=theta_p, P=P)
+        if theta_p is not state.theta_p or P is not state.P:   # (unchanged without a delay: no copy per step)
+            state = replace(state, theta_p=theta_p, P=P)
         q_err = self.model_error(state, step, x, d, command_age == d + 1, ws)
         pending = state.pending
         if cmds is not None:
