@@ -83,6 +83,8 @@ def lib() -> ctypes.CDLL:
 def supported(law) -> str:
     """'' when the compiled law implements ``law``'s configuration, else the reason it does not."""
     p = law.p
+    if p.disturbance_observer != "off":
+        return f"disturbance_observer = {p.disturbance_observer!r} (controller_service/disturbance_observer.py, Python only)"
     if p.attitude_reference_derivative != "analytic" and p.variant == "underactuated":
         return f"attitude_reference_derivative = {p.attitude_reference_derivative!r}"
     if p.update_regressor not in ("predicted", "desired"):

@@ -36,11 +36,12 @@ from .aerial_layout import (E1, E1_D_RHO1, FLAG_BOUND_EXCEEDED, FLAG_FROZEN, FLA
                             U_F, U_TAU, UFA, XI1, Y1, Y2, YFA)
 from .aerial_design import HARD_SAMPLING_BOUND, DesignRules  # noqa: F401
 from .aerial_update import UpdateRules
+from .disturbance_observer import ObserverRules
 from .aerial_state import ControllerState, LawWorkspace, ModelTerms, Telemetry, _Attitude  # noqa: F401
 from .aerial_math import _att_error, _inv_spd, clamp_joint_torques, desaturate  # noqa: F401
 
 
-class AerialManipulatorLaw(DesignRules, UpdateRules):
+class AerialManipulatorLaw(DesignRules, UpdateRules, ObserverRules):
     """The RD2 law configured for the aerial manipulator. Immutable after construction."""
 
     def __init__(self, params: ControllerParams, plant: Optional[PlantParams] = None, native: Optional[bool] = None):
@@ -64,6 +65,13 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             raise ValueError(f"controller.composite_damping = {params.composite_damping!r}: expected 'compensate' or 'identify'")
         if params.delay_compensation not in ("auto", "off"):
             raise ValueError(f"controller.delay_compensation = {params.delay_compensation!r}: expected 'auto' or 'off'")
+        if params.disturbance_observer not in ("off", "on", "matched"):
+            raise ValueError(f"controller.disturbance_observer = {params.disturbance_observer!r}: expected 'off', 'on' "
+                             "or 'matched'")
+        if not params.disturbance_observer_rad_s > 0:
+            raise ValueError(f"controller.disturbance_observer_rad_s = {params.disturbance_observer_rad_s}: expected > 0 (rad/s)")
+        # the disturbance observer's Q-filter bandwidth lambda_d, or None (off; disturbance_observer.py)
+        self.dob_lam = float(params.disturbance_observer_rad_s) if params.disturbance_observer != "off" else None
         self.asm = am.nominal_assembly(self.plant, projection=False)
         self.elements = theta_elements(self.plant)
         self.ref = PaperReference(tuple(params.a_A), tuple(params.omega_c))
@@ -201,7 +209,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
     def _step_ua(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The multi-loop law (Fig 3): outer loop, attitude reference, inner loop, update."""
         th = st.theta_hat
-        mt = self._compensated(self._model(ws, x, th), x, st)
+        mt, st = self._observed(self._compensated(self._model(ws, x, th), x, st), x, st)
         Minv = _inv_spd(mt.M)
         shared = constrained_inverse(Minv, mt.J)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 4)
@@ -231,6 +239,9 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         mhat = self.m_nominal + th[0] + th[1] + th[2]
         g = self.plant.gravity
         f_raw = mhat * (rp[2] + res1.psi_2[Y1["rho1"]] + np.array([0.0, 0.0, g]))
+        d_F = self._observed_force(st)    # the disturbance observer's UAV force (world), or None
+        if d_F is not None:
+            f_raw = f_raw - d_F
         limiter = lambda v: limit_tilt(v, p.max_tilt_rad, p.min_lift_fraction * mhat * g)
         f_cmd = limiter(f_raw)
         tilt_limited = bool(np.any(np.abs(f_cmd - f_raw) > 1e-12))
@@ -246,6 +257,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             ideal = A_cl @ e1
             T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g
             acc = to_matrix(x[XI1])[:, 2] * T_prev / mhat - np.array([0.0, 0.0, g])
+            if d_F is not None:
+                acc = acc + d_F / mhat
             de = ideal.copy()
             de[E1_D_RHO1] = acc - rp[2]
             psi_d = res1.Kpsi @ de
@@ -287,6 +300,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         f_cmd = att.f_cmd
         fz = f_cmd[2] if abs(f_cmd[2]) > 1e-6 else 1e-6
         qdd_i2 = (rho_dd_z + self.plant.gravity) * f_cmd[0:2] / fz
+        if st.dob is not None:
+            qdd_i2 = self._observed_xy_acceleration(st, rho_dd_z, f_cmd)
         m2 = LoopModel(Minv, mt.H, mt.J, mt.Jd, am.input_jacobian_T(self.asm, self.plant, x), J2, b2, self.S_xy, qdd_i2,
                        mt.Hk, mt.Mk, self.W, shared)
         y2 = np.concatenate([[q[I_Z]], q[I_DELTA], ya])
@@ -348,6 +363,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
                             composite=comp_state,
                             reg_prev=(res1.A_h, mt.Hk.copy(), mt.Mk.copy(), self.g1.KK @ res1.eps)
                             if p.update_regressor == "measured" else None, **att.new)
+        new_state = self._observer_hold(new_state, mt, x, u)
         tel = Telemetry(eP1[Y1["rho1"]], eP1[Y1["delta"]], 2 * ya, th_new, self.s_W, hg, flags, att.xi_r,
                         res1.u[U1["u_vf"]], enorm)
         return u, new_state, tel
@@ -369,7 +385,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
         p, h = self.p, self.h
         q, qd = x[Q_SLICE], x[Q_DOT_SLICE]
         th = st.theta_hat
-        mt = self._compensated(self._model(ws, x, th), x, st)
+        mt, st = self._observed(self._compensated(self._model(ws, x, th), x, st), x, st)
         Minv = _inv_spd(mt.M)
         rp, rj, ryaw, ref_origin = self._references(t, x, st, 2)
         xi_r = np.array([np.cos(0.5 * ryaw[0]), 0.0, 0.0, np.sin(0.5 * ryaw[0])])  # roll = pitch = 0, the yaw reference
@@ -405,6 +421,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules):
             flags |= FLAG_BOUND_EXCEEDED
         e_I1 = st.e_I1 if nclamp else st.e_I1 + h * eP
         new_state = replace(st, e_I1=e_I1, theta_hat=th_new, k=st.k + 1, ref_origin=ref_origin, composite=comp_state)
+        new_state = self._observer_hold(new_state, mt, x, u)
         tel = Telemetry(eP[YFA["rho1"]], eP[YFA["delta"]], 2 * ya, th_new, self.s_W, res.hg, flags, xi_r,
                         res.u[UFA["u_vf"]], enorm)
         return u, new_state, tel

@@ -11,6 +11,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from . import composite as _comp
+from . import disturbance_observer as _dob
 
 @dataclass(frozen=True)
 class ControllerState:
@@ -29,6 +30,7 @@ class ControllerState:
     reg_prev: Optional[tuple] = None
     ref_origin: Optional[np.ndarray] = None  # [t0, rho1 (3), delta (3), yaw] latched at the first sample (smooth start)
     composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
+    dob: Optional[_dob.ObserverState] = None  # disturbance_observer "on": its estimate and rows
     k: int = 0
 
 

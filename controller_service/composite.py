@@ -168,29 +168,47 @@ class CompositeGains:
         return 0.5 * self.memory_s * self.lam_f
 
 
+def sample_rows(N, M0, H0, Mk, Hk, qd) -> PeriodRows:
+    """The N^T-rows of one sample (PeriodRows) without its command (``b0 = N^T H0``; the command
+    is added by :func:`with_command` once it is known)."""
+    NT = N.T
+    return PeriodRows(NT @ M0, np.einsum("ij,kjl->kil", NT, Mk), NT @ H0, NT @ Hk, qd.copy(), damping_columns(qd))
+
+
+def period_mean(start: PeriodRows, end: PeriodRows, N, H0, JuT, u_held, h: float):
+    """([Y, C] (9 x (n_theta + 3)), y (9)): the period means of the reduced equations over the period
+    from ``start`` (with its held command) to ``end`` (its rows without command), by the trapezoid
+    rule with the exact velocity increment (module docstring); ``H0``, ``JuT``: H0 and J_u^T at the
+    end sample."""
+    dqd = (end.qd - start.qd) / h
+    Y = np.einsum("kij,j->ik", 0.5 * (start.Ak + end.Ak), dqd) - 0.5 * (start.bk + end.bk)
+    Y = np.hstack([Y, 0.5 * (start.C + end.C)])
+    y = 0.5 * (start.b0 + N.T @ (H0 + JuT @ u_held)) - 0.5 * (start.A0 + end.A0) @ dqd
+    return Y, y
+
+
 def filter_step(fs: FilterState, N, M0, H0, Mk, Hk, JuT, qd, h: float, lam_f: float) -> FilterState:
     """Advance F[Y], F[y] by the period that ends at this sample (trapezoid rule, module docstring);
     ``JuT``: J_u^T at this sample (the command held over the period is ``fs.u_held``). The result's
     ``rows`` still lack the command of this sample (:func:`with_command`)."""
-    NT = N.T
-    A0, Ak, bk, C = NT @ M0, np.einsum("ij,kjl->kil", NT, Mk), NT @ Hk, damping_columns(qd)
+    end = sample_rows(N, M0, H0, Mk, Hk, qd)
     Yf, yf = fs.Yf, fs.yf
     if fs.rows is not None:
-        start = fs.rows
-        dqd = (qd - start.qd) / h
-        Y = np.einsum("kij,j->ik", 0.5 * (start.Ak + Ak), dqd) - 0.5 * (start.bk + bk)
-        Y = np.hstack([Y, 0.5 * (start.C + C)])
-        y = 0.5 * (start.b0 + NT @ (H0 + JuT @ fs.u_held)) - 0.5 * (start.A0 + A0) @ dqd
+        Y, y = period_mean(fs.rows, end, N, H0, JuT, fs.u_held, h)
         a = 1.0 - np.exp(-lam_f * h)
         Yf = Yf + a * (Y - Yf)
         yf = yf + a * (y - yf)
-    return FilterState(PeriodRows(A0, Ak, NT @ H0, bk, qd.copy(), C), fs.u_held, Yf, yf, fs.Q, fs.b_hat, fs.wsum, fs.r2, fs.b_bar)
+    return FilterState(end, fs.u_held, Yf, yf, fs.Q, fs.b_hat, fs.wsum, fs.r2, fs.b_bar)
+
+
+def command_rows(rows: PeriodRows, N, JuT, u) -> PeriodRows:
+    """``rows`` with the command ``u`` of its sample held over the next period (adds N^T J_u^T u)."""
+    return PeriodRows(rows.A0, rows.Ak, rows.b0 + N.T @ (JuT @ u), rows.bk, rows.qd, rows.C)
 
 
 def with_command(fs: FilterState, N, JuT, u) -> FilterState:
     """Hold the command ``u`` of this sample over the next period (adds N^T J_u^T u to the rows)."""
-    r = fs.rows
-    rows = PeriodRows(r.A0, r.Ak, r.b0 + N.T @ (JuT @ u), r.bk, r.qd, r.C)
+    rows = command_rows(fs.rows, N, JuT, u)
     return FilterState(rows, np.array(u, float), fs.Yf, fs.yf, fs.Q, fs.b_hat, fs.wsum, fs.r2, fs.b_bar)
 
 

@@ -64,6 +64,8 @@ class ControllerParams:
     joint_torque_limit: Optional[float] = 2.0  # |u_tau_i| <= this (N m; paper Fig 5 envelope, docs/controller.md); None: off
     delay_compensation: str = "auto"        # "auto": predict over the link's measured delay (predictor.py) | "off"
     stabilizable_models: bool = False        # estimate kept in the stabilizable model set (controller_service/model_set.py)
+    disturbance_observer: str = "off"        # "on" / "matched": the free rows' lumped disturbance estimated and cancelled (disturbance_observer.py)
+    disturbance_observer_rad_s: float = 40.0  # its Q-filter bandwidth lambda_d (rad/s; docs/controller.md)
     law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property

@@ -287,6 +287,10 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
                   doc="keep the estimate where the sampled joint rows are stable on every physical plant"),
         _enum("COMPOSITE_DAMP", "composite_damping", ("compensate", "identify"),
               "composite: damping estimate in the law's model, or identification only"),
+        _enum("DISTURBANCE_OBS", "disturbance_observer", ("off", "on", "matched"),
+              "estimate the free rows' lumped disturbance and cancel it (all rows, or not by the tilt)"),
+        _real("DOB_FILTER_RAD_S", "disturbance_observer_rad_s", TINY, 1e3, "rad/s",
+              "disturbance observer: Q-filter bandwidth lambda_d"),
     ]
     return tuple(t)
 

@@ -136,6 +136,16 @@ class ControllerConfig(_Strict):
         "sampled joint rows stay within the zero-order-hold limit on every physical plant "
         "(docs/controller.md, 'A payload of 0 kg'; it halves the 0 kg joint error, costs ~0.1 ms "
         "per sample) [option]. false: the box projection only."))
+    disturbance_observer: Literal["off", "on", "matched"] = Field("off", description=(
+        "on: a disturbance observer estimates the lumped disturbance of the reduced equations' 9 free "
+        "rows (UAV force, UAV torque, joints) from the measured velocities and the applied command, "
+        "through the Q-filter lambda_d / (s + lambda_d), and the law cancels it (its model's H, the "
+        "attitude reference's thrust vector; docs/controller.md, 'Disturbance observer') [option; the "
+        "law then runs in Python]. matched: the same estimate in the model's H only, the attitude "
+        "reference does not tilt for the horizontal force. off: no observer."))
+    disturbance_observer_rad_s: PositiveFloat = Field(40.0, description=(
+        "disturbance_observer on: the Q-filter bandwidth lambda_d (rad/s), four times the disturbance's "
+        "highest frequency, 10 rad/s, and far below the sampled limit pi / h [choice]."))
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig, description="Reference trajectory (spec 3.1).")
     signing_key: Optional[Annotated[str, Field(min_length=1)]] = Field(None, description=(
         "Path of a MAVLink 2 signing key file. Absent: unsigned link."))
