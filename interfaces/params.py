@@ -229,14 +229,12 @@ THETA_ABS_MAX = 1e3  # |theta| (kg, kg m^2): far beyond any plant of docs/model.
 
 def _rd2_table() -> tuple[ParamSpec, ...]:
     """Every option of ``ControllerParams`` in PARAM_VALUE index order (kept stable: ground
-    stations address parameters by id, tests by index)."""
+    stations address parameters by id, tests by index): a new option goes at the end."""
     t: list[ParamSpec] = [
         _enum("VARIANT", "variant", VARIANTS, "multi-loop (Sec. 4.1) or fully actuated (Fig 8)"),
         _enum("LAW", "law", LAWS, "rd2 Eq 60-61, adaptive_pid (c_w = 0), pd baseline"),
         _enum("ADAPTATION", "adaptation", ADAPTATIONS, "Eq 61 with projection, as printed, off, or composite"),
         _enum("ATT_REF_DERIV", "attitude_reference_derivative", ATT_REF_DERIVATIVES, "spec 3.0 rule 2"),
-        _enum("ATT_REF_ACCEL", "attitude_reference_acceleration", ATT_REF_ACCELERATIONS,
-              "UAV acceleration in the analytic reference derivatives (Eq 70, Remark 3.2)"),
         _real("RATE_HZ", "rate_hz", 1.0, 2000.0, "Hz", "control rate; the plant's period, so read-only over "
               "the link; at most one control period per default plant step (0.5 ms)", read_only=True),
         _real("C_W", "c_w", 0.0, 100.0, "", "robustness weight c_w (Eq 50)"),
@@ -290,6 +288,12 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
                   doc="keep the estimate where the sampled joint rows are stable on every physical plant"),
         _enum("COMPOSITE_DAMP", "composite_damping", ("compensate", "identify"),
               "composite: damping estimate in the law's model, or identification only"),
+        _enum("DISTURBANCE_OBS", "disturbance_observer", ("off", "on", "matched"),
+              "estimate the free rows' lumped disturbance and cancel it (all rows, or not by the tilt)"),
+        _real("DOB_FILTER_RAD_S", "disturbance_observer_rad_s", TINY, 1e3, "rad/s",
+              "disturbance observer: Q-filter bandwidth lambda_d"),
+        _enum("ATT_REF_ACCEL", "attitude_reference_acceleration", ATT_REF_ACCELERATIONS,
+              "UAV acceleration in the analytic reference derivatives (Eq 70, Remark 3.2)"),
     ]
     return tuple(t)
 
