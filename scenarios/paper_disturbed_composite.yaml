@@ -4,8 +4,8 @@
 # converges to the payload's theta_M and theta_m2 where the paper's update with leakage stays near
 # theta_hat0 = 0 (benchmarks/composite_estimate.py). Reproduces: the disturbed estimate of Fig 7
 # with composite adaptation (side by side with paper_disturbed.yaml), and the UAV's own acceleration
-# in the attitude reference, with which composite tracks within the defaults' errors. Everything
-# else as paper_disturbed.yaml.
+# in the attitude reference and a disturbance observer (the law then runs in Python: the observer is
+# not in the compiled law). Everything else as paper_disturbed.yaml.
 name: paper_disturbed_composite
 description: Under-actuated aerial manipulator, RD2 with composite adaptation, spec 2.5 disturbance, 60 s.
 duration_s: 60
@@ -25,6 +25,8 @@ controller:
   composite_gain: 2.0          # [choice] 1/s, the least-squares estimate's rate
   composite_memory_s: 12.566370614359172  # [choice] one reference period, 4 pi s
   attitude_reference_acceleration: uav_model  # [choice] the UAV's own acceleration in the attitude reference, not the system COM's (docs/controller.md, "The position rows")
+  disturbance_observer: matched               # [choice] the free rows' lumped disturbance estimated and cancelled by the inputs that reach it (docs/controller.md, "Disturbance observer")
+  disturbance_observer_rad_s: 40              # [choice] Q-filter bandwidth: 4x the highest disturbance frequency, a_d kappa < 2 for the measured kappa
 
 disturbance:
   harmonic:
