@@ -4,7 +4,7 @@
 
 In process (true plant, 200 Hz, the spec 2.5 disturbance at the time shift ``w(t + phi)``), two runs
 with the ``--set`` overrides (e.g. ``adaptation=composite``): ``disturbance_observer: off`` and
-``on``. For the run with the observer, over the window t >= duration / 2, per group of free rows
+``on`` (or the form given with ``--set disturbance_observer=matched``). For the run with the observer, over the window t >= duration / 2, per group of free rows
 (UAV force, UAV torque, joints) the RMS of the true rows ``N^T W_d w = w`` (the plant's W_d acts on
 the free rows only, controller_service/disturbance_observer.py), of the estimate ``d_hat`` and of
 its error against the true rows passed through the same Q-filter one period late (what an exact
@@ -82,19 +82,22 @@ def main(argv=None) -> int:
     from controller_service.disturbance_observer import ROWS
     from disturbance_phase import parse_overrides
     over = dict(parse_overrides(ap, a.set))
-    over.pop("disturbance_observer", None)
+    mode_on = over.pop("disturbance_observer", "on")     # the observer's form of the second run
+    if mode_on == "off":
+        ap.error("--set disturbance_observer: give the form of the run with the observer (on or matched)")
     runs = {}
-    for mode in ("off", "on"):
+    for mode in ("off", mode_on):
         p = dataclasses.replace(ControllerParams(), **over, disturbance_observer=mode)
-        runs[mode] = run(p, a.duration, a.phi)
-        if runs[mode]["failed"]:
-            print(f"disturbance_observer {mode}: {runs[mode]['failed']}")
-    p = dataclasses.replace(ControllerParams(), **over, disturbance_observer="on")
+        runs["on" if mode != "off" else "off"] = run(p, a.duration, a.phi)
+        if runs["on" if mode != "off" else "off"]["failed"]:
+            print(f"disturbance_observer {mode}: {runs['on' if mode != 'off' else 'off']['failed']}")
+    p = dataclasses.replace(ControllerParams(), **over, disturbance_observer=mode_on)
     on = runs["on"]
     sel = on["t"] >= a.duration / 2
     rms = lambda v: float(np.sqrt(np.mean(np.sum(v ** 2, axis=1))))
     F = filtered_truth(on["w"], p.disturbance_observer_rad_s, p.h)
-    print(f"{a.duration:g} s, phi = {a.phi:g} s, window t >= {a.duration / 2:g} s, lambda_d = {p.disturbance_observer_rad_s:g} rad/s, "
+    print(f"{a.duration:g} s, phi = {a.phi:g} s, window t >= {a.duration / 2:g} s, observer {mode_on}, "
+          f"lambda_d = {p.disturbance_observer_rad_s:g} rad/s, "
           f"overrides {over}")
     rel = {}
     for name, r in ROWS.items():
