@@ -37,6 +37,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+from figure_file import save_figure  # noqa: E402
 
 MODES = ("thrust", "uav_model")
 
@@ -203,10 +204,7 @@ def _plot(path: Path, res, phi: float) -> None:
         ax[1, col].set_ylim(0, 0.3)
         ax[0, col].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+from figure_file import save_figure  # noqa: E402
 
 from disturbance_phase import _one, parse_overrides  # noqa: E402
 
@@ -98,10 +99,7 @@ def _plot(path: Path, phis, joint: dict, torque: dict, over: dict) -> None:
     ax[0].set_title("c_w over disturbance shifts" + (f" ({', '.join(f'{k}={v}' for k, v in over.items())})" if over else
                                                       " (defaults)"), fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

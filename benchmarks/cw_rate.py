@@ -31,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+from figure_file import save_figure  # noqa: E402
 
 from disturbance_phase import _one  # noqa: E402
 
@@ -130,10 +131,7 @@ def _plot(path: Path, rates, cws, joint: dict, duration: float) -> None:
     ax.legend(title="control rate")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+from figure_file import save_figure  # noqa: E402
 
 
 def run(p, duration: float, phi: float) -> dict:
@@ -140,10 +141,7 @@ def _plot(path: Path, runs: dict, F: np.ndarray, duration: float) -> None:
     ax[2].legend(fontsize=7, loc="upper right")
     ax[-1].set_xlabel("t [s]")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    print(f"wrote {path}")
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":
