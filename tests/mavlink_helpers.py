@@ -23,3 +23,10 @@ def random_fields(cls, rng, zeros=False):
         n = lengths[name]
         out.append([value(types[name]) for _ in range(n)] if n else value(types[name]))
     return out
+
+
+def message_attributes(m) -> dict:
+    """Every attribute of a pymavlink message object, the header's too (NaN-safe through repr)."""
+    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
+    d["_header"] = repr(sorted(vars(m._header).items()))
+    return d

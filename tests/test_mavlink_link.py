@@ -9,7 +9,7 @@ import pytest
 
 from interfaces import codec, contract, link, mavlink_dialect
 
-from mavlink_helpers import random_fields
+from mavlink_helpers import message_attributes, random_fields
 
 
 @pytest.fixture(scope="module")
@@ -324,13 +324,6 @@ def _fast_messages(mod, rng):
             for fmt in codec.message_formats().values() for trial in range(20)]
 
 
-def _state(m):
-    """Every attribute of a message object, the header's too (NaN-safe through repr)."""
-    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
-    d["_header"] = repr(sorted(vars(m._header).items()))
-    return d
-
-
 @pytest.mark.parametrize("signed", [False, True])
 def test_fast_framing_matches_pymavlink(mod, signed):
     key = bytes(range(32))
@@ -347,7 +340,7 @@ def test_fast_framing_matches_pymavlink(mod, signed):
         # in the future, so that pack() keeps it (it moves an older one to now)
         twin.mav.signing.timestamp = fast.mav.signing.timestamp = link.signing_timestamp_now() + 10**9
         assert fast.pack(m) == twin.pack(m2), m.get_type()
-        assert _state(m) == _state(m2)             # _header, _payload, _msgbuf, _crc as pymavlink leaves them
+        assert message_attributes(m) == message_attributes(m2)             # _header, _payload, _msgbuf, _crc as pymavlink leaves them
         assert fast.mav.seq == twin.mav.seq and fast.mav.signing.timestamp == twin.mav.signing.timestamp
     fast.close()
     twin.close()
@@ -389,7 +382,7 @@ def test_fast_parsing_matches_pymavlink(mod, signed):
         for lk in (fast, generic):
             lk._handle_datagram(d, ("127.0.0.1", 1234))
         a, b = list(fast._queue), list(generic._queue)
-        assert [_state(m) for m in a] == [_state(m) for m in b]
+        assert [message_attributes(m) for m in a] == [message_attributes(m) for m in b]
         fast._queue.clear()
         generic._queue.clear()
     assert fast.counters.as_dict() == generic.counters.as_dict()

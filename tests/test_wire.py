@@ -7,10 +7,9 @@ import hashlib
 import numpy as np
 import pytest
 
-from dynamics import native_build
 from interfaces import codec, codec_values, link, mavlink_dialect, wire
 
-from mavlink_helpers import random_fields
+from mavlink_helpers import message_attributes, random_fields
 
 KEY = bytes(range(1, 33))
 
@@ -124,13 +123,6 @@ def _malformed(c):
     return (c.bad_crc, c.bad_prefix, c.truncated, c.empty, c.bad_other, c.unknown, c.parse_errors, c.parse_exceptions)
 
 
-def _attributes(m):
-    """Every attribute of a message object, the header's too (NaN-safe through repr)."""
-    d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
-    d["_header"] = repr(sorted(vars(m._header).items()))
-    return d
-
-
 @pytest.mark.parametrize("signed", [False, True])
 def test_fuzz_the_wire_path_rejects_what_pymavlink_rejects(mod, signed):
     """Every datagram through a link on the wire path and through one on pymavlink's generic parser
@@ -152,7 +144,7 @@ def test_fuzz_the_wire_path_rejects_what_pymavlink_rejects(mod, signed):
         for lk in (fast, generic):
             lk._handle_datagram(d, ("127.0.0.1", 4321))
         a, b = list(fast._queue), list(generic._queue)
-        assert [_attributes(m) for m in a] == [_attributes(m) for m in b]
+        assert [message_attributes(m) for m in a] == [message_attributes(m) for m in b]
         if frames is not None:
             # a datagram the scan took: pymavlink found no malformed frame in it
             scanned += 1
