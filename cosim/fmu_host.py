@@ -39,6 +39,7 @@ from .tempdirs import make_tempdir, sweep_stale
 #: Optional FMU outputs read when present (our FMU has them).
 OPTIONAL_OUTPUTS = ("constraint_residual_norm", "energy_J", "rotor_saturated")
 #: Signals held while the plant FMU steps (PlantFmu.step; POSIX only).
+FMI2_FATAL = 4   # fmi2Status fmi2Fatal
 _HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM}) if hasattr(signal, "pthread_sigmask") else None
 
 
@@ -181,6 +182,7 @@ class PlantFmu:
         self._log = log
         self._fmu = None
         self._instantiated = False
+        self._fatal = False                # an FMI call returned fmi2Fatal: no further call (close)
         sweep_stale("plant")    # extracted folders of runs killed before they could remove theirs
         self._unzipdir = extract(str(self.path), unzipdir=str(make_tempdir("plant")))
         try:
@@ -272,6 +274,7 @@ class PlantFmu:
         try:
             return fn(*args)
         except FMICallException as exc:
+            self._fatal = self._fatal or exc.status >= FMI2_FATAL
             raise PlantStepError(f"plant FMU {self.path.name}: {what} failed with status {exc.status}: "
                                  + (self.last_message() or "no message from the FMU")) from None
 
@@ -326,6 +329,7 @@ class PlantFmu:
         st = self._c_step(self._step_call_ptr, t, dt)
         if st <= 1:
             return True
+        self._fatal = self._fatal or st >= FMI2_FATAL
         if st == 2 and self._step_call.stage < 2:      # fmi2Discard: the FMU logged why, its state stays at t
             return False
         if self._step_call.stage == 2:
@@ -369,10 +373,15 @@ class PlantFmu:
         return tuple(self.extra(n) for n in OPTIONAL_OUTPUTS)
 
     def close(self) -> None:
-        """terminate + freeInstance (once), then remove the extracted FMU. Idempotent."""
+        """terminate + freeInstance (once), then remove the extracted FMU. Idempotent.
+
+        After fmi2Fatal no FMI function may be called for any instance (FMI 2.0, section 2.1.3),
+        so the instance is then left as it is, not freed: freeing a Python FMU (pythonfmu) after
+        a fatal error crashed the process at the garbage collector's next pass
+        (tests/test_fmu_physics.py::test_fmpy_error_behaviour)."""
         fmu, self._fmu = self._fmu, None
         try:
-            if fmu is not None and self._instantiated:
+            if fmu is not None and self._instantiated and not self._fatal:
                 try:
                     fmu.terminate()
                 except Exception:  # noqa: BLE001 - a failed FMU may refuse terminate; free it anyway
