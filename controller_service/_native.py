@@ -32,7 +32,11 @@ _o = 0
 for _n, _k in _CP_LAYOUT:
     _CP_OFF[_n] = (S_CP + _o, S_CP + _o + _k)
     _o += _k
-S_LEN, T_LEN = S_CP + _o, 24
+#: the disturbance observer's estimate d_hat (NF) after the composite block (rd2_internal.h: S_DOB); its
+#: period rows are the composite block's (has .. u_held), kept when composite or the observer is on
+S_DOB = S_CP + _o
+S_LEN, T_LEN = S_DOB + NF, 24
+DOB_MODES = ("off", "on", "matched")   # Config.dob
 _U_F = command_slice("underactuated", "u_f")    # the rotor thrusts of ControllerState.u_prev
 ERRORS = {1: "the model's mass matrix is not positive definite", 2: "singular matrix in the control law"}
 
@@ -57,6 +61,7 @@ class ConfigStruct(ctypes.Structure):
         ("cp_a_f", D), ("cp_a_m", D), ("cp_gain", D), ("cp_w_inv", D * NF), ("cp_D", D * NTH), ("cp_D_damp", D * ND),
         ("cp_floor", D), ("cp_damp_law", ctypes.c_int), ("cp_n_eff", D),
         ("tau_max", D), ("att_acc", ctypes.c_int),
+        ("dob", ctypes.c_int), ("dob_a_d", D),
     ]
 
 
@@ -84,8 +89,6 @@ def lib() -> ctypes.CDLL:
 def supported(law) -> str:
     """'' when the compiled law implements ``law``'s configuration, else the reason it does not."""
     p = law.p
-    if p.disturbance_observer != "off":
-        return f"disturbance_observer = {p.disturbance_observer!r} (controller_service/disturbance_observer.py, Python only)"
     if p.attitude_reference_derivative != "analytic" and p.variant == "underactuated":
         return f"attitude_reference_derivative = {p.attitude_reference_derivative!r}"
     if p.update_regressor not in ("predicted", "desired"):
@@ -174,6 +177,10 @@ class NativeLaw:
         self._composite = law.comp is not None
         c.tau_max = float(p.joint_torque_limit) if p.joint_torque_limit is not None else 0.0
         c.att_acc = ACCELERATIONS.index(p.attitude_reference_acceleration)
+        c.dob = DOB_MODES.index(p.disturbance_observer)
+        if law.dob_lam is not None:
+            c.dob_a_d = float(1.0 - np.exp(-law.dob_lam * law.h))   # the expression of disturbance_observer.observe
+        self._dob = law.dob_lam is not None
         self._cfg = c
         self._lib = lib()
         self.nu = 7 if c.variant == 0 else 9
@@ -187,7 +194,8 @@ class NativeLaw:
 
     def step(self, t: float, x: np.ndarray, st, ws: "NativeScratch"):
         """(u, e_I1, e_I2, theta_hat, wd_ref, u_prev, ref_origin or None, telemetry vector, composite
-        FilterState or None): copies. ``ws``: the caller's :class:`NativeScratch`."""
+        FilterState or None, disturbance_observer.ObserverState or None): copies. ``ws``: the caller's
+        :class:`NativeScratch`."""
         s = ws.st
         s[:] = 0.0
         s[S_EI1:S_EI1 + self.n1] = st.e_I1
@@ -202,6 +210,8 @@ class NativeLaw:
             s[S_HASRO] = 1.0
         if self._composite and st.composite is not None:
             _pack_filter(st.composite, s)
+        if self._dob and st.dob is not None:
+            _pack_observer(st.dob, s, rows=not self._composite)
         ws.terms(x)
         M, H, J, Jd, Mk, Hk, sp, so, up, tp = ws.ptrs
         err = self._lib.rd2_step(self._cp, float(t), ws.xp, M, H, J, Jd, Mk, Hk, sp, so, up, tp)
@@ -211,7 +221,8 @@ class NativeLaw:
         return (ws.u[: self.nu].copy(), so[S_EI1:S_EI1 + self.n1].copy(), so[S_EI2:S_EI2 + 7].copy(),
                 so[S_TH:S_TH + NTH].copy(), so[S_WD:S_WD + 3].copy(), so[S_UP:S_UP + 7].copy(),
                 so[S_RO:S_RO + 8].copy() if so[S_HASRO] else st.ref_origin, ws.tel.copy(),
-                _unpack_filter(so, self.nu) if self._composite else None)
+                _unpack_filter(so, self.nu) if self._composite else None,
+                _unpack_observer(so, self.nu) if self._dob else None)
 
 
 class NativeScratch:
@@ -238,15 +249,45 @@ def _seg(s: np.ndarray, name: str) -> np.ndarray:
     return s[a:b]
 
 
+def _pack_rows(r, u_held, s: np.ndarray) -> None:
+    """composite.PeriodRows and the held command (or None) -> the composite block's rows."""
+    if r is None:
+        return
+    _seg(s, "has")[0] = 1.0
+    for name, v in (("A0", r.A0), ("Ak", r.Ak), ("b0", r.b0), ("bk", r.bk), ("qd", r.qd), ("C", r.C)):
+        _seg(s, name)[:] = np.asarray(v).reshape(-1)
+    if u_held is not None:
+        _seg(s, "u_held")[:len(u_held)] = u_held
+
+
+def _unpack_rows(s: np.ndarray, nu: int):
+    """The composite block's rows -> (composite.PeriodRows or None, the held command or None)."""
+    from .composite import PeriodRows
+    if _seg(s, "has")[0] == 0.0:
+        return None, None
+    rows = PeriodRows(_seg(s, "A0").reshape(NF, NQ).copy(), _seg(s, "Ak").reshape(NTH, NF, NQ).copy(),
+                      _seg(s, "b0").copy(), _seg(s, "bk").reshape(NF, NTH).copy(), _seg(s, "qd").copy(),
+                      _seg(s, "C").reshape(NF, ND).copy())
+    return rows, _seg(s, "u_held")[:nu].copy()
+
+
+def _pack_observer(ob, s: np.ndarray, rows: bool) -> None:
+    """disturbance_observer.ObserverState -> d_hat and, when composite does not hold them (``rows``),
+    its rows (the same rows composite keeps: sample_rows with the held command)."""
+    if rows:
+        _pack_rows(ob.rows, ob.u_held, s)
+    s[S_DOB:S_DOB + NF] = ob.d_hat
+
+
+def _unpack_observer(s: np.ndarray, nu: int):
+    from .disturbance_observer import ObserverState
+    rows, u_held = _unpack_rows(s, nu)
+    return ObserverState(rows, u_held, s[S_DOB:S_DOB + NF].copy())
+
+
 def _pack_filter(fs, s: np.ndarray) -> None:
     """composite.FilterState -> the state vector's composite block (layout of rd2_internal.h)."""
-    if fs.rows is not None:
-        r = fs.rows
-        _seg(s, "has")[0] = 1.0
-        for name, v in (("A0", r.A0), ("Ak", r.Ak), ("b0", r.b0), ("bk", r.bk), ("qd", r.qd), ("C", r.C)):
-            _seg(s, name)[:] = np.asarray(v).reshape(-1)
-        uh = _seg(s, "u_held")
-        uh[:len(fs.u_held)] = fs.u_held
+    _pack_rows(fs.rows, fs.u_held, s)
     for name, v in (("Yf", fs.Yf), ("yf", fs.yf), ("Q", fs.Q), ("b_hat", fs.b_hat)):
         _seg(s, name)[:] = np.asarray(v).reshape(-1)
     _seg(s, "wsum")[0] = fs.wsum
@@ -257,13 +298,8 @@ def _pack_filter(fs, s: np.ndarray) -> None:
 
 
 def _unpack_filter(s: np.ndarray, nu: int):
-    from .composite import FilterState, PeriodRows
-    rows = None
-    if _seg(s, "has")[0] != 0.0:
-        rows = PeriodRows(_seg(s, "A0").reshape(NF, NQ).copy(), _seg(s, "Ak").reshape(NTH, NF, NQ).copy(),
-                          _seg(s, "b0").copy(), _seg(s, "bk").reshape(NF, NTH).copy(), _seg(s, "qd").copy(),
-                          _seg(s, "C").reshape(NF, ND).copy())
-    u_held = _seg(s, "u_held")[:nu].copy() if rows is not None else None
+    from .composite import FilterState
+    rows, u_held = _unpack_rows(s, nu)
     return FilterState(rows, u_held, _seg(s, "Yf").reshape(NF, NE).copy(), _seg(s, "yf").copy(),
                        _seg(s, "Q").reshape(NE, NE).copy(), _seg(s, "b_hat").copy(), float(_seg(s, "wsum")[0]),
                        float(_seg(s, "r2")[0]), _seg(s, "b_bar").copy() if _seg(s, "has_b_bar")[0] else None)

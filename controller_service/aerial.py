@@ -201,12 +201,12 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
 
     def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
-        u, eI1, eI2, th, wd, u_prev, ro, tv, cf = self._native.step(t, x, st, ws.native)
+        u, eI1, eI2, th, wd, u_prev, ro, tv, cf, ob = self._native.step(t, x, st, ws.native)
         if self.p.variant == "underactuated":
             new_state = ControllerState(e_I1=eI1, e_I2=eI2, theta_hat=th, wd_ref_prev=wd, u_prev=u_prev,
-                                        ref_origin=ro, k=st.k + 1, composite=cf)
+                                        ref_origin=ro, k=st.k + 1, composite=cf, dob=ob)
         else:
-            new_state = replace(st, e_I1=eI1, theta_hat=th, ref_origin=ro, k=st.k + 1, composite=cf)
+            new_state = replace(st, e_I1=eI1, theta_hat=th, ref_origin=ro, k=st.k + 1, composite=cf, dob=ob)
         tel = Telemetry(tv[0:3], tv[3:6], tv[6:9], tv[9:13].copy(), float(tv[13]), float(tv[14]), int(tv[15]),
                         tv[16:20], tv[20:23], float(tv[23]))
         return u, new_state, tel

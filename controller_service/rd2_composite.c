@@ -1,9 +1,10 @@
 /* Composite adaptation of the compiled RD2 law (composite.py): the free-velocity basis of the
- * constrained assembly, the damping compensation, and the prediction-error term of the update. */
+ * constrained assembly, the period means of its reduced equations (shared with the disturbance
+ * observer, rd2_dob.c), the damping compensation, and the prediction-error term of the update. */
 #include "rd2_internal.h"
 
 /* ------------------------------------------------------------------ composite adaptation (composite.py) */
-static const int I_FREE[NF] = {0, 1, 2, 3, 4, 5, 12, 13, 14};
+const int I_FREE[NF] = {0, 1, 2, 3, 4, 5, 12, 13, 14};
 
 static int free_basis(const double *J, double *N)
 {   /* N (NQ x NF), J N = 0, N = identity on the free rows, -J_c^-1 J_nu on the arm base (composite.free_basis) */
@@ -28,24 +29,33 @@ static void damping_columns(const double *qd, double *C)
         for (int r = 3 * g; r < 3 * g + 3; r++) C[r * ND + g] = qd[I_FREE[r]];
 }
 
-int compensate_damping(const Config *c, const double *qd, const double *cs, double *H)
-{   /* adaptive friction compensation (aerial_update._compensated): the damping estimates projected
-     * onto b >= 0 and shrunk by their least-squares variance (composite.damping_in_law), then
-     * H[I_FREE] -= C(q_dot) b_law (composite.damping_force; one nonzero column per row) */
+int damping_in_law(const Config *c, const double *cs, double *b_law)
+{   /* the damping estimates projected onto b >= 0 and shrunk by their least-squares variance
+     * (composite.damping_in_law): 1 and b_law (ND), or 0 and b_law = 0 before the first estimate */
     const double *Q = cs + C_Q, *b = cs + C_BB;
-    double tr = 0.0, A[NE * NE], E[NE * ND] = {0}, b_law[ND], C[NF * ND];
+    double tr = 0.0, A[NE * NE], E[NE * ND] = {0};
+    for (int g = 0; g < ND; g++) b_law[g] = 0.0;
     for (int a = 0; a < NE; a++) tr += Q[a * NE + a];
     if (tr <= 0.0 || cs[C_HASBB] == 0.0) return 0;
     memcpy(A, Q, sizeof(A));
     for (int a = 0; a < NE; a++) A[a * NE + a] += c->cp_floor * tr;
     for (int g = 0; g < ND; g++) E[(NTH + g) * ND + g] = 1.0;
     int err = lu_solve(NE, A, ND, E);
-    if (err) return err;
+    if (err) return -err;
     for (int g = 0; g < ND; g++) {
         double var = (cs[C_R2] / c->cp_n_eff) * E[(NTH + g) * ND + g] * (c->cp_D_damp[g] * c->cp_D_damp[g]);
         double f = 1.0 - var / (b[g] * b[g]);
         b_law[g] = b[g] > 0.0 ? b[g] * (f > 0.0 ? f : 0.0) : 0.0;
     }
+    return 1;
+}
+
+int compensate_damping(const Config *c, const double *qd, const double *cs, double *H)
+{   /* adaptive friction compensation (aerial_update._compensated): H[I_FREE] -= C(q_dot) b_law
+     * (composite.damping_force; one nonzero column per row), b_law of damping_in_law */
+    double b_law[ND], C[NF * ND];
+    int has = damping_in_law(c, cs, b_law);
+    if (has <= 0) return -has;
     damping_columns(qd, C);
     for (int i = 0; i < NF; i++) {
         double s = 0.0;
@@ -82,12 +92,12 @@ static void reduced_terms(const double *N, const double *M0, const double *H0, c
     }
 }
 
-/* One step of the filter lambda_f / (s + lambda_f) on the period means of Y and y (composite.filter_step):
- * the A q_ddot terms as A's trapezoid mean times the exact velocity increment, the H terms and
- * J_u^T u (the held command cs + C_UH) as trapezoid means of their end values. */
-static void filter_step(const Config *c, const double *N, const double *H0, const double *JuT, int nu,
+/* The period means of [Y, C] and y over [t_k-1, t_k] (composite.period_mean): the A q_ddot terms
+ * as A's trapezoid mean times the exact velocity increment, the H terms and J_u^T u (the held
+ * command cs + C_UH) as trapezoid means of their end values; cs: the rows of the period's start. */
+static void period_mean(const Config *c, const double *N, const double *H0, const double *JuT, int nu,
                         const double *qd, const double *A0, const double *Ak, const double *bk,
-                        const double *C, const double *cs, double *Yf, double *yf)
+                        const double *C, const double *cs, double *Ym, double *ym)
 {
     double dqd[NQ], tau[NQ], b_end[NF];
     for (int j = 0; j < NQ; j++) dqd[j] = (qd[j] - cs[C_QD + j]) / c->h;
@@ -95,7 +105,7 @@ static void filter_step(const Config *c, const double *N, const double *H0, cons
     for (int j = 0; j < NQ; j++) tau[j] = H0[j] + tau[j];
     matTvec(NQ, NF, N, tau, b_end);
     for (int i = 0; i < NF; i++) {
-        double Y[NE], y;
+        double *Y = Ym + i * NE;
         for (int k = 0; k < NTH; k++) {
             double s = 0.0;
             for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_AK + (k * NF + i) * NQ + j] + Ak[(k * NF + i) * NQ + j])) * dqd[j];
@@ -104,25 +114,23 @@ static void filter_step(const Config *c, const double *N, const double *H0, cons
         for (int g = 0; g < ND; g++) Y[NTH + g] = 0.5 * (cs[C_C + i * ND + g] + C[i * ND + g]);
         double s = 0.0;
         for (int j = 0; j < NQ; j++) s += (0.5 * (cs[C_A0 + i * NQ + j] + A0[i * NQ + j])) * dqd[j];
-        y = 0.5 * (cs[C_B0 + i] + b_end[i]) - s;
-        for (int e = 0; e < NE; e++) Yf[i * NE + e] = Yf[i * NE + e] + c->cp_a_f * (Y[e] - Yf[i * NE + e]);
-        yf[i] = yf[i] + c->cp_a_f * (y - yf[i]);
+        ym[i] = 0.5 * (cs[C_B0 + i] + b_end[i]) - s;
     }
 }
 
-int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
-                   const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
-                   const double *cs, double *co, double *td_pred, double *N)
-{   /* composite.filter_step then composite.prediction_update: theta_dot of the prediction term in
-     * td_pred, the new filter state in co (rows without this sample's command: composite_command) */
-    int err = free_basis(J, N);
+int period_rows(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
+                const double *Hk, const double *JuT, int nu, const double *qd, const double *cs, double *co,
+                PeriodMeans *pm)
+{   /* composite.sample_rows and composite.period_mean: the free basis, the period means from the
+     * rows of the last sample (cs) to this one (pm), and this sample's rows, without its command
+     * (composite_command), in co */
+    int err = free_basis(J, pm->N);
     if (err) return err;
     double A0[NF * NQ], Ak[NTH * NF * NQ], h0[NF], bk[NF * NTH], C[NF * ND];
-    reduced_terms(N, M0, H0, Mk, Hk, A0, Ak, h0, bk);
+    reduced_terms(pm->N, M0, H0, Mk, Hk, A0, Ak, h0, bk);
     damping_columns(qd, C);
-    memcpy(co, cs, sizeof(double) * C_LEN);
-    double *Yf = co + C_YF, *yf = co + C_YFV;
-    if (cs[C_HAS] != 0.0) filter_step(c, N, H0, JuT, nu, qd, A0, Ak, bk, C, cs, Yf, yf);
+    pm->has_mean = cs[C_HAS] != 0.0;
+    if (pm->has_mean) period_mean(c, pm->N, H0, JuT, nu, qd, A0, Ak, bk, C, cs, pm->Y, pm->y);
     co[C_HAS] = 1.0;
     memcpy(co + C_A0, A0, sizeof(A0));
     memcpy(co + C_AK, Ak, sizeof(Ak));
@@ -130,6 +138,21 @@ int composite_term(const Config *c, const double *J, const double *M0, const dou
     memcpy(co + C_BK, bk, sizeof(bk));
     memcpy(co + C_QD, qd, sizeof(double) * NQ);
     memcpy(co + C_C, C, sizeof(C));
+    return 0;
+}
+
+int composite_term(const Config *c, const PeriodMeans *pm, const double *th, const double *cs, double *co,
+                   double *td_pred)
+{   /* composite.filter_step (lambda_f / (s + lambda_f) on the period means of period_rows) then
+     * composite.prediction_update: theta_dot of the prediction term in td_pred, the new filter
+     * state in co (which holds a copy of cs with this sample's rows) */
+    int err;
+    double *Yf = co + C_YF, *yf = co + C_YFV;
+    if (pm->has_mean)
+        for (int i = 0; i < NF; i++) {
+            for (int e = 0; e < NE; e++) Yf[i * NE + e] = Yf[i * NE + e] + c->cp_a_f * (pm->Y[i * NE + e] - Yf[i * NE + e]);
+            yf[i] = yf[i] + c->cp_a_f * (pm->y[i] - yf[i]);
+        }
     /* the least-squares prediction term (composite.prediction_update) */
     double scale[NE], B[NF * NE], ew[NF], par[NE];
     for (int k = 0; k < NTH; k++) { scale[k] = c->cp_D[k]; par[k] = th[k]; }

@@ -77,6 +77,9 @@ typedef struct {
     double cp_n_eff;        /* independent samples of the memory, memory_s lambda_f / 2 (CompositeGains.n_eff) */
     double tau_max;         /* joint torque limit |u_tau_i| <= tau_max (N m; <= 0: off; aerial.py clamp_joint_torques) */
     int att_acc;            /* attitude_reference_acceleration: 0 thrust, 1 uav_model (rd2_acceleration.c) */
+    /* disturbance observer (controller_service/disturbance_observer.py, rd2_dob.c) */
+    int dob;                /* disturbance_observer: 0 off, 1 on (D4 and D5), 2 matched (D4) */
+    double dob_a_d;         /* a_d = 1 - exp(-lambda_d h) of the Q-filter (D3) */
 } Config;
 
 /* state layout (doubles): e_I1[9] e_I2[7] theta[4] wd_ref_prev[3] u_prev[7] has_u_prev
@@ -110,7 +113,10 @@ typedef struct {
 #define C_HASBB (C_R2 + 1)
 #define C_BB (C_HASBB + 1)
 #define C_LEN (C_BB + ND)
-#define S_LEN (S_CP + C_LEN)
+/* disturbance observer: its estimate d_hat[NF] (D3); its period rows are the composite block's
+ * (has_rows .. u_held above), kept whenever adaptation is composite or the observer is on */
+#define S_DOB (S_CP + C_LEN)
+#define S_LEN (S_DOB + NF)
 /* telemetry layout: pos_err[3] joint_err[3] att_err[3] theta[4] s_W hg flags xi_ref[4] u_vf[3] eps_norm */
 #define T_LEN 24
 
@@ -158,11 +164,25 @@ RD2_INTERNAL int position_acceleration(const Config *c, const double *st, double
     const double *rj, const double *M0, const double *Mk, const double *H, const double *J,
     const double *Jd, double *acc);
 
+/* The period means of the reduced equations of the free coordinates over [t_k-1, t_k] (composite.period_mean):
+ * the free basis N (NQ x NF) at this sample, [Y, C] (NF x NE) and y (NF); has_mean = 0 at the first sample. */
+typedef struct {
+    double N[NQ * NF], Y[NF * NE], y[NF];
+    int has_mean;
+} PeriodMeans;
+
 /* rd2_composite.c */
+RD2_INTERNAL extern const int I_FREE[NF];
+RD2_INTERNAL int damping_in_law(const Config *c, const double *cs, double *b_law);
 RD2_INTERNAL int compensate_damping(const Config *c, const double *qd, const double *cs, double *H);
-RD2_INTERNAL int composite_term(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
-    const double *Hk, const double *JuT, int nu, const double *qd, const double *th,
-    const double *cs, double *co, double *td_pred, double *N);
+RD2_INTERNAL int period_rows(const Config *c, const double *J, const double *M0, const double *H0, const double *Mk,
+    const double *Hk, const double *JuT, int nu, const double *qd, const double *cs, double *co, PeriodMeans *pm);
+RD2_INTERNAL int composite_term(const Config *c, const PeriodMeans *pm, const double *th, const double *cs, double *co,
+    double *td_pred);
 RD2_INTERNAL void composite_command(const double *N, const double *JuT, int nu, const double *u, double *co);
+
+/* rd2_dob.c: the disturbance observer (D2-D4) */
+RD2_INTERNAL int dob_observe(const Config *c, const PeriodMeans *pm, const double *st, double *so);
+RD2_INTERNAL void dob_cancel(const double *d_hat, double *H);
 
 #endif

@@ -1,6 +1,6 @@
 /* The RD2 law of the aerial manipulator, compiled: one call per control sample (rd2_step, the
- * multi-loop law of aerial.py; the rest of the law is in rd2_loop.c, rd2_composite.c,
- * rd2_reference.c and rd2_linalg.h, sharing rd2_internal.h).
+ * multi-loop law of aerial.py; the rest of the law is in rd2_loop.c, rd2_composite.c, rd2_dob.c,
+ * rd2_acceleration.c, rd2_reference.c and rd2_linalg.h, sharing rd2_internal.h).
  *
  * A line-by-line port of controller_service/aerial.py (AerialManipulatorLaw._step_ua / _step_fa)
  * and rd2.py (loop_law), which stay the reference implementation; tests/test_controller_native.py
@@ -11,7 +11,7 @@
  * Supported options (the Python wrapper falls back to the Python law for the others): both
  * variants; laws rd2 / adaptive_pid / pd; adaptation projection / literal / off / composite; the analytic
  * attitude-reference derivative; update_regressor predicted / desired; update_error eps / pd;
- * dead zone; leakage. Matrices are row-major. Compiled with -ffp-contract=off (no fused
+ * dead zone; leakage; disturbance_observer off / on / matched. Matrices are row-major. Compiled with -ffp-contract=off (no fused
  * multiply-add) so that every process computes bit-identical numbers.
  */
 #include "rd2_internal.h"
@@ -112,12 +112,15 @@ typedef struct {
 
 static void thrust_attitude_reference(const Config *c, const double *st, double mhat, const double *rp,
                                       const double *ryaw, const Loop *r1, const double *eP1,
-                                      const double *eD1, const double *acc, AttitudeRef *ar)
-{
+                                      const double *eD1, const double *acc, const double *d_F, AttitudeRef *ar)
+{   /* d_F: the disturbance observer's UAV force rows (world N) under disturbance_observer on, else
+     * NULL: the thrust vector m_hat (r_ddot + psi_2 + g e_z) - d_F and the measured acceleration
+     * acc + d_F / m_hat, d_F held in the derivatives (D5, disturbance_observer.py) */
     const double g = c->gravity;
     double fz_min = c->min_lift_fraction * mhat * g;
     double f_raw[3];
     for (int i = 0; i < 3; i++) f_raw[i] = mhat * (rp[6 + i] + r1->psi2[i] + (i == 2 ? g : 0.0));
+    if (d_F) for (int i = 0; i < 3; i++) f_raw[i] = f_raw[i] - d_F[i];
     limit_tilt(f_raw, c->max_tilt, fz_min, ar->f_cmd);
     ar->tilt_limited = 0;
     for (int i = 0; i < 3; i++) if (fabs(ar->f_cmd[i] - f_raw[i]) > 1e-12) ar->tilt_limited = 1;
@@ -131,7 +134,7 @@ static void thrust_attitude_reference(const Config *c, const double *st, double 
     double psi_e[6];
     KPSI(e1, psi_e);
     for (int i = 0; i < 6; i++) { de[i] = e1[6 + i]; de[6 + i] = e1[12 + i]; de[12 + i] = psi_e[i]; }
-    for (int i = 0; i < 3; i++) de[12 + i] = acc[i] - rp[6 + i];
+    for (int i = 0; i < 3; i++) de[12 + i] = (d_F ? acc[i] + d_F[i] / mhat : acc[i]) - rp[6 + i];
     KPSI(de, psi_d);
     for (int i = 0; i < 6; i++) { dde[i] = de[6 + i]; dde[6 + i] = de[12 + i]; dde[12 + i] = psi_d[i]; }
     KPSI(dde, psi_dd);
@@ -144,9 +147,38 @@ static void thrust_attitude_reference(const Config *c, const double *st, double 
 /* The inner loop's output Jacobian J2 / b2 (y2 = [z, delta, xi_err]), its input Jacobian J_u^T
  * (Eq 66, 68; dynamics.aerial_manipulator.input_jacobian_T), the selector S2 of its internal states
  * [rho_x, rho_y] and their accelerations from Eq 70 (aerial.py: _step_ua). */
+static void ua_input_jacobian_T(const Config *c, const double *R1, double *JuT2)
+{   /* J_u^T of the rotor thrusts and joint torques (NQ x 7, zero-initialised; Eq 66, 68) */
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 4; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++) s += R1[3 * i + k] * c->B[(3 + k) * 4 + j];
+            JuT2[i * 7 + j] = s;
+            JuT2[(3 + i) * 7 + j] = c->B[i * 4 + j];
+        }
+    for (int i = 0; i < 3; i++) JuT2[(12 + i) * 7 + 4 + i] = 1.0;
+}
+
+static void fa_input_jacobian_T(double *JuT)
+{   /* J_u^T of the fully actuated law's [u_vf, u_vtau, u_tau] (NQ x 9, zero-initialised) */
+    for (int i = 0; i < 3; i++) { JuT[i * 9 + i] = 1.0; JuT[(3 + i) * 9 + 3 + i] = 1.0; JuT[(12 + i) * 9 + 6 + i] = 1.0; }
+}
+
+static int input_jacobian_T(const Config *c, const double *x, double *JuT)
+{   /* J_u^T of the applied command at x (NQ x nu, zero-initialised): nu (disturbance_observer._dob_input_T) */
+    if (c->variant == 1) { fa_input_jacobian_T(JuT); return 9; }
+    double R1[9];
+    to_matrix(x + 30, R1);
+    ua_input_jacobian_T(c, R1, JuT);
+    return 7;
+}
+
+/* d_F (NULL: observer off): the observer's UAV force rows (world N); the horizontal accelerations of
+ * the tilted thrust become (rho_dd_z + g - d_F,z / m_hat) f_xy / f_z + d_F,xy / m_hat
+ * (disturbance_observer.xy_acceleration). */
 static void inner_loop_maps(const Config *c, const double *R1, const double *Ja, const double *ba,
-                            const double *f_cmd, double rho_dd_z, double *J2, double *b2, double *JuT2,
-                            double *S2, double *qdd_i2)
+                            const double *f_cmd, double rho_dd_z, const double *d_F, double mhat, double *J2,
+                            double *b2, double *JuT2, double *S2, double *qdd_i2)
 {
     const double g = c->gravity;
     J2[2] = 1.0;
@@ -157,16 +189,14 @@ static void inner_loop_maps(const Config *c, const double *R1, const double *Ja,
     }
     /* Eq 70: the x/y accelerations from the thrust direction and the outer loop's z acceleration */
     double fz = fabs(f_cmd[2]) > 1e-6 ? f_cmd[2] : 1e-6;
-    qdd_i2[0] = (rho_dd_z + g) * f_cmd[0] / fz;
-    qdd_i2[1] = (rho_dd_z + g) * f_cmd[1] / fz;
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 4; j++) {
-            double s = 0.0;
-            for (int k = 0; k < 3; k++) s += R1[3 * i + k] * c->B[(3 + k) * 4 + j];
-            JuT2[i * 7 + j] = s;
-            JuT2[(3 + i) * 7 + j] = c->B[i * 4 + j];
-        }
-    for (int i = 0; i < 3; i++) JuT2[(12 + i) * 7 + 4 + i] = 1.0;
+    if (d_F) {
+        qdd_i2[0] = (rho_dd_z + g - d_F[2] / mhat) * f_cmd[0] / fz + d_F[0] / mhat;
+        qdd_i2[1] = (rho_dd_z + g - d_F[2] / mhat) * f_cmd[1] / fz + d_F[1] / mhat;
+    } else {
+        qdd_i2[0] = (rho_dd_z + g) * f_cmd[0] / fz;
+        qdd_i2[1] = (rho_dd_z + g) * f_cmd[1] / fz;
+    }
+    ua_input_jacobian_T(c, R1, JuT2);
     S2[0] = 1.0; S2[NQ + 1] = 1.0;
 }
 
@@ -205,10 +235,10 @@ static void ua_telemetry(const Config *c, const double *eP1, const double *ya, c
     tel[23] = enorm;
 }
 
-static int step_ua(const Config *c, double t, const double *x, const double *M0, const double *H0,
-                   const double *Minv, const double *H,
+static int step_ua(const Config *c, double t, const double *x, const double *M0, const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
-                   const double *MinvPhi, const double *X, const double *st, double *so, double *u, double *tel)
+                   const double *MinvPhi, const double *X, const PeriodMeans *pm, const double *st, double *so,
+                   double *u, double *tel)
 {
     const double *q = x, *qd = x + NQ, *xi1 = x + 30;
     const double *th = st + S_TH;
@@ -237,14 +267,17 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     AttitudeRef ar;
     double acc[3];
     if ((err = position_acceleration(c, st, mhat, R1, rj, M0, Mk, H, J, Jd, acc))) return err;
-    thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, acc, &ar);
+    /* the observer's UAV force rows: in the attitude reference under on (D5), in the inner loop's
+     * horizontal accelerations under on and matched (aerial.py: _attitude_reference, _inner_loop) */
+    const double *d_F = c->dob ? so + S_DOB : NULL;
+    thrust_attitude_reference(c, st, mhat, rp, ryaw, &r1, eP1, eD1, acc, c->dob == 1 ? d_F : NULL, &ar);
     const double *f_cmd = ar.f_cmd, *xi_r = ar.xi_r, *w_r = ar.w_r, *wd_r = ar.wd_r;
     const int tilt_limited = ar.tilt_limited;
     /* ---------------- inner loop: y2 = [z, delta, xi_err], u2 = [u_f, u_tau] */
     double ya[3], yda[3], Ja[9], ba[3];
     att_error(xi1, xi_r, qd + 3, w_r, wd_r, ya, yda, Ja, ba);
     double J2[7 * NQ] = {0}, b2[7] = {0}, JuT2[NQ * 7] = {0}, S2[2 * NQ] = {0}, qdd_i2[2];
-    inner_loop_maps(c, R1, Ja, ba, f_cmd, rp[8] + r1.psi2[2], J2, b2, JuT2, S2, qdd_i2);
+    inner_loop_maps(c, R1, Ja, ba, f_cmd, rp[8] + r1.psi2[2], d_F, mhat, J2, b2, JuT2, S2, qdd_i2);
     Model m2 = {Minv, H, J, Jd, JuT2, J2, b2, S2, qdd_i2, 2, Hk, Mk, MinvPhi, X};
     double eP2[7], eD2[7], rdd2[7] = {0};
     eP2[0] = q[2] - rp[2]; eD2[0] = qd[2] - rp[5]; rdd2[0] = rp[8];
@@ -262,14 +295,13 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
     double enorm = knorm(&c->g1, r1.eps);   /* ||K1 eps||: the update (dead zone, e-modification) and telemetry */
     int flags = (nsat ? FLAG_SATURATED : 0) | (nclamp ? FLAG_TORQUE_LIMITED : 0);
     /* ---------------- integrals and parameter update (outer loop only), frozen while an actuator is at its limit */
-    memcpy(so, st, S_LEN * sizeof(double));
-    double td_pred[NTH], Nb[NQ * NF];
+    double td_pred[NTH];
     const double *tdp = NULL;
     if (c->adaptation == 3) {
-        if ((err = composite_term(c, J, M0, H0, Mk, Hk, JuT2, 7, qd, th, st + S_CP, so + S_CP, td_pred, Nb))) return err;
-        composite_command(Nb, JuT2, 7, u, so + S_CP);
+        if ((err = composite_term(c, pm, th, st + S_CP, so + S_CP, td_pred))) return err;
         tdp = td_pred;
     }
+    if (c->adaptation == 3 || c->dob) composite_command(pm->N, JuT2, 7, u, so + S_CP);
     if (tilt_limited) flags |= FLAG_TILT_LIMITED;
     int at_limit = nsat || nclamp || tilt_limited;
     if (!at_limit && c->law != 2) {
@@ -295,10 +327,10 @@ static int step_ua(const Config *c, double t, const double *x, const double *M0,
 }
 
 /* ------------------------------------------------------------------ fully actuated (aerial.py: _step_fa) */
-static int step_fa(const Config *c, double t, const double *x, const double *M0, const double *H0,
-                   const double *Minv, const double *H,
+static int step_fa(const Config *c, double t, const double *x, const double *Minv, const double *H,
                    const double *J, const double *Jd, const double *Mk, const double *Hk,
-                   const double *MinvPhi, const double *X, const double *st, double *so, double *u, double *tel)
+                   const double *MinvPhi, const double *X, const PeriodMeans *pm, const double *st, double *so,
+                   double *u, double *tel)
 {
     const double *q = x, *qd = x + NQ;
     const double *th = st + S_TH;
@@ -315,8 +347,8 @@ static int step_fa(const Config *c, double t, const double *x, const double *M0,
         for (int j = 0; j < 3; j++) Jh[(3 + i) * NQ + 3 + j] = Ja[3 * i + j];
         Jh[(6 + i) * NQ + 12 + i] = 1.0;
         bh[3 + i] = ba[i];
-        JuT[i * 9 + i] = 1.0; JuT[(3 + i) * 9 + 3 + i] = 1.0; JuT[(12 + i) * 9 + 6 + i] = 1.0;
     }
+    fa_input_jacobian_T(JuT);
     Model m = {Minv, H, J, Jd, JuT, Jh, bh, NULL, NULL, 0, Hk, Mk, MinvPhi, X};
     double eP[9], eD[9], rdd[9];
     for (int i = 0; i < 3; i++) {
@@ -328,18 +360,17 @@ static int step_fa(const Config *c, double t, const double *x, const double *M0,
     if ((err = loop_law(c, &m, &c->g1, st + S_EI1, eP, eD, rdd, th, c->adaptation == 1, c->desired_regressor,
                         c->pd_update, &r)))
         return err;
-    memcpy(so, st, S_LEN * sizeof(double));
     memcpy(u, r.u, 9 * sizeof(double));
     int nclamp = clamp_joint_torques(u + 6, c->tau_max);
     int flags = nclamp ? (FLAG_TORQUE_LIMITED | FLAG_FROZEN) : 0;
     double enorm = knorm(&c->g1, r.eps);
-    double td_pred[NTH], Nb[NQ * NF];
+    double td_pred[NTH];
     const double *tdp = NULL;
     if (c->adaptation == 3) {
-        if ((err = composite_term(c, J, M0, H0, Mk, Hk, JuT, 9, qd, th, st + S_CP, so + S_CP, td_pred, Nb))) return err;
-        composite_command(Nb, JuT, 9, u, so + S_CP);
+        if ((err = composite_term(c, pm, th, st + S_CP, so + S_CP, td_pred))) return err;
         tdp = td_pred;
     }
+    if (c->adaptation == 3 || c->dob) composite_command(pm->N, JuT, 9, u, so + S_CP);
     if (c->adaptation != 2) {
         static const double z[NTH] = {0};   /* clamped: the tracking term frozen, the prediction term not (aerial.py) */
         if (!nclamp) flags |= adapt(c, th, r.theta_dot, enorm, r.lam_a, tdp, so + S_TH);
@@ -366,11 +397,22 @@ int rd2_step(const Config *c, double t, const double *x, const double *M0, const
              double *tel)
 {
     double M[NQ * NQ], H[NQ], Minv[NQ * NQ], MinvPhi[NQ * NQ], X[NQ * NL];
+    PeriodMeans pm;
     int err;
+    memcpy(so, st, S_LEN * sizeof(double));
     model_at(c, M0, H0, Mk, Hk, st + S_TH, M, H);
     if (c->adaptation == 3 && c->cp_damp_law && (err = compensate_damping(c, x + NQ, st + S_CP, H))) return err;
+    if (c->adaptation == 3 || c->dob) {   /* the reduced equations' period means: composite and the observer */
+        double JuT[NQ * NMAX] = {0};
+        int nu = input_jacobian_T(c, x, JuT);
+        if ((err = period_rows(c, J, M0, H0, Mk, Hk, JuT, nu, x + NQ, st + S_CP, so + S_CP, &pm))) return err;
+    }
+    if (c->dob) {   /* D2-D4: the estimate of this sample in the law's model (aerial.py: _observed) */
+        if ((err = dob_observe(c, &pm, st, so))) return err;
+        dob_cancel(so + S_DOB, H);
+    }
     if ((err = inv_spd(NQ, M, Minv))) return err;
     if ((err = constrained_inverse(Minv, J, MinvPhi, X))) return err;
-    if (c->variant == 0) return step_ua(c, t, x, M0, H0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
-    return step_fa(c, t, x, M0, H0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, st, so, u, tel);
+    if (c->variant == 0) return step_ua(c, t, x, M0, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, &pm, st, so, u, tel);
+    return step_fa(c, t, x, Minv, H, J, Jd, Mk, Hk, MinvPhi, X, &pm, st, so, u, tel);
 }

@@ -44,6 +44,21 @@ CASES = {
     # the attitude reference's UAV acceleration (controller_service/aerial_acceleration.py, rd2_acceleration.c)
     "uav_model": dataclasses.replace(BASE, attitude_reference_acceleration="uav_model"),
     "composite_uav_model": dataclasses.replace(BASE, adaptation="composite", attitude_reference_acceleration="uav_model"),
+    # the disturbance observer (controller_service/disturbance_observer.py, rd2_dob.c): D4 + D5 / D4 alone,
+    # with composite's period rows, with the paper's update (its own rows), with the UAV model's acceleration
+    "dob_on_composite": dataclasses.replace(BASE, adaptation="composite", disturbance_observer="on"),
+    "dob_matched_composite_uav_model": dataclasses.replace(BASE, adaptation="composite", disturbance_observer="matched",
+                                                           attitude_reference_acceleration="uav_model"),
+    "dob_on": dataclasses.replace(BASE, disturbance_observer="on"),
+    "dob_matched_uav_model": dataclasses.replace(BASE, disturbance_observer="matched",
+                                                 attitude_reference_acceleration="uav_model"),
+    "dob_matched_composite_identify": dataclasses.replace(BASE, adaptation="composite", composite_damping="identify",
+                                                          disturbance_observer="matched"),
+    "dob_literal": dataclasses.replace(BASE, adaptation="literal", disturbance_observer="matched"),
+    "fully_actuated_dob_composite": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, adaptation="composite",
+                                                        disturbance_observer="on"),
+    "fully_actuated_dob": dataclasses.replace(BASE, variant="fully_actuated", rate_hz=2000.0, leakage_sigma=0.0,
+                                              leakage_e=0.0, disturbance_observer="matched"),
 }
 
 
@@ -82,6 +97,10 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
             # (b0 itself is ~0 at hover: the weight balanced by the thrust)
             pairs["rows"] = (np.concatenate([sp.composite.rows.A0.ravel(), sp.composite.rows.b0]),
                              np.concatenate([sn.composite.rows.A0.ravel(), sn.composite.rows.b0]))
+        if sp.dob is not None:   # the observer's estimate (D3) and its rows
+            pairs["d_hat"] = (sp.dob.d_hat, sn.dob.d_hat)
+            pairs["dob_rows"] = (np.concatenate([sp.dob.rows.A0.ravel(), sp.dob.rows.b0]),
+                                 np.concatenate([sn.dob.rows.A0.ravel(), sn.dob.rows.b0]))
         for key, (a, b) in pairs.items():
             worst[key] = max(worst.get(key, 0.0), _rel(a, b))
         assert tp.flags == tn.flags, f"flags differ at step {k}: {tp.flags} vs {tn.flags}"

@@ -66,8 +66,8 @@ def test_estimate_is_the_true_disturbance_rows_for_the_exact_model():
 
 
 def test_observer_off_by_default_keeps_the_compiled_law():
-    """The default options: observer off, the compiled law, no observer state after a step; 'on'
-    runs the Python law (controller_service/_native.supported)."""
+    """The default options: observer off, the compiled law, no observer state after a step; 'on' and
+    'matched' run compiled too (controller_service/rd2_dob.c), both variants, and carry the estimate."""
     p = ControllerParams()
     assert p.disturbance_observer == "off"
     law = AerialManipulatorLaw(p)
@@ -75,10 +75,12 @@ def test_observer_off_by_default_keeps_the_compiled_law():
     _, st, _ = law.step(0.0, law.asm.initial_state(), st, law.workspace())
     assert st.dob is None
     if law.backend == "native":
-        on = AerialManipulatorLaw(dataclasses.replace(p, disturbance_observer="on"))
-        assert on.backend == "python"
-        with pytest.raises(ValueError, match="disturbance_observer"):
-            AerialManipulatorLaw(dataclasses.replace(p, disturbance_observer="on"), native=True)
+        for mode in ("on", "matched"):
+            for variant in ("underactuated", "fully_actuated"):
+                on = AerialManipulatorLaw(dataclasses.replace(p, disturbance_observer=mode, variant=variant))
+                assert on.backend == "native", (mode, variant)
+                s = on.step(0.0, on.asm.initial_state(), on.initial_state(), on.workspace())[1]
+                assert s.dob is not None and s.dob.rows is not None and np.all(s.dob.d_hat == 0.0)   # no period yet
 
 
 @pytest.mark.parametrize("over, msg", [({"disturbance_observer": "yes"}, "controller.disturbance_observer"),
