@@ -119,15 +119,17 @@ def test_native_law_equals_python_law_along_a_disturbed_run(name):
     assert wd < 1e-6, wd
 
 
-def test_closed_loops_agree():
-    """Two seconds of the disturbed paper scenario, Python law vs compiled law: the same flight."""
+@pytest.mark.parametrize("name", ["default", "dob_matched_composite_uav_model"])
+def test_closed_loops_agree(name):
+    """Two seconds of the disturbed paper scenario, Python law vs compiled law: the same flight (the
+    defaults; the setting of scenarios/paper_disturbed_composite.yaml, with the disturbance observer)."""
     from cosim.closed_loop import harmonic_disturbance as w
     import os
     traces = []
     for env in ("1", ""):
         os.environ["MRS_COSIM_PYTHON_LAW"] = env
         try:
-            traces.append(run_closed_loop(BASE, 2.0, disturbance=w))
+            traces.append(run_closed_loop(CASES[name], 2.0, disturbance=w))
         finally:
             os.environ.pop("MRS_COSIM_PYTHON_LAW", None)
     a, b = traces
