@@ -61,6 +61,9 @@ lost their tracking, docs/controller.md). The fully actuated law cancels all 9 r
 dynamics cancel the z force, the UAV torque and the joint rows, the rows its inputs reach
 directly), and the attitude reference does not tilt for the horizontal force, which is left to the
 outer loop (docs/controller.md: with D5 the position error grew, undisturbed too).
+
+The compiled law ports this file to ``controller_service/rd2_dob.c`` (D2-D4; D5 in rd2_kernel.c),
+on the period means of rd2_composite.c; tests/test_controller_native.py checks the agreement.
 """
 from __future__ import annotations
 

@@ -145,8 +145,8 @@ class ControllerConfig(_Strict):
         "on: a disturbance observer estimates the lumped disturbance of the reduced equations' 9 free "
         "rows (UAV force, UAV torque, joints) from the measured velocities and the applied command, "
         "through the Q-filter lambda_d / (s + lambda_d), and the law cancels it (its model's H, the "
-        "attitude reference's thrust vector; docs/controller.md, 'Disturbance observer') [option; the "
-        "law then runs in Python]. matched: the same estimate in the model's H only, the attitude "
+        "attitude reference's thrust vector; docs/controller.md, 'Disturbance observer') [option; "
+        "compiled, controller_service/rd2_dob.c]. matched: the same estimate in the model's H only, the attitude "
         "reference does not tilt for the horizontal force. off: no observer."))
     disturbance_observer_rad_s: PositiveFloat = Field(40.0, description=(
         "disturbance_observer on: the Q-filter bandwidth lambda_d (rad/s), four times the disturbance's "

@@ -4,8 +4,8 @@
 # converges to the payload's theta_M and theta_m2 where the paper's update with leakage stays near
 # theta_hat0 = 0 (benchmarks/composite_estimate.py). Reproduces: the disturbed estimate of Fig 7
 # with composite adaptation (side by side with paper_disturbed.yaml), and the UAV's own acceleration
-# in the attitude reference and a disturbance observer (the law then runs in Python: the observer is
-# not in the compiled law). Everything else as paper_disturbed.yaml.
+# in the attitude reference and a disturbance observer (compiled: controller_service/rd2_dob.c).
+# Everything else as paper_disturbed.yaml.
 name: paper_disturbed_composite
 description: Under-actuated aerial manipulator, RD2 with composite adaptation, spec 2.5 disturbance, 60 s.
 duration_s: 60
