@@ -40,6 +40,10 @@ LAWS: dict[str, dict] = {
     "pd": {"controller.law": "pd", "controller.c_w": 0, "controller.adaptation": "off"},
     "geometric": {"controller.law": "geometric"},
     "rd2_composite": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite"},
+    # composite as scenarios/paper_disturbed_composite.yaml flies it (docs/controller.md, "Disturbance observer")
+    "rd2_composite_observer": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite",
+                               "controller.attitude_reference_acceleration": "uav_model",
+                               "controller.disturbance_observer": "matched"},
 }
 
 #: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice;
