@@ -128,11 +128,13 @@ def judge(row: dict) -> tuple[bool, str]:
 
 
 def run_one(law: str, stress: str, level, overrides: dict, hil: bool, opts: StressOptions) -> dict:
-    """``mrs run BASE --set ...`` in a child process; the row of :data:`COLUMNS`."""
+    """``mrs run BASE --set ...`` in a child process; the row of :data:`COLUMNS`. The run's folder is
+    the benchmark's scratch, replaced on every run (``--force``): a previous benchmark's outputs
+    there are neither read nor refused."""
     out = Path(opts.runs_dir) / law / stress / str(level)
     sets = {**LAWS[law], **overrides, "metrics.steady_state_start_s": opts.window_s, "output.plots": False}
     cmd = [sys.executable, "-m", "mrs.cli", "run", str(ROOT / BASE_SCENARIO), "--out", str(out),
-           "--duration", str(opts.duration_s), "--quiet"] + ([] if hil else ["--in-process"])
+           "--duration", str(opts.duration_s), "--quiet", "--force"] + ([] if hil else ["--in-process"])
     for k, v in sets.items():
         cmd += ["--set", f"{k}={json.dumps(v)}"]
     row = {"law": law, "stress": stress, "level": level, "path": "hil" if hil else "in-process"}
