@@ -30,3 +30,18 @@ def message_attributes(m) -> dict:
     d = {k: repr(v) for k, v in vars(m).items() if k != "_header"}
     d["_header"] = repr(sorted(vars(m._header).items()))
     return d
+
+
+def twin_links(opts):
+    """(fast, generic, seen): two links with ``opts``, the first on the compiled wire path, the
+    second on pymavlink's generic parser alone, with the same signing timestamp, and each one's
+    hook calls as (datagram, frame bytes, message type) in ``seen["fast"]`` / ``seen["generic"]``."""
+    from interfaces import link
+
+    fast, generic = link.MavlinkLink(opts), link.MavlinkLink(opts)
+    generic._fast = False
+    generic.mav.signing.timestamp = fast.mav.signing.timestamp
+    seen = {"fast": [], "generic": []}
+    fast.add_hook(lambda d, f, m: seen["fast"].append((d, bytes(f), m.get_type())))
+    generic.add_hook(lambda d, f, m: seen["generic"].append((d, bytes(f), m.get_type())))
+    return fast, generic, seen

@@ -9,7 +9,7 @@ import pytest
 
 from interfaces import codec, contract, link, mavlink_dialect
 
-from mavlink_helpers import message_attributes, random_fields
+from mavlink_helpers import message_attributes, random_fields, twin_links
 
 
 @pytest.fixture(scope="module")
@@ -372,12 +372,7 @@ def test_fast_parsing_matches_pymavlink(mod, signed):
             bad[len(bad) // 2] ^= 0x40
             datagrams.append(bytes(bad))                             # corrupted (CRC)
     opts = link.LinkOptions(system_id=9, accept_systems=frozenset({1}), signing_key=key if signed else None)
-    fast, generic = link.MavlinkLink(opts), link.MavlinkLink(opts)
-    generic._fast = False
-    generic.mav.signing.timestamp = fast.mav.signing.timestamp
-    seen = {"fast": [], "generic": []}
-    fast.add_hook(lambda d, f, m: seen["fast"].append((d, bytes(f), m.get_type())))
-    generic.add_hook(lambda d, f, m: seen["generic"].append((d, bytes(f), m.get_type())))
+    fast, generic, seen = twin_links(opts)
     for d in datagrams:
         for lk in (fast, generic):
             lk._handle_datagram(d, ("127.0.0.1", 1234))

@@ -9,7 +9,7 @@ import pytest
 
 from interfaces import codec, codec_values, link, mavlink_dialect, wire
 
-from mavlink_helpers import message_attributes, random_fields
+from mavlink_helpers import message_attributes, random_fields, twin_links
 
 KEY = bytes(range(1, 33))
 
@@ -131,12 +131,7 @@ def test_fuzz_the_wire_path_rejects_what_pymavlink_rejects(mod, signed):
     rng = np.random.default_rng(11 if signed else 12)
     datagrams = _datagrams(mod, rng, signed)
     opts = link.LinkOptions(system_id=9, signing_key=KEY if signed else None)
-    fast, generic = link.MavlinkLink(opts), link.MavlinkLink(opts)
-    generic._fast = False
-    generic.mav.signing.timestamp = fast.mav.signing.timestamp
-    seen = {"fast": [], "generic": []}
-    fast.add_hook(lambda d, f, m: seen["fast"].append((d, bytes(f), m.get_type())))
-    generic.add_hook(lambda d, f, m: seen["generic"].append((d, bytes(f), m.get_type())))
+    fast, generic, seen = twin_links(opts)
     scanned = 0
     for d in datagrams:
         frames = fast._fast_frames(d)
