@@ -242,8 +242,8 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         acceleration r_ddot + psi_2 (what u_vf achieves under the model). Using u_vf itself would
         feed the measured attitude back into its own reference (docs/controller.md). ``acc``: the
         UAV acceleration (3, world) for e_D_dot (controller_service/aerial_acceleration.py)."""
-        p, h, th = self.p, self.h, st.theta_hat
-        mhat = self.m_nominal + th[0] + th[1] + th[2]
+        p, h = self.p, self.h
+        mhat = self._m_hat(st.theta_hat)
         g = self.plant.gravity
         f_raw = mhat * (rp[2] + res1.psi_2[Y1["rho1"]] + np.array([0.0, 0.0, g]))
         d_F = self._observed_force(st)    # the disturbance observer's UAV force (world), or None
@@ -372,6 +372,11 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         tel = Telemetry(eP1[Y1["rho1"]], eP1[Y1["delta"]], 2 * ya, th_new, self.s_W, hg, flags, att.xi_r,
                         res1.u[U1["u_vf"]], enorm)
         return u, new_state, tel
+
+    def _m_hat(self, theta) -> float:
+        """The model's total mass (kg): the nominal modules' plus the estimated theta_M, theta_m1,
+        theta_m2 (Eq 70's m_hat)."""
+        return self.m_nominal + theta[0] + theta[1] + theta[2]
 
     def _references(self, t, x, st: ControllerState, pos_order: int):
         """(rp, rj, ryaw, ref_origin): the paper's references, blended from the state latched at the

@@ -74,8 +74,8 @@ class AccelerationRules:
         (module docstring). ``rp``, ``rj``: position and joint references (rows: value, rate,
         acceleration, ...)."""
         mode = self.p.attitude_reference_acceleration
-        th, g = st.theta_hat, self.plant.gravity
-        mhat = self.m_nominal + th[0] + th[1] + th[2]
+        g = self.plant.gravity
+        mhat = self._m_hat(st.theta_hat)
         T_prev = float(np.sum(st.u_prev[U_F])) if st.u_prev is not None else mhat * g
         force = thrust_force(x, T_prev)
         if mode == "thrust":

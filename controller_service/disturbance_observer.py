@@ -159,9 +159,8 @@ class ObserverRules:
 
     def _observed_xy_acceleration(self, st, rho_dd_z: float, f_cmd):
         """The inner loop's horizontal acceleration of the tilted thrust with the estimate (2)."""
-        th = st.theta_hat
-        m = self.m_nominal + th[0] + th[1] + th[2]
-        return xy_acceleration(rho_dd_z, self.plant.gravity, f_cmd, st.dob.d_hat[ROWS["force"]], m)
+        return xy_acceleration(rho_dd_z, self.plant.gravity, f_cmd, st.dob.d_hat[ROWS["force"]],
+                               self._m_hat(st.theta_hat))
 
     def _dob_input_T(self, x):
         """J_u^T of the applied command at x (nq x 7 under-actuated, nq x 9 fully actuated)."""
