@@ -47,7 +47,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="accept frames from this source system (repeatable; default 1 and 255)")
     s.add_argument("--accept-any-system", action="store_true", help="accept frames from every source system")
     s.add_argument("--spin-us", type=float, default=1000.0,
-                   help="busy-poll this long before sleeping while waiting for a message (default 1000)")
+                   help="busy-poll at most this long before sleeping while waiting for a message, and only "
+                        "while the CPU is uncontested (default 1000; 0: never)")
     s.add_argument("--tlog", metavar="FILE", help="log every frame sent and accepted to this .tlog")
     s.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     p.set_defaults(_controller_parser=p)

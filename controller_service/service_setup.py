@@ -57,7 +57,7 @@ class ServiceOptions:
     counted; a key file readable by group/others is refused). paced: own schedule at rate_hz
     instead of answering each state at once. armed: start armed (else an ARM command is needed;
     disarmed, the service answers with thrust_min and zero torques and does not step the law).
-    accept_systems: source system ids accepted. spin_s: busy-poll before sleeping in select.
+    accept_systems: source system ids accepted. spin_s: the longest busy-poll before sleeping in select, taken only while the CPU is uncontested (interfaces/spin.py).
     tlog: write every frame sent and accepted to this .tlog file.
     """
 

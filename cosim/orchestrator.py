@@ -71,21 +71,21 @@ _U_F = contract.input_slice("u_f")   # of the ACTUATOR_COMMAND's u
 class OrchestratorOptions:
     """Knobs of a run that are not part of the scenario.
 
-    spin_s: how long the link busy-polls before sleeping while waiting for a command (the wait is
-    mostly the controller's compute time; spinning saves a vCPU wake-up at the price of a busy
-    core). failsafe_tail_s: simulated time run under the failsafe after the controller is lost.
-    pose_every: send ATTITUDE_QUATERNION + LOCAL_POSITION_NED with every n-th state (0: never).
+    spin_s: how long the link may busy-poll while waiting for a command before it sleeps
+    (``LinkOptions.spin_s``), in lockstep only (realtime paces itself: ``_sleep_until``), and only
+    while no other task wants a CPU: spinning saves the wake-ups on free CPUs and backs off as soon
+    as another task competes (``interfaces/spin.py``; docs/hil.md, "Spinning on a free CPU"). failsafe_tail_s: simulated
+    time run under the failsafe after the controller is lost. pose_every: send ATTITUDE_QUATERNION + LOCAL_POSITION_NED with every n-th state (0: never).
     realtime_guard_s: realtime: the command deadline is this long before the next period (time for
     the FMU step). on_step(k, orchestrator): called at the start of each period (tests, faults).
     progress(k, n): called every 50 periods. controller_args: extra ``serve`` arguments.
-    controller_spin_s: the spawned service's busy-poll after each reply (``serve --spin-us``; an
-    attached service keeps its own). 0 by default: on this 2-vCPU machine shared with other work,
-    a spinning controller competes for the CPU the lockstep loop needs (80 us law, loaded: 1.2-1.7
-    ms per step spinning 1 ms, 0.9-1.0 ms not spinning; quiet: 0.65-0.70 ms either way; docs/hil.md).
+    controller_spin_s: the spawned service's busy-poll (``serve --spin-us``), under the same rule,
+    in lockstep only (in realtime it waits most of a period for the next state, longer than any
+    useful spin, and gets 0). An attached service keeps its own ``--spin-us``.
     """
 
-    spin_s: float = 0.0
-    controller_spin_s: float = 0.0
+    spin_s: float = 1.0e-3
+    controller_spin_s: float = 1.0e-3
     startup_timeout_s: float = 30.0
     handshake_timeout_s: float = 10.0
     failsafe_tail_s: float = 1.0
@@ -252,7 +252,8 @@ class Orchestrator(SteppingLoops, LinkRoutes):
     def _open_link(self) -> None:
         key = self._signing.key_file if self._signing is not None else None
         lo = LinkOptions(bind=("127.0.0.1", 0), system_id=PLANT_SYSTEM_ID, component_id=PLANT_COMPONENT_ID,
-                         signing_key_file=key, signing_link_id=0, spin_s=self.opts.spin_s)
+                         signing_key_file=key, signing_link_id=0,
+                         spin_s=self.opts.spin_s if self.mode == "lockstep" else 0.0)
         self.link = MavlinkLink(lo)
         from cosim.latency import LockstepLatency, stamp
         from interfaces.tlog import TlogWriter, link_direction_id, now_usec
@@ -287,8 +288,9 @@ class Orchestrator(SteppingLoops, LinkRoutes):
             release_early_controller()   # (mrs run started one before it knew; not needed)
             return
         pfile = write_params_file(self.out / "controller_params.json", self.params, self.scn.plant.parameter_values())
+        spin_s = self.opts.controller_spin_s if self.mode == "lockstep" else 0.0
         argv = [self.opts.python, "-m", "controller_service.cli", "serve", "--listen", "udp:127.0.0.1:0",
-                "--params", str(pfile), "--spin-us", f"{self.opts.controller_spin_s * 1e6:g}"]
+                "--params", str(pfile), "--spin-us", f"{spin_s * 1e6:g}"]
         if self._signing is not None and self._signing.key_file is not None:
             argv += ["--signing-key", str(self._signing.key_file)]
         argv += list(self.opts.controller_args)

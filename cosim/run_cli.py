@@ -36,7 +36,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="override a scenario key, e.g. --set controller.c_w=0.2 (repeatable; value parsed as YAML)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no result line")
     p.add_argument("--spin-us", type=float, default=None,
-                   help="busy-poll this long while waiting for a command (default: the orchestrator's)")
+                   help="busy-poll at most this long while waiting for a command, and only while the CPU is "
+                        "uncontested (default 1000; 0: never)")
     return p
 
 

@@ -56,6 +56,7 @@ from interfaces.signing import (SigningKeyError, _signed_mavlink_class, load_sig
                                 signing_timestamp_now, write_signing_key)
 from interfaces.link_parse import DatagramParser
 from interfaces.link_send import DatagramSender
+from interfaces.spin import SpinPolicy, thread_cpu_s
 
 #: ``hook(direction, frame, msg)`` with direction ``"tx"`` or ``"rx"`` and the raw frame bytes.
 FrameHook = Callable[[str, bytes, Any], None]
@@ -123,9 +124,9 @@ class LinkOptions:
     is checked by :func:`load_signing_key`; ``signing_key`` is for tests and callers that already
     hold the key). signing_link_id: link id in our signatures. allow_non_loopback: permit binding
     a non-loopback address (e.g. 0.0.0.0). rcvbuf_bytes: SO_RCVBUF to request. spin_s: how long
-    :meth:`MavlinkLink.recv` busy-polls before it sleeps in ``select`` (0: never spin). Spinning a
-    few hundred microseconds halves the lockstep round trip (no vCPU wake-up) at the price of a
-    busy core while waiting.
+    :meth:`MavlinkLink.recv` may busy-poll before it sleeps in ``select`` (0: never spin), and only
+    while the thread keeps its CPU uncontested (``interfaces/spin.py``). Spinning halves the
+    lockstep round trip on two free CPUs (no wake-up of a sleeping process).
     """
 
     bind: tuple[str, int] = ("127.0.0.1", 0)
@@ -162,6 +163,8 @@ class MavlinkLink(DatagramSender, DatagramParser):
         self.counters = LinkCounters()
         #: wall seconds spent parsing received datagrams (``recv``), for per-phase accounting
         self.parse_time_s = 0.0
+        #: the busy-poll of :meth:`recv` and what it measured (``interfaces/spin.py``)
+        self.spin = SpinPolicy(opts.spin_s)
         self._hooks: list[FrameHook] = list(hooks)
         self._queue: deque = deque()
         self._peer: Optional[tuple[str, int]] = opts.peer
@@ -285,7 +288,8 @@ class MavlinkLink(DatagramSender, DatagramParser):
             return self._queue.popleft()
         start = time.monotonic()
         deadline = start + max(0.0, float(timeout))
-        spin_until = start + min(self.options.spin_s, max(0.0, float(timeout)))
+        spin_until = start + self.spin.window(deadline - start)
+        spin_cpu = -1.0       # thread CPU seconds at the first empty poll of a spin (-1: none yet)
         sock = self.sock
         late_budget = _LATE_DATAGRAMS
         while True:
@@ -293,11 +297,16 @@ class MavlinkLink(DatagramSender, DatagramParser):
                 data, addr = sock.recvfrom(_MAX_DATAGRAM)
             except BlockingIOError:
                 now = time.monotonic()
+                if now < spin_until:  # busy-poll: no sleep, no wake-up latency (spin_until <= deadline)
+                    if spin_cpu < 0.0:
+                        spin_cpu, spin_wall = thread_cpu_s(), now
+                    continue
+                if spin_cpu >= 0.0:   # the window is over: report the episode
+                    self.spin.episode(now - spin_wall, thread_cpu_s() - spin_cpu)
+                    spin_cpu = spin_until = -1.0
                 remaining = deadline - now
                 if remaining <= 0:
                     return None
-                if now < spin_until:  # busy-poll: no sleep, no wake-up latency
-                    continue
                 try:
                     select.select((sock,), (), (), remaining)
                 except (OSError, ValueError):
@@ -312,6 +321,9 @@ class MavlinkLink(DatagramSender, DatagramParser):
             except OSError:  # closed socket, ...: nothing more will come
                 self.counters.recv_errors += 1
                 return None
+            if spin_cpu >= 0.0:       # a datagram ended the spin
+                self.spin.episode(time.monotonic() - spin_wall, thread_cpu_s() - spin_cpu)
+                spin_cpu = spin_until = -1.0
             t_parse = time.perf_counter()
             routed = self.routed
             self._handle_datagram(data, addr)
