@@ -127,10 +127,13 @@ def _hil_run(args, overrides: dict, out: Path) -> dict:
         # "send", not "wait"; the sum is the round trip either way, docs/hil.md)
         print(f"  round trip (send + wait) {rt:.0f} us = controller compute (p50) {law:.0f} us + link, service "
               f"and scheduling {rt - law:.0f} us; orchestrator work (the other phases) {sum(per.values()) - rt:.0f} us")
-    sp = getattr(getattr(probe.orch, "link", None), "spin", None)
-    if sp is not None:   # the orchestrator's spin while waiting (interfaces/spin.py; the controller's is alike)
-        print(f"orchestrator spin: window {1e6 * sp.window_s:.0f} us, {sp.episodes} episodes, {sp.contended} "
-              f"contended, {sp.blocked_receives} receives blocked at once (backed off)")
+    # the receive spins (interfaces/spin.py): the orchestrator's link and the controller's (its status)
+    ctrl = s.get("controller_status") or {}
+    for who, c in (("orchestrator", s.get("link_counters") or {}),
+                   ("controller", {k[len("link_"):]: v for k, v in ctrl.items() if k.startswith("link_")})):
+        if "spin_episodes" in c:
+            print(f"{who} spin: {c['spin_episodes']} episodes, {c['spin_contended']} contended, "
+                  f"{c['spin_blocked_receives']} receives blocked at once (backed off)")
     return {"ok": hil.exit_code == 0, "rtf": s["rtf"] or 0.0, "wall_s": s["wall_s"], "steps": n, "wall_us": wall_us,
             "cpu_o": cpu_o, "cpu_c": cpu_c, "phases": per, "lat_p50": lat.get("p50", float("nan")),
             "startup_s": s["startup_s"]}

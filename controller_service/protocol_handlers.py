@@ -28,7 +28,8 @@ _STATUS_NAMES = {  # NAMED_VALUE_INT names (<= 10 chars)
     "datagrams_dropped": "rx_drop", "frames_received": "rx_frames", "bad_crc": "bad_crc",
     "bad_prefix": "bad_prefix", "truncated": "truncated", "bad_other": "bad_other", "unknown": "unknown",
     "wrong_system": "wrong_sys", "unsigned": "unsigned", "bad_signature": "bad_sig", "replayed": "replayed",
-    "parse_errors": "parse_err", "parse_exceptions": "parse_exc",
+    "spin_episodes": "spin_epis", "spin_contended": "spin_cont", "spin_blocked_receives": "spin_blkd",
+    "parse_errors": "parse_err", "parse_exceptions": "parse_exc",   # (parse_exc last: an attached run waits for it)
 }
 
 

@@ -258,7 +258,7 @@ class ControllerService(ProtocolHandlers, StateAnswering):
     def status(self) -> dict:
         """Service and link counters, flat (for the exit line and the status report)."""
         d = asdict(self.counters)
-        d.update({f"link_{k}": v for k, v in self.link.counters.as_dict().items()})
+        d.update({f"link_{k}": v for k, v in self.link.counts().items()})
         d["armed"] = self.armed
         d["variant"] = self.params.variant
         return d

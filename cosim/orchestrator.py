@@ -439,7 +439,7 @@ class Orchestrator(SteppingLoops, LinkRoutes):
         except Exception as exc:  # noqa: BLE001
             res.warnings.append(f"closing the FMU: {exc}")
         if self.link is not None:
-            res.link_counters = self.link.counters.as_dict()
+            res.link_counters = self.link.counts()
             self.link.close()
         if self._tlog is not None:
             try:

@@ -224,6 +224,10 @@ class MavlinkLink(DatagramSender, DatagramParser):
         self.sock.setblocking(False)
 
     # --- properties ---------------------------------------------------------------------------
+    def counts(self) -> dict:
+        """:class:`LinkCounters` and the receive spin's counters (``SpinPolicy.counts``), flat."""
+        return {**self.counters.as_dict(), **self.spin.counts()}
+
     @property
     def address(self) -> tuple[str, int]:
         """The bound (host, port)."""

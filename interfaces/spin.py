@@ -95,9 +95,10 @@ class SpinPolicy:
             if self._clean >= PROBE_EPISODES:
                 self._backoff = 0
 
-    def as_dict(self) -> dict:
-        return {"spin_window_s": self.window_s, "spin_episodes": self.episodes,
-                "spin_contended": self.contended, "spin_blocked_receives": self.blocked_receives}
+    def counts(self) -> dict:
+        """The counters, named as in a run's ``link_counters`` and the service's status."""
+        return {"spin_episodes": self.episodes, "spin_contended": self.contended,
+                "spin_blocked_receives": self.blocked_receives}
 
 
 def thread_cpu_s() -> float:

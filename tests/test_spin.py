@@ -98,7 +98,7 @@ def test_a_spin_on_a_cpu_shared_with_a_busy_process_backs_off():
                 assert rx.recv(0.06) is None
                 if rx.spin.contended:
                     break
-            assert rx.spin.contended >= 1, rx.spin.as_dict()
+            assert rx.spin.contended >= 1, rx.spin.counts()
             t0 = time.thread_time()
             assert rx.recv(0.02) is None                    # backed off: sleeps in select, no spin
             assert time.thread_time() - t0 < 0.005
