@@ -51,6 +51,7 @@ from dynamics import aerial_manipulator as am
 from dynamics.modules import theta_elements
 from interfaces.contract import BY_NAME
 
+from . import predictor_native
 from .aerial import U_F, AerialManipulatorLaw, ControllerState
 
 #: Integration step of the prediction: the plant's own RK4 step (the contract's step_size).
@@ -120,10 +121,13 @@ class DelayCompensatedLaw:
         window: command ages over which the delay is the minimum (periods; 0.2 s at 200 Hz).
         max_periods: largest round trip compensated (periods).
         step_s: integration step of the prediction (RK4), at most this.
+        backend: "auto" (the compiled numerics, ``rd2_predictor.c``, when the law is compiled, as the
+            law chooses its own) or "python" (this module's reference implementation).
     """
 
     def __init__(self, law: AerialManipulatorLaw, window: int = 40, max_periods: int = 16,
-                 step_s: float = PREDICTION_STEP_S, correct: bool = True, own_estimate: bool = True):
+                 step_s: float = PREDICTION_STEP_S, correct: bool = True, own_estimate: bool = True,
+                 backend: str = "auto"):
         if law.p.variant != "underactuated":
             raise ValueError("delay compensation: implemented for the underactuated variant (its command is the "
                              "plant's input u = [u_f, u_tau])")
@@ -144,6 +148,16 @@ class DelayCompensatedLaw:
         if not moving:
             raise ValueError("the reference has no frequency above 0 (omega_c): no excitation period to identify over")
         self.excitation_period_s = 2 * math.pi / min(moving)   # the reference's period (4 pi s)
+        if backend not in ("auto", "python"):
+            raise ValueError(f"delay compensation: backend = {backend!r} (auto or python)")
+        self._native = None
+        if backend == "auto" and not predictor_native.supported(self):
+            self._native = predictor_native.NativePredictor(self)
+
+    @property
+    def numerics(self) -> str:
+        """'native' when identify, model_error and predict run compiled (rd2_predictor.c), else 'python'."""
+        return "native" if self._native is not None else "python"
 
     # the law's interface, for the service
     @property
@@ -216,6 +230,8 @@ class DelayCompensatedLaw:
         applied = [u for s, u in st.sent if s == step - command_age]
         if not applied:
             return th, P
+        if self._native is not None:
+            return self._native.identify(th, P, xp, x, applied[0])
         ws = ws if ws is not None else self.workspace()
         nq = self.nq
         a = (x[nq:2 * nq] - xp[nq:2 * nq]) / self.h
@@ -250,6 +266,8 @@ class DelayCompensatedLaw:
         (38,), with the generalised force ``q_extra`` (nq) added over the horizon; None if the
         integration failed (the measured state is then used). Integrated in ``ws.x``."""
         ws = ws if ws is not None else self.workspace()
+        if self._native is not None:
+            return self._native.predict(x, commands, theta_hat, q_extra, ws.x)
         self.set_theta(theta_hat, ws)
         xp = ws.x
         xp[:] = x
@@ -277,6 +295,9 @@ class DelayCompensatedLaw:
         ws = ws if ws is not None else self.workspace()
         for target, qd_hat, q_used in st.pending:
             if target == step:
+                if self._native is not None:
+                    th = st.theta_p if st.theta_p is not None else st.law.theta_hat
+                    return self._native.model_error(th, x, qd_hat, q_used, d)
                 self.set_theta(st.theta_p if st.theta_p is not None else st.law.theta_hat, ws)
                 M = ws.asm.mass_matrix(x)
                 return q_used + M @ (x[nq:2 * nq] - qd_hat) / (d * self.h)
