@@ -10,6 +10,9 @@ identification settled) two calls are timed alone with ``perf_counter_ns``: the 
 (identification, model error, prediction over d periods, the law on the prediction), and, as the
 reference measured in the same run on the same state, the plain law's step (what runs without a
 delay). Both with their own workspace. ``--repeats`` loops; medians over all timed samples.
+Also timed alone, on the same sample: the prediction over the d periods (``pred.predict`` with the
+last d commands, the predictor's estimate and model error), the part of the predictor that
+integrates the model (2 x 10 RK4 steps at d = 2): a floor of the overhead.
 
 Prints the medians and p90 of both and of the predictor's overhead (its step minus the law's). The
 LAST line is ``predictor_cycle_ratio: r x``, the predictor's median step over the plain law's median
@@ -30,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def timed_loop(samples: int, skip: int, d: int):
-    """(predictor step times, plain law step times) in ns over one delayed loop."""
+    """(predictor step times, plain law step times, prediction times) in ns over one delayed loop."""
     from controller_service.aerial import AerialManipulatorLaw
     from controller_service.predictor import DelayCompensatedLaw
     from cosim.closed_loop import harmonic_disturbance
@@ -50,7 +53,7 @@ def timed_loop(samples: int, skip: int, d: int):
     h = params.h
     x, st = asm.initial_state(), pred.initial_state()
     applied, cmd_step, sent = np.r_[np.full(4, am.hover_thrust(plant)), np.zeros(3)], -1, {}
-    tp, tl = [], []
+    tp, tl, tx, recent = [], [], [], []
     for k in range(samples):
         t = k * h
         age = k - cmd_step if cmd_step >= 0 else 0
@@ -62,6 +65,12 @@ def timed_loop(samples: int, skip: int, d: int):
         u, st, _ = pred.step(t, x, st, k, age, pws) if pws is not None else pred.step(t, x, st, k, age)
         if k >= skip:
             tp.append(time.perf_counter_ns() - t0)
+            if pws is not None:
+                th = st.theta_p if st.theta_p is not None else st.law.theta_hat
+                t0 = time.perf_counter_ns()
+                pred.predict(x, recent[-d:], th, st.q_model_error, pws)
+                tx.append(time.perf_counter_ns() - t0)
+        recent = (recent + [u])[-d:]
         sent[k] = u
         if k - d in sent:
             cmd_step, applied = k - d, sent.pop(k - d)
@@ -70,7 +79,7 @@ def timed_loop(samples: int, skip: int, d: int):
             raise SystemExit(f"predictor_cost: the plant's integration failed at t = {t:.3f} s")
     if st.delay_periods != d:
         raise SystemExit(f"predictor_cost: the predictor measured a round trip of {st.delay_periods} periods, not {d}")
-    return np.array(tp), np.array(tl)
+    return np.array(tp), np.array(tl), np.array(tx)
 
 
 def main(argv=None) -> int:
@@ -82,13 +91,16 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not (a.samples > a.skip >= 0 and a.periods >= 1 and a.repeats >= 1):
         ap.error("need --samples > --skip >= 0, --periods >= 1, --repeats >= 1")
-    tp, tl = [], []
+    tp, tl, tx = [], [], []
     for _ in range(a.repeats):
-        p, q = timed_loop(a.samples, a.skip, a.periods)
-        tp.append(p); tl.append(q)
-    tp, tl = np.concatenate(tp) / 1e3, np.concatenate(tl) / 1e3
+        p, q, r = timed_loop(a.samples, a.skip, a.periods)
+        tp.append(p); tl.append(q); tx.append(r)
+    tp, tl, tx = (np.concatenate(v) / 1e3 for v in (tp, tl, tx))
     over = tp - tl
-    for name, v in (("predictor step", tp), ("plain law step", tl), ("predictor overhead", over)):
+    rows = [("predictor step", tp), ("plain law step", tl), ("predictor overhead", over)]
+    if tx.size:
+        rows.append(("prediction alone", tx))
+    for name, v in rows:
         print(f"{name:20s} median {np.median(v):8.1f} us   p90 {np.percentile(v, 90):8.1f} us   (n = {len(v)})")
     print(f"round trip {a.periods} periods")
     print(f"predictor_cycle_ratio: {np.median(tp) / np.median(tl):.2f} x")

@@ -50,9 +50,9 @@ def lib() -> ctypes.CDLL:
     global _LIB
     if _LIB is None:
         L = _native.lib()
-        L.rd2_pred_predict.argtypes = [VP, VP, ctypes.c_int, VP, VP, VP]
-        L.rd2_pred_model_error.argtypes = [VP, VP, VP, VP, VP, ctypes.c_int, VP]
-        L.rd2_pred_identify.argtypes = [VP, VP, VP, VP, VP, VP]
+        L.rd2_pred_predict.argtypes = [VP, VP, ctypes.c_int, ctypes.c_int]
+        L.rd2_pred_model_error.argtypes = [VP, VP, ctypes.c_int]
+        L.rd2_pred_identify.argtypes = [VP, VP]
         for f in (L.rd2_pred_predict, L.rd2_pred_model_error, L.rd2_pred_identify):
             f.restype = ctypes.c_int
         if L.rd2_pred_sizeof_config() != ctypes.sizeof(PredConfigStruct):
@@ -113,29 +113,43 @@ class NativePredictor:
 
     def predict(self, x: np.ndarray, commands: list, theta: np.ndarray, q_extra, xp: np.ndarray) -> "np.ndarray | None":
         """The model's state (nx, a copy) after ``commands`` (each u (7) for one period) from x, with the
-        generalised force ``q_extra`` (nq or None), or None; integrated in ``xp`` (nx, C-contiguous)."""
-        xp[:] = x
-        u = np.ascontiguousarray(np.array(commands, float).reshape(len(commands), N_U))
-        th = np.ascontiguousarray(theta, float)
-        q = None if q_extra is None else np.ascontiguousarray(q_extra, float)
-        ok = self._lib.rd2_pred_predict(self._cp, th.ctypes.data, len(commands), u.ctypes.data,
-                                        None if q is None else q.ctypes.data, xp.ctypes.data)
-        return xp.copy() if ok else None
+        generalised force ``q_extra`` (nq or None), or None; the result also in ``xp`` (nx)."""
+        n, nth, nq = len(commands), self.nth, self.nq
+        buf = np.empty(nth + nq + N_U * n + self.nx)
+        buf[:nth] = theta
+        if q_extra is not None:
+            buf[nth:nth + nq] = q_extra
+        o = nth + nq
+        for u in commands:
+            buf[o:o + N_U] = u
+            o += N_U
+        buf[o:] = x
+        ok = self._lib.rd2_pred_predict(self._cp, buf.ctypes.data, n, int(q_extra is not None))
+        xp[:] = buf[o:]
+        return buf[o:] if ok else None
 
     def model_error(self, theta: np.ndarray, x: np.ndarray, qd_hat: np.ndarray, q_used: np.ndarray, d: int) -> np.ndarray:
         """Q_hat (nq) = q_used + M(x) (q_dot - q_dot_hat) / (d h)."""
-        out = np.empty(self.nq)
-        args = [np.ascontiguousarray(v, float) for v in (theta, x, qd_hat, q_used)]
-        self._lib.rd2_pred_model_error(self._cp, *(a.ctypes.data for a in args), int(d), out.ctypes.data)
-        return out
+        nth, nq, nx = self.nth, self.nq, self.nx
+        buf = np.empty(nth + nx + 3 * nq)
+        buf[:nth] = theta
+        buf[nth:nth + nx] = x
+        o = nth + nx
+        buf[o:o + nq] = qd_hat
+        buf[o + nq:o + 2 * nq] = q_used
+        self._lib.rd2_pred_model_error(self._cp, buf.ctypes.data, int(d))
+        return buf[o + 2 * nq:]
 
     def identify(self, theta: np.ndarray, P: np.ndarray, x_prev: np.ndarray, x: np.ndarray, u: np.ndarray):
         """(theta+, P+) of one least-squares step (new arrays)."""
-        th = np.array(theta, float)
-        Pn = np.array(P, float)
-        xp, xx, uu = (np.ascontiguousarray(v, float) for v in (x_prev, x, u))
-        err = self._lib.rd2_pred_identify(self._cp, xp.ctypes.data, xx.ctypes.data, uu.ctypes.data,
-                                          th.ctypes.data, Pn.ctypes.data)
-        if err:
+        nth, nx = self.nth, self.nx
+        buf = np.empty(2 * nx + N_U + nth + nth * nth)
+        buf[:nx] = x_prev
+        buf[nx:2 * nx] = x
+        buf[2 * nx:2 * nx + N_U] = u
+        o = 2 * nx + N_U
+        buf[o:o + nth] = theta
+        buf[o + nth:] = np.asarray(P, float).reshape(-1)
+        if self._lib.rd2_pred_identify(self._cp, buf.ctypes.data):
             raise np.linalg.LinAlgError("delay predictor: singular matrix in the identification")
-        return th, Pn
+        return buf[o:o + nth], buf[o + nth:].reshape(nth, nth)

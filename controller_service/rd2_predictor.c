@@ -79,14 +79,20 @@ static void period_loads(const PredConfig *c, int nq, const double *u, const dou
         for (int i = 0; i < nq; i++) L->gen_force[i] += q_extra[i];
 }
 
-/* x (NX) in place: the model at theta after ncmd periods of commands u (ncmd x 7), with the
- * generalised force q_extra (nq, or NULL) over the horizon (predictor.py predict). Returns 1, or 0
- * when the integration failed (x then holds the last good state). */
-int rd2_pred_predict(const PredConfig *c, const double *theta, int ncmd, const double *u, const double *q_extra,
-                     double *x)
+/* The entry points take one packed buffer each (one pointer per call; layouts below, mirrored by
+ * controller_service/predictor_native.py).
+ *
+ * predict: buf = [theta (nth), q_extra (nq), u (ncmd x 7), x (nx)]: x in place, the model at theta
+ * after ncmd periods of the commands u, with the generalised force q_extra over the horizon when
+ * has_q (predictor.py predict). Returns 1, or 0 when the integration failed (x then holds the last
+ * good state). */
+int rd2_pred_predict(const PredConfig *c, double *buf, int ncmd, int has_q)
 {
     Assembly A;
     Loads L;
+    int nq = c->nominal->nq;
+    const double *theta = buf, *q_extra = has_q ? buf + c->nth : 0, *u = buf + c->nth + nq;
+    double *x = buf + c->nth + nq + 7 * ncmd;
     theta_model(c, theta, &A);
     double hs = c->h / c->nsub;
     for (int j = 0; j < ncmd; j++) {
@@ -96,15 +102,17 @@ int rd2_pred_predict(const PredConfig *c, const double *theta, int ncmd, const d
     return 1;
 }
 
-/* Q_hat (nq) = q_used + M(x) (q_dot - q_dot_hat) / (d h), M of the model at theta
- * (predictor.py model_error). */
-int rd2_pred_model_error(const PredConfig *c, const double *theta, const double *x, const double *qd_hat,
-                         const double *q_used, int d, double *q_hat)
+/* model error: buf = [theta (nth), x (nx), q_dot_hat (nq), Q_used (nq), Q_hat (nq, out)]:
+ * Q_hat = Q_used + M(x) (q_dot - q_dot_hat) / (d h), M of the model at theta (predictor.py
+ * model_error). */
+int rd2_pred_model_error(const PredConfig *c, double *buf, int d)
 {
     Assembly A;
     double M[MQ * MQ], H[MQ], J[ML * MQ], v[MQ], Mv[MQ];
+    int nq = c->nominal->nq, nx = 2 * nq + c->nominal->nxi;
+    const double *theta = buf, *x = buf + c->nth, *qd_hat = x + nx, *q_used = qd_hat + nq;
+    double *q_hat = buf + c->nth + nx + 2 * nq;
     theta_model(c, theta, &A);
-    int nq = A.nq;
     c->terms(&A, x, M, H, J, 0, 0);
     for (int i = 0; i < nq; i++) v[i] = x[nq + i] - qd_hat[i];
     matvec(nq, nq, M, v, Mv);
@@ -159,15 +167,16 @@ static int regressor(const PredConfig *c, const double *xp, const double *a, con
     return 0;
 }
 
-/* One recursive least-squares step (predictor.py identify) from the previous measured state xp,
- * the state x and the command u (7) applied over the period between: theta (nth) and P
- * (nth x nth) in place. Information form: G = Phi^T B_Phi, r = Phi^T B_b (N N^T idempotent),
+/* identify: buf = [xp (nx), x (nx), u (7), theta (nth), P (nth x nth)]. One recursive
+ * least-squares step (predictor.py identify) from the previous measured state xp, the state x and
+ * the command u applied over the period between: theta and P in place. Information form: G = Phi^T B_Phi, r = Phi^T B_b (N N^T idempotent),
  * P+ = (lambda I + P G)^-1 P, theta+ = theta + P+ (r - G theta), clipped to the box, P+ symmetrised.
  * Returns 0, or ERR_SINGULAR. */
-int rd2_pred_identify(const PredConfig *c, const double *xp, const double *x, const double *u, double *theta,
-                      double *P)
+int rd2_pred_identify(const PredConfig *c, double *buf)
 {
-    int nq = c->nominal->nq, nth = c->nth, nc = nth + 1;
+    int nq = c->nominal->nq, nth = c->nth, nc = nth + 1, nx = 2 * nq + c->nominal->nxi;
+    const double *xp = buf, *x = buf + nx, *u = buf + 2 * nx;
+    double *theta = buf + 2 * nx + 7, *P = theta + nth;
     double a[MQ], Bm[MQ * (PRED_MAXEL + 1)], Gr[PRED_MAXEL * (PRED_MAXEL + 1)];
     for (int j = 0; j < nq; j++) a[j] = (x[nq + j] - xp[nq + j]) / c->h;
     int err = regressor(c, xp, a, u, Bm);
