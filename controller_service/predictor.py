@@ -38,6 +38,12 @@ its :class:`PredictorState` holds the law's state, the commands sent and the age
 scratch (the prediction model whose inertias it sets, the identification's element terms, the law's
 workspace) lives in a :class:`PredictorWorkspace` the caller owns (``workspace()``), as the law's
 ``LawWorkspace``: one predictor serves interleaved or concurrent runs.
+
+**Compiled numerics.** :meth:`~DelayCompensatedLaw.identify`, :meth:`~DelayCompensatedLaw.model_error`
+and :meth:`~DelayCompensatedLaw.predict` run in C (``rd2_predictor.c`` through
+:mod:`controller_service.predictor_native`) when the law is compiled, as the law chooses its own;
+their Python bodies here stay the reference (``backend="python"``; tests/test_predictor_native.py:
+agreement to round-off).
 """
 from __future__ import annotations
 

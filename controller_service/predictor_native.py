@@ -24,7 +24,7 @@ from interfaces.contract import state_slice
 
 from . import _native
 
-MAXEL = 8          # PRED_MAXEL of rd2_predictor.c
+NTH = _native.NTH       # estimated elements (rd2_internal.h NTH, the law's)
 N_U = am.N_U
 D = ctypes.c_double
 VP = ctypes.c_void_p
@@ -34,10 +34,10 @@ class PredConfigStruct(ctypes.Structure):
     """rd2_predictor.c PredConfig."""
     _fields_ = [
         ("nth", ctypes.c_int), ("nsub", ctypes.c_int), ("joint_off", ctypes.c_int), ("xi_off", ctypes.c_int),
-        ("h", D), ("lam", D), ("lo", D * MAXEL), ("hi", D * MAXEL), ("B", D * 24),
+        ("h", D), ("lam", D), ("lo", D * NTH), ("hi", D * NTH), ("B", D * 24),
         ("thrust_min", D), ("thrust_max", D),
-        ("mods", ctypes.c_int * MAXEL), ("bodies", ctypes.c_int * MAXEL),
-        ("el", D * (MAXEL * 10)), ("base", D * (MAXEL * 10)), ("first", ctypes.c_int * MAXEL),
+        ("mods", ctypes.c_int * NTH), ("bodies", ctypes.c_int * NTH),
+        ("el", D * (NTH * 10)), ("base", D * (NTH * 10)), ("first", ctypes.c_int * NTH),
         ("nominal", VP), ("tree_step", VP), ("terms", VP), ("terms_elements", VP),
     ]
 
@@ -66,8 +66,8 @@ def supported(pred) -> str:
     if pred.law.backend != "native":
         return "the law runs in Python"
     nth = len(pred.law.bounds)
-    if not 1 <= nth <= MAXEL:
-        return f"{nth} estimated elements (the compiled predictor holds 1..{MAXEL})"
+    if nth != NTH or pred.asm.nq != _native.NQ or pred.asm.nlam != _native.NL:
+        return "assembly dimensions differ from the aerial manipulator's"
     B = pred.asm.modules[0].rotor_wrench_map()
     if B.shape != (6, 4):
         return "rotor count differs from 4"

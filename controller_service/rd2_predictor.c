@@ -2,8 +2,8 @@
  * the identification of the prediction model's theta_p (recursive least squares in information
  * form), the model error Q_hat from the prediction residual, and the prediction of the state over
  * the round trip (RK4 of the controller's own model, the Smith predictor in state form). A port of
- * DelayCompensatedLaw._identify_python / _model_error_python / _predict_python, equation by
- * equation; the Python methods stay the reference (tests/test_predictor_native.py).
+ * the Python bodies of DelayCompensatedLaw.identify / model_error / predict, equation by equation;
+ * they stay the reference (tests/test_predictor_native.py).
  *
  * The model's terms and its integration are the dynamics kernels' (dynamics/kernels.c,
  * reduced.c, comm_step.c), called through the function pointers of PredConfig (the caller takes
@@ -13,7 +13,8 @@
 #include "rd2_internal.h"
 #include "../dynamics/kernels.h"
 
-#define PRED_MAXEL 8   /* estimated elements (theta entries) a predictor handles */
+/* Sizes are the law's (rd2_internal.h: NQ, NL, NTH; controller_service/predictor_native.py
+ * compiles a predictor only around the compiled law, which checks them). */
 
 typedef int (*tree_step_fn)(const Assembly *A, const Loads *L, double *x, double h, int nsub, double *lam);
 typedef int (*terms_fn)(const Assembly *A, const double *x, double *M, double *H, double *J, double *Jdqd, double *r);
@@ -28,13 +29,13 @@ typedef struct {
     int xi_off;                    /* the UAV quaternion in x */
     double h;                      /* sampling period (s) */
     double lam;                    /* forgetting factor 1 - h / T (identify) */
-    double lo[PRED_MAXEL], hi[PRED_MAXEL];   /* the law's projection box */
+    double lo[NTH], hi[NTH];   /* the law's projection box */
     double B[6 * 4];               /* rotor wrench map [torque; force] x rotors (row major) */
     double thrust_min, thrust_max;
-    int mods[PRED_MAXEL], bodies[PRED_MAXEL];   /* element e sits on body bodies[e] of module mods[e] */
-    double el[PRED_MAXEL * 10];    /* unit element parameters (dynamics.modules.theta_elements) */
-    double base[PRED_MAXEL * 10];  /* the nominal inertia of element e's body (set before any theta term) */
-    int first[PRED_MAXEL];         /* 1: element e is the first on its body (its inertia is written from base) */
+    int mods[NTH], bodies[NTH];   /* element e sits on body bodies[e] of module mods[e] */
+    double el[NTH * 10];    /* unit element parameters (dynamics.modules.theta_elements) */
+    double base[NTH * 10];  /* the nominal inertia of element e's body (set before any theta term) */
+    int first[NTH];         /* 1: element e is the first on its body (its inertia is written from base) */
     const Assembly *nominal;       /* the controller's nominal assembly (integrated with projection) */
     tree_step_fn tree_step;
     terms_fn terms;
@@ -108,7 +109,7 @@ int rd2_pred_predict(const PredConfig *c, double *buf, int ncmd, int has_q)
 int rd2_pred_model_error(const PredConfig *c, double *buf, int d)
 {
     Assembly A;
-    double M[MQ * MQ], H[MQ], J[ML * MQ], v[MQ], Mv[MQ];
+    double M[NQ * NQ], H[NQ], J[NL * NQ], v[NQ], Mv[NQ];
     int nq = c->nominal->nq, nx = 2 * nq + c->nominal->nxi;
     const double *theta = buf, *x = buf + c->nth, *qd_hat = x + nx, *q_used = qd_hat + nq;
     double *q_hat = buf + c->nth + nx + 2 * nq;
@@ -126,15 +127,15 @@ static int regressor(const PredConfig *c, const double *xp, const double *a, con
 {
     const Assembly *A = c->nominal;
     int nq = A->nq, nl = A->nlam, nth = c->nth, nc = nth + 1;
-    double M0[MQ * MQ], H0[MQ], J[ML * MQ], Jd[ML], r[ML], Mk[PRED_MAXEL * MQ * MQ], Hk[PRED_MAXEL * MQ];
+    double M0[NQ * NQ], H0[NQ], J[NL * NQ], Jd[NL], r[NL], Mk[NTH * NQ * NQ], Hk[NTH * NQ];
     c->terms_elements(A, xp, nth, c->mods, c->bodies, c->el, M0, H0, J, Jd, r, Mk, Hk);
     for (int i = 0; i < nth; i++) {
-        double Ma[MQ];
+        double Ma[NQ];
         matvec(nq, nq, Mk + i * nq * nq, a, Ma);
         for (int j = 0; j < nq; j++) Bm[j * nc + i] = Ma[j] - Hk[i * nq + j];
     }
     /* J_u^T u (aerial_manipulator.input_jacobian_T): [T_R B_f u_f; B_tau u_f; 0; u_tau on the joints] */
-    double R[9], uf[4], Ju[MQ] = {0}, M0a[MQ];
+    double R[9], uf[4], Ju[NQ] = {0}, M0a[NQ];
     to_matrix(xp + c->xi_off, R);
     for (int k = 0; k < 4; k++) uf[k] = clip(u[k], c->thrust_min, c->thrust_max);
     for (int i = 0; i < 3; i++)
@@ -148,7 +149,7 @@ static int regressor(const PredConfig *c, const double *xp, const double *a, con
     matvec(nq, nq, M0, a, M0a);
     for (int j = 0; j < nq; j++) Bm[j * nc + nth] = (Ju[j] + H0[j]) - M0a[j];
     if (nl) {
-        double JJ[ML * ML], JB[ML * (PRED_MAXEL + 1)];
+        double JJ[NL * NL], JB[NL * (NTH + 1)];
         for (int i = 0; i < nl; i++)
             for (int j = 0; j < nl; j++) {
                 double s = 0.0;
@@ -177,7 +178,7 @@ int rd2_pred_identify(const PredConfig *c, double *buf)
     int nq = c->nominal->nq, nth = c->nth, nc = nth + 1, nx = 2 * nq + c->nominal->nxi;
     const double *xp = buf, *x = buf + nx, *u = buf + 2 * nx;
     double *theta = buf + 2 * nx + 7, *P = theta + nth;
-    double a[MQ], Bm[MQ * (PRED_MAXEL + 1)], Gr[PRED_MAXEL * (PRED_MAXEL + 1)];
+    double a[NQ], Bm[NQ * (NTH + 1)], Gr[NTH * (NTH + 1)];
     for (int j = 0; j < nq; j++) a[j] = (x[nq + j] - xp[nq + j]) / c->h;
     int err = regressor(c, xp, a, u, Bm);
     if (err) return err;
@@ -187,7 +188,7 @@ int rd2_pred_identify(const PredConfig *c, double *buf)
             for (int j = 0; j < nq; j++) s += Bm[j * nc + i] * Bm[j * nc + k];
             Gr[i * nc + k] = s;
         }
-    double S[PRED_MAXEL * PRED_MAXEL], Pn[PRED_MAXEL * PRED_MAXEL], e[PRED_MAXEL];
+    double S[NTH * NTH], Pn[NTH * NTH], e[NTH];
     for (int i = 0; i < nth; i++)
         for (int j = 0; j < nth; j++) {
             double s = 0.0;
