@@ -1,6 +1,6 @@
 """Light payloads under the disturbance: the model-to-plant ratio and the stabilizable model set.
 
-    python benchmarks/payload_zero.py [--duration 30] [--payloads 0 0.05 0.25] [--law rd2]
+    python benchmarks/payload_zero.py [--duration 30] [--payloads 0 0.05 0.25] [--law rd2] [--margin 1]
 
 In-process closed loops of the paper scenario (true plant of spec 2, spec 2.5 disturbance, 200 Hz)
 with ``plant.payload_mass`` at each ``--payloads`` value (offset 0.025 m), the law with
@@ -9,10 +9,15 @@ Per run, over the second half: joint and position RMS, the peak joint torque and
 samples with a joint torque at the 2 N m limit; over the whole run, every 10th sample:
 ``kappa_true`` = lambda_max(L(theta_true) L(theta_hat)^-1), how many times lighter than the model
 the plant is in the joint rows (L the joint block of M^-1 Phi_lambda, Eq 6), as median / max, and
-``h g kappa`` at its max (the sampled joint row's zero-order-hold limit is 2).
+``h g kappa`` at its max (the sampled joint row's zero-order-hold limit is 2), with the observer on
+``max(h g, a_d) kappa`` (its sampled loop has the same limit, a_d = 1 - exp(-lambda_d h)).
 
-``--law`` adaptive_pid sets c_w = 0; ``--law composite`` is rd2 with ``adaptation: composite``.
-The LAST line is ``payload0_joint_rms_ratio: r x``: the joint RMS with the set over the one
+``--law`` adaptive_pid sets c_w = 0; ``--law composite`` is rd2 with ``adaptation: composite``;
+``--law composite_observer`` adds ``attitude_reference_acceleration: uav_model`` and
+``disturbance_observer: matched`` (scenarios/paper_disturbed_composite.yaml). ``--margin`` is
+``stabilizable_gain_margin`` of the runs with the set (1: the limit itself; 2: the joint-rate rule's margin).
+``--plot PNG``: the first payload's two runs over time (joint errors, torques, theta_m2 and theta_i,
+max(h g, a_d) kappa_true). The LAST line is ``payload0_joint_rms_ratio: r x``: the joint RMS with the set over the one
 without, at the first payload.
 """
 from __future__ import annotations
@@ -26,9 +31,15 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
-def run(mass: float, on: bool, duration: float, law: str) -> dict:
+LAWS = {"rd2": {}, "adaptive_pid": dict(law="adaptive_pid", c_w=0.0), "composite": dict(adaptation="composite"),
+        "composite_observer": dict(adaptation="composite", attitude_reference_acceleration="uav_model",
+                                   disturbance_observer="matched")}
+
+
+def run(mass: float, on: bool, duration: float, law: str, margin: float = 1.0, path: str = "segment") -> dict:
     from controller_service.aerial import AerialManipulatorLaw
     from controller_service.aerial_layout import U_TAU, Y2
     from controller_service.model_set import joint_inverse_inertia, plant_to_model_ratio
@@ -36,8 +47,7 @@ def run(mass: float, on: bool, duration: float, law: str) -> dict:
     from dynamics.modules import PlantParams
     from interfaces.controller_params import ControllerParams
 
-    opts = {"adaptive_pid": dict(law="adaptive_pid", c_w=0.0), "composite": dict(adaptation="composite")}.get(law, {})
-    params = ControllerParams(stabilizable_models=on, **opts)
+    params = ControllerParams(stabilizable_models=on, stabilizable_gain_margin=margin, stabilizable_path=path, **LAWS[law])
     plant = dataclasses.replace(PlantParams(), payload_mass=mass, payload_offset=0.025)
     tr = run_closed_loop(params, duration, plant, disturbance=harmonic_disturbance)
     n = len(tr.t)
@@ -55,34 +65,76 @@ def run(mass: float, on: bool, duration: float, law: str) -> dict:
         kap.append(plant_to_model_ratio(L(th_true), L(tr.theta_hat[k])))
     g = model.g2
     hg = model.h * g.c1 * float(np.max(np.diag(g.base_KRK)[Y2["delta"]]))
+    if model.dob_lam is not None:
+        hg = max(hg, 1.0 - float(np.exp(-model.dob_lam * model.h)))
     return dict(joint=rms(tr.joint_error[half:]), pos=rms(tr.position_error[half:]), tau=float(tau.max()),
                 at_limit=float(np.mean(tau[half:].max(axis=1) >= 2.0 - 1e-9)), k_med=float(np.median(kap)),
                 k_max=float(np.max(kap)), hgk=hg * float(np.max(kap)), failed=tr.failed,
-                theta=tr.theta_hat[half:].mean(axis=0))
+                theta=tr.theta_hat[half:].mean(axis=0), trace=tr, kap=np.array(kap), loop=hg, th_true=th_true)
+
+
+def plot(runs: dict, path: Path, title: str) -> None:
+    """Per run (off, on): the joint errors, the joint torques, theta_m2 and theta_i against the truth,
+    and max(h g, a_d) kappa_true against the limit 2."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from figure_file import save_figure
+
+    fig, ax = plt.subplots(4, 2, figsize=(12, 10), sharex=True, squeeze=False)
+    for c, (label, r) in enumerate(runs.items()):
+        tr = r["trace"]
+        ax[0, c].plot(tr.t, tr.joint_error)
+        ax[0, c].set_title(f"{title}, set {label}: joint RMS (2nd half) {r['joint']:.3g} rad", fontsize=9)
+        ax[0, c].set_ylabel("joint error (rad)")
+        ax[1, c].plot(tr.t, tr.u[:, 4:7], lw=0.6)
+        ax[1, c].set_ylabel("joint torque (N m)")
+        for j, name in ((2, "theta_m2 (kg)"), (3, "theta_i x 100 (kg m^2)")):
+            s = 100.0 if j == 3 else 1.0
+            ax[2, c].plot(tr.t, s * tr.theta_hat[:, j], label=name, color=f"C{j}")
+            ax[2, c].axhline(s * r["th_true"][j], color=f"C{j}", ls=":")
+        ax[2, c].legend(loc="upper right", fontsize=8)
+        ax[2, c].set_ylabel("estimate (dotted: true)")
+        ax[3, c].semilogy(tr.t[::10][:len(r["kap"])], r["loop"] * r["kap"])
+        ax[3, c].axhline(2.0, color="k", ls="--", label="limit 2")
+        ax[3, c].set_ylabel("max(h g, a_d) kappa_true")
+        ax[3, c].set_xlabel("t (s)")
+        ax[3, c].legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--payloads", type=float, nargs="+", default=[0.0, 0.05, 0.25])
-    ap.add_argument("--law", choices=("rd2", "adaptive_pid", "composite"), default="rd2")
+    ap.add_argument("--law", choices=tuple(LAWS), default="rd2")
+    ap.add_argument("--plot", type=Path, default=None, metavar="PNG", help="figure of the first payload's two runs")
+    ap.add_argument("--path", choices=("segment", "information"), default="segment",
+                    help="stabilizable_path of the runs with the set")
+    ap.add_argument("--margin", type=float, default=1.0, help="stabilizable_gain_margin of the runs with the set (>= 1)")
     a = ap.parse_args(argv)
     if not a.duration > 0 or any(m < 0 for m in a.payloads):
         ap.error("--duration must be > 0 and every --payloads value >= 0")
-    print(f"law {a.law}, {a.duration:g} s disturbed, errors over the second half")
+    if not 1.0 <= a.margin <= 100.0:
+        ap.error(f"--margin = {a.margin}: expected 1 <= margin <= 100")
+    print(f"law {a.law}, {a.duration:g} s disturbed, errors over the second half, set's gain margin {a.margin:g}")
     print("| payload kg | stabilizable_models | joint RMS rad | position RMS m | peak abs(u_tau) N m | "
-          "samples at the torque limit | kappa_true median / max | h g kappa max | theta_hat mean (2nd half) |")
+          "samples at the torque limit | kappa_true median / max | max(h g, a_d) kappa max | theta_hat mean (2nd half) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    first = {}
+    first, shown = {}, {}
     for m in a.payloads:
         for on in (False, True):
-            r = run(m, on, a.duration, a.law)
+            r = run(m, on, a.duration, a.law, a.margin, a.path)
             if m == a.payloads[0]:
                 first[on] = r["joint"]
+                shown["on" if on else "off"] = r
             note = f" ({r['failed']})" if r["failed"] else ""
             print(f"| {m:g} | {'on' if on else 'off'} | {r['joint']:.4f}{note} | {r['pos']:.4f} | {r['tau']:.2f} | "
                   f"{100 * r['at_limit']:.1f} % | {r['k_med']:.1f} / {r['k_max']:.1f} | {r['hgk']:.2f} | "
                   f"{np.array2string(r['theta'], precision=3)} |", flush=True)
+    if a.plot is not None:
+        plot(shown, a.plot, f"{a.law}, {a.payloads[0]:g} kg")
     print(f"payload0_joint_rms_ratio: {first[True] / first[False]:.3f} x")
     return 0
 

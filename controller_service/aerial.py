@@ -193,7 +193,11 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         this sample's configuration (the workspace's terms, evaluated by the step): (u, state, Telemetry)."""
         u, new_state, tel = out
         tm = ws.terms
-        th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam])
+        info = None
+        if self.p.stabilizable_path == "information" and new_state.composite is not None:
+            n = len(new_state.theta_hat)
+            info = (new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor)
+        th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam], info)
         if not moved:
             return out
         tel.theta_hat, tel.flags = th, tel.flags | FLAG_PROJECTED

@@ -26,6 +26,16 @@ toward theta_hat0 (inside S: kappa_phys = 1 there) to the boundary of S (bisecti
 Only the elements that act on the joints move (theta_M, at the UAV's centre of mass, is left).
 S is not shown convex, so this is not the orthogonal projection of Ioannou & Sun (1996, Sec. 8.5);
 it only ever moves the estimate toward theta_hat0, so the estimate stays bounded.
+
+**The observer's loop and the gain margin** (``stabilizable_gain_margin`` m, default 1). With the
+disturbance observer on, its sampled loop ``d_k = (1 - a_d kappa) d_k-1`` (a_d = 1 - exp(-lambda_d h),
+docs/controller.md) has the same limit ``a_d kappa < 2`` in the same joint rows, so the set bounds
+both loops, with a gain margin m on the lightest plant:
+
+    S_m = {theta in the box : m max(h g_joint, a_d) kappa_phys(theta) <= 2}.
+
+m = 1 is the limit itself; m = 2 is the joint-rate rule's margin (h g kappa <= 1: the fast pole does
+not alternate in sign; a gain margin of 2, Astrom & Murray, *Feedback Systems*, 2008, Sec. 9.3).
 """
 from __future__ import annotations
 
@@ -42,7 +52,7 @@ _COLS = np.arange(len(_JOINTS))
 
 #: the zero-order-hold limit of a sampled first-order row: h g kappa < 2
 ZOH_LIMIT = 2.0
-#: bisection steps on the segment toward theta_hat0 (resolution 2^-12 of the step)
+#: bisection steps on the path toward theta_hat0 (resolution 2^-12 of the step)
 BISECTION_STEPS = 12
 
 
@@ -103,15 +113,23 @@ class StabilizableModels:
         h: the control period (s).
         theta0: theta_hat0 (n_theta,), the point the estimate is moved toward.
         joint_elements: (n_theta,) bool, the elements that act on the joints (the others stay).
+        a_d: the disturbance observer's per-sample gain 1 - exp(-lambda_d h), 0 when it is off.
+        margin: the gain margin m >= 1 kept on the lightest plant (module docstring).
+        bounds: the projection box (n_theta x 2) the information path is clipped to, or None.
     """
 
-    def __init__(self, g_joint: float, h: float, theta0: np.ndarray, joint_elements: np.ndarray):
+    def __init__(self, g_joint: float, h: float, theta0: np.ndarray, joint_elements: np.ndarray, a_d: float = 0.0,
+                 margin: float = 1.0, bounds: Optional[np.ndarray] = None):
         if not (g_joint > 0 and h > 0):
             raise ValueError(f"stabilizable model set: g_joint = {g_joint}, h = {h}: expected > 0")
-        self.kappa_max = ZOH_LIMIT / (h * g_joint)
+        if not (margin >= 1.0 and 0.0 <= a_d < 1.0):
+            raise ValueError(f"controller.stabilizable_gain_margin = {margin}, a_d = {a_d}: expected margin >= 1, "
+                             "0 <= a_d < 1")
+        self.kappa_max = ZOH_LIMIT / (margin * max(h * g_joint, a_d))
         self.theta0 = np.asarray(theta0, float)
         self.move = np.asarray(joint_elements, bool)
         self.light = np.where(self.move, 0.0, self.theta0)   # the arm without a payload
+        self.bounds = None if bounds is None else np.asarray(bounds, float)
 
     def _model(self, theta, M0, Mk, J) -> np.ndarray:
         return joint_inverse_inertia(M0 + (theta @ Mk.reshape(len(theta), -1)).reshape(M0.shape), J)
@@ -121,28 +139,71 @@ class StabilizableModels:
         L_light = self._model(self.light, M0, Mk, J)
         return plant_to_model_ratio(L_light, self._model(np.asarray(theta, float), M0, Mk, J)) <= self.kappa_max
 
-    def project(self, theta: np.ndarray, M0: np.ndarray, Mk: np.ndarray, J: np.ndarray):
+    def project(self, theta: np.ndarray, M0: np.ndarray, Mk: np.ndarray, J: np.ndarray, info=None):
         """(theta in S, moved?) at the configuration whose nominal M0 (nq x nq), element terms Mk
-        (n_theta x nq x nq) and constraint Jacobian J (n_lambda x nq) are given."""
+        (n_theta x nq x nq) and constraint Jacobian J (n_lambda x nq) are given. ``info``: None (the
+        segment toward theta_hat0) or (Q, D, floor), composite's information in the scaled parameters
+        theta / D (n_theta x n_theta, n_theta) and its floor, for the path in its metric (:meth:`_path`)."""
         theta = np.asarray(theta, float)
         L_light = self._model(self.light, M0, Mk, J)
         if plant_to_model_ratio(L_light, self._model(theta, M0, Mk, J)) <= self.kappa_max:
             return theta, False
-        d = np.where(self.move, theta - self.theta0, 0.0)
-        lo, hi = 0.0, 1.0          # theta - s d: s = 0 outside S, s = 1 at theta_hat0 (inside)
+        path = self._path(theta, info)
+        lo, hi = 0.0, 1.0          # path(0) = theta outside S, path(1) = theta_hat0 (inside)
         for _ in range(BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
-            if plant_to_model_ratio(L_light, self._model(theta - mid * d, M0, Mk, J)) <= self.kappa_max:
+            if plant_to_model_ratio(L_light, self._model(path(mid), M0, Mk, J)) <= self.kappa_max:
                 hi = mid
             else:
                 lo = mid
-        return theta - hi * d, True
+        return path(hi), True
+
+    def _path(self, theta: np.ndarray, info):
+        """s -> the model at s in [0, 1] from theta (s = 0) to theta_hat0 (s = 1) on the moving elements.
+
+        Without ``info``: the segment theta - s (theta - theta_hat0). With composite's information
+        (Q, D, floor): the ridge path (Tikhonov regularization toward theta_hat0; Hoerl & Kennard,
+        Technometrics 12(1), 1970), in the scaled parameters phi = theta / D of the moving block j,
+
+            phi_j(lam) = argmin (phi - phi_hat)^T Q_jj (phi - phi_hat) + lam |phi - phi_0|^2
+                       = (Q_jj + lam I)^-1 (Q_jj phi_hat + lam phi_0),   lam = tr(Q_jj) s / (1 - s),
+
+        (Q_jj with composite's floor, floor tr(Q) I): the least-squares estimate constrained
+        toward the lightest plant, which gives way first in the directions the data identify least
+        and keeps the identified ones (the MAP model under a prior at theta_hat0 of precision lam).
+        Unlike the segment, the ridge path can leave the projection box: each point is clipped to it
+        (``bounds``; theta_hat0 is inside, so s = 1 still ends there)."""
+        mv = self.move
+        if info is None:
+            d = np.where(mv, theta - self.theta0, 0.0)
+            return lambda s: theta - s * d
+        Q, D, floor = info
+        Qjj = np.asarray(Q, float)[np.ix_(mv, mv)]
+        tr = float(np.trace(Qjj))
+        if not tr > 0.0:
+            d = np.where(mv, theta - self.theta0, 0.0)
+            return lambda s: theta - s * d
+        Qjj = Qjj + floor * float(np.trace(Q)) * np.eye(len(Qjj))
+        Dj = np.asarray(D, float)[mv]
+        phi_hat, phi0 = theta[mv] / Dj, self.theta0[mv] / Dj
+        b = Qjj @ phi_hat
+
+        def at(s: float) -> np.ndarray:
+            out = theta.copy()
+            if s >= 1.0:
+                out[mv] = self.theta0[mv]
+                return out
+            lam = tr * s / (1.0 - s)
+            out[mv] = Dj * np.linalg.solve(Qjj + lam * np.eye(len(Qjj)), b + lam * phi0)
+            return out if self.bounds is None else np.clip(out, self.bounds[:, 0], self.bounds[:, 1])
+        return at
 
 
 def for_law(law) -> Optional[StabilizableModels]:
     """The set of an AerialManipulatorLaw (None when its update is off or literal: no estimate in the
     model). The joint rows' gain is the loop's that applies the joint torques: the inner loop
-    (underactuated) or the single loop (fully actuated)."""
+    (underactuated) or the single loop (fully actuated); with the disturbance observer on, its a_d
+    enters the bound too (module docstring)."""
     if law.p.adaptation not in ("projection", "composite") or law.p.law == "pd":
         return None
     g = law.g2 if law.g2 is not None else law.g1
@@ -151,7 +212,13 @@ def for_law(law) -> Optional[StabilizableModels]:
     ws = law.workspace()
     M0, _, J, _, _, Mk, _ = ws.terms(law.asm.initial_state())
     acts = np.array([np.any(Mk[i][np.ix_(I_DELTA, I_DELTA)] != 0.0) for i in range(Mk.shape[0])])
-    ms = StabilizableModels(g_joint, law.h, law.theta0, acts)
+    a_d = 1.0 - math.exp(-law.dob_lam * law.h) if law.dob_lam is not None else 0.0
+    if law.p.stabilizable_path not in ("segment", "information"):
+        raise ValueError(f"controller.stabilizable_path = {law.p.stabilizable_path!r}: expected 'segment' or 'information'")
+    if law.p.stabilizable_path == "information" and law.comp is None:
+        raise ValueError("controller.stabilizable_path = 'information' needs adaptation: composite (its least-squares "
+                         f"information); adaptation is {law.p.adaptation!r}")
+    ms = StabilizableModels(g_joint, law.h, law.theta0, acts, a_d, float(law.p.stabilizable_gain_margin), law.bounds)
     if not ms.contains(law.theta0, M0, Mk, J):
         raise ValueError(f"controller.theta_hat0 = {law.theta0.tolist()}: outside the stabilizable model set at x(0) "
                          f"(a model more than {ms.kappa_max:.3g} times heavier than the arm without payload in the "

@@ -67,6 +67,8 @@ class ControllerParams:
     stabilizable_models: bool = False        # estimate kept in the stabilizable model set (controller_service/model_set.py)
     disturbance_observer: str = "off"        # "on" / "matched": the free rows' lumped disturbance estimated and cancelled (disturbance_observer.py)
     disturbance_observer_rad_s: float = 40.0  # its Q-filter bandwidth lambda_d (rad/s; docs/controller.md)
+    stabilizable_gain_margin: float = 1.0    # stabilizable_models: gain margin of the sampled rows on the lightest plant (model_set.py)
+    stabilizable_path: str = "segment"      # stabilizable_models: "segment" toward theta_hat0 | "information" (composite's metric)
     law_options: tuple = ()                  # ((name, value), ...): options of a plugin law (docs/laws.md)
 
     @property

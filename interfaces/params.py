@@ -294,6 +294,11 @@ def _rd2_table() -> tuple[ParamSpec, ...]:
               "disturbance observer: Q-filter bandwidth lambda_d"),
         _enum("ATT_REF_ACCEL", "attitude_reference_acceleration", ATT_REF_ACCELERATIONS,
               "UAV acceleration in the analytic reference derivatives (Eq 70, Remark 3.2)"),
+        _real("STAB_GAIN_MARGIN", "stabilizable_gain_margin", 1.0, 100.0, "",
+              "stabilizable_models: gain margin of the sampled joint and observer rows on the lightest plant",
+              structural=True),
+        _enum("STAB_PATH", "stabilizable_path", ("segment", "information"),
+              "stabilizable_models: path toward theta_hat0 (straight, or the ridge path in composite's metric)"),
     ]
     return tuple(t)
 

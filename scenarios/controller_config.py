@@ -151,6 +151,17 @@ class ControllerConfig(_Strict):
     disturbance_observer_rad_s: PositiveFloat = Field(40.0, description=(
         "disturbance_observer on: the Q-filter bandwidth lambda_d (rad/s), four times the disturbance's "
         "highest frequency, 10 rad/s, and far below the sampled limit pi / h [choice]."))
+    stabilizable_gain_margin: Annotated[float, Field(ge=1, le=100)] = Field(1.0, description=(
+        "stabilizable_models true: the gain margin the set keeps on the lightest physical plant, for the "
+        "sampled joint rows and, with the disturbance observer on, its sampled loop: the model at most "
+        "2 / (margin max(h g_joint, a_d)) times heavier than the arm without a payload in the joint rows "
+        "(docs/controller.md, 'A payload of 0 kg'). 1: at the zero-order-hold limit; 2: the joint-rate "
+        "rule's margin, h g kappa <= 1 and a_d kappa <= 1 [choice]."))
+    stabilizable_path: Literal["segment", "information"] = Field("segment", description=(
+        "stabilizable_models true: how the estimate is moved into the set. segment: along the straight "
+        "line toward theta_hat0. information (adaptation composite): along the ridge path in composite's "
+        "least-squares information, which moves the least identified directions first "
+        "(docs/controller.md, 'A payload of 0 kg') [option]."))
     reference: ReferenceConfig = Field(default_factory=ReferenceConfig, description="Reference trajectory (spec 3.1).")
     signing_key: Optional[Annotated[str, Field(min_length=1)]] = Field(None, description=(
         "Path of a MAVLink 2 signing key file. Absent: unsigned link."))

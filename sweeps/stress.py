@@ -44,6 +44,13 @@ LAWS: dict[str, dict] = {
     "rd2_composite_observer": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite",
                                "controller.attitude_reference_acceleration": "uav_model",
                                "controller.disturbance_observer": "matched"},
+    # the same with the estimate kept in the stabilizable model set at a gain margin of 2, moved along
+    # composite's information (docs/controller.md, "A payload of 0 kg")
+    "rd2_composite_observer_set": {"controller.law": "rd2", "controller.c_w": 0.1, "controller.adaptation": "composite",
+                                   "controller.attitude_reference_acceleration": "uav_model",
+                                   "controller.disturbance_observer": "matched", "controller.stabilizable_models": True,
+                                   "controller.stabilizable_gain_margin": 2.0,
+                                   "controller.stabilizable_path": "information"},
 }
 
 #: Fail criteria (issue 15). The actuator limit is the 2 N m of the paper's Fig 5 (spec 4), a choice;

@@ -9,6 +9,14 @@
   dominated by the bursts at the set's boundary and moves with round-off (0.29-0.57 rad measured).
 * Slow: over 30 s the joint RMS of the second half is below the stress benchmark's 0.5 rad with the
   set, and 1.5 times larger without it (the numbers: docs/controller.md, benchmarks/payload_zero.py).
+* The setting of scenarios/paper_disturbed_composite.yaml (composite, the observer) with the set at a
+  gain margin of 2 on the information path: along a disturbed 10 s flight with no payload, at every
+  10th sample, the model keeps both sampled loops (the joint rows, h g, and the observer's, a_d)
+  at half their zero-order-hold limit on the true plant (the arm itself), recomputed independently;
+  no joint torque at the actuator limit at any sample; joint and position RMS over [5, 10] s
+  bounded (without the set the same flight is at 6.6 rad, benchmarks/payload_zero.py).
+* The set with the information path runs on the step's output of either implementation: the
+  compiled and the Python law fly the same 2 s (states within 1e-7).
 """
 from __future__ import annotations
 
@@ -18,7 +26,7 @@ import numpy as np
 import pytest
 
 from controller_service.aerial import AerialManipulatorLaw
-from controller_service.aerial_layout import I_DELTA, Y2
+from controller_service.aerial_layout import FLAG_PROJECTED, I_DELTA, U_TAU, Y2
 from controller_service.model_set import joint_inverse_inertia, plant_to_model_ratio
 from controller_service.rd2 import constrained_inverse
 from cosim.closed_loop import harmonic_disturbance, run_closed_loop
@@ -90,3 +98,46 @@ def test_without_the_set_the_no_payload_flight_is_worse():
     _, off = _fly(False, 30.0)
     assert on.failed is None and _joint_rms(on, 15.0) < 0.5, _joint_rms(on, 15.0)
     assert _joint_rms(off, 15.0) > 1.5 * _joint_rms(on, 15.0), (_joint_rms(off, 15.0), _joint_rms(on, 15.0))
+
+
+OBSERVER_SET = ControllerParams(adaptation="composite", attitude_reference_acceleration="uav_model",
+                                disturbance_observer="matched", stabilizable_models=True, stabilizable_gain_margin=2.0,
+                                stabilizable_path="information")
+
+
+def test_no_payload_with_the_observer_keeps_both_sampled_loops_at_half_their_limit():
+    tr = run_closed_loop(OBSERVER_SET, 10.0, NO_PAYLOAD, disturbance=harmonic_disturbance)
+    assert tr.failed is None
+    law = AerialManipulatorLaw(OBSERVER_SET, NO_PAYLOAD)
+    ws = law.workspace()
+    g = law.g2
+    loop = max(law.h * g.c1 * float(np.max(np.diag(g.base_KRK)[Y2["delta"]])),
+               1.0 - np.exp(-OBSERVER_SET.disturbance_observer_rad_s * law.h))
+    th_true = NO_PAYLOAD.theta_true()
+    worst = 0.0
+    for k in range(0, len(tr.t), 10):
+        M0, _, J, _, _, Mk, _ = ws.terms(tr.x[k])
+        J = J[:law.asm.nlam]
+        L_plant = _reference_L(M0 + np.tensordot(th_true, Mk, axes=1), J)      # the true plant: the arm, theta_M = 2 kg
+        L_model = _reference_L(M0 + np.tensordot(tr.theta_hat[k], Mk, axes=1), J)
+        worst = max(worst, loop * _reference_ratio(L_plant, L_model))
+    assert worst <= 1.0 + 1e-2, worst
+    assert np.max(np.abs(tr.u[:, U_TAU])) < OBSERVER_SET.joint_torque_limit - 1e-6   # never at the actuator limit
+    assert _joint_rms(tr, 5.0) < 0.1, _joint_rms(tr, 5.0)
+    half = len(tr.t) // 2
+    assert float(np.sqrt(np.mean(np.sum(tr.position_error[half:] ** 2, axis=1)))) < 0.02
+
+
+def test_the_information_path_flies_the_same_with_both_implementations():
+    import os
+    traces = []
+    for env in ("1", ""):
+        os.environ["MRS_COSIM_PYTHON_LAW"] = env
+        try:
+            traces.append(run_closed_loop(OBSERVER_SET, 2.0, NO_PAYLOAD, disturbance=harmonic_disturbance))
+        finally:
+            os.environ.pop("MRS_COSIM_PYTHON_LAW", None)
+    a, b = traces
+    assert a.failed is None and b.failed is None
+    assert np.any(a.flags & FLAG_PROJECTED), "the set was meant to act in these 2 s"
+    assert np.max(np.abs(a.x - b.x)) < 1e-7
