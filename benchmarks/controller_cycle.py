@@ -2,6 +2,7 @@
 
     python benchmarks/controller_cycle.py [--states 2000] [--calls 10000] [--repeats 1] [--no-gc] [--profile]
                                           [--variant underactuated] [--python]
+                                          [--set KEY=VALUE ...] [--payload-mass KG] [--disturbed]
 
 Records ``--states`` (t, x, controller state) samples of a short in-process closed loop (true plant
 of spec 2, paper reference, adaptation on, undisturbed, 200 Hz; the same plant calls as
@@ -13,7 +14,9 @@ mean in microseconds; with ``--profile`` also the top cProfile entries of the ti
 separately, so the profiler's overhead does not enter the timings). ``--repeats R`` times R passes
 of ``--calls`` and reports the median of their p99 (on a shared machine other processes' time
 slices land in the tail; one pass is the default). ``--no-gc`` disables the garbage collector
-during the timed calls (what a real-time loop would do); by default it stays on.
+during the timed calls (what a real-time loop would do); by default it stays on. ``--set KEY=VALUE``:
+ControllerParams overrides; ``--payload-mass KG``: the plant's payload (default the paper's 0.25
+kg); ``--disturbed``: the closed loop under the spec 2.5 disturbance.
 
 The LAST line is ``controller_cycle_p99: N us``. Exit status 1 if p99 >= 1000 us (the requirement;
 the goal is 200 us).
@@ -37,14 +40,15 @@ REQUIRED_P99_US = 1000.0
 GOAL_P99_US = 200.0
 
 
-def record_states(params, n: int):
+def record_states(params, n: int, payload_mass=None, disturbed: bool = False):
     """(t, x, state) at each of the first n samples of the in-process closed loop."""
+    import dataclasses
     from controller_service.aerial import AerialManipulatorLaw
-    from cosim.closed_loop import plant_inputs
+    from cosim.closed_loop import harmonic_disturbance, plant_inputs
     from dynamics import aerial_manipulator as am
     from dynamics.modules import PlantParams
 
-    plant = PlantParams()
+    plant = PlantParams() if payload_mass is None else dataclasses.replace(PlantParams(), payload_mass=payload_mass)
     law = AerialManipulatorLaw(params, plant)
     asm = am.true_assembly(plant)
     loads = asm.loads()
@@ -58,7 +62,7 @@ def record_states(params, n: int):
         t = k * h
         out.append((t, x.copy(), st))
         u, st, _ = law.step(t, x, st, ws)
-        act, dist = plant_inputs(params.variant, u, np.zeros(9))
+        act, dist = plant_inputs(params.variant, u, harmonic_disturbance(t) if disturbed else np.zeros(9))
         am.set_plant_loads(loads, asm, plant, act, dist)
         if asm.step(x, loads, plant_step, nsub) is None:
             raise RuntimeError(f"plant failed at t = {t:.3f} s")
@@ -114,6 +118,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-gc", action="store_true", help="garbage collector off during the timed calls")
     ap.add_argument("--profile", action="store_true", help="print the top cProfile entries")
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a ControllerParams override")
+    ap.add_argument("--payload-mass", type=float, default=None, metavar="KG", help="the plant's payload (kg)")
+    ap.add_argument("--disturbed", action="store_true", help="the closed loop under the spec 2.5 disturbance")
     ap.add_argument("--python", action="store_true",
                     help="time the Python reference law instead of the compiled one (controller_service/rd2_kernel.c)")
     a = ap.parse_args(argv)
@@ -123,9 +130,13 @@ def main(argv=None) -> int:
 
     from controller_service.aerial import ControllerParams
 
-    params = ControllerParams(variant=a.variant)
+    if a.payload_mass is not None and not a.payload_mass >= 0:
+        ap.error(f"--payload-mass = {a.payload_mass}: expected >= 0 (kg)")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from disturbance_phase import parse_overrides
+    params = ControllerParams(variant=a.variant, **parse_overrides(ap, a.set))
     t0 = time.perf_counter()
-    law, samples = record_states(params, a.states)
+    law, samples = record_states(params, a.states, a.payload_mass, a.disturbed)
     print(f"recorded {len(samples)} states of the {a.variant} closed loop ({len(samples) * params.h:.1f} s simulated) "
           f"in {time.perf_counter() - t0:.1f} s", flush=True)
     print(f"law: {law.backend}")
