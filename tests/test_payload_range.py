@@ -14,7 +14,7 @@
   10th sample, the model keeps both sampled loops (the joint rows, h g, and the observer's, a_d)
   at half their zero-order-hold limit on the true plant (the arm itself), recomputed independently;
   no joint torque at the actuator limit at any sample; joint and position RMS over [5, 10] s
-  bounded (without the set the same flight is at 6.6 rad, benchmarks/payload_zero.py).
+  bounded (without the set the 30 s flight of benchmarks/payload_zero.py is at 6.6 rad).
 * The set with the information path runs on the step's output of either implementation: the
   compiled and the Python law fly the same 2 s (states within 1e-7).
 """
