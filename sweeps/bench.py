@@ -1,9 +1,11 @@
 """``mrs bench stress`` and ``mrs bench report``: the controller benchmark (docs/BENCHMARK.md).
 
     mrs bench stress [--laws rd2 geometric] [--add] [--duration 30] [--window 10] [--workers 2]
+                     [--data docs/benchmark/data] [--out FILE]
     mrs bench report [--data docs/benchmark/data] [--out docs/BENCHMARK.md]
 
-``stress`` runs every chain of sweeps.stress on Dask and then writes the report; ``report`` rebuilds
+``stress`` runs every chain of sweeps.stress on Dask and then writes the report (docs/BENCHMARK.md
+for the committed data folder, else BENCHMARK.md in ``--data``, or ``--out``); ``report`` rebuilds
 the report (markdown and figure) from the committed data alone.
 """
 from __future__ import annotations
@@ -30,11 +32,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     s.add_argument("--runs", type=Path, default=ROOT / "runs" / "stress", help="scratch folder of the runs")
     s.add_argument("--add", action="store_true",
                    help="keep the other laws' results in --data (a new law: mrs bench stress --add --laws NEW)")
+    s.add_argument("--out", type=Path, default=None,
+                   help="markdown report to write (default docs/BENCHMARK.md with the default --data, "
+                        "else BENCHMARK.md in --data: a scratch benchmark leaves the committed report alone)")
     r = sub.add_parser("report", help="docs/BENCHMARK.md and its figure from the result data alone")
     r.add_argument("--data", type=Path, default=DATA_DIR, help="result data folder (default docs/benchmark/data)")
     r.add_argument("--out", type=Path, default=ROOT / "docs" / "BENCHMARK.md", help="markdown file to write")
     p.set_defaults(_bench_parser=p)
     return p
+
+
+def _stress_report_path(data: Path, out) -> Path:
+    """Where ``mrs bench stress`` writes its report: ``out`` if given; docs/BENCHMARK.md for the
+    committed data folder; else BENCHMARK.md inside ``data``."""
+    if out is not None:
+        return Path(out)
+    if Path(data).resolve() == Path(DATA_DIR).resolve():
+        return ROOT / "docs" / "BENCHMARK.md"
+    return Path(data) / "BENCHMARK.md"
 
 
 def run(args) -> int:
@@ -47,7 +62,7 @@ def run(args) -> int:
             raise ValueError(f"--window {args.window:g} must be below --duration {args.duration:g}")
         opts = StressOptions(duration_s=args.duration, window_s=args.window, runs_dir=str(args.runs))
         run_stress(args.data, args.laws, opts, args.workers, log=lambda s: print(s, flush=True), add=args.add)
-        md = write_report(args.data, ROOT / "docs" / "BENCHMARK.md")
+        md = write_report(args.data, _stress_report_path(args.data, args.out))
         print(f"mrs bench: wrote {args.data / 'runs.csv'} and {md}")
         return 0
     if cmd == "report":

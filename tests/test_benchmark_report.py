@@ -115,3 +115,12 @@ def test_torque_limited_share_counts_the_clamped_samples_of_the_window(tmp_path)
     ok, why = stress.judge({"exit_code": 0, "rms_paper_joint_error_rad": 0.1, "rms_paper_position_error_m": 0.01,
                             "max_joint_torque_Nm": r.summary["max_joint_torque_Nm"], "joint_torque_limited_share": share})
     assert not ok and "2 N m limit" in why and r.summary["max_joint_torque_Nm"] <= stress.JOINT_TORQUE_LIMIT_NM
+
+
+def test_a_scratch_stress_benchmark_leaves_the_committed_report_alone(tmp_path):
+    from sweeps import bench
+    from sweeps.stress import DATA_DIR, ROOT
+
+    assert bench._stress_report_path(DATA_DIR, None) == ROOT / "docs" / "BENCHMARK.md"
+    assert bench._stress_report_path(tmp_path / "data", None) == tmp_path / "data" / "BENCHMARK.md"
+    assert bench._stress_report_path(tmp_path / "data", tmp_path / "r.md") == tmp_path / "r.md"
