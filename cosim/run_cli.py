@@ -36,8 +36,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="override a scenario key, e.g. --set controller.c_w=0.2 (repeatable; value parsed as YAML)")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no result line")
     p.add_argument("--spin-us", type=float, default=None,
-                   help="busy-poll at most this long while waiting for a command, and only while the CPU is "
-                        "uncontested (default 1000; 0: never)")
+                   help="lockstep: busy-poll at most this long while waiting for the other side (the orchestrator "
+                        "and the controller it spawns), and only while no other task wants a CPU (default 1000; "
+                        "0: never spin)")
     return p
 
 
@@ -89,7 +90,7 @@ def _execute(args) -> tuple[int, bool]:
     bar, update = _progress_bar(not args.quiet and sys.stderr.isatty())
     opts = OrchestratorOptions()
     if args.spin_us is not None:
-        opts.spin_s = max(0.0, args.spin_us) * 1e-6
+        opts.spin_s = opts.controller_spin_s = max(0.0, args.spin_us) * 1e-6
     try:
         outcome = run_scenario(args.scenario, args.out, duration_s=args.duration, in_process=args.in_process,
                                overrides=overrides, progress=update, options=opts, force=args.force)
