@@ -5,7 +5,7 @@ attitude reference of one sample and what one step reports (:class:`Telemetry`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -32,6 +32,18 @@ class ControllerState:
     composite: Optional[_comp.FilterState] = None  # adaptation "composite": the prediction term's filters
     dob: Optional[_dob.ObserverState] = None  # disturbance_observer "on": its estimate and rows
     k: int = 0
+
+
+def reseeded(st: "ControllerState") -> "ControllerState":
+    """``st`` with the period rows of composite's filters and of the disturbance observer dropped, so
+    that the next sample starts a new period instead of closing one (their first-sample rule): for a
+    sample that does not end one period of the law's own last command (a lost state or command;
+    docs/controller.md, "Lost messages and the sampled estimators"). The estimates and the filtered
+    regressors are kept."""
+    comp = st.composite if st.composite is None or st.composite.rows is None else \
+        replace(st.composite, rows=None, u_held=None)
+    dob = st.dob if st.dob is None or st.dob.rows is None else replace(st.dob, rows=None, u_held=None)
+    return st if comp is st.composite and dob is st.dob else replace(st, composite=comp, dob=dob)
 
 
 class ModelTerms(NamedTuple):

@@ -59,6 +59,7 @@ from interfaces.contract import BY_NAME
 
 from . import predictor_native
 from .aerial import U_F, AerialManipulatorLaw, ControllerState
+from .aerial_state import reseeded
 
 #: Integration step of the prediction: the plant's own RK4 step (the contract's step_size).
 PREDICTION_STEP_S = float(BY_NAME["step_size"].start)
@@ -320,6 +321,16 @@ class DelayCompensatedLaw:
         return ages, min(max(0, min(ages) - 1), self.max_periods)
 
     @staticmethod
+    def _one_period_of_last_command(st: PredictorState, step: int, command_age: int) -> bool:
+        """Whether the state of ``step`` ends one period over which the plant held the law's last
+        command: the law answered ``step - 1`` and the plant reports that command applied
+        (``command_age`` 1). No law step yet: True (the estimators start there anyway); an age of 0
+        (a plant that reports none): True, the rule cannot be applied."""
+        if not st.sent or command_age <= 0:
+            return True
+        return st.sent[-1][0] == step - 1 and command_age == 1
+
+    @staticmethod
     def _in_force(sent: tuple, k: int, d: int) -> Optional[list]:
         """The commands of periods k .. k+d-1: at period j the newest sent command answering a state
         <= j - d (a state that got no command leaves the previous one in force); None if unknown."""
@@ -365,7 +376,10 @@ class DelayCompensatedLaw:
                 pending = (tuple(p for p in pending if p[0] > step) + ((step + d, xp[nq:2 * nq].copy(), used),))
         else:
             d = 0
-        u, law_state, tel = self.law.step(ts, xs, state.law, ws.law)
+        law_state = state.law
+        if d == 0 and not self._one_period_of_last_command(state, step, command_age):
+            law_state = reseeded(law_state)
+        u, law_state, tel = self.law.step(ts, xs, law_state, ws.law)
         sent = (state.sent + ((step, np.array(u, float)),))[-(2 * self.max_periods + 2):]
         return u, replace(state, law=law_state, sent=sent, ages=ages, delay_periods=d,
                           pending=pending, q_model_error=q_err, x_prev=x.copy()), tel
