@@ -53,7 +53,7 @@ class SpinPolicy:
 
     ``window(timeout_s)`` is the spin allowed to one receive (0 while backed off or with
     ``window_s`` 0); ``episode(wall_s, cpu_s)`` reports the wall and thread CPU seconds of its spin.
-    ``cpus`` (default ``os.cpu_count()``) and ``runnable`` (default :func:`runnable_tasks`) are for
+    ``cpus`` (default :func:`usable_cpus`) and ``runnable`` (default :func:`runnable_tasks`) are for
     tests.
     Counted: ``episodes``, ``contended`` (episodes that backed off), ``blocked_receives``
     (receives that did not spin because of a back-off).
@@ -62,7 +62,7 @@ class SpinPolicy:
     def __init__(self, window_s: float, cpus: Optional[int] = None,
                  runnable: Callable[[], Optional[int]] = None) -> None:
         self.window_s = max(0.0, float(window_s))
-        self._cpus = cpus or os.cpu_count() or 1
+        self._cpus = cpus or usable_cpus()
         self._runnable = runnable if runnable is not None else runnable_tasks
         self.episodes = 0
         self.contended = 0
@@ -104,6 +104,15 @@ class SpinPolicy:
 def thread_cpu_s() -> float:
     """This thread's CPU seconds (user + system)."""
     return time.thread_time()
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where there is
+    none): a run pinned to one CPU counts its peer as a competitor, and does not spin."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 _LOADAVG_FD: Optional[int] = None
