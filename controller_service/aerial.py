@@ -28,6 +28,7 @@ from interfaces.controller_params import ControllerParams
 from . import _native
 from . import composite as _comp
 from . import model_set as _model_set
+from . import model_set_native as _model_set_native
 from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
 from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
@@ -133,7 +134,9 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
             elif required:
                 raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
         # the estimate kept where the sampled joint rows are stable on every physical plant
+        # (compiled when the law is: controller_service/model_set_native.py)
         self.model_set = _model_set.for_law(self) if params.stabilizable_models else None
+        self.model_set = _model_set_native.for_law(self.model_set, self)
 
     def _constant_selectors(self, nq: int) -> None:
         """The loops' constant output and input Jacobians (q / q_dot indexed by name)."""

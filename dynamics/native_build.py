@@ -33,7 +33,7 @@ class NativeLib:
 
 KERNELS = NativeLib("dynamics", "_kernels", ("kernels.c", "constrained.c", "reduced.c", "aba.c", "comm_step.c"), ("kernels.h", "spatial.h"))
 RD2 = NativeLib("controller_service", "_rd2", ("rd2_kernel.c", "rd2_loop.c", "rd2_composite.c", "rd2_dob.c", "rd2_reference.c",
-                                                   "rd2_acceleration.c", "rd2_predictor.c"),
+                                                   "rd2_acceleration.c", "rd2_predictor.c", "rd2_model_set.c"),
                 ("rd2_internal.h", "rd2_linalg.h", "../dynamics/kernels.h"))
 #: the orchestrator's FMU step in one call and the CSV formatting of its outputs (cosim/host_native.py)
 HOST = NativeLib("cosim", "_host", ("fmu_call.c", "csv_format.c"))
