@@ -200,7 +200,10 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         if self.p.stabilizable_path == "information" and new_state.composite is not None:
             n = len(new_state.theta_hat)
             info = (new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor)
-        th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam], info)
+        if ws.native is not None and isinstance(self.model_set, _model_set_native.NativeModelSet):
+            th, moved = self.model_set.project_at(new_state.theta_hat, ws.native, info)   # the same terms' buffers
+        else:
+            th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam], info)
         if not moved:
             return out
         tel.theta_hat, tel.flags = th, tel.flags | FLAG_PROJECTED

@@ -120,6 +120,15 @@ class NativeModelSet:
     def project(self, theta: np.ndarray, M0: np.ndarray, Mk: np.ndarray, J: np.ndarray, info=None):
         """As :meth:`StabilizableModels.project`: (theta in S (a new array), moved?)."""
         M0, Mk, J = self._terms(M0, Mk, J)
+        return self._project(theta, M0.ctypes.data, Mk.ctypes.data, J.ctypes.data, info)
+
+    def project_at(self, theta: np.ndarray, scratch, info=None):
+        """:meth:`project` at the model terms the compiled law's step evaluated into ``scratch`` (its
+        _native.NativeScratch: M0, Mk and J of that sample, at the addresses it holds)."""
+        M, _, J, _, Mk = scratch.ptrs[:5]
+        return self._project(theta, M, Mk, J, info)
+
+    def _project(self, theta, M0: int, Mk: int, J: int, info):
         io = np.zeros(IO_LEN)
         io[IO_TH:IO_Q] = theta
         if info is not None:
@@ -127,8 +136,7 @@ class NativeModelSet:
             io[IO_Q:IO_D] = np.asarray(Q, float).reshape(-1)
             io[IO_D:IO_FLOOR] = Dm
             io[IO_FLOOR] = floor
-        err = self._lib.rd2_ms_project(self._cp, M0.ctypes.data, Mk.ctypes.data, J.ctypes.data, io.ctypes.data,
-                                       int(info is not None))
+        err = self._lib.rd2_ms_project(self._cp, M0, Mk, J, io.ctypes.data, int(info is not None))
         if err:
             raise np.linalg.LinAlgError(ERRORS.get(err, f"stabilizable model set error {err}"))
         return io[IO_OUT:IO_MOVED], bool(io[IO_MOVED])

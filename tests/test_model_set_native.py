@@ -5,7 +5,8 @@ reference (controller_service/model_set.py, StabilizableModels).
   upper bounds), on both paths (the segment; the ridge path with random information, including a
   moving block without information, where it falls back to the segment): the same moved flag, the
   estimate within TOL_THETA, the same ``contains``; the moved estimates are inside the set and on
-  its boundary to the bisection's resolution (the Python reference's ratio, a real property).
+  its boundary to the bisection's resolution (the Python reference's ratio, a real property); the
+  law's call (the terms read at the addresses of its compiled step's buffers) gives the same.
 * Along a 1 s disturbed closed loop with no payload (composite, the observer, gain margin 2, the
   information path; the estimate is moved from the first tenths of a second on), both sets applied
   to the same step output at every sample give the same flag and estimate.
@@ -85,6 +86,8 @@ def test_project_and_contains_agree_at_random_states(kind):
         info = _information(rng, kind)
         tn, mn = nat.project(th, M0, Mk, J, info)
         tp, mp = ref.project(th, M0, Mk, J, info)
+        ta, ma = nat.project_at(th, ws.native, info)        # the law's call: the terms at their buffers' addresses
+        assert ma == mn and np.array_equal(ta, tn)
         assert mn == mp
         assert np.max(np.abs(tn - tp)) <= TOL_THETA
         assert nat.contains(th, M0, Mk, J) == ref.contains(th, M0, Mk, J) == (not mp)
