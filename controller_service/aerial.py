@@ -196,10 +196,7 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         this sample's configuration (the workspace's terms, evaluated by the step): (u, state, Telemetry)."""
         u, new_state, tel = out
         tm = ws.terms
-        info = None
-        if self.p.stabilizable_path == "information" and new_state.composite is not None:
-            n = len(new_state.theta_hat)
-            info = (new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor)
+        info = self.model_set_information(new_state)
         if ws.native is not None and isinstance(self.model_set, _model_set_native.NativeModelSet):
             th, moved = self.model_set.project_at(new_state.theta_hat, ws.native, info)   # the same terms' buffers
         else:
@@ -208,6 +205,14 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
             return out
         tel.theta_hat, tel.flags = th, tel.flags | FLAG_PROJECTED
         return u, replace(new_state, theta_hat=th), tel
+
+    def model_set_information(self, new_state: ControllerState):
+        """The ``info`` of the set's path (model_set.StabilizableModels.project) for a step's new state:
+        composite's information (Q of theta (n_theta x n_theta), D, floor) on the information path, else None."""
+        if self.p.stabilizable_path != "information" or new_state.composite is None:
+            return None
+        n = len(new_state.theta_hat)
+        return new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor
 
     def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
