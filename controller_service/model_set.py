@@ -36,6 +36,9 @@ both loops, with a gain margin m on the lightest plant:
 
 m = 1 is the limit itself; m = 2 is the joint-rate rule's margin (h g kappa <= 1: the fast pole does
 not alternate in sign; a gain margin of 2, Astrom & Murray, *Feedback Systems*, 2008, Sec. 9.3).
+
+This module is the reference; with the compiled law the set runs compiled (``rd2_model_set.c``, the
+same steps; ``model_set_native.py``, ``tests/test_model_set_native.py``).
 """
 from __future__ import annotations
 
