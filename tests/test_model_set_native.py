@@ -11,6 +11,8 @@ reference (controller_service/model_set.py, StabilizableModels).
   information path; the estimate is moved from the first tenths of a second on), both sets applied
   to the same step output at every sample give the same flag and estimate.
 * The compiled set follows the law: used when the law is compiled, the Python one otherwise.
+* A model whose mass matrix is not positive definite is refused by both (LinAlgError); terms of the
+  wrong shape by the compiled one with a message naming them.
 """
 from __future__ import annotations
 
@@ -137,3 +139,17 @@ def test_the_compiled_set_follows_the_law(monkeypatch):
     monkeypatch.setenv("MRS_COSIM_PYTHON_LAW", "1")
     assert type(AerialManipulatorLaw(ControllerParams(**SET), NO_PAYLOAD).model_set) is StabilizableModels
     assert AerialManipulatorLaw(ControllerParams(**dict(SET, stabilizable_models=False)), NO_PAYLOAD).model_set is None
+
+
+def test_a_model_that_is_not_positive_definite_is_refused_by_both():
+    law = _law()
+    nat, ref = law.model_set, law.model_set.reference
+    M0, Mk, J = _configuration(law, law.workspace(), np.random.default_rng(4))
+    bad = -np.eye(len(M0))                                 # not a mass matrix
+    for ms in (nat, ref):
+        with pytest.raises(np.linalg.LinAlgError):
+            ms.project(law.theta0, bad, Mk, J)
+        with pytest.raises(np.linalg.LinAlgError):
+            ms.contains(law.theta0, bad, Mk, J)
+    with pytest.raises(ValueError, match="M0 has shape"):
+        nat.project(law.theta0, M0[:3], Mk, J)
