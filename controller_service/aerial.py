@@ -28,6 +28,7 @@ from interfaces.controller_params import ControllerParams
 from . import _native
 from . import composite as _comp
 from . import model_set as _model_set
+from . import model_set_native as _model_set_native
 from .rd2 import LoopGains, LoopInputs, LoopModel, LoopOptions, constrained_inverse, loop_law
 from .reference import PaperReference, analytic_attitude_reference, attitude_from_force, blended_references, limit_tilt
 
@@ -133,7 +134,9 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
             elif required:
                 raise ValueError(f"the compiled control law does not implement {why}; use the Python law (native=False)")
         # the estimate kept where the sampled joint rows are stable on every physical plant
+        # (compiled when the law is: controller_service/model_set_native.py)
         self.model_set = _model_set.for_law(self) if params.stabilizable_models else None
+        self.model_set = _model_set_native.for_law(self.model_set, self)
 
     def _constant_selectors(self, nq: int) -> None:
         """The loops' constant output and input Jacobians (q / q_dot indexed by name)."""
@@ -193,15 +196,23 @@ class AerialManipulatorLaw(DesignRules, UpdateRules, AccelerationRules, Observer
         this sample's configuration (the workspace's terms, evaluated by the step): (u, state, Telemetry)."""
         u, new_state, tel = out
         tm = ws.terms
-        info = None
-        if self.p.stabilizable_path == "information" and new_state.composite is not None:
-            n = len(new_state.theta_hat)
-            info = (new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor)
-        th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam], info)
+        info = self.model_set_information(new_state)
+        if ws.native is not None and isinstance(self.model_set, _model_set_native.NativeModelSet):
+            th, moved = self.model_set.project_at(new_state.theta_hat, ws.native, info)   # the same terms' buffers
+        else:
+            th, moved = self.model_set.project(new_state.theta_hat, tm.M, tm.Mk, tm.J[:self.asm.nlam], info)
         if not moved:
             return out
         tel.theta_hat, tel.flags = th, tel.flags | FLAG_PROJECTED
         return u, replace(new_state, theta_hat=th), tel
+
+    def model_set_information(self, new_state: ControllerState):
+        """The ``info`` of the set's path (model_set.StabilizableModels.project) for a step's new state:
+        composite's information (Q of theta (n_theta x n_theta), D, floor) on the information path, else None."""
+        if self.p.stabilizable_path != "information" or new_state.composite is None:
+            return None
+        n = len(new_state.theta_hat)
+        return new_state.composite.Q[:n, :n], self.comp.D, self.comp.floor
 
     def _step_native(self, t, x, st: ControllerState, ws: LawWorkspace):
         """The compiled law: the same numbers as _step_ua / _step_fa (to rounding)."""
