@@ -76,24 +76,32 @@ static inline int inverse(int n, const double *A, double *Ainv)
     return lu_solve(n, T, n, Ainv);
 }
 
+/* The lower Cholesky factor C (n x n, row major, upper part zero) of a symmetric positive definite
+ * A (LAPACK dpotrf, lower): ERR_NOT_PD when a pivot is not positive. */
+static inline int chol_lower(int n, const double *A, double *C)
+{
+    memset(C, 0, sizeof(double) * n * n);
+    for (int j = 0; j < n; j++) {
+        double s = A[j * n + j];
+        for (int k = 0; k < j; k++) s -= C[j * n + k] * C[j * n + k];
+        if (!(s > 0.0)) return ERR_NOT_PD;
+        double d = sqrt(s);
+        C[j * n + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double v = A[i * n + j];
+            for (int k = 0; k < j; k++) v -= C[i * n + k] * C[j * n + k];
+            C[i * n + j] = v / d;
+        }
+    }
+    return 0;
+}
+
 /* Inverse of a symmetric positive definite matrix through its Cholesky factor (LAPACK's
  * dpotrf/dpotri in the Python law). Returns ERR_NOT_PD when a pivot is not positive. */
 static inline int inv_spd(int n, const double *A, double *Ainv)
 {
     double L[NQ * NQ], Li[NQ * NQ];
-    memset(L, 0, sizeof L);
-    for (int j = 0; j < n; j++) {
-        double s = A[j * n + j];
-        for (int k = 0; k < j; k++) s -= L[j * n + k] * L[j * n + k];
-        if (!(s > 0.0)) return ERR_NOT_PD;
-        double d = sqrt(s);
-        L[j * n + j] = d;
-        for (int i = j + 1; i < n; i++) {
-            double v = A[i * n + j];
-            for (int k = 0; k < j; k++) v -= L[i * n + k] * L[j * n + k];
-            L[i * n + j] = v / d;
-        }
-    }
+    if (chol_lower(n, A, L)) return ERR_NOT_PD;
     /* Li = L^-1 (lower triangular) */
     memset(Li, 0, sizeof Li);
     for (int j = 0; j < n; j++) {

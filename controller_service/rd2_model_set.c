@@ -44,26 +44,6 @@ typedef struct {
 int rd2_ms_sizeof_config(void) { return (int)sizeof(MsConfig); }
 int rd2_ms_io_len(void) { return IO_LEN; }
 
-/* The lower Cholesky factor C (n x n, row major, upper part zero) of a symmetric positive definite
- * A (LAPACK dpotrf, lower): ERR_NOT_PD when a pivot is not positive. */
-static int chol(int n, const double *A, double *C)
-{
-    memset(C, 0, sizeof(double) * n * n);
-    for (int j = 0; j < n; j++) {
-        double s = A[j * n + j];
-        for (int k = 0; k < j; k++) s -= C[j * n + k] * C[j * n + k];
-        if (!(s > 0.0)) return ERR_NOT_PD;
-        double d = sqrt(s);
-        C[j * n + j] = d;
-        for (int i = j + 1; i < n; i++) {
-            double v = A[i * n + j];
-            for (int k = 0; k < j; k++) v -= C[i * n + k] * C[j * n + k];
-            C[i * n + j] = v / d;
-        }
-    }
-    return 0;
-}
-
 /* B (n x nrhs) <- A^-1 B with A = C C^T (LAPACK dpotrs): forward, then backward substitution, all
  * right-hand sides of a row at once (each entry's sum in the order of the textbook loop). */
 static void chol_solve(int n, const double *C, int nrhs, double *B)
@@ -100,7 +80,7 @@ static int joint_inverse_inertia(const MsConfig *c, const double *M, const doubl
     for (int j = 0; j < MS_NJ; j++) B[c->joints[j] * MS_NR + j] = 1.0;
     for (int i = 0; i < NQ; i++)
         for (int r = 0; r < NL; r++) B[i * MS_NR + MS_NJ + r] = J[r * NQ + i];
-    if (chol(NQ, M, C)) return ERR_NOT_PD;
+    if (chol_lower(NQ, M, C)) return ERR_NOT_PD;
     chol_solve(NQ, C, MS_NR, B);                        /* B = M^-1 [E_delta, J^T] */
     for (int a = 0; a < MS_NJ; a++)
         for (int b = 0; b < MS_NJ; b++) Lm[a * MS_NJ + b] = B[c->joints[a] * MS_NR + b];
@@ -112,7 +92,7 @@ static int joint_inverse_inertia(const MsConfig *c, const double *M, const doubl
         }
     for (int r = 0; r < NL; r++)                        /* X = BJd^T, BJd = rows delta of M^-1 J^T */
         for (int a = 0; a < MS_NJ; a++) X[r * MS_NJ + a] = B[c->joints[a] * MS_NR + MS_NJ + r];
-    if (chol(NL, A, CA)) return ERR_NOT_PD;
+    if (chol_lower(NL, A, CA)) return ERR_NOT_PD;
     chol_solve(NL, CA, MS_NJ, X);                       /* X = A^-1 BJd^T */
     for (int a = 0; a < MS_NJ; a++)
         for (int b = 0; b < MS_NJ; b++) {
@@ -158,7 +138,7 @@ static double lambda_max_sym3(const double *S)
 static int ratio(const double *L_light, const double *L_model, double *kappa)
 {
     double C[9], Ci[9] = {0}, T[9], S[9];
-    if (chol(3, L_model, C)) return ERR_MS_NOT_PD;
+    if (chol_lower(3, L_model, C)) return ERR_MS_NOT_PD;
     for (int j = 0; j < 3; j++) {                       /* Ci = C^-1, lower (LAPACK dtrtri) */
         Ci[j * 3 + j] = 1.0 / C[j * 3 + j];
         for (int i = j + 1; i < 3; i++) {
